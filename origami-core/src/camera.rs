@@ -1,0 +1,105 @@
+//! Pinhole camera intrinsics in the OpenCV convention (x right, y down, z forward).
+
+use crate::error::{OrigamiError, Result};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Pinhole intrinsics, as the intrinsics JSON of FORMATS.md §1 stores them.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Intrinsics {
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+    /// Focal length along u, pixels.
+    pub fx: f64,
+    /// Focal length along v, pixels.
+    pub fy: f64,
+    /// Principal point u, pixels.
+    pub cx: f64,
+    /// Principal point v, pixels.
+    pub cy: f64,
+    /// Metres per depth unit of the 16-bit depth images (0.001: millimetres).
+    #[serde(default = "default_depth_scale")]
+    pub depth_scale: f64,
+}
+
+fn default_depth_scale() -> f64 {
+    0.001
+}
+
+impl Intrinsics {
+    /// The project's standard 256 x 256 camera with a 60 degree horizontal field of view.
+    pub fn default_256() -> Self {
+        let f = 128.0 / (30f64.to_radians()).tan();
+        Self { width: 256, height: 256, fx: f, fy: f, cx: 127.5, cy: 127.5, depth_scale: 0.001 }
+    }
+
+    /// Checks that the numbers describe a usable camera.
+    pub fn validate(&self) -> Result<()> {
+        let ok = self.width > 0
+            && self.height > 0
+            && [self.fx, self.fy, self.cx, self.cy, self.depth_scale].iter().all(|v| v.is_finite())
+            && self.fx > 0.0
+            && self.fy > 0.0
+            && self.depth_scale > 0.0;
+        if ok {
+            Ok(())
+        } else {
+            Err(OrigamiError::invalid(format!(
+                "intrinsics must have positive size, focal lengths and depth_scale, finite values: {self:?}"
+            )))
+        }
+    }
+
+    /// Projects a camera-frame point (metres) to pixel coordinates (u, v); None behind the camera.
+    #[inline]
+    pub fn project(&self, p: [f64; 3]) -> Option<[f64; 2]> {
+        if p[2] <= 1e-9 {
+            return None;
+        }
+        Some([self.fx * p[0] / p[2] + self.cx, self.fy * p[1] / p[2] + self.cy])
+    }
+
+    /// Back-projects pixel (u, v) at depth z (metres along the optical axis) to a camera-frame point.
+    #[inline]
+    pub fn backproject(&self, uv: [f64; 2], z: f64) -> [f64; 3] {
+        [(uv[0] - self.cx) / self.fx * z, (uv[1] - self.cy) / self.fy * z, z]
+    }
+
+    /// Whether pixel coordinates fall inside the image.
+    #[inline]
+    pub fn contains(&self, uv: [f64; 2]) -> bool {
+        uv[0] >= 0.0 && uv[1] >= 0.0 && uv[0] < self.width as f64 && uv[1] < self.height as f64
+    }
+
+    /// Reads an intrinsics JSON file, naming the file and the field on error.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| OrigamiError::bad_file(path, None, format!("cannot read: {e}")))?;
+        let k: Self = serde_json::from_str(&text)
+            .map_err(|e| OrigamiError::bad_file(path, None, format!("not an intrinsics JSON: {e}")))?;
+        k.validate().map_err(|e| OrigamiError::bad_file(path, None, e.to_string()))?;
+        Ok(k)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn project_backproject_round_trip() {
+        let k = Intrinsics::default_256();
+        let p = [0.05, -0.02, 0.6];
+        let uv = k.project(p).unwrap();
+        let q = k.backproject(uv, p[2]);
+        for a in 0..3 {
+            assert!((p[a] - q[a]).abs() < 1e-12);
+        }
+        assert!(k.project([0.0, 0.0, -1.0]).is_none());
+        // 60 degree horizontal field of view: a point at 30 degrees lands on the image edge.
+        let edge = k.project([30f64.to_radians().tan(), 0.0, 1.0]).unwrap();
+        assert!((edge[0] - 255.5).abs() < 1e-9);
+    }
+}

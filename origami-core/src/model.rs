@@ -1,0 +1,211 @@
+//! The discovered kinematic model (`origami-model/1`) and joint-position estimates (`origami-q/1`).
+
+use crate::error::{OrigamiError, Result};
+use crate::fsutil;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Format tag of model files.
+pub const MODEL_FORMAT: &str = "origami-model/1";
+/// Format tag of joint-position files.
+pub const Q_FORMAT: &str = "origami-q/1";
+
+/// A 1-DOF joint type.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum JointType {
+    /// Rotation about an axis line; q in radians.
+    Revolute,
+    /// Translation along an axis direction; q in metres.
+    Prismatic,
+}
+
+impl JointType {
+    /// The lowercase name used in files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Revolute => "revolute",
+            Self::Prismatic => "prismatic",
+        }
+    }
+}
+
+/// One discovered link.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Link {
+    /// Link index (equals its position in `links`).
+    pub id: usize,
+    /// Number of keypoints labelled with this link.
+    pub num_keypoints: usize,
+}
+
+/// One discovered joint, in the camera frame at the model's reference frame.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Joint {
+    /// Parent link (towards the root).
+    pub parent: usize,
+    /// Child link.
+    pub child: usize,
+    /// Revolute or prismatic.
+    #[serde(rename = "type")]
+    pub joint_type: JointType,
+    /// Unit axis direction.
+    pub axis: [f64; 3],
+    /// A point on a revolute axis (the one nearest the two links' centroid); None for prismatic.
+    pub origin: Option<[f64; 3]>,
+    /// Unit vector perpendicular to `axis` that defines q = 0 of a revolute joint (Eq. 9).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference_vector: Option<[f64; 3]>,
+    /// Fitting residual of the 1-DOF model (m^2).
+    pub residual: f64,
+    /// Range of q seen in the demonstration, [min, max].
+    pub q_range: [f64; 2],
+    /// Set when the demonstration moved this joint too little to trust its axis.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub warning: Option<String>,
+}
+
+/// A discovered articulated mechanism: partition, tree and joint parameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct KinematicModel {
+    /// Always [`MODEL_FORMAT`].
+    pub format: String,
+    /// Number of keypoints N of the tracks it was discovered from.
+    pub num_keypoints: usize,
+    /// Link of each keypoint, -1 where unassigned.
+    pub labels: Vec<i64>,
+    /// The root (base) link.
+    pub root: usize,
+    /// The links, indexed by id.
+    pub links: Vec<Link>,
+    /// The joints; their order is the order of q everywhere.
+    pub joints: Vec<Joint>,
+    /// The demonstration frame whose camera coordinates the axes are given in.
+    pub reference_frame: usize,
+    /// Each keypoint's position in the reference frame (denoised); null where unknown.
+    pub reference_points: Vec<Option<[f64; 3]>>,
+    /// Human-readable warnings (under-excited joints and the like).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
+    /// Diagnostics of the discovery run (eigenvalues, timings); free-form.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diagnostics: Option<serde_json::Value>,
+}
+
+impl KinematicModel {
+    /// Number of links L.
+    pub fn num_links(&self) -> usize {
+        self.links.len()
+    }
+
+    /// Checks internal consistency (indices in range, unit axes, a tree rooted at `root`).
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(OrigamiError::invalid(m));
+        if self.format != MODEL_FORMAT {
+            return bad(format!("format is {:?}, expected {MODEL_FORMAT:?}", self.format));
+        }
+        if self.labels.len() != self.num_keypoints || self.reference_points.len() != self.num_keypoints {
+            return bad(format!(
+                "labels ({}) and reference_points ({}) must both have num_keypoints = {} entries",
+                self.labels.len(),
+                self.reference_points.len(),
+                self.num_keypoints
+            ));
+        }
+        let l = self.links.len();
+        if l == 0 {
+            return bad("the model has no links".into());
+        }
+        if self.root >= l {
+            return bad(format!("root {} is not a link (L = {l})", self.root));
+        }
+        if let Some(&x) = self.labels.iter().find(|&&x| x < -1 || x >= l as i64) {
+            return bad(format!("label {x} is not a link id nor -1 (L = {l})"));
+        }
+        if self.joints.len() + 1 != l {
+            return bad(format!("a tree of {l} links needs {} joints, found {}", l - 1, self.joints.len()));
+        }
+        let mut has_parent = vec![false; l];
+        has_parent[self.root] = true;
+        for (k, j) in self.joints.iter().enumerate() {
+            if j.parent >= l || j.child >= l || j.parent == j.child {
+                return bad(format!("joint {k} links {} -> {}, not two distinct links", j.parent, j.child));
+            }
+            if has_parent[j.child] {
+                return bad(format!("joint {k}: link {} has two parents or is the root", j.child));
+            }
+            has_parent[j.child] = true;
+            let n = (j.axis.iter().map(|a| a * a).sum::<f64>()).sqrt();
+            if !(n - 1.0).abs().lt(&1e-6) {
+                return bad(format!("joint {k}: axis {:?} is not a unit vector", j.axis));
+            }
+            if j.joint_type == JointType::Revolute && (j.origin.is_none() || j.reference_vector.is_none()) {
+                return bad(format!("joint {k}: a revolute joint needs origin and reference_vector"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes the model as JSON, atomically.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        fsutil::write_json_atomic(path, self)
+    }
+
+    /// Reads and validates a model file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let m: Self = fsutil::read_json(path)?;
+        m.validate().map_err(|e| OrigamiError::bad_file(path, None, e.to_string()))?;
+        Ok(m)
+    }
+}
+
+/// Names a joint in a q file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct JointRef {
+    /// Parent link.
+    pub parent: usize,
+    /// Child link.
+    pub child: usize,
+    /// Joint type.
+    #[serde(rename = "type")]
+    pub joint_type: JointType,
+}
+
+/// Joint-position estimates of a sequence of frames (`origami-q/1`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct QEstimates {
+    /// Always [`Q_FORMAT`].
+    pub format: String,
+    /// The model's joints, in q order.
+    pub joints: Vec<JointRef>,
+    /// One row per frame; None where a joint could not be estimated.
+    pub q: Vec<Vec<Option<f64>>>,
+    /// Whether every joint of the frame was estimated.
+    pub valid: Vec<bool>,
+    /// Per-joint validity, T x J.
+    pub valid_joints: Vec<Vec<bool>>,
+}
+
+impl QEstimates {
+    /// Builds the file content from per-frame q rows and per-joint validity.
+    pub fn new(model: &KinematicModel, q: &[Vec<f64>], valid_joints: &[Vec<bool>]) -> Self {
+        let joints = model
+            .joints
+            .iter()
+            .map(|j| JointRef { parent: j.parent, child: j.child, joint_type: j.joint_type })
+            .collect();
+        let q = q
+            .iter()
+            .zip(valid_joints)
+            .map(|(row, v)| row.iter().zip(v).map(|(&x, &ok)| (ok && x.is_finite()).then_some(x)).collect())
+            .collect::<Vec<Vec<Option<f64>>>>();
+        let valid_joints: Vec<Vec<bool>> = q.iter().map(|row| row.iter().map(Option::is_some).collect()).collect();
+        let valid = valid_joints.iter().map(|v| v.iter().all(|&b| b)).collect();
+        Self { format: Q_FORMAT.into(), joints, q, valid, valid_joints }
+    }
+
+    /// Writes the estimates as JSON, atomically.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        fsutil::write_json_atomic(path, self)
+    }
+}

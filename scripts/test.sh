@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# The test command of the README: sets up what the tests need, then runs the whole suite.
+# - a Python venv (.venv) with the packages of the cross-checks (NumPy, SciPy, scikit-learn);
+# - every test of the workspace, built once in the release profile.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+VENV=${ORIGAMI_VENV:-.venv}
+PY_PACKAGES=(numpy==2.2.6 scipy==1.15.3 scikit-learn==1.6.1)
+if [ ! -x "$VENV/bin/python" ] || ! "$VENV/bin/python" -c 'import numpy, scipy, sklearn' 2>/dev/null; then
+  echo "== setting up the Python venv $VENV (${PY_PACKAGES[*]})"
+  python3 -m venv "$VENV"
+  "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check "${PY_PACKAGES[@]}"
+fi
+export ORIGAMI_PYTHON="$PWD/$VENV/bin/python"
+export ORIGAMI_REQUIRE_PYTHON=1
+
+echo "== cargo test (release)"
+cargo test --release --workspace --all-targets "$@"
