@@ -6,6 +6,7 @@
 
 pub mod camera;
 pub mod error;
+pub mod estimator;
 pub mod fsutil;
 pub mod model;
 pub mod tracks;

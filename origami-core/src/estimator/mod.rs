@@ -1,0 +1,6 @@
+//! The ORIGAMI estimator: one stage per module (§III-B to §III-F).
+
+pub mod affinity;
+pub mod rigid;
+pub mod smooth;
+pub mod spectral;
