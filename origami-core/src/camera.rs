@@ -32,14 +32,24 @@ impl Intrinsics {
     /// The project's standard 256 x 256 camera with a 60 degree horizontal field of view.
     pub fn default_256() -> Self {
         let f = 128.0 / (30f64.to_radians()).tan();
-        Self { width: 256, height: 256, fx: f, fy: f, cx: 127.5, cy: 127.5, depth_scale: 0.001 }
+        Self {
+            width: 256,
+            height: 256,
+            fx: f,
+            fy: f,
+            cx: 127.5,
+            cy: 127.5,
+            depth_scale: 0.001,
+        }
     }
 
     /// Checks that the numbers describe a usable camera.
     pub fn validate(&self) -> Result<()> {
         let ok = self.width > 0
             && self.height > 0
-            && [self.fx, self.fy, self.cx, self.cy, self.depth_scale].iter().all(|v| v.is_finite())
+            && [self.fx, self.fy, self.cx, self.cy, self.depth_scale]
+                .iter()
+                .all(|v| v.is_finite())
             && self.fx > 0.0
             && self.fy > 0.0
             && self.depth_scale > 0.0;
@@ -58,13 +68,20 @@ impl Intrinsics {
         if p[2] <= 1e-9 {
             return None;
         }
-        Some([self.fx * p[0] / p[2] + self.cx, self.fy * p[1] / p[2] + self.cy])
+        Some([
+            self.fx * p[0] / p[2] + self.cx,
+            self.fy * p[1] / p[2] + self.cy,
+        ])
     }
 
     /// Back-projects pixel (u, v) at depth z (metres along the optical axis) to a camera-frame point.
     #[inline]
     pub fn backproject(&self, uv: [f64; 2], z: f64) -> [f64; 3] {
-        [(uv[0] - self.cx) / self.fx * z, (uv[1] - self.cy) / self.fy * z, z]
+        [
+            (uv[0] - self.cx) / self.fx * z,
+            (uv[1] - self.cy) / self.fy * z,
+            z,
+        ]
     }
 
     /// Whether pixel coordinates fall inside the image.
@@ -77,9 +94,11 @@ impl Intrinsics {
     pub fn load(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| OrigamiError::bad_file(path, None, format!("cannot read: {e}")))?;
-        let k: Self = serde_json::from_str(&text)
-            .map_err(|e| OrigamiError::bad_file(path, None, format!("not an intrinsics JSON: {e}")))?;
-        k.validate().map_err(|e| OrigamiError::bad_file(path, None, e.to_string()))?;
+        let k: Self = serde_json::from_str(&text).map_err(|e| {
+            OrigamiError::bad_file(path, None, format!("not an intrinsics JSON: {e}"))
+        })?;
+        k.validate()
+            .map_err(|e| OrigamiError::bad_file(path, None, e.to_string()))?;
         Ok(k)
     }
 }

@@ -48,12 +48,19 @@ impl OrigamiError {
 
     /// Shorthand for [`OrigamiError::BadFile`].
     pub fn bad_file(path: impl Into<PathBuf>, key: Option<&str>, msg: impl Into<String>) -> Self {
-        Self::BadFile { path: path.into(), key: key.map(str::to_owned), msg: msg.into() }
+        Self::BadFile {
+            path: path.into(),
+            key: key.map(str::to_owned),
+            msg: msg.into(),
+        }
     }
 
     /// Shorthand for [`OrigamiError::Io`].
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Self::Io { path: path.into(), source }
+        Self::Io {
+            path: path.into(),
+            source,
+        }
     }
 }
 

@@ -22,7 +22,11 @@ pub fn write_atomic_with(
     let name = path
         .file_name()
         .ok_or_else(|| OrigamiError::invalid(format!("{} is not a file path", path.display())))?;
-    let tmp = dir.join(format!(".{}.tmp{}", name.to_string_lossy(), std::process::id()));
+    let tmp = dir.join(format!(
+        ".{}.tmp{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         fill(&mut f)?;
@@ -47,7 +51,8 @@ pub fn write_json_atomic<T: serde::Serialize>(path: &Path, value: &T) -> Result<
 pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| OrigamiError::bad_file(path, None, format!("cannot read: {e}")))?;
-    serde_json::from_str(&text).map_err(|e| OrigamiError::bad_file(path, None, format!("invalid JSON: {e}")))
+    serde_json::from_str(&text)
+        .map_err(|e| OrigamiError::bad_file(path, None, format!("invalid JSON: {e}")))
 }
 
 #[cfg(test)]

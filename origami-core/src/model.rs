@@ -102,9 +102,14 @@ impl KinematicModel {
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(OrigamiError::invalid(m));
         if self.format != MODEL_FORMAT {
-            return bad(format!("format is {:?}, expected {MODEL_FORMAT:?}", self.format));
+            return bad(format!(
+                "format is {:?}, expected {MODEL_FORMAT:?}",
+                self.format
+            ));
         }
-        if self.labels.len() != self.num_keypoints || self.reference_points.len() != self.num_keypoints {
+        if self.labels.len() != self.num_keypoints
+            || self.reference_points.len() != self.num_keypoints
+        {
             return bad(format!(
                 "labels ({}) and reference_points ({}) must both have num_keypoints = {} entries",
                 self.labels.len(),
@@ -123,24 +128,38 @@ impl KinematicModel {
             return bad(format!("label {x} is not a link id nor -1 (L = {l})"));
         }
         if self.joints.len() + 1 != l {
-            return bad(format!("a tree of {l} links needs {} joints, found {}", l - 1, self.joints.len()));
+            return bad(format!(
+                "a tree of {l} links needs {} joints, found {}",
+                l - 1,
+                self.joints.len()
+            ));
         }
         let mut has_parent = vec![false; l];
         has_parent[self.root] = true;
         for (k, j) in self.joints.iter().enumerate() {
             if j.parent >= l || j.child >= l || j.parent == j.child {
-                return bad(format!("joint {k} links {} -> {}, not two distinct links", j.parent, j.child));
+                return bad(format!(
+                    "joint {k} links {} -> {}, not two distinct links",
+                    j.parent, j.child
+                ));
             }
             if has_parent[j.child] {
-                return bad(format!("joint {k}: link {} has two parents or is the root", j.child));
+                return bad(format!(
+                    "joint {k}: link {} has two parents or is the root",
+                    j.child
+                ));
             }
             has_parent[j.child] = true;
             let n = (j.axis.iter().map(|a| a * a).sum::<f64>()).sqrt();
             if !(n - 1.0).abs().lt(&1e-6) {
                 return bad(format!("joint {k}: axis {:?} is not a unit vector", j.axis));
             }
-            if j.joint_type == JointType::Revolute && (j.origin.is_none() || j.reference_vector.is_none()) {
-                return bad(format!("joint {k}: a revolute joint needs origin and reference_vector"));
+            if j.joint_type == JointType::Revolute
+                && (j.origin.is_none() || j.reference_vector.is_none())
+            {
+                return bad(format!(
+                    "joint {k}: a revolute joint needs origin and reference_vector"
+                ));
             }
         }
         Ok(())
@@ -154,7 +173,8 @@ impl KinematicModel {
     /// Reads and validates a model file.
     pub fn load(path: &Path) -> Result<Self> {
         let m: Self = fsutil::read_json(path)?;
-        m.validate().map_err(|e| OrigamiError::bad_file(path, None, e.to_string()))?;
+        m.validate()
+            .map_err(|e| OrigamiError::bad_file(path, None, e.to_string()))?;
         Ok(m)
     }
 }
@@ -192,16 +212,34 @@ impl QEstimates {
         let joints = model
             .joints
             .iter()
-            .map(|j| JointRef { parent: j.parent, child: j.child, joint_type: j.joint_type })
+            .map(|j| JointRef {
+                parent: j.parent,
+                child: j.child,
+                joint_type: j.joint_type,
+            })
             .collect();
         let q = q
             .iter()
             .zip(valid_joints)
-            .map(|(row, v)| row.iter().zip(v).map(|(&x, &ok)| (ok && x.is_finite()).then_some(x)).collect())
+            .map(|(row, v)| {
+                row.iter()
+                    .zip(v)
+                    .map(|(&x, &ok)| (ok && x.is_finite()).then_some(x))
+                    .collect()
+            })
             .collect::<Vec<Vec<Option<f64>>>>();
-        let valid_joints: Vec<Vec<bool>> = q.iter().map(|row| row.iter().map(Option::is_some).collect()).collect();
+        let valid_joints: Vec<Vec<bool>> = q
+            .iter()
+            .map(|row| row.iter().map(Option::is_some).collect())
+            .collect();
         let valid = valid_joints.iter().map(|v| v.iter().all(|&b| b)).collect();
-        Self { format: Q_FORMAT.into(), joints, q, valid, valid_joints }
+        Self {
+            format: Q_FORMAT.into(),
+            joints,
+            q,
+            valid,
+            valid_joints,
+        }
     }
 
     /// Writes the estimates as JSON, atomically.

@@ -51,7 +51,13 @@ impl Tracks {
                 )));
             }
         }
-        Ok(Self { num_frames, num_points, points, visible, timestamps: None })
+        Ok(Self {
+            num_frames,
+            num_points,
+            points,
+            visible,
+            timestamps: None,
+        })
     }
 
     /// Number of frames T.
@@ -109,7 +115,9 @@ impl Tracks {
 
     /// Number of frames in which point `i` is visible.
     pub fn visible_count(&self, i: usize) -> usize {
-        (0..self.num_frames).filter(|&t| self.is_visible(t, i)).count()
+        (0..self.num_frames)
+            .filter(|&t| self.is_visible(t, i))
+            .count()
     }
 
     /// Keeps only the frames in `frames` (in that order).
@@ -127,7 +135,10 @@ impl Tracks {
             visible.extend_from_slice(self.frame_visible(t));
         }
         let mut out = Self::new(frames.len(), self.num_points, points, visible)?;
-        out.timestamps = self.timestamps.as_ref().map(|ts| frames.iter().map(|&t| ts[t]).collect());
+        out.timestamps = self
+            .timestamps
+            .as_ref()
+            .map(|ts| frames.iter().map(|&t| ts[t]).collect());
         Ok(out)
     }
 }

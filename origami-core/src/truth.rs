@@ -73,17 +73,24 @@ impl Truth {
         let l = self.links.len();
         let bad = |m: String| Err(OrigamiError::invalid(m));
         if self.labels.len() != self.n {
-            return bad(format!("labels has {} entries, N = {}", self.labels.len(), self.n));
+            return bad(format!(
+                "labels has {} entries, N = {}",
+                self.labels.len(),
+                self.n
+            ));
         }
         if self.labels.iter().any(|&x| x >= l) || self.root >= l {
             return bad("a label or the root is not a link".into());
         }
-        if self.link_poses_demo.len() != self.t || self.link_poses_demo.iter().any(|p| p.len() != l) {
+        if self.link_poses_demo.len() != self.t || self.link_poses_demo.iter().any(|p| p.len() != l)
+        {
             return bad(format!("link_poses_demo must be T x L = {} x {l}", self.t));
         }
         for (k, j) in self.joints.iter().enumerate() {
             if j.q_demo.len() != self.t || j.q_test.len() != self.m {
-                return bad(format!("joint {k}: q_demo must have T and q_test M entries"));
+                return bad(format!(
+                    "joint {k}: q_demo must have T and q_test M entries"
+                ));
             }
             if j.parent >= l || j.child >= l {
                 return bad(format!("joint {k} names a link that does not exist"));
@@ -100,7 +107,8 @@ impl Truth {
     /// Reads and validates a `truth.json`.
     pub fn load(path: &Path) -> Result<Self> {
         let t: Self = fsutil::read_json(path)?;
-        t.validate().map_err(|e| OrigamiError::bad_file(path, None, e.to_string()))?;
+        t.validate()
+            .map_err(|e| OrigamiError::bad_file(path, None, e.to_string()))?;
         Ok(t)
     }
 }

@@ -60,7 +60,10 @@ pub fn run_json(script: &str, input: &serde_json::Value) -> Option<serde_json::V
         String::from_utf8_lossy(&out.stderr)
     );
     Some(serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
-        panic!("python printed no JSON ({e}): {}", String::from_utf8_lossy(&out.stdout))
+        panic!(
+            "python printed no JSON ({e}): {}",
+            String::from_utf8_lossy(&out.stdout)
+        )
     }))
 }
 
@@ -80,6 +83,9 @@ pub fn run_json_args(script: &str, args: &[&str]) -> Option<serde_json::Value> {
         String::from_utf8_lossy(&out.stderr)
     );
     Some(serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
-        panic!("python printed no JSON ({e}): {}", String::from_utf8_lossy(&out.stdout))
+        panic!(
+            "python printed no JSON ({e}): {}",
+            String::from_utf8_lossy(&out.stdout)
+        )
     }))
 }

@@ -36,7 +36,9 @@ impl MadMatrix {
 
     /// Number of valid off-diagonal pairs (i < j).
     pub fn valid_pairs(&self) -> usize {
-        (0..self.n).map(|i| self.row(i)[i + 1..].iter().filter(|v| !v.is_nan()).count()).sum()
+        (0..self.n)
+            .map(|i| self.row(i)[i + 1..].iter().filter(|v| !v.is_nan()).count())
+            .sum()
     }
 }
 
@@ -50,7 +52,12 @@ fn median_nonneg(v: &mut [u32]) -> f32 {
     if n % 2 == 1 {
         upper
     } else {
-        let lower = lo.iter().copied().max().map(f32::from_bits).unwrap_or(upper);
+        let lower = lo
+            .iter()
+            .copied()
+            .max()
+            .map(f32::from_bits)
+            .unwrap_or(upper);
         0.5 * (lower + upper)
     }
 }
@@ -158,8 +165,13 @@ pub fn distance_mad(tracks: &Tracks, min_covisible: usize) -> MadMatrix {
 pub fn noise_floor(mad: &MadMatrix, k: usize) -> f32 {
     let mut per_point: Vec<f32> = (0..mad.len())
         .filter_map(|i| {
-            let mut row: Vec<f32> =
-                mad.row(i).iter().enumerate().filter(|&(j, v)| j != i && !v.is_nan()).map(|(_, &v)| v).collect();
+            let mut row: Vec<f32> = mad
+                .row(i)
+                .iter()
+                .enumerate()
+                .filter(|&(j, v)| j != i && !v.is_nan())
+                .map(|(_, &v)| v)
+                .collect();
             if row.is_empty() {
                 return None;
             }
@@ -219,7 +231,11 @@ mod tests {
             let mut s = v.to_vec();
             s.sort_by(f64::total_cmp);
             let n = s.len();
-            if n % 2 == 1 { s[n / 2] } else { 0.5 * (s[n / 2 - 1] + s[n / 2]) }
+            if n % 2 == 1 {
+                s[n / 2]
+            } else {
+                0.5 * (s[n / 2 - 1] + s[n / 2])
+            }
         }
         let m = median(d);
         median(&d.iter().map(|x| (x - m).abs()).collect::<Vec<_>>())
@@ -238,8 +254,10 @@ mod tests {
         }
         let tr = Tracks::new(t, 3, pts, vis).unwrap();
         let mad = distance_mad(&tr, 2);
-        let d01: Vec<f64> =
-            (0..t).filter(|&s| s != 3 && s != 4 && s != 8).map(|s| 0.1 + 0.01 * (s * s % 7) as f64).collect();
+        let d01: Vec<f64> = (0..t)
+            .filter(|&s| s != 3 && s != 4 && s != 8)
+            .map(|s| 0.1 + 0.01 * (s * s % 7) as f64)
+            .collect();
         assert!((mad.get(0, 1).unwrap() as f64 - mad_reference(&d01)).abs() < 1e-6);
         assert!(mad.get(0, 2).unwrap() < 1e-7);
         assert_eq!(mad.get(1, 0), mad.get(0, 1));
@@ -251,11 +269,17 @@ mod tests {
 
     #[test]
     fn affinity_follows_the_formula() {
-        let mad = MadMatrix { n: 2, values: vec![0.0, 0.002, 0.002, 0.0] };
+        let mad = MadMatrix {
+            n: 2,
+            values: vec![0.0, 0.002, 0.002, 0.0],
+        };
         let w = affinity(&mad, 0.001);
         assert!((w[1] - (-4.0f64).exp()).abs() < 1e-9);
         assert_eq!(w[0], 1.0);
-        let mad = MadMatrix { n: 2, values: vec![0.0, f32::NAN, f32::NAN, 0.0] };
+        let mad = MadMatrix {
+            n: 2,
+            values: vec![0.0, f32::NAN, f32::NAN, 0.0],
+        };
         assert_eq!(affinity(&mad, 0.001)[1], 0.0);
     }
 }

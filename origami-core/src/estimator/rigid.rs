@@ -20,7 +20,10 @@ pub struct Pose {
 impl Pose {
     /// The identity motion.
     pub fn identity() -> Self {
-        Self { r: Matrix3::identity(), t: Vector3::zeros() }
+        Self {
+            r: Matrix3::identity(),
+            t: Vector3::zeros(),
+        }
     }
 
     /// Applies the motion to a point.
@@ -33,13 +36,19 @@ impl Pose {
     #[inline]
     pub fn inverse(&self) -> Self {
         let rt = self.r.transpose();
-        Self { r: rt, t: -(rt * self.t) }
+        Self {
+            r: rt,
+            t: -(rt * self.t),
+        }
     }
 
     /// Composition `self ∘ other` (apply `other` first).
     #[inline]
     pub fn compose(&self, other: &Pose) -> Self {
-        Self { r: self.r * other.r, t: self.r * other.t + self.t }
+        Self {
+            r: self.r * other.r,
+            t: self.r * other.t + self.t,
+        }
     }
 
     /// Inverse-applies the motion to a point: R^T (y - t).
@@ -115,7 +124,11 @@ pub struct RansacConfig {
 
 impl Default for RansacConfig {
     fn default() -> Self {
-        Self { iterations: 24, inlier_threshold_m: 0.004, accept_fraction: 0.9 }
+        Self {
+            iterations: 24,
+            inlier_threshold_m: 0.004,
+            accept_fraction: 0.9,
+        }
     }
 }
 
@@ -175,8 +188,13 @@ pub fn kabsch_ransac(
     if best_count < 3 {
         return Some(best);
     }
-    let (xi, yi): (Vec<_>, Vec<_>) =
-        xs.iter().zip(ys).zip(inliers.iter()).filter(|(_, m)| **m).map(|((x, y), _)| (*x, *y)).unzip();
+    let (xi, yi): (Vec<_>, Vec<_>) = xs
+        .iter()
+        .zip(ys)
+        .zip(inliers.iter())
+        .filter(|(_, m)| **m)
+        .map(|((x, y), _)| (*x, *y))
+        .unzip();
     Some(kabsch(&xi, &yi).unwrap_or(best))
 }
 
@@ -202,7 +220,9 @@ pub fn project_to_so3(m: &Matrix3<f64>) -> Matrix3<f64> {
 /// Rotation by `angle_rad` about the unit `axis`.
 #[inline]
 pub fn axis_angle(axis: &Vector3<f64>, angle_rad: f64) -> Matrix3<f64> {
-    *UnitQuaternion::from_scaled_axis(axis * angle_rad).to_rotation_matrix().matrix()
+    *UnitQuaternion::from_scaled_axis(axis * angle_rad)
+        .to_rotation_matrix()
+        .matrix()
 }
 
 #[cfg(test)]
@@ -213,7 +233,13 @@ mod tests {
 
     fn cloud(rng: &mut ChaCha8Rng, n: usize) -> Vec<Vector3<f64>> {
         (0..n)
-            .map(|_| Vector3::new(rng.random::<f64>() - 0.5, rng.random::<f64>() - 0.5, rng.random::<f64>() - 0.5) * 0.1)
+            .map(|_| {
+                Vector3::new(
+                    rng.random::<f64>() - 0.5,
+                    rng.random::<f64>() - 0.5,
+                    rng.random::<f64>() - 0.5,
+                ) * 0.1
+            })
             .collect()
     }
 

@@ -20,7 +20,10 @@ pub struct SmoothConfig {
 
 impl Default for SmoothConfig {
     fn default() -> Self {
-        Self { window: 9, order: 2 }
+        Self {
+            window: 9,
+            order: 2,
+        }
     }
 }
 
@@ -45,12 +48,15 @@ impl SavGol {
         let h = (w / 2) as f64;
         let p = cfg.order + 1;
         let a = DMatrix::from_fn(w, p, |j, i| (j as f64 - h).powi(i as i32));
-        let ata_inv = (a.transpose() * &a)
-            .try_inverse()
-            .ok_or_else(|| OrigamiError::Numerical("Savitzky-Golay normal matrix is singular".into()))?;
+        let ata_inv = (a.transpose() * &a).try_inverse().ok_or_else(|| {
+            OrigamiError::Numerical("Savitzky-Golay normal matrix is singular".into())
+        })?;
         // C = A (A^T A)^-1 A^T: the hat matrix, row k gives the fit evaluated at position k.
         let c = &a * ata_inv * a.transpose();
-        let weights = (0..w).flat_map(|k| (0..w).map(move |j| (k, j))).map(|(k, j)| c[(k, j)]).collect();
+        let weights = (0..w)
+            .flat_map(|k| (0..w).map(move |j| (k, j)))
+            .map(|(k, j)| c[(k, j)])
+            .collect();
         Ok(Self { window: w, weights })
     }
 
@@ -74,7 +80,12 @@ impl SavGol {
         let h = w / 2;
         scratch.clear();
         scratch.extend_from_slice(run);
-        let dot = |row: &[f64], start: usize| -> f64 { row.iter().zip(&scratch[start..start + w]).map(|(a, b)| a * b).sum() };
+        let dot = |row: &[f64], start: usize| -> f64 {
+            row.iter()
+                .zip(&scratch[start..start + w])
+                .map(|(a, b)| a * b)
+                .sum()
+        };
         for (k, out) in run.iter_mut().enumerate() {
             *out = if k < h {
                 dot(self.row(k), 0)
@@ -131,8 +142,14 @@ mod tests {
 
     #[test]
     fn reproduces_polynomials_up_to_its_order_exactly() {
-        let sg = SavGol::new(SmoothConfig { window: 7, order: 2 }).unwrap();
-        let mut run: Vec<f64> = (0..20).map(|k| 0.3 - 0.1 * k as f64 + 0.02 * (k * k) as f64).collect();
+        let sg = SavGol::new(SmoothConfig {
+            window: 7,
+            order: 2,
+        })
+        .unwrap();
+        let mut run: Vec<f64> = (0..20)
+            .map(|k| 0.3 - 0.1 * k as f64 + 0.02 * (k * k) as f64)
+            .collect();
         let expected = run.clone();
         let mut scratch = Vec::new();
         sg.filter_run(&mut run, &mut scratch);
@@ -144,7 +161,11 @@ mod tests {
     #[test]
     fn central_weights_match_the_textbook_table() {
         // Savitzky & Golay (1964): window 5, order 2 -> (-3, 12, 17, 12, -3) / 35.
-        let sg = SavGol::new(SmoothConfig { window: 5, order: 2 }).unwrap();
+        let sg = SavGol::new(SmoothConfig {
+            window: 5,
+            order: 2,
+        })
+        .unwrap();
         let expected = [-3.0, 12.0, 17.0, 12.0, -3.0].map(|v| v / 35.0);
         for (a, b) in sg.row(2).iter().zip(expected) {
             assert!((a - b).abs() < 1e-12);
@@ -158,12 +179,28 @@ mod tests {
         let mut vis = vec![true; 12];
         vis[5] = false;
         let mut tr = Tracks::new(12, 1, pts.clone(), vis.clone()).unwrap();
-        smooth_tracks(&mut tr, SmoothConfig { window: 7, order: 2 }).unwrap();
+        smooth_tracks(
+            &mut tr,
+            SmoothConfig {
+                window: 7,
+                order: 2,
+            },
+        )
+        .unwrap();
         assert_eq!(tr.points(), &pts[..]);
         // Window 5 smooths each run separately: a step across the gap does not leak.
-        let pts: Vec<[f64; 3]> = (0..12).map(|k| [if k < 5 { 0.0 } else { 1.0 }, 0.0, 1.0]).collect();
+        let pts: Vec<[f64; 3]> = (0..12)
+            .map(|k| [if k < 5 { 0.0 } else { 1.0 }, 0.0, 1.0])
+            .collect();
         let mut tr = Tracks::new(12, 1, pts, vis).unwrap();
-        smooth_tracks(&mut tr, SmoothConfig { window: 5, order: 2 }).unwrap();
+        smooth_tracks(
+            &mut tr,
+            SmoothConfig {
+                window: 5,
+                order: 2,
+            },
+        )
+        .unwrap();
         for t in 0..5 {
             assert!(tr.point(t, 0)[0].abs() < 1e-12);
         }
@@ -174,7 +211,19 @@ mod tests {
 
     #[test]
     fn rejects_even_windows() {
-        assert!(SavGol::new(SmoothConfig { window: 6, order: 2 }).is_err());
-        assert!(SavGol::new(SmoothConfig { window: 3, order: 3 }).is_err());
+        assert!(
+            SavGol::new(SmoothConfig {
+                window: 6,
+                order: 2
+            })
+            .is_err()
+        );
+        assert!(
+            SavGol::new(SmoothConfig {
+                window: 3,
+                order: 3
+            })
+            .is_err()
+        );
     }
 }

@@ -18,21 +18,42 @@ pub struct Spectrum {
 
 /// Parallelism for faer: sequential for one thread, else the current rayon pool.
 pub fn faer_par(threads: usize) -> Par {
-    if threads <= 1 { Par::Seq } else { Par::rayon(threads) }
+    if threads <= 1 {
+        Par::Seq
+    } else {
+        Par::rayon(threads)
+    }
 }
 
 /// Eigen-decomposition of the normalised Laplacian of the (row-major, symmetric) affinity `w`.
 pub fn laplacian_spectrum(w: &[f64], n: usize, par: Par) -> Result<Spectrum> {
-    let deg: Vec<f64> = (0..n).map(|i| w[i * n..(i + 1) * n].iter().sum::<f64>()).collect();
-    let inv_sqrt: Vec<f64> = deg.iter().map(|&d| if d > 0.0 { 1.0 / d.sqrt() } else { 0.0 }).collect();
+    let deg: Vec<f64> = (0..n)
+        .map(|i| w[i * n..(i + 1) * n].iter().sum::<f64>())
+        .collect();
+    let inv_sqrt: Vec<f64> = deg
+        .iter()
+        .map(|&d| if d > 0.0 { 1.0 / d.sqrt() } else { 0.0 })
+        .collect();
     // Decompose the normalised affinity (eigenvalues 1 - lambda) : same vectors, better scaled.
     let a = Mat::<f64>::from_fn(n, n, |i, j| w[i * n + j] * inv_sqrt[i] * inv_sqrt[j]);
     let mut s = faer::diag::Diag::<f64>::zeros(n);
     let mut u = Mat::<f64>::zeros(n, n);
-    let scratch = evd::self_adjoint_evd_scratch::<f64>(n, ComputeEigenvectors::Yes, par, Default::default());
+    let scratch =
+        evd::self_adjoint_evd_scratch::<f64>(n, ComputeEigenvectors::Yes, par, Default::default());
     let mut mem = MemBuffer::new(scratch);
-    evd::self_adjoint_evd(a.as_ref(), s.as_mut(), Some(u.as_mut()), par, MemStack::new(&mut mem), Default::default())
-        .map_err(|e| OrigamiError::Numerical(format!("eigen-decomposition of the Laplacian failed: {e:?}")))?;
+    evd::self_adjoint_evd(
+        a.as_ref(),
+        s.as_mut(),
+        Some(u.as_mut()),
+        par,
+        MemStack::new(&mut mem),
+        Default::default(),
+    )
+    .map_err(|e| {
+        OrigamiError::Numerical(format!(
+            "eigen-decomposition of the Laplacian failed: {e:?}"
+        ))
+    })?;
     // faer sorts ascending; the Laplacian's order is the reverse.
     let values: Vec<f64> = (0..n).rev().map(|k| 1.0 - s[k]).collect();
     let vectors = Mat::<f64>::from_fn(n, n, |i, k| u[(i, n - 1 - k)]);
@@ -42,7 +63,13 @@ pub fn laplacian_spectrum(w: &[f64], n: usize, par: Par) -> Result<Spectrum> {
 /// Number of clusters from the largest eigengap among the first `k_max` eigenvalues (Eq. 3).
 pub fn eigengap(values: &[f64], k_max: usize) -> usize {
     let top = k_max.min(values.len().saturating_sub(1));
-    (1..=top).max_by(|&a, &b| (values[a] - values[a - 1]).total_cmp(&(values[b] - values[b - 1])).then(b.cmp(&a))).unwrap_or(1)
+    (1..=top)
+        .max_by(|&a, &b| {
+            (values[a] - values[a - 1])
+                .total_cmp(&(values[b] - values[b - 1]))
+                .then(b.cmp(&a))
+        })
+        .unwrap_or(1)
 }
 
 /// Rows of the first `k` eigenvectors, each normalised to unit length (N x k, row-major).
@@ -89,7 +116,9 @@ fn kmeans_pp(x: &[f64], n: usize, d: usize, k: usize, rng: &mut impl Rng) -> Vec
     let mut centres = Vec::with_capacity(k * d);
     let first = rng.random_range(0..n);
     centres.extend_from_slice(&x[first * d..(first + 1) * d]);
-    let mut dmin: Vec<f64> = (0..n).map(|i| sq_dist(&x[i * d..(i + 1) * d], &centres[..d])).collect();
+    let mut dmin: Vec<f64> = (0..n)
+        .map(|i| sq_dist(&x[i * d..(i + 1) * d], &centres[..d]))
+        .collect();
     for _ in 1..k {
         let total: f64 = dmin.iter().sum();
         let pick = if total > 0.0 {
@@ -115,7 +144,13 @@ fn kmeans_pp(x: &[f64], n: usize, d: usize, k: usize, rng: &mut impl Rng) -> Vec
     centres
 }
 
-fn lloyd(x: &[f64], n: usize, d: usize, mut centres: Vec<f64>, max_iter: usize) -> (f64, Vec<usize>) {
+fn lloyd(
+    x: &[f64],
+    n: usize,
+    d: usize,
+    mut centres: Vec<f64>,
+    max_iter: usize,
+) -> (f64, Vec<usize>) {
     let k = centres.len() / d;
     let mut labels = vec![usize::MAX; n];
     let mut inertia = f64::INFINITY;
@@ -157,9 +192,18 @@ fn lloyd(x: &[f64], n: usize, d: usize, mut centres: Vec<f64>, max_iter: usize) 
 }
 
 /// Spectral clustering of a sub-graph into `k` parts (used to split a non-rigid cluster).
-pub fn cluster_subgraph(w: &[f64], n: usize, members: &[usize], k: usize, seed: u64) -> Result<Vec<usize>> {
+pub fn cluster_subgraph(
+    w: &[f64],
+    n: usize,
+    members: &[usize],
+    k: usize,
+    seed: u64,
+) -> Result<Vec<usize>> {
     let m = members.len();
-    let sub: Vec<f64> = members.iter().flat_map(|&i| members.iter().map(move |&j| w[i * n + j])).collect();
+    let sub: Vec<f64> = members
+        .iter()
+        .flat_map(|&i| members.iter().map(move |&j| w[i * n + j]))
+        .collect();
     let spec = laplacian_spectrum(&sub, m, Par::Seq)?;
     let emb = embedding(&spec, k);
     Ok(kmeans(&emb, m, k, k, 8, seed))
@@ -172,8 +216,20 @@ mod tests {
     /// Block-diagonal affinity: `sizes` blocks of ones, weak links between blocks.
     fn blocks(sizes: &[usize], eps: f64) -> (Vec<f64>, usize, Vec<usize>) {
         let n: usize = sizes.iter().sum();
-        let truth: Vec<usize> = sizes.iter().enumerate().flat_map(|(b, &s)| std::iter::repeat_n(b, s)).collect();
-        let w = (0..n * n).map(|k| if truth[k / n] == truth[k % n] { 1.0 } else { eps }).collect();
+        let truth: Vec<usize> = sizes
+            .iter()
+            .enumerate()
+            .flat_map(|(b, &s)| std::iter::repeat_n(b, s))
+            .collect();
+        let w = (0..n * n)
+            .map(|k| {
+                if truth[k / n] == truth[k % n] {
+                    1.0
+                } else {
+                    eps
+                }
+            })
+            .collect();
         (w, n, truth)
     }
 

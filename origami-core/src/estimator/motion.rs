@@ -1,0 +1,361 @@
+//! Per-link rigid motion over the demonstration: denoised reference shapes, per-frame poses by
+//! RANSAC Kabsch, reassignment of keypoints to the motion that explains them, and the rigidity
+//! test of the relative motion of two clusters (used to merge over-segmented links).
+
+use super::rigid::{Pose, RansacConfig, kabsch, kabsch_ransac, log_so3, project_to_so3};
+use crate::tracks::Tracks;
+use nalgebra::{Matrix3, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+/// The motion of one cluster of keypoints over the demonstration.
+#[derive(Clone, Debug)]
+pub struct LinkMotion {
+    /// Keypoint indices of the cluster.
+    pub members: Vec<usize>,
+    /// Reference position of each member (camera frame at the reference frame), denoised.
+    pub reference: Vec<Vector3<f64>>,
+    /// Pose per frame mapping reference coordinates to the camera frame; None where unseen.
+    pub poses: Vec<Option<Pose>>,
+    /// Centroid of `reference`.
+    pub centroid: Vector3<f64>,
+    /// RMS distance of the reference points from their centroid (m): the link's size.
+    pub size_m: f64,
+}
+
+impl LinkMotion {
+    /// Centroid of the link in the camera frame at frame t, where its pose is known.
+    pub fn centroid_at(&self, t: usize) -> Option<Vector3<f64>> {
+        self.poses[t].map(|p| p.apply(&self.centroid))
+    }
+}
+
+/// Settings of the motion stage.
+#[derive(Clone, Copy, Debug)]
+pub struct MotionConfig {
+    /// Frame whose camera coordinates the reference shapes are expressed in.
+    pub reference_frame: usize,
+    /// RANSAC inlier threshold (m).
+    pub ransac: RansacConfig,
+    /// Rounds of pose / reference-shape alternation (generalised Procrustes).
+    pub rounds: usize,
+    /// Seed of the RANSAC samples.
+    pub seed: u64,
+}
+
+#[inline]
+fn v3(p: [f64; 3]) -> Vector3<f64> {
+    Vector3::new(p[0], p[1], p[2])
+}
+
+/// Estimates the motion of every cluster in `clusters` (lists of keypoint indices).
+pub fn link_motions(
+    tracks: &Tracks,
+    clusters: &[Vec<usize>],
+    cfg: &MotionConfig,
+) -> Vec<LinkMotion> {
+    clusters
+        .par_iter()
+        .enumerate()
+        .map(|(l, members)| {
+            link_motion(
+                tracks,
+                members,
+                cfg,
+                cfg.seed ^ (l as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+            )
+        })
+        .collect()
+}
+
+/// The anchor frame of a cluster: the reference frame when enough of it is seen there, else the
+/// frame where most of it is seen.
+fn anchor_frame(tracks: &Tracks, members: &[usize], preferred: usize) -> usize {
+    let seen = |t: usize| members.iter().filter(|&&i| tracks.is_visible(t, i)).count();
+    if seen(preferred) >= 3.max(members.len() / 2) {
+        return preferred;
+    }
+    (0..tracks.num_frames())
+        .max_by_key(|&t| (seen(t), std::cmp::Reverse(t)))
+        .unwrap_or(preferred)
+}
+
+fn link_motion(tracks: &Tracks, members: &[usize], cfg: &MotionConfig, seed: u64) -> LinkMotion {
+    let nt = tracks.num_frames();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let anchor = anchor_frame(tracks, members, cfg.reference_frame);
+    // Initial reference: positions at the anchor frame; members unseen there get theirs from
+    // the first alignment round below.
+    let mut reference: Vec<Option<Vector3<f64>>> = members
+        .iter()
+        .map(|&i| {
+            tracks
+                .is_visible(anchor, i)
+                .then(|| v3(tracks.point(anchor, i)))
+        })
+        .collect();
+    let mut poses = vec![None; nt];
+    let (mut xs, mut ys, mut mask) = (Vec::new(), Vec::new(), Vec::new());
+    for _round in 0..cfg.rounds.max(1) {
+        for (t, pose) in poses.iter_mut().enumerate() {
+            xs.clear();
+            ys.clear();
+            for (k, &i) in members.iter().enumerate() {
+                if let (true, Some(x)) = (tracks.is_visible(t, i), reference[k]) {
+                    xs.push(x);
+                    ys.push(v3(tracks.point(t, i)));
+                }
+            }
+            *pose = kabsch_ransac(&xs, &ys, &cfg.ransac, &mut rng, &mut mask);
+        }
+        // Reference update: average every member's position mapped back through the poses.
+        let thr2 = (2.0 * cfg.ransac.inlier_threshold_m).powi(2);
+        let mut next: Vec<Option<Vector3<f64>>> = Vec::with_capacity(members.len());
+        for (k, &i) in members.iter().enumerate() {
+            let mut sum = Vector3::zeros();
+            let mut n = 0usize;
+            for (t, pose) in poses.iter().enumerate() {
+                if let (true, Some(p)) = (tracks.is_visible(t, i), pose) {
+                    let x = p.apply_inverse(&v3(tracks.point(t, i)));
+                    // Frames where the point is an outlier of its current estimate are skipped.
+                    if reference[k].is_none_or(|r| (x - r).norm_squared() < thr2) {
+                        sum += x;
+                        n += 1;
+                    }
+                }
+            }
+            next.push((n > 0).then(|| sum / n as f64).or(reference[k]));
+        }
+        // Re-anchor: the averaged shape is expressed in the anchor frame's coordinates again.
+        xs.clear();
+        ys.clear();
+        for (k, &i) in members.iter().enumerate() {
+            if let (true, Some(x)) = (tracks.is_visible(anchor, i), next[k]) {
+                xs.push(x);
+                ys.push(v3(tracks.point(anchor, i)));
+            }
+        }
+        if let Some(a) = kabsch(&xs, &ys) {
+            for x in next.iter_mut().flatten() {
+                *x = a.apply(x);
+            }
+        }
+        reference = next;
+    }
+    for (t, pose) in poses.iter_mut().enumerate() {
+        xs.clear();
+        ys.clear();
+        for (k, &i) in members.iter().enumerate() {
+            if let (true, Some(x)) = (tracks.is_visible(t, i), reference[k]) {
+                xs.push(x);
+                ys.push(v3(tracks.point(t, i)));
+            }
+        }
+        *pose = kabsch_ransac(&xs, &ys, &cfg.ransac, &mut rng, &mut mask);
+    }
+    let reference: Vec<Vector3<f64>> = reference
+        .into_iter()
+        .map(|x| x.unwrap_or_else(Vector3::zeros))
+        .collect();
+    let n = reference.len().max(1) as f64;
+    let centroid = reference.iter().sum::<Vector3<f64>>() / n;
+    let size_m = (reference
+        .iter()
+        .map(|x| (x - centroid).norm_squared())
+        .sum::<f64>()
+        / n)
+        .sqrt();
+    LinkMotion {
+        members: members.to_vec(),
+        reference,
+        poses,
+        centroid,
+        size_m,
+    }
+}
+
+/// Mean squared residual of keypoint `i` under each link's motion, with the point's own best
+/// reference position; None where the point and the link share fewer than `min_frames` frames.
+pub fn point_residuals(
+    tracks: &Tracks,
+    links: &[LinkMotion],
+    i: usize,
+    min_frames: usize,
+) -> Vec<Option<f64>> {
+    links
+        .iter()
+        .map(|l| {
+            let mut sum = Vector3::zeros();
+            let mut n = 0usize;
+            for (t, pose) in l.poses.iter().enumerate() {
+                if let (true, Some(p)) = (tracks.is_visible(t, i), pose) {
+                    sum += p.apply_inverse(&v3(tracks.point(t, i)));
+                    n += 1;
+                }
+            }
+            if n < min_frames.max(1) {
+                return None;
+            }
+            let x = sum / n as f64;
+            let mut r = 0.0;
+            for (t, pose) in l.poses.iter().enumerate() {
+                if let (true, Some(p)) = (tracks.is_visible(t, i), pose) {
+                    r += (p.apply(&x) - v3(tracks.point(t, i))).norm_squared();
+                }
+            }
+            Some(r / n as f64)
+        })
+        .collect()
+}
+
+/// Reassigns every keypoint to the link whose rigid motion explains its track best.
+///
+/// Returns new labels (-1 where no link shares enough frames with the point, or, when
+/// `outlier_factor` is set, where even the best residual exceeds that many times the median
+/// best residual: a mistracked point) and each point's best mean squared residual.
+pub fn reassign(
+    tracks: &Tracks,
+    links: &[LinkMotion],
+    min_frames: usize,
+    outlier_factor: Option<f64>,
+) -> (Vec<i64>, Vec<f64>) {
+    let best: Vec<(i64, f64)> = (0..tracks.num_points())
+        .into_par_iter()
+        .map(|i| {
+            point_residuals(tracks, links, i, min_frames)
+                .into_iter()
+                .enumerate()
+                .filter_map(|(l, r)| r.map(|r| (l as i64, r)))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .unwrap_or((-1, f64::INFINITY))
+        })
+        .collect();
+    let mut labels: Vec<i64> = best.iter().map(|b| b.0).collect();
+    let residuals: Vec<f64> = best.iter().map(|b| b.1).collect();
+    if let Some(f) = outlier_factor {
+        let mut finite: Vec<f64> = residuals
+            .iter()
+            .copied()
+            .filter(|r| r.is_finite())
+            .collect();
+        if !finite.is_empty() {
+            let mid = finite.len() / 2;
+            let (_, med, _) = finite.select_nth_unstable_by(mid, f64::total_cmp);
+            let limit = *med * f;
+            for (l, r) in labels.iter_mut().zip(&residuals) {
+                if *r > limit {
+                    *l = -1;
+                }
+            }
+        }
+    }
+    (labels, residuals)
+}
+
+/// Frames where both links have a pose, with the child's relative motion in the parent's
+/// reference coordinates: M(t) = T_A(t)^-1 T_B(t) (maps B's reference coordinates to A's).
+pub fn relative_motions(a: &LinkMotion, b: &LinkMotion) -> Vec<(usize, Pose)> {
+    a.poses
+        .iter()
+        .zip(&b.poses)
+        .enumerate()
+        .filter_map(|(t, (pa, pb))| Some((t, pa.as_ref()?.inverse().compose(pb.as_ref()?))))
+        .collect()
+}
+
+/// RMS displacement (m) of the child's points implied by the variation of the relative motion
+/// of two clusters over the demonstration: ~0 when they move as one rigid body.
+pub fn relative_motion_spread(a: &LinkMotion, b: &LinkMotion) -> Option<f64> {
+    let rel = relative_motions(a, b);
+    if rel.len() < 3 {
+        return None;
+    }
+    let sum: Matrix3<f64> = rel.iter().map(|(_, m)| m.r).sum();
+    let mean_r = project_to_so3(&sum);
+    let ys: Vec<Vector3<f64>> = rel.iter().map(|(_, m)| m.apply(&b.centroid)).collect();
+    let mean_y = ys.iter().sum::<Vector3<f64>>() / ys.len() as f64;
+    let s = a.size_m.max(b.size_m);
+    let total: f64 = rel
+        .iter()
+        .zip(&ys)
+        .map(|((_, m), y)| {
+            (y - mean_y).norm_squared()
+                + s * s * log_so3(&(m.r * mean_r.transpose())).norm_squared()
+        })
+        .sum();
+    Some((total / rel.len() as f64).sqrt())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimator::rigid::axis_angle;
+
+    /// Two rigid boxes of points; the second rotates about the z axis through (0.1, 0, 0.6).
+    fn hinge(nt: usize) -> (Tracks, Vec<usize>) {
+        let mut local = Vec::new();
+        let mut labels = Vec::new();
+        for k in 0..30 {
+            let (u, v, w) = ((k % 5) as f64, ((k / 5) % 3) as f64, (k / 15) as f64);
+            local.push(Vector3::new(0.02 * u, 0.01 * v, 0.005 * w + 0.6));
+            labels.push(0);
+            local.push(Vector3::new(0.1 + 0.02 * u, 0.01 * v, 0.005 * w + 0.6));
+            labels.push(1);
+        }
+        let pivot = Vector3::new(0.1, 0.0, 0.6);
+        let mut pts = Vec::new();
+        for t in 0..nt {
+            let r = axis_angle(&Vector3::z(), 0.8 * (t as f64 / nt as f64));
+            for (x, &l) in local.iter().zip(&labels) {
+                let y = if l == 0 { *x } else { r * (x - pivot) + pivot };
+                pts.push([y.x, y.y, y.z]);
+            }
+        }
+        (
+            Tracks::new(nt, local.len(), pts, vec![true; nt * local.len()]).unwrap(),
+            labels,
+        )
+    }
+
+    fn cfg() -> MotionConfig {
+        MotionConfig {
+            reference_frame: 0,
+            ransac: RansacConfig::default(),
+            rounds: 2,
+            seed: 0,
+        }
+    }
+
+    #[test]
+    fn poses_and_reassignment_recover_a_hinge() {
+        let (tr, truth) = hinge(40);
+        let clusters: Vec<Vec<usize>> = (0..2)
+            .map(|l| (0..truth.len()).filter(|&i| truth[i] == l).collect())
+            .collect();
+        let links = link_motions(&tr, &clusters, &cfg());
+        // The child's pose at the last frame is the known rotation about the pivot.
+        let r = axis_angle(&Vector3::z(), 0.8 * 39.0 / 40.0);
+        assert!((links[1].poses[39].unwrap().r - r).norm() < 1e-9);
+        assert!((links[0].poses[39].unwrap().r - Matrix3::identity()).norm() < 1e-9);
+        // Deliberately wrong labels are corrected by the motion residuals.
+        let mut wrong = clusters.clone();
+        let moved = wrong[1].pop().unwrap();
+        wrong[0].push(moved);
+        let links_w = link_motions(&tr, &wrong, &cfg());
+        let (labels, _) = reassign(&tr, &links_w, 5, None);
+        for (i, &l) in labels.iter().enumerate() {
+            assert_eq!(l as usize, truth[i], "point {i}");
+        }
+        assert!(relative_motion_spread(&links[0], &links[1]).unwrap() > 0.01);
+    }
+
+    #[test]
+    fn a_split_rigid_body_has_no_relative_motion() {
+        let (tr, truth) = hinge(30);
+        let child: Vec<usize> = (0..truth.len()).filter(|&i| truth[i] == 1).collect();
+        let halves = vec![child[..15].to_vec(), child[15..].to_vec()];
+        let links = link_motions(&tr, &halves, &cfg());
+        assert!(relative_motion_spread(&links[0], &links[1]).unwrap() < 1e-9);
+    }
+}
