@@ -5,6 +5,7 @@
 //! [`estimator::OnlineEstimator`] -> q.
 
 pub mod camera;
+pub mod env;
 pub mod error;
 pub mod fsutil;
 pub mod model;

@@ -1,0 +1,54 @@
+//! What an environment reports beside the observation: success, ground truth, failures.
+
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Typed side information of a reset or step; `Default` is "nothing to report".
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Info {
+    /// The task's success condition holds now.
+    pub success: bool,
+    /// True joint positions, where a simulator knows them (never on hardware), to score the
+    /// estimator's q against.
+    pub true_q: Option<Vec<f64>>,
+    /// The physics blew up (NaN or runaway state); the episode should be discarded, not learned
+    /// from.
+    pub blow_up: bool,
+    /// Named scalars such as reward terms, logged as they are; sorted by name.
+    pub extras: BTreeMap<String, f64>,
+}
+
+impl Info {
+    /// This info with `name` set to `value`, for building infos in one expression.
+    pub fn with_extra(mut self, name: impl Into<String>, value: f64) -> Self {
+        self.set_extra(name, value);
+        self
+    }
+
+    /// Sets (or replaces) the extra called `name`.
+    pub fn set_extra(&mut self, name: impl Into<String>, value: f64) {
+        self.extras.insert(name.into(), value);
+    }
+
+    /// The extra called `name`.
+    pub fn extra(&self, name: &str) -> Option<f64> {
+        self.extras.get(name).copied()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn extras_are_set_and_read_by_name() {
+        let mut info = Info::default().with_extra("reward/dist", -0.5);
+        info.set_extra("reward/dist", -0.25);
+        info.set_extra("reward/ctrl", -0.01);
+        assert_eq!(info.extra("reward/dist"), Some(-0.25));
+        assert_eq!(info.extra("missing"), None);
+        let names: Vec<&str> = info.extras.keys().map(String::as_str).collect();
+        assert_eq!(names, ["reward/ctrl", "reward/dist"]);
+        assert!(!info.success && !info.blow_up && info.true_q.is_none());
+    }
+}

@@ -1,0 +1,40 @@
+//! The environment vocabulary shared by the simulator, the hardware arm and the RL code:
+//! spaces, observations, infos, the Gymnasium-style [`Env`] trait and vectorised [`VecEnv`]s.
+//!
+//! - [`space`]: [`BoxSpace`] (f32 vectors, also every action space), [`ImageSpace`] (u8 CHW
+//!   images with frame stacking), [`DictSpace`] (named parts), and the [`Space`] enum.
+//! - [`observation`]: [`Observation`] values matching a [`Space`], [`ImageObs`],
+//!   [`FrameStacker`], and flattening to `Vec<f32>` for MLP policies.
+//! - [`info`]: the typed [`Info`] of every reset and step.
+//! - [`api`]: the [`Env`] trait, its [`Step`], [`EpisodeGuard`] and the seeded [`EnvRng`].
+//! - [`time_limit`]: [`TimeLimit`], which truncates episodes after a number of steps.
+//! - [`vector`]: the [`VecEnv`] trait with auto-reset and [`SyncVecEnv`].
+
+#![warn(missing_docs)]
+
+pub mod api;
+pub mod info;
+pub mod observation;
+pub mod space;
+pub mod time_limit;
+pub mod vector;
+
+#[cfg(test)]
+mod tests;
+
+pub use api::{Env, EnvRng, EpisodeGuard, Step, env_rng};
+pub use info::Info;
+pub use observation::{FrameStacker, ImageObs, Observation};
+pub use space::{BoxSpace, DictSpace, ImageSpace, Space};
+pub use time_limit::TimeLimit;
+pub use vector::{EnvStep, EpisodeStats, SyncVecEnv, VecEnv, VecReset, VecStep};
+
+use crate::error::OrigamiError;
+
+/// The message of an InvalidInput error without its "invalid input: " prefix, for nesting.
+fn strip_invalid(e: &OrigamiError) -> String {
+    match e {
+        OrigamiError::InvalidInput(msg) => msg.clone(),
+        other => other.to_string(),
+    }
+}

@@ -1,0 +1,268 @@
+//! Vectorised environments: several copies stepped together, reset automatically.
+
+use super::api::Env;
+use super::info::Info;
+use super::observation::Observation;
+use super::space::{BoxSpace, Space};
+use super::strip_invalid;
+use crate::error::{OrigamiError, Result};
+use serde::{Deserialize, Serialize};
+
+/// Return and length of one finished episode, what training loops log as
+/// `charts/episodic_return` and `charts/episodic_length`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeStats {
+    /// Undiscounted sum of the episode's rewards.
+    pub episode_return: f64,
+    /// Number of steps in the episode.
+    pub length: usize,
+}
+
+/// One sub-environment's share of a [`VecStep`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct EnvStep {
+    /// The observation to act on next: when the episode just ended, the first observation of
+    /// the new episode, not the one the action led to.
+    pub obs: Observation,
+    /// The reward for the transition.
+    pub reward: f64,
+    /// The episode reached a terminal state of the task.
+    pub terminated: bool,
+    /// The episode was cut short (time limit).
+    pub truncated: bool,
+    /// The step's info, or the new episode's reset info when the episode just ended.
+    pub info: Info,
+    /// When the episode just ended, the observation the action led to.
+    pub final_observation: Option<Observation>,
+    /// When the episode just ended, the info of its last step.
+    pub final_info: Option<Info>,
+    /// When the episode just ended, its return and length.
+    pub episode: Option<EpisodeStats>,
+}
+
+impl EnvStep {
+    /// True when this step ended an episode.
+    pub fn done(&self) -> bool {
+        self.terminated || self.truncated
+    }
+
+    /// The observation the action led to, what a replay buffer stores as `next_obs`: the final
+    /// observation when the episode ended, so truncated episodes bootstrap from the right state.
+    pub fn next_obs(&self) -> &Observation {
+        self.final_observation.as_ref().unwrap_or(&self.obs)
+    }
+}
+
+/// The result of one [`VecEnv::step`], one entry per sub-environment in order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VecStep {
+    /// Per-environment results; `envs[i]` belongs to sub-environment `i`.
+    pub envs: Vec<EnvStep>,
+}
+
+impl VecStep {
+    /// Observations to act on next, flattened row-major `[num_envs, flat_dim]`.
+    pub fn flat_obs(&self) -> Result<Vec<f32>> {
+        Observation::flatten_batch(self.envs.iter().map(|e| &e.obs))
+    }
+
+    /// Observations the actions led to (see [`EnvStep::next_obs`]), flattened row-major.
+    pub fn flat_next_obs(&self) -> Result<Vec<f32>> {
+        Observation::flatten_batch(self.envs.iter().map(EnvStep::next_obs))
+    }
+
+    /// Statistics of the episodes that ended on this step.
+    pub fn finished_episodes(&self) -> impl Iterator<Item = &EpisodeStats> {
+        self.envs.iter().filter_map(|e| e.episode.as_ref())
+    }
+}
+
+/// The result of one [`VecEnv::reset`], one entry per sub-environment in order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VecReset {
+    /// First observations.
+    pub obs: Vec<Observation>,
+    /// Reset infos.
+    pub infos: Vec<Info>,
+}
+
+impl VecReset {
+    /// First observations flattened row-major `[num_envs, flat_dim]`.
+    pub fn flat_obs(&self) -> Result<Vec<f32>> {
+        Observation::flatten_batch(&self.obs)
+    }
+}
+
+/// Several copies of one environment stepped together with auto-reset (Gymnasium's
+/// "same-step" mode): an episode that ends is reset inside the same `step`, its last
+/// observation and info handed back as `final_observation` and `final_info`.
+pub trait VecEnv {
+    /// Number of sub-environments.
+    fn num_envs(&self) -> usize;
+
+    /// The observation space of one sub-environment.
+    fn observation_space(&self) -> &Space;
+
+    /// The action space of one sub-environment.
+    fn action_space(&self) -> &BoxSpace;
+
+    /// Resets every sub-environment; with `Some(seed)`, sub-environment `i` gets `seed + i`
+    /// (wrapping), with `None` each continues its own stream.
+    fn reset(&mut self, seed: Option<u64>) -> Result<VecReset>;
+
+    /// Steps every sub-environment; `actions` is `num_envs x action_dim`, row-major.
+    fn step(&mut self, actions: &[f32]) -> Result<VecStep>;
+}
+
+/// A [`VecEnv`] that steps its environments one after another on the calling thread.
+#[derive(Clone, Debug)]
+pub struct SyncVecEnv<E> {
+    envs: Vec<E>,
+    returns: Vec<f64>,
+    lengths: Vec<usize>,
+    running: bool,
+}
+
+impl<E: Env> SyncVecEnv<E> {
+    /// Vectorises `envs`; fails when there are none or their spaces differ, since one policy
+    /// must fit all of them.
+    pub fn new(envs: Vec<E>) -> Result<Self> {
+        let first = envs
+            .first()
+            .ok_or_else(|| OrigamiError::invalid("vector env of no envs"))?;
+        if let Some(i) = envs.iter().position(|e| {
+            e.observation_space() != first.observation_space()
+                || e.action_space() != first.action_space()
+        }) {
+            return Err(OrigamiError::invalid(format!(
+                "vector env: env {i} has other spaces than env 0"
+            )));
+        }
+        let n = envs.len();
+        Ok(Self {
+            envs,
+            returns: vec![0.0; n],
+            lengths: vec![0; n],
+            running: false,
+        })
+    }
+
+    /// The sub-environments.
+    pub fn envs(&self) -> &[E] {
+        &self.envs
+    }
+
+    /// The sub-environments, mutably; resetting one directly leaves episode statistics stale.
+    pub fn envs_mut(&mut self) -> &mut [E] {
+        &mut self.envs
+    }
+
+    /// Unwraps the sub-environments.
+    pub fn into_inner(self) -> Vec<E> {
+        self.envs
+    }
+
+    /// Steps sub-environment `i`, resetting it when its episode ends.
+    fn step_one(&mut self, i: usize, action: &[f32]) -> Result<EnvStep> {
+        let step = self.envs[i].step(action)?;
+        self.returns[i] += step.reward;
+        self.lengths[i] += 1;
+        if !step.done() {
+            return Ok(EnvStep {
+                obs: step.obs,
+                reward: step.reward,
+                terminated: step.terminated,
+                truncated: step.truncated,
+                info: step.info,
+                final_observation: None,
+                final_info: None,
+                episode: None,
+            });
+        }
+        let episode = EpisodeStats {
+            episode_return: self.returns[i],
+            length: self.lengths[i],
+        };
+        let (obs, info) = self.envs[i].reset(None)?;
+        self.returns[i] = 0.0;
+        self.lengths[i] = 0;
+        Ok(EnvStep {
+            obs,
+            reward: step.reward,
+            terminated: step.terminated,
+            truncated: step.truncated,
+            info,
+            final_observation: Some(step.obs),
+            final_info: Some(step.info),
+            episode: Some(episode),
+        })
+    }
+}
+
+impl<E: Env> VecEnv for SyncVecEnv<E> {
+    fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    fn observation_space(&self) -> &Space {
+        self.envs[0].observation_space()
+    }
+
+    fn action_space(&self) -> &BoxSpace {
+        self.envs[0].action_space()
+    }
+
+    fn reset(&mut self, seed: Option<u64>) -> Result<VecReset> {
+        self.running = false;
+        let mut out = VecReset {
+            obs: Vec::new(),
+            infos: Vec::new(),
+        };
+        for (i, env) in self.envs.iter_mut().enumerate() {
+            let (obs, info) = env.reset(seed.map(|s| s.wrapping_add(i as u64)))?;
+            out.obs.push(obs);
+            out.infos.push(info);
+        }
+        self.returns.fill(0.0);
+        self.lengths.fill(0);
+        self.running = true;
+        Ok(out)
+    }
+
+    /// Fails before the first reset, on a wrong `actions` length or a non-finite action (leaving
+    /// every env as it was), or when a sub-environment fails; after that, some envs may have
+    /// stepped and others not, so the vector env refuses to step again until `reset`.
+    fn step(&mut self, actions: &[f32]) -> Result<VecStep> {
+        if !self.running {
+            return Err(OrigamiError::Env(
+                "vector env: step called before reset (or after a failed step)".into(),
+            ));
+        }
+        let dim = self.action_space().dim();
+        let n = self.envs.len();
+        if actions.len() != n * dim {
+            return Err(OrigamiError::invalid(format!(
+                "vector env: expected {n} x {dim} = {} action values, got {}",
+                n * dim,
+                actions.len()
+            )));
+        }
+        // Checked up front so a bad action leaves every env untouched and the batch usable.
+        for (i, row) in actions.chunks(dim.max(1)).enumerate().take(n) {
+            self.action_space().check_action(row).map_err(|e| {
+                OrigamiError::invalid(format!("vector env: env {i}: {}", strip_invalid(&e)))
+            })?;
+        }
+        let mut envs = Vec::with_capacity(n);
+        for i in 0..n {
+            match self.step_one(i, &actions[i * dim..(i + 1) * dim]) {
+                Ok(s) => envs.push(s),
+                Err(e) => {
+                    self.running = false;
+                    return Err(e);
+                }
+            }
+        }
+        Ok(VecStep { envs })
+    }
+}
