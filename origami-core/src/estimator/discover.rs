@@ -1,0 +1,755 @@
+//! Structure discovery: tracks of one demonstration in, a [`KinematicModel`] out.
+//!
+//! Robust rules (the default) depart from a literal reading of the paper where it fails:
+//! - the affinity scale gamma is a multiple of the within-link noise floor (each keypoint's
+//!   k-th smallest MAD), not the median of all MADs, which is a between-link value once L >= 4;
+//! - a cluster whose internal distance MADs stay above gamma is split (spectral bipartition),
+//!   so that an eigengap that picked too few links is corrected;
+//! - every keypoint is reassigned to the link whose rigid motion explains its track best
+//!   (refining k-means, and marking as -1 tracks that no link explains: tracker faults);
+//! - over-segmentation is merged on rigidity of the relative motion of two clusters (its RMS
+//!   effect on the child's points against the keypoints' own residual), not on residual < alpha
+//!   x median residual, which merges true joints once L >= 4;
+//! - joint fitting is invariant to the reference shapes' rotation errors (see `fit_joint`).
+//! [`Rules::Paper`] keeps the paper's literal gamma, merging, small-cluster absorption and joint
+//! fitting, for comparison on the same data.
+
+use super::affinity::{MadMatrix, affinity, distance_mad, noise_floor, paper_gamma};
+use super::fit_joint::{FitConfig, JointFit, Rules, fit_joint, perpendicular};
+use super::motion::{LinkMotion, MotionConfig, link_motions, reassign, relative_motion_spread};
+use super::online::OnlineEstimator;
+use super::rigid::RansacConfig;
+use super::smooth::{SmoothConfig, smooth_tracks};
+use super::spectral::{
+    cluster_subgraph, eigengap, embedding, faer_par, kmeans, laplacian_spectrum,
+};
+use super::topology::{least_moving, spanning_tree};
+use crate::error::{OrigamiError, Result};
+use crate::model::{Joint, JointType, KinematicModel, Link, MODEL_FORMAT};
+use crate::tracks::Tracks;
+use nalgebra::Vector3;
+use std::time::Instant;
+
+/// Every setting of discovery, with the defaults used for the project's figures.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct DiscoveryConfig {
+    /// Robust rules or the paper's literal ones.
+    pub rules: Rules,
+    /// Savitzky-Golay smoothing.
+    pub smooth: SmoothConfig,
+    /// Pairs seen together in fewer than this fraction of frames are discarded (paper: 1/4).
+    pub min_covisible_fraction: f64,
+    /// Upper bound on the number of links (K_max of Eq. 3).
+    pub k_max: usize,
+    /// Robust: gamma = this x the within-link noise floor.
+    pub gamma_scale: f64,
+    /// Robust: the noise floor is the median over keypoints of their k-th smallest MAD.
+    pub noise_floor_rank: usize,
+    /// k-means restarts.
+    pub kmeans_restarts: usize,
+    /// Robust: rounds of keypoint reassignment by rigid-motion residual.
+    pub refine_rounds: usize,
+    /// Robust: a keypoint whose best residual exceeds this x the median is left unassigned.
+    pub outlier_factor: Option<f64>,
+    /// Robust: two clusters merge when their relative motion moves points by less than this x
+    /// the keypoints' RMS residual.
+    pub merge_factor: f64,
+    /// Paper: merge when the pair's residual is below alpha x the median residual.
+    pub paper_alpha: f64,
+    /// Clusters with fewer keypoints are absorbed into a neighbour.
+    pub min_link_points: usize,
+    /// Joint fitting thresholds.
+    pub fit: FitConfig,
+    /// RANSAC hypotheses per pose.
+    pub ransac_iterations: usize,
+    /// A revolute joint that moved less than this in the demonstration gets a warning (rad).
+    pub min_excitation_rad: f64,
+    /// A prismatic joint that moved less than this gets a warning (m).
+    pub min_excitation_m: f64,
+    /// Seed of k-means and RANSAC.
+    pub seed: u64,
+    /// Worker threads: 1 runs on the calling thread's pool of one, 0 uses every core.
+    pub threads: usize,
+}
+
+impl Default for DiscoveryConfig {
+    fn default() -> Self {
+        Self {
+            rules: Rules::Robust,
+            smooth: SmoothConfig::default(),
+            min_covisible_fraction: 0.25,
+            k_max: 10,
+            gamma_scale: 4.0,
+            noise_floor_rank: 5,
+            kmeans_restarts: 10,
+            refine_rounds: 3,
+            outlier_factor: Some(25.0),
+            merge_factor: 2.0,
+            paper_alpha: 0.1,
+            min_link_points: 3,
+            fit: FitConfig::default(),
+            ransac_iterations: 24,
+            min_excitation_rad: 10f64.to_radians(),
+            min_excitation_m: 0.005,
+            seed: 0,
+            threads: 1,
+        }
+    }
+}
+
+impl DiscoveryConfig {
+    /// The paper's literal rules (§III), everything else as default.
+    pub fn paper() -> Self {
+        Self {
+            rules: Rules::Paper,
+            outlier_factor: None,
+            refine_rounds: 0,
+            ..Self::default()
+        }
+    }
+}
+
+/// Wall time of each stage, milliseconds.
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
+pub struct StageTimings {
+    /// Savitzky-Golay smoothing.
+    pub smooth_ms: f64,
+    /// Pairwise distance MAD and affinity.
+    pub affinity_ms: f64,
+    /// Laplacian eigen-decomposition, eigengap, k-means, rigidity splits.
+    pub segment_ms: f64,
+    /// Per-link motions, keypoint reassignment, merging.
+    pub motion_ms: f64,
+    /// Joint fitting of every pair and the spanning tree.
+    pub joints_ms: f64,
+    /// q over the demonstration (ranges, excitation check).
+    pub ranges_ms: f64,
+    /// Everything.
+    pub total_ms: f64,
+}
+
+/// The result of discovery: the model and what led to it.
+#[derive(Clone, Debug)]
+pub struct Discovery {
+    /// The discovered mechanism.
+    pub model: KinematicModel,
+    /// Time per stage.
+    pub timings: StageTimings,
+    /// The smallest Laplacian eigenvalues (up to K_max + 1).
+    pub eigenvalues: Vec<f64>,
+    /// Number of links the eigengap chose, before splits and merges.
+    pub eigengap_links: usize,
+    /// The affinity scale gamma (m).
+    pub gamma_m: f64,
+    /// The within-link noise floor of the MADs (m).
+    pub noise_floor_m: f64,
+    /// The pairwise distance-MAD matrix (for figures).
+    pub mad: MadMatrix,
+    /// q of every demonstration frame under the model (T x J), NaN where invalid.
+    pub q_demo: Vec<Vec<f64>>,
+}
+
+fn ms(since: Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e3
+}
+
+fn check_input(tracks: &Tracks) -> Result<()> {
+    let (t, n) = (tracks.num_frames(), tracks.num_points());
+    if t < 10 {
+        return Err(OrigamiError::invalid(format!(
+            "the demonstration has {t} frames; at least 10 are needed"
+        )));
+    }
+    if n < 6 {
+        return Err(OrigamiError::invalid(format!(
+            "the demonstration has {n} keypoints; at least 6 are needed"
+        )));
+    }
+    if !tracks.visible().iter().any(|&v| v) {
+        return Err(OrigamiError::invalid("no keypoint is visible in any frame"));
+    }
+    Ok(())
+}
+
+/// Discovers links, joints and the kinematic tree from one demonstration.
+pub fn discover(tracks: &Tracks, cfg: &DiscoveryConfig) -> Result<Discovery> {
+    check_input(tracks)?;
+    let threads = if cfg.threads == 0 {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    } else {
+        cfg.threads
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| {
+            OrigamiError::Numerical(format!("cannot start {threads} worker threads: {e}"))
+        })?;
+    pool.install(|| run(tracks, cfg, threads))
+}
+
+fn run(tracks: &Tracks, cfg: &DiscoveryConfig, threads: usize) -> Result<Discovery> {
+    let start = Instant::now();
+    let mut timings = StageTimings::default();
+    let (nt, n) = (tracks.num_frames(), tracks.num_points());
+
+    let stage = Instant::now();
+    let mut smoothed = tracks.clone();
+    smooth_tracks(&mut smoothed, cfg.smooth)?;
+    timings.smooth_ms = ms(stage);
+
+    let stage = Instant::now();
+    let min_co = ((nt as f64 * cfg.min_covisible_fraction).floor() as usize).max(2);
+    let mad = distance_mad(&smoothed, min_co);
+    if mad.valid_pairs() == 0 {
+        return Err(OrigamiError::invalid(format!(
+            "no pair of keypoints is visible together in at least {min_co} of the {nt} frames"
+        )));
+    }
+    let floor = noise_floor(&mad, cfg.noise_floor_rank) as f64;
+    let gamma = match cfg.rules {
+        Rules::Robust => cfg.gamma_scale * floor.max(1e-6),
+        Rules::Paper => (paper_gamma(&mad) as f64).max(1e-9),
+    };
+    // Keypoints with no valid pair cannot be clustered; they stay unassigned (-1) unless the
+    // motion stage finds a link that explains them.
+    let included: Vec<usize> = (0..n)
+        .filter(|&i| (0..n).any(|j| j != i && mad.get(i, j).is_some()))
+        .collect();
+    let w_full = affinity(&mad, gamma as f32);
+    let m = included.len();
+    let w: Vec<f64> = included
+        .iter()
+        .flat_map(|&i| included.iter().map(move |&j| (i, j)))
+        .map(|(i, j)| w_full[i * n + j])
+        .collect();
+    timings.affinity_ms = ms(stage);
+
+    let stage = Instant::now();
+    let spec = laplacian_spectrum(&w, m, faer_par(threads))?;
+    let eigenvalues: Vec<f64> = spec.values.iter().take(cfg.k_max + 1).copied().collect();
+    let l0 = eigengap(&spec.values, cfg.k_max.min(m.saturating_sub(1)).max(1));
+    let emb = embedding(&spec, l0);
+    let sub_labels = kmeans(&emb, m, l0, l0, cfg.kmeans_restarts, cfg.seed);
+    let mut clusters: Vec<Vec<usize>> = (0..l0)
+        .map(|c| {
+            (0..m)
+                .filter(|&k| sub_labels[k] == c)
+                .map(|k| included[k])
+                .collect()
+        })
+        .collect();
+    clusters.retain(|c| !c.is_empty());
+    if cfg.rules == Rules::Robust {
+        clusters = split_non_rigid(clusters, &mad, &w_full, n, gamma, cfg)?;
+    }
+    timings.segment_ms = ms(stage);
+
+    let stage = Instant::now();
+    let reference_frame = (0..nt)
+        .max_by_key(|&t| {
+            (
+                smoothed.frame_visible(t).iter().filter(|&&v| v).count(),
+                std::cmp::Reverse(t),
+            )
+        })
+        .unwrap_or(0);
+    let mcfg = MotionConfig {
+        reference_frame,
+        ransac: RansacConfig {
+            iterations: cfg.ransac_iterations,
+            ..RansacConfig::default()
+        },
+        rounds: 2,
+        seed: cfg.seed,
+    };
+    let mut links = link_motions(&smoothed, &clusters, &mcfg);
+    let mcfg = calibrate_ransac(&smoothed, &links, mcfg);
+    let mut point_rms = 0.0;
+    for _ in 0..cfg.refine_rounds {
+        let (new_labels, residuals) = reassign(&smoothed, &links, min_co, cfg.outlier_factor);
+        point_rms = median_sqrt(&residuals);
+        clusters = clusters_of(&new_labels, links.len(), cfg.min_link_points.max(3));
+        links = link_motions(&smoothed, &clusters, &mcfg);
+    }
+    let labels;
+    match cfg.rules {
+        Rules::Robust => {
+            if point_rms == 0.0 {
+                point_rms = median_sqrt(&reassign(&smoothed, &links, min_co, None).1);
+            }
+            merge_rigid(
+                &smoothed,
+                &mut clusters,
+                &mut links,
+                &mcfg,
+                cfg.merge_factor * point_rms.max(1e-6),
+            );
+            if cfg.refine_rounds > 0 {
+                let (new_labels, _) = reassign(&smoothed, &links, min_co, cfg.outlier_factor);
+                clusters = clusters_of(&new_labels, links.len(), cfg.min_link_points.max(3));
+                links = link_motions(&smoothed, &clusters, &mcfg);
+            }
+            labels = labels_of(&clusters, n);
+        }
+        Rules::Paper => {
+            merge_paper(&smoothed, &mut clusters, &mut links, &mcfg, cfg);
+            absorb_nearest(
+                &smoothed,
+                &mut clusters,
+                &mut links,
+                &mcfg,
+                cfg.min_link_points.max(3),
+            );
+            labels = labels_of(&clusters, n);
+        }
+    }
+    timings.motion_ms = ms(stage);
+
+    let stage = Instant::now();
+    let (model, fits) = build_model(&links, &labels, cfg, reference_frame, n)?;
+    timings.joints_ms = ms(stage);
+
+    let stage = Instant::now();
+    let mut model = model;
+    let q_demo = finish_ranges(&mut model, &fits, &smoothed, cfg)?;
+    timings.ranges_ms = ms(stage);
+    timings.total_ms = ms(start);
+    model.diagnostics = Some(serde_json::json!({
+        "eigenvalues": eigenvalues,
+        "eigengap_links": l0,
+        "gamma_m": gamma,
+        "noise_floor_m": floor,
+        "point_rms_m": point_rms,
+        "rules": cfg.rules,
+        "timings_ms": timings,
+        "type_ratio": fits.iter().map(|f| f.type_ratio).collect::<Vec<_>>(),
+    }));
+    Ok(Discovery {
+        model,
+        timings,
+        eigenvalues,
+        eigengap_links: l0,
+        gamma_m: gamma,
+        noise_floor_m: floor,
+        mad,
+        q_demo,
+    })
+}
+
+fn median_sqrt(residuals: &[f64]) -> f64 {
+    let mut v: Vec<f64> = residuals
+        .iter()
+        .copied()
+        .filter(|r| r.is_finite())
+        .collect();
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mid = v.len() / 2;
+    let (_, m, _) = v.select_nth_unstable_by(mid, f64::total_cmp);
+    m.sqrt()
+}
+
+fn labels_of(clusters: &[Vec<usize>], n: usize) -> Vec<i64> {
+    let mut labels = vec![-1i64; n];
+    for (c, members) in clusters.iter().enumerate() {
+        for &i in members {
+            labels[i] = c as i64;
+        }
+    }
+    labels
+}
+
+/// Clusters from labels; clusters below `min_points` are dropped (their points become -1 and
+/// are picked up by the next reassignment).
+fn clusters_of(labels: &[i64], num: usize, min_points: usize) -> Vec<Vec<usize>> {
+    let mut clusters: Vec<Vec<usize>> = vec![Vec::new(); num];
+    for (i, &l) in labels.iter().enumerate() {
+        if l >= 0 {
+            clusters[l as usize].push(i);
+        }
+    }
+    clusters.retain(|c| c.len() >= min_points);
+    clusters
+}
+
+/// Sets the RANSAC inlier threshold from the data: a few times the median point residual of
+/// the first pose estimates, so that it scales with the noise of the tracker.
+fn calibrate_ransac(tracks: &Tracks, links: &[LinkMotion], mut mcfg: MotionConfig) -> MotionConfig {
+    let mut res = Vec::new();
+    for l in links {
+        for (t, pose) in l.poses.iter().enumerate().step_by(5) {
+            let Some(p) = pose else { continue };
+            for (k, &i) in l.members.iter().enumerate() {
+                if tracks.is_visible(t, i) {
+                    let y = Vector3::from(tracks.point(t, i));
+                    res.push((p.apply(&l.reference[k]) - y).norm());
+                }
+            }
+        }
+    }
+    if !res.is_empty() {
+        let mid = res.len() / 2;
+        let (_, m, _) = res.select_nth_unstable_by(mid, f64::total_cmp);
+        mcfg.ransac.inlier_threshold_m = (4.0 * *m).clamp(5e-4, 0.02);
+    }
+    mcfg
+}
+
+/// Splits clusters whose internal distance MADs are not rigid (their 90th percentile above
+/// gamma) by spectral bipartition, recursively, up to K_max clusters.
+fn split_non_rigid(
+    clusters: Vec<Vec<usize>>,
+    mad: &MadMatrix,
+    w: &[f64],
+    n: usize,
+    gamma: f64,
+    cfg: &DiscoveryConfig,
+) -> Result<Vec<Vec<usize>>> {
+    let mut done = Vec::new();
+    let mut todo = clusters;
+    while let Some(c) = todo.pop() {
+        if c.len() < 2 * cfg.min_link_points.max(3) || done.len() + todo.len() + 1 >= cfg.k_max {
+            done.push(c);
+            continue;
+        }
+        let mut within: Vec<f32> = Vec::new();
+        for (a, &i) in c.iter().enumerate() {
+            within.extend(c[a + 1..].iter().filter_map(|&j| mad.get(i, j)));
+        }
+        if within.is_empty() {
+            done.push(c);
+            continue;
+        }
+        let k = ((within.len() - 1) as f64 * 0.9) as usize;
+        let (_, p90, _) = within.select_nth_unstable_by(k, f32::total_cmp);
+        if (*p90 as f64) <= gamma {
+            done.push(c);
+            continue;
+        }
+        let halves = cluster_subgraph(w, n, &c, 2, cfg.seed)?;
+        let a: Vec<usize> = c
+            .iter()
+            .zip(&halves)
+            .filter(|(_, h)| **h == 0)
+            .map(|(i, _)| *i)
+            .collect();
+        let b: Vec<usize> = c
+            .iter()
+            .zip(&halves)
+            .filter(|(_, h)| **h == 1)
+            .map(|(i, _)| *i)
+            .collect();
+        if a.is_empty() || b.is_empty() {
+            done.push(c);
+        } else {
+            todo.push(a);
+            todo.push(b);
+        }
+    }
+    done.sort_by_key(|c| c.first().copied());
+    Ok(done)
+}
+
+/// Robust merging: repeatedly joins the pair of clusters whose relative motion is the most
+/// rigid while that motion moves the child's points by less than `limit_m` (RMS).
+fn merge_rigid(
+    tracks: &Tracks,
+    clusters: &mut Vec<Vec<usize>>,
+    links: &mut Vec<LinkMotion>,
+    mcfg: &MotionConfig,
+    limit_m: f64,
+) {
+    loop {
+        let mut best: Option<(usize, usize, f64)> = None;
+        for a in 0..links.len() {
+            for b in a + 1..links.len() {
+                let spread = relative_motion_spread(&links[a], &links[b]).unwrap_or(f64::INFINITY);
+                if spread < limit_m && best.is_none_or(|(_, _, s)| spread < s) {
+                    best = Some((a, b, spread));
+                }
+            }
+        }
+        let Some((a, b, _)) = best else { return };
+        let moved = clusters.remove(b);
+        clusters[a].extend(moved);
+        clusters[a].sort_unstable();
+        links.remove(b);
+        links[a] = link_motions(tracks, &clusters[a..=a], mcfg).remove(0);
+    }
+}
+
+/// The paper's merging: join the pair with the lowest residual while it is below alpha x the
+/// median residual over all pairs.
+fn merge_paper(
+    tracks: &Tracks,
+    clusters: &mut Vec<Vec<usize>>,
+    links: &mut Vec<LinkMotion>,
+    mcfg: &MotionConfig,
+    cfg: &DiscoveryConfig,
+) {
+    while links.len() > 1 {
+        let mut pairs = Vec::new();
+        for a in 0..links.len() {
+            for b in a + 1..links.len() {
+                if let Some(f) = fit_joint(&links[a], &links[b], Rules::Paper, &cfg.fit) {
+                    pairs.push((a, b, f.residual));
+                }
+            }
+        }
+        if pairs.is_empty() {
+            return;
+        }
+        let mut rs: Vec<f64> = pairs.iter().map(|p| p.2).collect();
+        let mid = rs.len() / 2;
+        let (_, med, _) = rs.select_nth_unstable_by(mid, f64::total_cmp);
+        let limit = cfg.paper_alpha * *med;
+        let Some(&(a, b, r)) = pairs.iter().min_by(|x, y| x.2.total_cmp(&y.2)) else {
+            return;
+        };
+        if r >= limit {
+            return;
+        }
+        let moved = clusters.remove(b);
+        clusters[a].extend(moved);
+        links.remove(b);
+        links[a] = link_motions(tracks, &clusters[a..=a], mcfg).remove(0);
+    }
+}
+
+/// The paper's rule for tiny clusters: absorb into the spatially nearest cluster.
+fn absorb_nearest(
+    tracks: &Tracks,
+    clusters: &mut Vec<Vec<usize>>,
+    links: &mut Vec<LinkMotion>,
+    mcfg: &MotionConfig,
+    min_points: usize,
+) {
+    while let Some(small) = (0..clusters.len()).find(|&c| clusters[c].len() < min_points) {
+        if clusters.len() == 1 {
+            return;
+        }
+        let c0 = links[small].centroid;
+        let target = (0..clusters.len())
+            .filter(|&c| c != small)
+            .min_by(|&a, &b| {
+                (links[a].centroid - c0)
+                    .norm()
+                    .total_cmp(&(links[b].centroid - c0).norm())
+            })
+            .unwrap_or(0);
+        let moved = clusters.remove(small);
+        links.remove(small);
+        let target = if target > small { target - 1 } else { target };
+        clusters[target].extend(moved);
+        links[target] = link_motions(tracks, &clusters[target..=target], mcfg).remove(0);
+    }
+}
+
+/// Fits every pair, builds the spanning tree and the model with links numbered breadth-first
+/// from the root (root = link 0).
+fn build_model(
+    links: &[LinkMotion],
+    labels: &[i64],
+    cfg: &DiscoveryConfig,
+    reference_frame: usize,
+    n: usize,
+) -> Result<(KinematicModel, Vec<JointFit>)> {
+    let l = links.len();
+    if l == 0 {
+        return Err(OrigamiError::invalid(
+            "no link could be formed: too few keypoints are tracked long enough",
+        ));
+    }
+    let mut residual = vec![vec![None; l]; l];
+    for a in 0..l {
+        for b in a + 1..l {
+            let r = fit_joint(&links[a], &links[b], cfg.rules, &cfg.fit).map(|f| f.residual);
+            residual[a][b] = r;
+            residual[b][a] = r;
+        }
+    }
+    let paths: Vec<Vec<Option<[f64; 3]>>> = links
+        .iter()
+        .map(|lm| {
+            (0..lm.poses.len())
+                .map(|t| lm.centroid_at(t).map(|c| [c.x, c.y, c.z]))
+                .collect()
+        })
+        .collect();
+    let root = least_moving(&paths);
+    let tree = spanning_tree(&residual, root);
+    if tree.edges.len() + 1 != l {
+        return Err(OrigamiError::invalid(format!(
+            "the links cannot be connected into one tree: {} of {l} links share no frames with the rest",
+            l - 1 - tree.edges.len()
+        )));
+    }
+    // New numbering: root 0, then children in breadth-first order.
+    let mut order = vec![root];
+    order.extend(tree.edges.iter().map(|&(_, c)| c));
+    let mut new_id = vec![0usize; l];
+    for (k, &old) in order.iter().enumerate() {
+        new_id[old] = k;
+    }
+    let mut joints = Vec::with_capacity(l - 1);
+    let mut fits = Vec::with_capacity(l - 1);
+    for &(p, c) in &tree.edges {
+        let fit = fit_joint(&links[p], &links[c], cfg.rules, &cfg.fit).ok_or_else(|| {
+            OrigamiError::invalid(format!(
+                "links {p} and {c} are never seen in the same frame"
+            ))
+        })?;
+        joints.push(joint_from_fit(
+            &fit, &links[p], &links[c], new_id[p], new_id[c],
+        ));
+        fits.push(fit);
+    }
+    let mut reference_points = vec![None; n];
+    for lm in links {
+        for (k, &i) in lm.members.iter().enumerate() {
+            let x = lm.reference[k];
+            reference_points[i] = Some([x.x, x.y, x.z]);
+        }
+    }
+    let labels: Vec<i64> = labels
+        .iter()
+        .map(|&x| if x < 0 { -1 } else { new_id[x as usize] as i64 })
+        .collect();
+    let mut link_list: Vec<Link> = (0..l)
+        .map(|id| Link {
+            id,
+            num_keypoints: 0,
+        })
+        .collect();
+    for &x in &labels {
+        if x >= 0 {
+            link_list[x as usize].num_keypoints += 1;
+        }
+    }
+    for (i, r) in reference_points.iter_mut().enumerate() {
+        if labels[i] < 0 {
+            *r = None;
+        }
+    }
+    let model = KinematicModel {
+        format: MODEL_FORMAT.into(),
+        num_keypoints: n,
+        labels,
+        root: 0,
+        links: link_list,
+        joints,
+        reference_frame,
+        reference_points,
+        warnings: Vec::new(),
+        diagnostics: None,
+    };
+    Ok((model, fits))
+}
+
+/// A model joint from a fit, with the sign conventions: a revolute axis points towards the
+/// camera (negative z, the OpenCV optical axis), its reference vector from the axis to the
+/// child's centroid; a prismatic axis points from the parent's centroid towards the child's.
+fn joint_from_fit(
+    fit: &JointFit,
+    parent: &LinkMotion,
+    child: &LinkMotion,
+    p: usize,
+    c: usize,
+) -> Joint {
+    let mut axis = fit.axis.normalize();
+    let arr = |v: Vector3<f64>| [v.x, v.y, v.z];
+    match fit.joint_type {
+        JointType::Revolute => {
+            let key = if axis.z.abs() > 1e-6 {
+                axis.z
+            } else if axis.y.abs() > 1e-6 {
+                axis.y
+            } else {
+                axis.x
+            };
+            if key > 0.0 {
+                axis = -axis;
+            }
+            let o = fit.origin.unwrap_or(child.centroid);
+            let d = child.centroid - o;
+            let perp = d - axis * d.dot(&axis);
+            let v = if perp.norm() > 1e-9 {
+                perp.normalize()
+            } else {
+                perpendicular(&axis)
+            };
+            Joint {
+                parent: p,
+                child: c,
+                joint_type: JointType::Revolute,
+                axis: arr(axis),
+                origin: Some(arr(o)),
+                reference_vector: Some(arr(v)),
+                residual: fit.residual,
+                q_range: [0.0, 0.0],
+                warning: None,
+            }
+        }
+        JointType::Prismatic => {
+            if axis.dot(&(child.centroid - parent.centroid)) < 0.0 {
+                axis = -axis;
+            }
+            Joint {
+                parent: p,
+                child: c,
+                joint_type: JointType::Prismatic,
+                axis: arr(axis),
+                origin: None,
+                reference_vector: None,
+                residual: fit.residual,
+                q_range: [0.0, 0.0],
+                warning: None,
+            }
+        }
+    }
+}
+
+/// Runs the online estimator over the demonstration for q ranges and excitation warnings.
+fn finish_ranges(
+    model: &mut KinematicModel,
+    _fits: &[JointFit],
+    tracks: &Tracks,
+    cfg: &DiscoveryConfig,
+) -> Result<Vec<Vec<f64>>> {
+    if model.joints.is_empty() {
+        return Ok(vec![Vec::new(); tracks.num_frames()]);
+    }
+    let mut est = OnlineEstimator::new(model)?;
+    let (qs, valid) = est.estimate_tracks(tracks)?;
+    for (k, joint) in model.joints.iter_mut().enumerate() {
+        let vals: Vec<f64> = qs
+            .iter()
+            .zip(&valid)
+            .filter(|(_, v)| v[k])
+            .map(|(q, _)| q[k])
+            .collect();
+        let lo = vals.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = vals.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        joint.q_range = if lo.is_finite() { [lo, hi] } else { [0.0, 0.0] };
+        let range = joint.q_range[1] - joint.q_range[0];
+        let (limit, unit, shown) = match joint.joint_type {
+            JointType::Revolute => (cfg.min_excitation_rad, "deg", range.to_degrees()),
+            JointType::Prismatic => (cfg.min_excitation_m, "mm", range * 1e3),
+        };
+        if range < limit {
+            let msg = format!(
+                "joint {} -> {} ({}) moved only {shown:.1} {unit} in the demonstration: its axis is not trustworthy; record a demonstration that moves it more",
+                joint.parent,
+                joint.child,
+                joint.joint_type.name()
+            );
+            joint.warning = Some(msg.clone());
+            model.warnings.push(msg);
+        }
+    }
+    Ok(qs)
+}

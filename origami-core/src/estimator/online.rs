@@ -1,0 +1,260 @@
+//! Online joint-position estimation (§III-F, Eq. 9-10): q of one frame from its keypoints.
+//!
+//! Every link's pose relative to its reference shape is a Kabsch solve over its visible
+//! keypoints (with one trimmed refit that drops mistracked points); a revolute q is Eq. 9 with
+//! the model's fixed reference vector, a prismatic q the displacement of the child's centroid
+//! along the axis in the parent's frame (the centroid, not the camera origin, so that rotation
+//! noise is not multiplied by the camera distance). q = 0 at the model's reference frame.
+//! The single-frame call allocates nothing: all buffers live in the estimator.
+
+use super::rigid::{Pose, rotation_from_covariance};
+use crate::error::{OrigamiError, Result};
+use crate::model::{JointType, KinematicModel};
+use crate::tracks::Tracks;
+use nalgebra::{Matrix3, Vector3};
+
+struct OnlineLink {
+    members: Vec<usize>,
+    /// Reference positions minus the reference centroid.
+    centred: Vec<Vector3<f64>>,
+    centroid: Vector3<f64>,
+}
+
+struct OnlineJoint {
+    parent: usize,
+    child: usize,
+    joint_type: JointType,
+    axis: Vector3<f64>,
+    v: Vector3<f64>,
+    axis_cross_v: Vector3<f64>,
+}
+
+/// Maps frames of keypoints to the model's joint-position vector q.
+pub struct OnlineEstimator {
+    links: Vec<OnlineLink>,
+    joints: Vec<OnlineJoint>,
+    num_keypoints: usize,
+    min_points: usize,
+    trim_factor: f64,
+    poses: Vec<Option<Pose>>,
+    residuals: Vec<f64>,
+    keep: Vec<bool>,
+}
+
+impl OnlineEstimator {
+    /// Prepares the estimator for a validated model.
+    pub fn new(model: &KinematicModel) -> Result<Self> {
+        model.validate()?;
+        let mut links: Vec<OnlineLink> = Vec::with_capacity(model.num_links());
+        for l in 0..model.num_links() {
+            let members: Vec<usize> = (0..model.num_keypoints)
+                .filter(|&i| model.labels[i] == l as i64 && model.reference_points[i].is_some())
+                .collect();
+            if members.len() < 3 {
+                return Err(OrigamiError::invalid(format!(
+                    "link {l} has {} keypoints with a reference position; 3 are needed",
+                    members.len()
+                )));
+            }
+            let refs: Vec<Vector3<f64>> = members
+                .iter()
+                .map(|&i| Vector3::from(model.reference_points[i].unwrap_or_default()))
+                .collect();
+            let centroid = refs.iter().sum::<Vector3<f64>>() / refs.len() as f64;
+            links.push(OnlineLink {
+                members,
+                centred: refs.iter().map(|x| x - centroid).collect(),
+                centroid,
+            });
+        }
+        let joints = model
+            .joints
+            .iter()
+            .map(|j| {
+                let axis = Vector3::from(j.axis);
+                let v = j
+                    .reference_vector
+                    .map(Vector3::from)
+                    .unwrap_or_else(|| super::fit_joint::perpendicular(&axis));
+                OnlineJoint {
+                    parent: j.parent,
+                    child: j.child,
+                    joint_type: j.joint_type,
+                    axis,
+                    v,
+                    axis_cross_v: axis.cross(&v),
+                }
+            })
+            .collect();
+        let max_members = links.iter().map(|l| l.members.len()).max().unwrap_or(0);
+        Ok(Self {
+            poses: vec![None; links.len()],
+            links,
+            joints,
+            num_keypoints: model.num_keypoints,
+            min_points: 4,
+            trim_factor: 3.0,
+            residuals: Vec::with_capacity(max_members),
+            keep: Vec::with_capacity(max_members),
+        })
+    }
+
+    /// Number of joints J (length of q).
+    pub fn num_joints(&self) -> usize {
+        self.joints.len()
+    }
+
+    /// Sets the fewest visible keypoints a link needs for its pose (default 4, at least 3).
+    pub fn set_min_points(&mut self, n: usize) {
+        self.min_points = n.max(3);
+    }
+
+    /// Estimates q for one frame: `points` and `visible` have N entries; `q` and `valid` get J.
+    /// A joint is invalid (q = NaN) when either of its links has too few visible keypoints.
+    pub fn estimate(
+        &mut self,
+        points: &[[f64; 3]],
+        visible: &[bool],
+        q: &mut [f64],
+        valid: &mut [bool],
+    ) -> Result<()> {
+        if points.len() != self.num_keypoints || visible.len() != self.num_keypoints {
+            return Err(OrigamiError::invalid(format!(
+                "a frame needs {} keypoints and visibility flags, got {} and {}",
+                self.num_keypoints,
+                points.len(),
+                visible.len()
+            )));
+        }
+        if q.len() != self.joints.len() || valid.len() != self.joints.len() {
+            return Err(OrigamiError::invalid(format!(
+                "q and valid need {} entries",
+                self.joints.len()
+            )));
+        }
+        for l in 0..self.links.len() {
+            self.poses[l] = self.link_pose(l, points, visible);
+        }
+        for (k, j) in self.joints.iter().enumerate() {
+            let (Some(pa), Some(pb)) = (self.poses[j.parent], self.poses[j.child]) else {
+                q[k] = f64::NAN;
+                valid[k] = false;
+                continue;
+            };
+            q[k] = match j.joint_type {
+                JointType::Revolute => {
+                    let vp = pa.r.transpose() * (pb.r * j.v);
+                    j.axis_cross_v.dot(&vp).atan2(j.v.dot(&vp))
+                }
+                JointType::Prismatic => {
+                    let c = self.links[j.child].centroid;
+                    (pa.apply_inverse(&pb.apply(&c)) - c).dot(&j.axis)
+                }
+            };
+            valid[k] = q[k].is_finite();
+        }
+        Ok(())
+    }
+
+    /// Pose of link `l` (reference -> current): Kabsch on the visible keypoints, then a refit
+    /// without those whose residual exceeds `trim_factor` times the median.
+    fn link_pose(&mut self, l: usize, points: &[[f64; 3]], visible: &[bool]) -> Option<Pose> {
+        let link = &self.links[l];
+        self.keep.clear();
+        for &i in &link.members {
+            let p = points[i];
+            self.keep
+                .push(visible[i] && p.iter().all(|c| c.is_finite()));
+        }
+        let first = solve(link, points, &self.keep, self.min_points)?;
+        self.residuals.clear();
+        for (k, &i) in link.members.iter().enumerate() {
+            if self.keep[k] {
+                let y = Vector3::from(points[i]);
+                self.residuals
+                    .push((first.apply(&(link.centred[k] + link.centroid)) - y).norm());
+            }
+        }
+        let n = self.residuals.len();
+        let mid = n / 2;
+        let (_, med, _) = self.residuals.select_nth_unstable_by(mid, f64::total_cmp);
+        // A floor keeps a noise-free frame from trimming points over rounding-level residuals.
+        let limit = (*med * self.trim_factor).max(1e-4);
+        let mut dropped = 0;
+        for (k, &i) in link.members.iter().enumerate() {
+            if self.keep[k]
+                && (first.apply(&(link.centred[k] + link.centroid)) - Vector3::from(points[i]))
+                    .norm()
+                    > limit
+            {
+                self.keep[k] = false;
+                dropped += 1;
+            }
+        }
+        if dropped == 0 {
+            return Some(first);
+        }
+        solve(link, points, &self.keep, self.min_points).or(Some(first))
+    }
+
+    /// q for every frame of `tracks`: (T x J values, T x J validity).
+    pub fn estimate_tracks(&mut self, tracks: &Tracks) -> Result<(Vec<Vec<f64>>, Vec<Vec<bool>>)> {
+        let j = self.num_joints();
+        let mut qs = Vec::with_capacity(tracks.num_frames());
+        let mut vs = Vec::with_capacity(tracks.num_frames());
+        for t in 0..tracks.num_frames() {
+            let mut q = vec![0.0; j];
+            let mut v = vec![false; j];
+            self.estimate(
+                tracks.frame_points(t),
+                tracks.frame_visible(t),
+                &mut q,
+                &mut v,
+            )?;
+            qs.push(q);
+            vs.push(v);
+        }
+        Ok((qs, vs))
+    }
+}
+
+/// One-pass Kabsch over the kept members: H = Σ x yᵀ - n x̄ ȳᵀ with centred reference x.
+fn solve(link: &OnlineLink, points: &[[f64; 3]], keep: &[bool], min_points: usize) -> Option<Pose> {
+    let mut n = 0usize;
+    let (mut sx, mut sy) = (Vector3::zeros(), Vector3::zeros());
+    let mut sxy = Matrix3::zeros();
+    let mut sxx = 0.0;
+    for (k, &i) in link.members.iter().enumerate() {
+        if !keep[k] {
+            continue;
+        }
+        let x = link.centred[k];
+        let y = Vector3::from(points[i]);
+        n += 1;
+        sx += x;
+        sy += y;
+        sxy += x * y.transpose();
+        sxx += x.norm_squared();
+    }
+    if n < min_points {
+        return None;
+    }
+    let inv = 1.0 / n as f64;
+    let (mx, my) = (sx * inv, sy * inv);
+    let h = sxy - (mx * my.transpose()) * n as f64;
+    let spread = sxx - mx.norm_squared() * n as f64;
+    let sv = h.singular_values();
+    let mut s = [sv[0], sv[1], sv[2]];
+    s.sort_by(|a, b| b.total_cmp(a));
+    // Nearly collinear visible points leave the rotation about their line undetermined.
+    if !(spread > 0.0) || s[1] <= 1e-6 * spread {
+        return None;
+    }
+    let r = rotation_from_covariance(&h);
+    // y = R (x_ref - c) + t'  with t' = ȳ - R x̄ (x̄ of the centred points).
+    let tp = my - r * mx;
+    Some(Pose {
+        r,
+        t: tp - r * link.centroid,
+    })
+}
