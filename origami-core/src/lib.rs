@@ -7,6 +7,7 @@
 pub mod camera;
 pub mod error;
 pub mod fsutil;
+pub mod metrics;
 pub mod model;
 pub mod tracks;
 pub mod truth;
