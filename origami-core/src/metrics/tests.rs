@@ -460,3 +460,45 @@ fn mismatched_shapes_are_invalid_input() {
         },
     );
 }
+
+#[test]
+fn aggregation_over_seeds_and_the_table() {
+    let scores: Vec<Scores> = [0.0, 5.0, 10.0]
+        .iter()
+        .map(|&deg| {
+            let mut m = perfect_model();
+            m.joints[0].axis = tilted(REV_AXIS_AT_2, Vector3::z(), deg);
+            run(&m, &q_from(&[&q0_test, &q1_test]))
+        })
+        .collect();
+    let json = serde_json::to_string(&scores[1]).unwrap();
+    assert_eq!(serde_json::from_str::<Scores>(&json).unwrap(), scores[1]);
+    let agg = aggregate(&scores);
+    assert_eq!(
+        (
+            agg.kind.as_str(),
+            agg.seeds,
+            agg.links_right,
+            agg.topology_right
+        ),
+        ("test", 3, 3, 3)
+    );
+    let row = |name: &str| agg.metrics.iter().find(|m| m.metric == name).unwrap();
+    let dir = row("Axis direction error (rev.)");
+    assert!((dir.mean - 5.0).abs() < 1e-9 && (dir.sd.unwrap() - 5.0).abs() < 1e-9);
+    assert_eq!(
+        (dir.unit.as_str(), dir.n, dir.paper_ruler),
+        ("deg", 3, Some(1.71))
+    );
+    assert_eq!(row("Range error (pris.)").unit, "mm");
+    assert_eq!(row("Segmentation ARI").sd, Some(0.0));
+    let table = agg.table();
+    assert!(
+        table.contains("Segmentation ARI") && table.contains("0.874") && table.contains("0.792")
+    );
+    assert!(table.contains("topology right: 3/3"));
+    assert_eq!(
+        serde_json::from_str::<Aggregate>(&serde_json::to_string(&agg).unwrap()).unwrap(),
+        agg
+    );
+}
