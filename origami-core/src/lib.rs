@@ -9,6 +9,7 @@ pub mod env;
 pub mod error;
 pub mod estimator;
 pub mod fsutil;
+pub mod metrics;
 pub mod model;
 pub mod tracks;
 pub mod truth;
