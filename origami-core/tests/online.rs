@@ -1,0 +1,55 @@
+//! Online estimation (Eq. 9-10) against a mechanism posed at known joint positions.
+
+mod common;
+use common::{model, pose_points};
+use origami_core::estimator::OnlineEstimator;
+
+#[test]
+fn recovers_known_joint_positions_under_any_root_pose() {
+    let mut est = OnlineEstimator::new(&model()).unwrap();
+    let (mut q, mut v) = ([0.0; 2], [false; 2]);
+    for (qr, qp, root) in [(0.0, 0.0, 0.0), (0.7, 0.02, 0.3), (-1.2, -0.01, -0.5), (2.5, 0.04, 1.0)] {
+        let pts = pose_points(qr, qp, root);
+        est.estimate(&pts, &vec![true; pts.len()], &mut q, &mut v).unwrap();
+        assert!(v[0] && v[1]);
+        assert!((q[0] - qr).abs() < 1e-9, "revolute {} vs {qr}", q[0]);
+        assert!((q[1] - qp).abs() < 1e-9, "prismatic {} vs {qp}", q[1]);
+    }
+}
+
+#[test]
+fn too_few_visible_points_make_only_that_joint_invalid() {
+    let mut est = OnlineEstimator::new(&model()).unwrap();
+    let pts = pose_points(0.4, 0.01, 0.2);
+    let mut vis = vec![true; pts.len()];
+    // Link 2 (keypoints 40..60) keeps 3 points: below the default minimum of 4.
+    for v in vis.iter_mut().skip(43).take(17) {
+        *v = false;
+    }
+    let (mut q, mut v) = ([0.0; 2], [false; 2]);
+    est.estimate(&pts, &vis, &mut q, &mut v).unwrap();
+    assert!(v[0] && !v[1]);
+    assert!((q[0] - 0.4).abs() < 1e-9 && q[1].is_nan());
+}
+
+#[test]
+fn mistracked_points_are_trimmed() {
+    let mut est = OnlineEstimator::new(&model()).unwrap();
+    let mut pts = pose_points(0.9, 0.02, 0.1);
+    for p in pts.iter_mut().skip(20).take(2) {
+        p[0] += 0.03;
+    }
+    let (mut q, mut v) = ([0.0; 2], [false; 2]);
+    est.estimate(&pts, &vec![true; pts.len()], &mut q, &mut v).unwrap();
+    assert!((q[0] - 0.9).abs() < 1e-9, "{}", q[0]);
+}
+
+#[test]
+fn wrong_frame_sizes_are_errors() {
+    let mut est = OnlineEstimator::new(&model()).unwrap();
+    let pts = pose_points(0.0, 0.0, 0.0);
+    let (mut q, mut v) = ([0.0; 2], [false; 2]);
+    assert!(est.estimate(&pts[1..], &vec![true; pts.len() - 1], &mut q, &mut v).is_err());
+    let mut q1 = [0.0; 1];
+    assert!(est.estimate(&pts, &vec![true; pts.len()], &mut q1, &mut v).is_err());
+}
