@@ -8,7 +8,9 @@ pub mod camera;
 pub mod error;
 pub mod fsutil;
 pub mod model;
+pub mod npz;
 pub mod tracks;
+pub mod tracks2d;
 pub mod truth;
 
 pub use camera::Intrinsics;
