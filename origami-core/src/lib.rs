@@ -5,8 +5,10 @@
 //! [`estimator::OnlineEstimator`] -> q.
 
 pub mod camera;
+pub mod depth;
 pub mod error;
 pub mod fsutil;
+pub mod lift;
 pub mod model;
 pub mod npz;
 pub mod tracks;
