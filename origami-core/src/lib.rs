@@ -14,6 +14,7 @@ pub mod npz;
 pub mod tracks;
 pub mod tracks2d;
 pub mod truth;
+pub mod urdf;
 
 pub use camera::Intrinsics;
 pub use error::{OrigamiError, Result};
