@@ -5,14 +5,25 @@
 //! [`estimator::OnlineEstimator`] -> q.
 
 pub mod camera;
+<<<<<<< HEAD
 pub mod env;
+=======
+pub mod depth;
+>>>>>>> io
 pub mod error;
 pub mod estimator;
 pub mod fsutil;
+<<<<<<< HEAD
 pub mod metrics;
+=======
+pub mod lift;
+>>>>>>> io
 pub mod model;
+pub mod npz;
 pub mod tracks;
+pub mod tracks2d;
 pub mod truth;
+pub mod urdf;
 
 pub use camera::Intrinsics;
 pub use error::{OrigamiError, Result};

@@ -8,9 +8,15 @@ use origami_core::estimator::OnlineEstimator;
 fn recovers_known_joint_positions_under_any_root_pose() {
     let mut est = OnlineEstimator::new(&model()).unwrap();
     let (mut q, mut v) = ([0.0; 2], [false; 2]);
-    for (qr, qp, root) in [(0.0, 0.0, 0.0), (0.7, 0.02, 0.3), (-1.2, -0.01, -0.5), (2.5, 0.04, 1.0)] {
+    for (qr, qp, root) in [
+        (0.0, 0.0, 0.0),
+        (0.7, 0.02, 0.3),
+        (-1.2, -0.01, -0.5),
+        (2.5, 0.04, 1.0),
+    ] {
         let pts = pose_points(qr, qp, root);
-        est.estimate(&pts, &vec![true; pts.len()], &mut q, &mut v).unwrap();
+        est.estimate(&pts, &vec![true; pts.len()], &mut q, &mut v)
+            .unwrap();
         assert!(v[0] && v[1]);
         assert!((q[0] - qr).abs() < 1e-9, "revolute {} vs {qr}", q[0]);
         assert!((q[1] - qp).abs() < 1e-9, "prismatic {} vs {qp}", q[1]);
@@ -40,7 +46,8 @@ fn mistracked_points_are_trimmed() {
         p[0] += 0.03;
     }
     let (mut q, mut v) = ([0.0; 2], [false; 2]);
-    est.estimate(&pts, &vec![true; pts.len()], &mut q, &mut v).unwrap();
+    est.estimate(&pts, &vec![true; pts.len()], &mut q, &mut v)
+        .unwrap();
     assert!((q[0] - 0.9).abs() < 1e-9, "{}", q[0]);
 }
 
@@ -49,7 +56,13 @@ fn wrong_frame_sizes_are_errors() {
     let mut est = OnlineEstimator::new(&model()).unwrap();
     let pts = pose_points(0.0, 0.0, 0.0);
     let (mut q, mut v) = ([0.0; 2], [false; 2]);
-    assert!(est.estimate(&pts[1..], &vec![true; pts.len() - 1], &mut q, &mut v).is_err());
+    assert!(
+        est.estimate(&pts[1..], &vec![true; pts.len() - 1], &mut q, &mut v)
+            .is_err()
+    );
     let mut q1 = [0.0; 1];
-    assert!(est.estimate(&pts, &vec![true; pts.len()], &mut q1, &mut v).is_err());
+    assert!(
+        est.estimate(&pts, &vec![true; pts.len()], &mut q1, &mut v)
+            .is_err()
+    );
 }

@@ -30,7 +30,9 @@ static GLOBAL: Counting = Counting;
 #[test]
 fn single_frame_estimate_does_not_allocate() {
     let mut est = OnlineEstimator::new(&model()).unwrap();
-    let frames: Vec<Vec<[f64; 3]>> = (0..20).map(|k| pose_points(0.1 * k as f64, 0.001 * k as f64, 0.05 * k as f64)).collect();
+    let frames: Vec<Vec<[f64; 3]>> = (0..20)
+        .map(|k| pose_points(0.1 * k as f64, 0.001 * k as f64, 0.05 * k as f64))
+        .collect();
     let mut vis = vec![true; frames[0].len()];
     vis[3] = false;
     let (mut q, mut v) = ([0.0; 2], [false; 2]);
@@ -41,6 +43,11 @@ fn single_frame_estimate_does_not_allocate() {
         est.estimate(f, &vis, &mut q, &mut v).unwrap();
     }
     let after = ALLOCS.load(Ordering::SeqCst);
-    assert_eq!(after - before, 0, "the online estimate allocated {} times", after - before);
+    assert_eq!(
+        after - before,
+        0,
+        "the online estimate allocated {} times",
+        after - before
+    );
     assert!((q[0] - 1.9).abs() < 1e-9);
 }

@@ -149,6 +149,10 @@ pub struct Discovery {
     pub q_demo: Vec<Vec<f64>>,
 }
 
+/// Noise floor assumed even for exact data (m): far below any depth camera's noise, it keeps
+/// the noise-relative thresholds from collapsing to zero on synthetic, noise-free tracks.
+const MIN_NOISE_M: f64 = 1e-4;
+
 fn ms(since: Instant) -> f64 {
     since.elapsed().as_secs_f64() * 1e3
 }
@@ -210,7 +214,7 @@ fn run(tracks: &Tracks, cfg: &DiscoveryConfig, threads: usize) -> Result<Discove
     }
     let floor = noise_floor(&mad, cfg.noise_floor_rank) as f64;
     let gamma = match cfg.rules {
-        Rules::Robust => cfg.gamma_scale * floor.max(1e-6),
+        Rules::Robust => cfg.gamma_scale * floor.max(MIN_NOISE_M),
         Rules::Paper => (paper_gamma(&mad) as f64).max(1e-9),
     };
     // Keypoints with no valid pair cannot be clustered; they stay unassigned (-1) unless the

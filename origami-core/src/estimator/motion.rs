@@ -9,6 +9,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
+/// RMS residual below which a keypoint is never marked as a mistracked outlier (m).
+pub const OUTLIER_FLOOR_M: f64 = 0.002;
+
 /// The motion of one cluster of keypoints over the demonstration.
 #[derive(Clone, Debug)]
 pub struct LinkMotion {
@@ -242,7 +245,8 @@ pub fn reassign(
         if !finite.is_empty() {
             let mid = finite.len() / 2;
             let (_, med, _) = finite.select_nth_unstable_by(mid, f64::total_cmp);
-            let limit = *med * f;
+            // Within 2 mm RMS a track is never called an outlier, however clean the rest are.
+            let limit = (*med * f).max(OUTLIER_FLOOR_M * OUTLIER_FLOOR_M);
             for (l, r) in labels.iter_mut().zip(&residuals) {
                 if *r > limit {
                     *l = -1;

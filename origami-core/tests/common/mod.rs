@@ -13,7 +13,11 @@ pub fn reference() -> (Vec<[f64; 3]>, Vec<i64>) {
     let mut labels = Vec::new();
     for l in 0..3 {
         for k in 0..20 {
-            let (u, v, w) = ((k % 5) as f64 * 0.02, (k / 5 % 2) as f64 * 0.015, (k / 10) as f64 * 0.005);
+            let (u, v, w) = (
+                (k % 5) as f64 * 0.02,
+                (k / 5 % 2) as f64 * 0.015,
+                (k / 10) as f64 * 0.005,
+            );
             let p = match l {
                 0 => [u, v, 0.6 + w],
                 1 => [0.11 + u, v, 0.6 + w],
@@ -33,7 +37,12 @@ pub fn model() -> KinematicModel {
         num_keypoints: pts.len(),
         labels,
         root: 0,
-        links: (0..3).map(|id| Link { id, num_keypoints: 20 }).collect(),
+        links: (0..3)
+            .map(|id| Link {
+                id,
+                num_keypoints: 20,
+            })
+            .collect(),
         joints: vec![
             Joint {
                 parent: 0,

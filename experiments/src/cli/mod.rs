@@ -1,0 +1,263 @@
+//! The `origami` command line: discover, estimate, lift, generate, demo (FORMATS.md §6).
+//!
+//! Exit status: 0 done; 2 bad input (one line on stderr naming the file, key and problem);
+//! 1 any other failure. Outputs are written to a temporary file and renamed, so a failed run
+//! never leaves a partial file behind.
+
+pub mod demo;
+
+use clap::{Parser, Subcommand, ValueEnum};
+use origami_core::estimator::{DiscoveryConfig, OnlineEstimator, discover};
+use origami_core::synth::{FaultConfig, GenerateConfig, MechanismKind, NoiseLevel, generate};
+use origami_core::{Intrinsics, KinematicModel, OrigamiError, QEstimates, npz, urdf};
+use std::path::{Path, PathBuf};
+
+/// Command-line arguments of `origami`.
+#[derive(Parser, Debug)]
+#[command(
+    name = "origami",
+    about = "Kinematic structure discovery from keypoint tracks (the ORIGAMI estimator)"
+)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Noise presets of the generator.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum Noise {
+    /// sigma_px 0.5, sigma_z 1 mm, 5% dropout.
+    Default,
+    /// sigma_px 1.5, sigma_z 2 mm, 15% dropout.
+    Hard,
+    /// Exact points (visibility only).
+    None,
+}
+
+impl Noise {
+    /// The generator's preset.
+    pub fn level(self) -> NoiseLevel {
+        match self {
+            Self::Default => NoiseLevel::Default,
+            Self::Hard => NoiseLevel::Hard,
+            Self::None => NoiseLevel::None,
+        }
+    }
+}
+
+/// The subcommands.
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Discover links, joints and the kinematic tree from a demonstration's tracks.
+    Discover {
+        /// Keypoint tracks (.npz, FORMATS.md §1).
+        demo: PathBuf,
+        /// Output model (origami-model/1 JSON).
+        #[arg(long)]
+        out: PathBuf,
+        /// Use the paper's literal rules instead of the robust ones.
+        #[arg(long)]
+        paper_rules: bool,
+        /// Worker threads (0 = all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Seed of k-means and RANSAC.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Also export the mechanism as URDF to this file.
+        #[arg(long)]
+        urdf: Option<PathBuf>,
+    },
+    /// Estimate q for every frame of a tracks file with a discovered model.
+    Estimate {
+        /// The model (origami-model/1).
+        model: PathBuf,
+        /// Frames to estimate (.npz, same keypoints as the model).
+        frames: PathBuf,
+        /// Output (origami-q/1 JSON).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Lift 2D tracks to 3D with 16-bit depth PNGs and intrinsics.
+    Lift {
+        /// 2D tracks (.npz with `tracks` and `visible`).
+        tracks: PathBuf,
+        /// Folder of depth PNGs (mm), lexical order = frame order.
+        #[arg(long)]
+        depth: PathBuf,
+        /// Intrinsics JSON.
+        #[arg(long)]
+        intrinsics: PathBuf,
+        /// Output 3D tracks (.npz).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Generate a synthetic demonstration, test set and ground truth.
+    Generate {
+        /// Mechanism kind.
+        #[arg(long, value_parser = parse_kind)]
+        kind: MechanismKind,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Number of keypoints.
+        #[arg(long, default_value_t = 256)]
+        n: usize,
+        /// Number of demo frames.
+        #[arg(long, default_value_t = 250)]
+        t: usize,
+        /// Number of test configurations.
+        #[arg(long, default_value_t = 100)]
+        m: usize,
+        /// Noise preset.
+        #[arg(long, value_enum, default_value_t = Noise::Default)]
+        noise: Noise,
+        /// Output folder (demo.npz, test.npz, truth.json, intrinsics.json).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Generate, discover and score: the paper's Table I over seeds, per kind.
+    Demo(demo::DemoArgs),
+}
+
+/// Parses a mechanism kind, listing the valid names on error.
+pub fn parse_kind(s: &str) -> Result<MechanismKind, String> {
+    s.parse::<MechanismKind>().map_err(|e| e.to_string())
+}
+
+/// Runs the command line and returns the exit status.
+pub fn main_with(cli: Cli) -> i32 {
+    match run(cli) {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("origami: {e}");
+            if e.is_bad_input() { 2 } else { 1 }
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<(), OrigamiError> {
+    match cli.command {
+        Command::Discover {
+            demo,
+            out,
+            paper_rules,
+            threads,
+            seed,
+            urdf: urdf_out,
+        } => {
+            let tracks = npz::read_tracks(&demo)?;
+            let mut cfg = if paper_rules {
+                DiscoveryConfig::paper()
+            } else {
+                DiscoveryConfig::default()
+            };
+            cfg.threads = threads;
+            cfg.seed = seed;
+            let d = discover(&tracks, &cfg).map_err(|e| name_file(e, &demo))?;
+            for w in &d.model.warnings {
+                eprintln!("origami: warning: {w}");
+            }
+            d.model.save(&out)?;
+            if let Some(u) = urdf_out {
+                let name = out
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| "mechanism".into());
+                urdf::save_urdf(&u, &d.model, &name)?;
+            }
+            eprintln!(
+                "origami: {} links, {} joints ({}) in {:.0} ms -> {}",
+                d.model.num_links(),
+                d.model.joints.len(),
+                d.model
+                    .joints
+                    .iter()
+                    .map(|j| j.joint_type.name())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                d.timings.total_ms,
+                out.display()
+            );
+            Ok(())
+        }
+        Command::Estimate { model, frames, out } => {
+            let m = KinematicModel::load(&model)?;
+            let tracks = npz::read_tracks(&frames)?;
+            if tracks.num_points() != m.num_keypoints {
+                return Err(OrigamiError::bad_file(
+                    &frames,
+                    Some("points"),
+                    format!(
+                        "has {} keypoints but the model {} has {}",
+                        tracks.num_points(),
+                        model.display(),
+                        m.num_keypoints
+                    ),
+                ));
+            }
+            let mut est = OnlineEstimator::new(&m).map_err(|e| name_file(e, &model))?;
+            let (q, valid) = est.estimate_tracks(&tracks)?;
+            QEstimates::new(&m, &q, &valid).save(&out)
+        }
+        Command::Lift {
+            tracks,
+            depth,
+            intrinsics,
+            out,
+        } => {
+            let t2 = npz::read_tracks2d(&tracks)?;
+            let k = Intrinsics::load(&intrinsics)?;
+            let frames = origami_core::depth::load_depth_dir(&depth)?;
+            let lifted = origami_core::lift::lift(&t2, &frames, &k, &Default::default())
+                .map_err(|e| name_file(e, &depth))?;
+            npz::write_tracks(&out, &lifted)
+        }
+        Command::Generate {
+            kind,
+            seed,
+            n,
+            t,
+            m,
+            noise,
+            out,
+        } => {
+            let cfg = GenerateConfig {
+                kind,
+                seed,
+                num_points: n,
+                num_frames: t,
+                num_test: m,
+                noise: noise.level().config(),
+                faults: FaultConfig::default(),
+            };
+            let g = generate(&cfg)?;
+            write_generated(&out, &g.demo, &g.test, &g.truth, &g.intrinsics)
+        }
+        Command::Demo(args) => demo::run(&args),
+    }
+}
+
+/// Puts the input file's name in front of an in-memory validation error.
+fn name_file(e: OrigamiError, path: &Path) -> OrigamiError {
+    match e {
+        OrigamiError::InvalidInput(msg) => OrigamiError::bad_file(path, None, msg),
+        other => other,
+    }
+}
+
+/// Writes demo.npz, test.npz, truth.json and intrinsics.json into `dir`.
+pub fn write_generated(
+    dir: &Path,
+    demo: &origami_core::Tracks,
+    test: &origami_core::Tracks,
+    truth: &origami_core::Truth,
+    k: &Intrinsics,
+) -> Result<(), OrigamiError> {
+    std::fs::create_dir_all(dir).map_err(|e| OrigamiError::io(dir, e))?;
+    npz::write_tracks(&dir.join("demo.npz"), demo)?;
+    npz::write_tracks(&dir.join("test.npz"), test)?;
+    truth.save(&dir.join("truth.json"))?;
+    origami_core::fsutil::write_json_atomic(&dir.join("intrinsics.json"), k)
+}
