@@ -5,19 +5,13 @@
 //! [`estimator::OnlineEstimator`] -> q.
 
 pub mod camera;
-<<<<<<< HEAD
-pub mod env;
-=======
 pub mod depth;
->>>>>>> io
+pub mod env;
 pub mod error;
 pub mod estimator;
 pub mod fsutil;
-<<<<<<< HEAD
-pub mod metrics;
-=======
 pub mod lift;
->>>>>>> io
+pub mod metrics;
 pub mod model;
 pub mod npz;
 pub mod tracks;
