@@ -8,6 +8,7 @@ pub mod camera;
 pub mod error;
 pub mod fsutil;
 pub mod model;
+pub mod synth;
 pub mod tracks;
 pub mod truth;
 
