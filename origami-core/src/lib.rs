@@ -14,6 +14,7 @@ pub mod lift;
 pub mod metrics;
 pub mod model;
 pub mod npz;
+pub mod synth;
 pub mod tracks;
 pub mod tracks2d;
 pub mod truth;
