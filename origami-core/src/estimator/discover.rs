@@ -11,6 +11,7 @@
 //!   effect on the child's points against the keypoints' own residual), not on residual < alpha
 //!   x median residual, which merges true joints once L >= 4;
 //! - joint fitting is invariant to the reference shapes' rotation errors (see `fit_joint`).
+//!
 //! [`Rules::Paper`] keeps the paper's literal gamma, merging, small-cluster absorption and joint
 //! fitting, for comparison on the same data.
 

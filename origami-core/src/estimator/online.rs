@@ -29,6 +29,9 @@ struct OnlineJoint {
     axis_cross_v: Vector3<f64>,
 }
 
+/// q of a sequence of frames (T x J) with per-joint validity (T x J).
+pub type QSeries = (Vec<Vec<f64>>, Vec<Vec<bool>>);
+
 /// Maps frames of keypoints to the model's joint-position vector q.
 pub struct OnlineEstimator {
     links: Vec<OnlineLink>,
@@ -198,7 +201,7 @@ impl OnlineEstimator {
     }
 
     /// q for every frame of `tracks`: (T x J values, T x J validity).
-    pub fn estimate_tracks(&mut self, tracks: &Tracks) -> Result<(Vec<Vec<f64>>, Vec<Vec<bool>>)> {
+    pub fn estimate_tracks(&mut self, tracks: &Tracks) -> Result<QSeries> {
         let j = self.num_joints();
         let mut qs = Vec::with_capacity(tracks.num_frames());
         let mut vs = Vec::with_capacity(tracks.num_frames());
@@ -247,7 +250,7 @@ fn solve(link: &OnlineLink, points: &[[f64; 3]], keep: &[bool], min_points: usiz
     let mut s = [sv[0], sv[1], sv[2]];
     s.sort_by(|a, b| b.total_cmp(a));
     // Nearly collinear visible points leave the rotation about their line undetermined.
-    if !(spread > 0.0) || s[1] <= 1e-6 * spread {
+    if spread.is_nan() || spread <= 0.0 || s[1] <= 1e-6 * spread {
         return None;
     }
     let r = rotation_from_covariance(&h);

@@ -94,7 +94,7 @@ pub fn kabsch(xs: &[Vector3<f64>], ys: &[Vector3<f64>]) -> Option<Pose> {
         h += dx * (y - my).transpose();
         spread += dx.norm_squared();
     }
-    if !(spread > 0.0) || !is_non_collinear(&h, spread) {
+    if spread.is_nan() || spread <= 0.0 || !is_non_collinear(&h, spread) {
         return None;
     }
     let r = rotation_from_covariance(&h);

@@ -39,7 +39,7 @@ impl SavGol {
     /// Builds the filter, checking that the window is odd and longer than the order.
     pub fn new(cfg: SmoothConfig) -> Result<Self> {
         let w = cfg.window;
-        if w % 2 == 0 || cfg.order >= w {
+        if w.is_multiple_of(2) || cfg.order >= w {
             return Err(OrigamiError::invalid(format!(
                 "Savitzky-Golay window must be odd and larger than the order (window {w}, order {})",
                 cfg.order

@@ -85,19 +85,22 @@ mod tests {
     fn chain_is_recovered_from_residuals() {
         // True chain 2 - 0 - 1 - 3: adjacent pairs have small residuals.
         let small = [(0, 2), (0, 1), (1, 3)];
-        let mut r = vec![vec![None; 4]; 4];
-        for a in 0..4 {
-            for b in 0..4 {
-                if a != b {
-                    let adjacent = small.contains(&(a, b)) || small.contains(&(b, a));
-                    r[a][b] = Some(if adjacent {
-                        1e-8
-                    } else {
-                        1e-4 + (a + b) as f64 * 1e-6
-                    });
-                }
-            }
-        }
+        let r: Vec<Vec<Option<f64>>> = (0..4)
+            .map(|a| {
+                (0..4)
+                    .map(|b| {
+                        let adjacent = small.contains(&(a, b)) || small.contains(&(b, a));
+                        (a != b).then(|| {
+                            if adjacent {
+                                1e-8
+                            } else {
+                                1e-4 + (a + b) as f64 * 1e-6
+                            }
+                        })
+                    })
+                    .collect()
+            })
+            .collect();
         let tree = spanning_tree(&r, 2);
         assert_eq!(tree.root, 2);
         assert_eq!(tree.edges, vec![(2, 0), (0, 1), (1, 3)]);

@@ -1,0 +1,255 @@
+//! The `origami` and `perf` command lines, run as a user would (through CARGO_BIN_EXE_*), on
+//! files the generator writes.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn origami(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_origami"))
+        .args(args)
+        .output()
+        .expect("run origami")
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+fn generate(dir: &Path, kind: &str) {
+    let out = origami(&[
+        "generate",
+        "--kind",
+        kind,
+        "--seed",
+        "3",
+        "--n",
+        "128",
+        "--m",
+        "20",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn generate_discover_estimate_round_trip() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    generate(d, "ruler");
+    let truth = json(&d.join("truth.json"));
+    assert_eq!(truth["N"], 128);
+    assert_eq!(truth["T"], 250);
+    assert_eq!(truth["M"], 20);
+    assert_eq!(truth["joints"].as_array().unwrap().len(), 2);
+
+    let model = d.join("model.json");
+    let urdf = d.join("ruler.urdf");
+    let out = origami(&[
+        "discover",
+        d.join("demo.npz").to_str().unwrap(),
+        "--out",
+        model.to_str().unwrap(),
+        "--urdf",
+        urdf.to_str().unwrap(),
+        "--threads",
+        "1",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let m = json(&model);
+    assert_eq!(m["format"], "origami-model/1");
+    assert_eq!(m["links"].as_array().unwrap().len(), 3, "{m}");
+    assert!(
+        m["joints"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|j| j["type"] == "revolute")
+    );
+    assert!(std::fs::read_to_string(&urdf).unwrap().contains("<robot"));
+
+    let q = d.join("q.json");
+    let out = origami(&[
+        "estimate",
+        model.to_str().unwrap(),
+        d.join("test.npz").to_str().unwrap(),
+        "--out",
+        q.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let q = json(&q);
+    assert_eq!(q["format"], "origami-q/1");
+    assert_eq!(q["q"].as_array().unwrap().len(), 20);
+    assert_eq!(q["valid"].as_array().unwrap().len(), 20);
+}
+
+#[test]
+fn bad_input_exits_2_names_the_file_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("broken.npz");
+    std::fs::write(&bad, b"PK\x03\x04 not really a zip").unwrap();
+    let model = dir.path().join("model.json");
+    let out = origami(&[
+        "discover",
+        bad.to_str().unwrap(),
+        "--out",
+        model.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("broken.npz"), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(!model.exists());
+
+    let out = origami(&[
+        "estimate",
+        dir.path().join("missing.json").to_str().unwrap(),
+        bad.to_str().unwrap(),
+        "--out",
+        "q.json",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let out = origami(&[
+        "generate",
+        "--kind",
+        "teapot",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let out = origami(&[
+        "generate",
+        "--kind",
+        "ruler",
+        "--n",
+        "3",
+        "--out",
+        dir.path().join("g").to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(!dir.path().join("g").join("demo.npz").exists());
+}
+
+#[test]
+fn estimate_rejects_frames_of_another_mechanism() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("a");
+    generate(&a, "knife");
+    let model = dir.path().join("m.json");
+    assert!(
+        origami(&[
+            "discover",
+            a.join("demo.npz").to_str().unwrap(),
+            "--out",
+            model.to_str().unwrap()
+        ])
+        .status
+        .success()
+    );
+    let b = dir.path().join("b");
+    let out = origami(&[
+        "generate",
+        "--kind",
+        "knife",
+        "--n",
+        "64",
+        "--m",
+        "5",
+        "--out",
+        b.to_str().unwrap(),
+    ]);
+    assert!(out.status.success());
+    let q = dir.path().join("q.json");
+    let out = origami(&[
+        "estimate",
+        model.to_str().unwrap(),
+        b.join("test.npz").to_str().unwrap(),
+        "--out",
+        q.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("keypoints"));
+    assert!(!q.exists());
+}
+
+#[test]
+fn demo_prints_table_one_and_writes_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let js = dir.path().join("demo.json");
+    let out = origami(&[
+        "demo",
+        "--kind",
+        "knife",
+        "--seeds",
+        "2",
+        "--n",
+        "128",
+        "--json",
+        js.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("Segmentation ARI"), "{text}");
+    assert!(text.contains("topology right: 2/2"), "{text}");
+    let v = json(&js);
+    assert_eq!(v[0]["kind"], "knife");
+    assert_eq!(v[0]["scores"].as_array().unwrap().len(), 2);
+}
+
+#[test]
+fn demo_fault_sweep_prints_one_line_per_rate() {
+    let out = origami(&[
+        "demo", "--kind", "knife", "--seeds", "1", "--n", "96", "--fault", "swap", "--rates",
+        "0,0.1",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.lines().any(|l| l.trim_start().starts_with("0.00 |")),
+        "{text}"
+    );
+    assert!(
+        text.lines().any(|l| l.trim_start().starts_with("0.10 |")),
+        "{text}"
+    );
+}
+
+#[test]
+fn perf_json_has_the_core_keys() {
+    let out = Command::new(env!("CARGO_BIN_EXE_perf"))
+        .args(["--json", "--quick"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for key in ["discovery_ms", "discovery_ms_all"] {
+        assert!(v[key]["256"].as_f64().unwrap() > 0.0, "{key}");
+        assert!(v[key]["1024"].as_f64().unwrap() > 0.0, "{key}");
+    }
+    assert!(v["online_us"].as_f64().unwrap() > 0.0);
+    assert!(v["machine"]["cores"].as_u64().unwrap() >= 1);
+}
