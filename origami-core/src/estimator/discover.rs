@@ -67,6 +67,9 @@ pub struct DiscoveryConfig {
     pub min_excitation_rad: f64,
     /// A prismatic joint that moved less than this gets a warning (m).
     pub min_excitation_m: f64,
+    /// Robust: half width (frames) of the local pose fit that anchors reference shapes at the
+    /// reference frame; the reference frame is chosen where the keypoints move least.
+    pub anchor_half_window: usize,
     /// Seed of k-means and RANSAC.
     pub seed: u64,
     /// Worker threads: 1 runs on the calling thread's pool of one, 0 uses every core.
@@ -92,6 +95,7 @@ impl Default for DiscoveryConfig {
             ransac_iterations: 24,
             min_excitation_rad: 10f64.to_radians(),
             min_excitation_m: 0.005,
+            anchor_half_window: 12,
             seed: 0,
             threads: 1,
         }
@@ -253,14 +257,7 @@ fn run(tracks: &Tracks, cfg: &DiscoveryConfig, threads: usize) -> Result<Discove
     timings.segment_ms = ms(stage);
 
     let stage = Instant::now();
-    let reference_frame = (0..nt)
-        .max_by_key(|&t| {
-            (
-                smoothed.frame_visible(t).iter().filter(|&&v| v).count(),
-                std::cmp::Reverse(t),
-            )
-        })
-        .unwrap_or(0);
+    let reference_frame = choose_reference_frame(&smoothed, cfg);
     let mcfg = MotionConfig {
         reference_frame,
         ransac: RansacConfig {
@@ -269,6 +266,7 @@ fn run(tracks: &Tracks, cfg: &DiscoveryConfig, threads: usize) -> Result<Discove
         },
         rounds: 2,
         seed: cfg.seed,
+        anchor_half_window: cfg.anchor_half_window,
     };
     let mut links = link_motions(&smoothed, &clusters, &mcfg);
     let mcfg = calibrate_ransac(&smoothed, &links, mcfg);
@@ -342,6 +340,37 @@ fn run(tracks: &Tracks, cfg: &DiscoveryConfig, threads: usize) -> Result<Discove
         mad,
         q_demo,
     })
+}
+
+/// The reference frame: where the most keypoints are seen (paper rules); robust rules take,
+/// among frames that see at least 90% of that, the one where the keypoints move least, so that
+/// the local pose fit of the re-anchoring is most accurate there.
+fn choose_reference_frame(tracks: &Tracks, cfg: &DiscoveryConfig) -> usize {
+    let nt = tracks.num_frames();
+    let seen: Vec<usize> = (0..nt).map(|t| tracks.frame_visible(t).iter().filter(|&&v| v).count()).collect();
+    let best = (0..nt).max_by_key(|&t| (seen[t], std::cmp::Reverse(t))).unwrap_or(0);
+    if cfg.rules == Rules::Paper || nt < 3 {
+        return best;
+    }
+    let h = cfg.anchor_half_window.min(nt / 4);
+    let speed = |t: usize| {
+        let mut v: Vec<f64> = (0..tracks.num_points())
+            .filter(|&i| tracks.is_visible(t - 1, i) && tracks.is_visible(t + 1, i))
+            .map(|i| {
+                let (a, b) = (tracks.point(t - 1, i), tracks.point(t + 1, i));
+                ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+            })
+            .collect();
+        if v.is_empty() {
+            return f64::INFINITY;
+        }
+        let mid = v.len() / 2;
+        *v.select_nth_unstable_by(mid, f64::total_cmp).1
+    };
+    (h.max(1)..nt - h.max(1))
+        .filter(|&t| seen[t] * 10 >= seen[best] * 9)
+        .min_by(|&a, &b| speed(a).total_cmp(&speed(b)).then(a.cmp(&b)))
+        .unwrap_or(best)
 }
 
 fn median_sqrt(residuals: &[f64]) -> f64 {

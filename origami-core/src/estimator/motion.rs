@@ -45,6 +45,9 @@ pub struct MotionConfig {
     pub rounds: usize,
     /// Seed of the RANSAC samples.
     pub seed: u64,
+    /// Half width (frames) of the local fit that re-anchors each reference shape at the
+    /// reference frame; 0 keeps the single-frame anchor.
+    pub anchor_half_window: usize,
 }
 
 #[inline]
@@ -161,6 +164,10 @@ fn link_motion(tracks: &Tracks, members: &[usize], cfg: &MotionConfig, seed: u64
         .into_iter()
         .map(|x| x.unwrap_or_else(Vector3::zeros))
         .collect();
+    let mut reference = reference;
+    if anchor == cfg.reference_frame {
+        reanchor_smoothed(&mut reference, &mut poses, anchor, cfg.anchor_half_window);
+    }
     let n = reference.len().max(1) as f64;
     let centroid = reference.iter().sum::<Vector3<f64>>() / n;
     let size_m = (reference
@@ -175,6 +182,55 @@ fn link_motion(tracks: &Tracks, members: &[usize], cfg: &MotionConfig, seed: u64
         poses,
         centroid,
         size_m,
+    }
+}
+
+/// Re-expresses a link's reference shape in the camera frame of `t0` as estimated by a local
+/// quadratic fit of its pose trajectory over `t0 ± half_window` frames, instead of the single
+/// frame t0's pose. A thin link's orientation from one frame is uncertain (about a degree about
+/// its long axis at default noise); the reported axes live in the parent's frame at t0, so
+/// this single-frame error would tilt them. Poses are updated so that they still map the
+/// (moved) reference shape to the observations.
+fn reanchor_smoothed(reference: &mut [Vector3<f64>], poses: &mut [Option<Pose>], t0: usize, half_window: usize) {
+    let Some(p0) = poses.get(t0).copied().flatten() else { return };
+    if half_window == 0 || reference.is_empty() {
+        return;
+    }
+    let centroid = reference.iter().sum::<Vector3<f64>>() / reference.len() as f64;
+    let lo = t0.saturating_sub(half_window);
+    let hi = (t0 + half_window + 1).min(poses.len());
+    // Least squares for w(t) = c0 + c1 s + c2 s^2 + c3 s^3 (s = t - t0, scaled), for the
+    // rotation-vector components; a cubic follows the
+    // minimum-jerk-like start and stop of hand motion through t0 without biasing c0.
+    let mut ata = nalgebra::Matrix4::<f64>::zeros();
+    let mut atb_w = nalgebra::Matrix4x3::<f64>::zeros();
+    let mut count = 0;
+    let scale = 1.0 / half_window as f64;
+    for (t, pose) in poses.iter().enumerate().take(hi).skip(lo) {
+        let Some(p) = pose else { continue };
+        let s = (t as f64 - t0 as f64) * scale;
+        let basis = nalgebra::Vector4::new(1.0, s, s * s, s * s * s);
+        let w = log_so3(&(p.r * p0.r.transpose()));
+        ata += basis * basis.transpose();
+        atb_w += basis * w.transpose();
+        count += 1;
+    }
+    if count < 9 {
+        return;
+    }
+    let Some(inv) = ata.try_inverse() else { return };
+    let w0: Vector3<f64> = (inv * atb_w).row(0).transpose();
+    // The centroid at t0 is already precise (an average over the link's points); only the
+    // orientation benefits from the neighbouring frames.
+    let c0 = p0.apply(&centroid);
+    let r_s = super::rigid::exp_so3(&w0) * p0.r;
+    let smooth = Pose { r: r_s, t: c0 - r_s * centroid };
+    for x in reference.iter_mut() {
+        *x = smooth.apply(x);
+    }
+    let inv_s = smooth.inverse();
+    for p in poses.iter_mut().flatten() {
+        *p = p.compose(&inv_s);
     }
 }
 
