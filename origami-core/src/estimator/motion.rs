@@ -384,6 +384,7 @@ mod tests {
             ransac: RansacConfig::default(),
             rounds: 2,
             seed: 0,
+            anchor_half_window: 0,
         }
     }
 
