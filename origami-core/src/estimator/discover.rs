@@ -347,8 +347,12 @@ fn run(tracks: &Tracks, cfg: &DiscoveryConfig, threads: usize) -> Result<Discove
 /// the local pose fit of the re-anchoring is most accurate there.
 fn choose_reference_frame(tracks: &Tracks, cfg: &DiscoveryConfig) -> usize {
     let nt = tracks.num_frames();
-    let seen: Vec<usize> = (0..nt).map(|t| tracks.frame_visible(t).iter().filter(|&&v| v).count()).collect();
-    let best = (0..nt).max_by_key(|&t| (seen[t], std::cmp::Reverse(t))).unwrap_or(0);
+    let seen: Vec<usize> = (0..nt)
+        .map(|t| tracks.frame_visible(t).iter().filter(|&&v| v).count())
+        .collect();
+    let best = (0..nt)
+        .max_by_key(|&t| (seen[t], std::cmp::Reverse(t)))
+        .unwrap_or(0);
     if cfg.rules == Rules::Paper || nt < 3 {
         return best;
     }
@@ -637,6 +641,7 @@ fn build_model(
                 "links {p} and {c} are never seen in the same frame"
             ))
         })?;
+
         joints.push(joint_from_fit(
             &fit, &links[p], &links[c], new_id[p], new_id[c],
         ));

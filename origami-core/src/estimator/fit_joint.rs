@@ -119,13 +119,14 @@ pub fn fit_joint(
     }
     let mid = 0.5 * (parent.centroid + child.centroid);
     match rules {
-        Rules::Robust => Some(fit_robust(&rel, child, &mid, cfg)),
+        Rules::Robust => Some(fit_robust(&rel, parent, child, &mid, cfg)),
         Rules::Paper => fit_paper(&rel, child, &mid, cfg),
     }
 }
 
 fn fit_robust(
     rel: &[(usize, Pose)],
+    parent: &LinkMotion,
     child: &LinkMotion,
     mid: &Vector3<f64>,
     cfg: &FitConfig,
@@ -140,8 +141,7 @@ fn fit_robust(
     let s2 = child.size_m * child.size_m;
 
     // Revolute: axis from the rotation vectors, pivot from the centroid's circular path.
-    let scatter: Matrix3<f64> = omegas.iter().map(|w| w * w.transpose()).sum();
-    let (axis, _, _) = top_eigenvector(&scatter);
+    let axis = weighted_axis(&omegas, parent, child, &mean_r);
     let phis: Vec<f64> = omegas.iter().map(|w| w.dot(&axis)).collect();
     let (origin, rev_res) = fit_pivot(&axis, &phis, &ys, mid);
     let rot_off: f64 = omegas
@@ -188,6 +188,46 @@ fn fit_robust(
         type_ratio,
         frames: rel.len(),
     }
+}
+
+/// Axis of rotation vectors ω_t = φ_t a + n_t by total least squares after whitening the
+/// noise n_t: the relative rotation's noise is the parent's and the child's Kabsch errors,
+/// with covariance ∝ J_A⁻¹ + R̄ J_B⁻¹ R̄ᵀ (J = [`LinkMotion::rotation_information`]), so a
+/// thin link's poorly observed roll about its long axis is down-weighted instead of tilting a.
+fn weighted_axis(
+    omegas: &[Vector3<f64>],
+    parent: &LinkMotion,
+    child: &LinkMotion,
+    mean_r: &Matrix3<f64>,
+) -> Vector3<f64> {
+    let plain = || top_eigenvector(&omegas.iter().map(|w| w * w.transpose()).sum()).0;
+    let (Some(ja), Some(jb)) = (
+        parent.rotation_information().try_inverse(),
+        child.rotation_information().try_inverse(),
+    ) else {
+        return plain();
+    };
+    let cov = ja + mean_r * jb * mean_r.transpose();
+    let e = SymmetricEigen::new(cov);
+    if e.eigenvalues.iter().any(|&l| !(l > 0.0) || !l.is_finite()) {
+        return plain();
+    }
+    // W^(1/2) = Σ^(-1/2) whitens; the direction found there maps back through Σ^(1/2).
+    let inv_sqrt = e.eigenvectors
+        * Matrix3::from_diagonal(&e.eigenvalues.map(|l| 1.0 / l.sqrt()))
+        * e.eigenvectors.transpose();
+    let sqrt = e.eigenvectors
+        * Matrix3::from_diagonal(&e.eigenvalues.map(f64::sqrt))
+        * e.eigenvectors.transpose();
+    let scatter: Matrix3<f64> = omegas
+        .iter()
+        .map(|w| {
+            let v = inv_sqrt * w;
+            v * v.transpose()
+        })
+        .sum();
+    let b = top_eigenvector(&scatter).0;
+    (sqrt * b).normalize()
 }
 
 /// Least-squares pivot: in the plane normal to `axis`, y_t = Rot(φ_t) u + w for unknown u, w.

@@ -17,5 +17,5 @@ pub mod topology;
 
 pub use discover::{Discovery, DiscoveryConfig, StageTimings, discover};
 pub use fit_joint::{FitConfig, JointFit, Rules};
-pub use online::OnlineEstimator;
+pub use online::{OnlineEstimator, OnlineMethod};
 pub use smooth::SmoothConfig;

@@ -28,6 +28,19 @@ pub struct LinkMotion {
 }
 
 impl LinkMotion {
+    /// Inertia-like tensor of the reference points about their centroid,
+    /// Σ (|d|² I - d dᵀ): a Kabsch rotation estimate has covariance σ² times its inverse (in
+    /// the link's reference coordinates), so thin links are uncertain about their long axis.
+    pub fn rotation_information(&self) -> Matrix3<f64> {
+        self.reference
+            .iter()
+            .map(|x| {
+                let d = x - self.centroid;
+                Matrix3::identity() * d.norm_squared() - d * d.transpose()
+            })
+            .sum()
+    }
+
     /// Centroid of the link in the camera frame at frame t, where its pose is known.
     pub fn centroid_at(&self, t: usize) -> Option<Vector3<f64>> {
         self.poses[t].map(|p| p.apply(&self.centroid))
@@ -191,8 +204,15 @@ fn link_motion(tracks: &Tracks, members: &[usize], cfg: &MotionConfig, seed: u64
 /// its long axis at default noise); the reported axes live in the parent's frame at t0, so
 /// this single-frame error would tilt them. Poses are updated so that they still map the
 /// (moved) reference shape to the observations.
-fn reanchor_smoothed(reference: &mut [Vector3<f64>], poses: &mut [Option<Pose>], t0: usize, half_window: usize) {
-    let Some(p0) = poses.get(t0).copied().flatten() else { return };
+fn reanchor_smoothed(
+    reference: &mut [Vector3<f64>],
+    poses: &mut [Option<Pose>],
+    t0: usize,
+    half_window: usize,
+) {
+    let Some(p0) = poses.get(t0).copied().flatten() else {
+        return;
+    };
     if half_window == 0 || reference.is_empty() {
         return;
     }
@@ -224,7 +244,10 @@ fn reanchor_smoothed(reference: &mut [Vector3<f64>], poses: &mut [Option<Pose>],
     // orientation benefits from the neighbouring frames.
     let c0 = p0.apply(&centroid);
     let r_s = super::rigid::exp_so3(&w0) * p0.r;
-    let smooth = Pose { r: r_s, t: c0 - r_s * centroid };
+    let smooth = Pose {
+        r: r_s,
+        t: c0 - r_s * centroid,
+    };
     for x in reference.iter_mut() {
         *x = smooth.apply(x);
     }

@@ -25,8 +25,22 @@ struct OnlineJoint {
     child: usize,
     joint_type: JointType,
     axis: Vector3<f64>,
+    origin: Vector3<f64>,
     v: Vector3<f64>,
     axis_cross_v: Vector3<f64>,
+}
+
+/// How q is computed from a frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum OnlineMethod {
+    /// One-parameter least squares about the model's fixed axis: the child's visible keypoints,
+    /// mapped into the parent's reference frame, are aligned with the child's reference shape
+    /// by a rotation about the axis line (revolute) or a shift along it (prismatic). Every point
+    /// weighs by its lever arm, so a thin link's poorly observed roll does not enter q.
+    FixedAxis,
+    /// The paper's Eq. 9 from the relative rotation of the two links' Kabsch poses (revolute);
+    /// the child's centroid displacement along the axis (prismatic).
+    Eq9,
 }
 
 /// q of a sequence of frames (T x J) with per-joint validity (T x J).
@@ -39,6 +53,7 @@ pub struct OnlineEstimator {
     num_keypoints: usize,
     min_points: usize,
     trim_factor: f64,
+    method: OnlineMethod,
     poses: Vec<Option<Pose>>,
     residuals: Vec<f64>,
     keep: Vec<bool>,
@@ -84,6 +99,7 @@ impl OnlineEstimator {
                     child: j.child,
                     joint_type: j.joint_type,
                     axis,
+                    origin: j.origin.map(Vector3::from).unwrap_or_else(Vector3::zeros),
                     v,
                     axis_cross_v: axis.cross(&v),
                 }
@@ -97,6 +113,7 @@ impl OnlineEstimator {
             num_keypoints: model.num_keypoints,
             min_points: 4,
             trim_factor: 3.0,
+            method: OnlineMethod::FixedAxis,
             residuals: Vec::with_capacity(max_members),
             keep: Vec::with_capacity(max_members),
         })
@@ -105,6 +122,11 @@ impl OnlineEstimator {
     /// Number of joints J (length of q).
     pub fn num_joints(&self) -> usize {
         self.joints.len()
+    }
+
+    /// Chooses how q is computed (default [`OnlineMethod::FixedAxis`]).
+    pub fn set_method(&mut self, method: OnlineMethod) {
+        self.method = method;
     }
 
     /// Sets the fewest visible keypoints a link needs for its pose (default 4, at least 3).
@@ -144,14 +166,27 @@ impl OnlineEstimator {
                 valid[k] = false;
                 continue;
             };
-            q[k] = match j.joint_type {
-                JointType::Revolute => {
+            q[k] = match (self.method, j.joint_type) {
+                (OnlineMethod::Eq9, JointType::Revolute) => {
                     let vp = pa.r.transpose() * (pb.r * j.v);
                     j.axis_cross_v.dot(&vp).atan2(j.v.dot(&vp))
                 }
-                JointType::Prismatic => {
+                (OnlineMethod::Eq9, JointType::Prismatic) => {
                     let c = self.links[j.child].centroid;
                     (pa.apply_inverse(&pb.apply(&c)) - c).dot(&j.axis)
+                }
+                (OnlineMethod::FixedAxis, _) => {
+                    let scratch = (&mut self.residuals, &mut self.keep);
+                    fixed_axis_q(
+                        j,
+                        &self.links[j.child],
+                        &pa,
+                        points,
+                        visible,
+                        self.trim_factor,
+                        scratch,
+                    )
+                    .unwrap_or(f64::NAN)
                 }
             };
             valid[k] = q[k].is_finite();
@@ -218,6 +253,88 @@ impl OnlineEstimator {
             vs.push(v);
         }
         Ok((qs, vs))
+    }
+}
+
+/// q of one joint by least squares about the fixed axis (see [`OnlineMethod::FixedAxis`]),
+/// with one refit that drops points beyond `trim` times the median residual.
+fn fixed_axis_q(
+    j: &OnlineJoint,
+    child: &OnlineLink,
+    parent_pose: &Pose,
+    points: &[[f64; 3]],
+    visible: &[bool],
+    trim: f64,
+    (residuals, keep): (&mut Vec<f64>, &mut Vec<bool>),
+) -> Option<f64> {
+    let a = j.axis;
+    // Pairs (reference x, observed y in the parent's reference frame), relative to the axis.
+    let pair = |k: usize| {
+        let x = child.centred[k] + child.centroid - j.origin;
+        let y = parent_pose.apply_inverse(&Vector3::from(points[child.members[k]])) - j.origin;
+        (x, y)
+    };
+    keep.clear();
+    keep.extend(
+        child
+            .members
+            .iter()
+            .map(|&i| visible[i] && points[i].iter().all(|c| c.is_finite())),
+    );
+    let solve = |keep: &[bool]| -> Option<f64> {
+        let (mut num, mut den, mut n) = (0.0, 0.0, 0usize);
+        for (k, &kept) in keep.iter().enumerate() {
+            if !kept {
+                continue;
+            }
+            let (x, y) = pair(k);
+            n += 1;
+            match j.joint_type {
+                JointType::Revolute => {
+                    let xp = x - a * a.dot(&x);
+                    let yp = y - a * a.dot(&y);
+                    num += a.dot(&xp.cross(&yp));
+                    den += xp.dot(&yp);
+                }
+                JointType::Prismatic => num += (y - x).dot(&a),
+            }
+        }
+        if n < 3 {
+            return None;
+        }
+        Some(match j.joint_type {
+            JointType::Revolute => num.atan2(den),
+            JointType::Prismatic => num / n as f64,
+        })
+    };
+    let q0 = solve(keep)?;
+    let moved = |x: Vector3<f64>, q: f64| match j.joint_type {
+        JointType::Revolute => super::rigid::axis_angle(&a, q) * x,
+        JointType::Prismatic => x + a * q,
+    };
+    residuals.clear();
+    for (k, &kept) in keep.iter().enumerate() {
+        if kept {
+            let (x, y) = pair(k);
+            residuals.push((moved(x, q0) - y).norm());
+        }
+    }
+    let mid = residuals.len() / 2;
+    let limit = (*residuals.select_nth_unstable_by(mid, f64::total_cmp).1 * trim).max(1e-4);
+    let mut dropped = false;
+    for (k, kept) in keep.iter_mut().enumerate() {
+        if *kept {
+            let (x, y) = pair(k);
+            if (moved(x, q0) - y).norm() > limit {
+                *kept = false;
+                dropped = true;
+            }
+        }
+    }
+    if dropped {
+        solve(keep).or(Some(q0))
+    } else {
+        Some(q0)
     }
 }
 

@@ -201,8 +201,22 @@ pub fn kabsch_ransac(
 /// Rotation vector (axis times angle, |.| <= pi) of a rotation matrix.
 #[inline]
 pub fn log_so3(r: &Matrix3<f64>) -> Vector3<f64> {
-    let rot = Rotation3::from_matrix_unchecked(*r);
-    rot.scaled_axis()
+    // atan2 of the skew part and the trace stays finite when rounding pushes the trace past 3
+    // (an acos of the trace alone returns NaN there); near pi the axis comes from nalgebra's
+    // eigen-based extraction instead.
+    let v = Vector3::new(
+        r[(2, 1)] - r[(1, 2)],
+        r[(0, 2)] - r[(2, 0)],
+        r[(1, 0)] - r[(0, 1)],
+    ) * 0.5;
+    let sin = v.norm();
+    let cos = (r.trace() - 1.0) * 0.5;
+    let theta = sin.atan2(cos);
+    if theta < std::f64::consts::PI - 1e-3 {
+        if sin < 1e-12 { v } else { v * (theta / sin) }
+    } else {
+        Rotation3::from_matrix_unchecked(*r).scaled_axis()
+    }
 }
 
 /// Rotation matrix of a rotation vector.
@@ -291,8 +305,16 @@ mod tests {
 
     #[test]
     fn log_exp_round_trip_and_projection() {
-        let w = Vector3::new(0.3, -0.2, 1.1);
-        assert!((log_so3(&exp_so3(&w)) - w).norm() < 1e-12);
+        for w in [
+            Vector3::new(0.3, -0.2, 1.1),
+            Vector3::new(0.0, 3.1, 0.0),
+            Vector3::new(1e-9, 0.0, 0.0),
+        ] {
+            assert!((log_so3(&exp_so3(&w)) - w).norm() < 1e-9, "{w}");
+        }
+        // Rounding past the identity: finite and zero.
+        let near = Matrix3::identity() * (1.0 + 1e-15);
+        assert!(log_so3(&near).norm() < 1e-12);
         let r = exp_so3(&w);
         let noisy = r * 3.0 + Matrix3::from_element(1e-9);
         assert!((project_to_so3(&noisy) - r).norm() < 1e-8);
