@@ -251,8 +251,10 @@ fn run(tracks: &Tracks, cfg: &DiscoveryConfig, threads: usize) -> Result<Discove
         })
         .collect();
     clusters.retain(|c| !c.is_empty());
+    let mut stages = vec![("kmeans", clusters.iter().map(|c| c.len()).collect::<Vec<_>>())];
     if cfg.rules == Rules::Robust {
         clusters = split_non_rigid(clusters, &mad, &w_full, n, gamma, cfg)?;
+        stages.push(("mad_split", clusters.iter().map(|c| c.len()).collect::<Vec<_>>()));
     }
     timings.segment_ms = ms(stage);
 
@@ -277,19 +279,24 @@ fn run(tracks: &Tracks, cfg: &DiscoveryConfig, threads: usize) -> Result<Discove
         clusters = clusters_of(&new_labels, links.len(), cfg.min_link_points.max(3));
         links = link_motions(&smoothed, &clusters, &mcfg);
     }
+    stages.push(("reassigned", clusters.iter().map(|c| c.len()).collect::<Vec<_>>()));
     let labels;
     match cfg.rules {
         Rules::Robust => {
             if point_rms == 0.0 {
                 point_rms = median_sqrt(&reassign(&smoothed, &links, min_co, None).1);
             }
+            let ctx = RefineContext { tracks: &smoothed, mcfg: &mcfg, cfg, min_co, w: &w_full, n };
+            point_rms = split_and_adopt(&ctx, &mut clusters, &mut links, point_rms);
+            stages.push(("motion_split", clusters.iter().map(|c| c.len()).collect::<Vec<_>>()));
             merge_rigid(
                 &smoothed,
                 &mut clusters,
                 &mut links,
                 &mcfg,
-                cfg.merge_factor * point_rms.max(1e-6),
+                cfg.merge_factor * point_rms.max(MIN_NOISE_M),
             );
+            stages.push(("merged", clusters.iter().map(|c| c.len()).collect::<Vec<_>>()));
             if cfg.refine_rounds > 0 {
                 let (new_labels, _) = reassign(&smoothed, &links, min_co, cfg.outlier_factor);
                 clusters = clusters_of(&new_labels, links.len(), cfg.min_link_points.max(3));
@@ -322,6 +329,7 @@ fn run(tracks: &Tracks, cfg: &DiscoveryConfig, threads: usize) -> Result<Discove
     timings.total_ms = ms(start);
     model.diagnostics = Some(serde_json::json!({
         "eigenvalues": eigenvalues,
+        "cluster_sizes_by_stage": stages.iter().map(|(k, v)| serde_json::json!({"stage": k, "sizes": v})).collect::<Vec<_>>(),
         "eigengap_links": l0,
         "gamma_m": gamma,
         "noise_floor_m": floor,
@@ -490,6 +498,80 @@ fn split_non_rigid(
     }
     done.sort_by_key(|c| c.first().copied());
     Ok(done)
+}
+
+/// What the motion-stage refinements share.
+struct RefineContext<'a> {
+    tracks: &'a Tracks,
+    mcfg: &'a MotionConfig,
+    cfg: &'a DiscoveryConfig,
+    min_co: usize,
+    w: &'a [f64],
+    n: usize,
+}
+
+/// Rigid-motion checks after k-means (robust rules), repeated until nothing changes:
+/// - a cluster whose own rigid motion leaves its keypoints with large residuals (90th
+///   percentile above 3 x the median RMS of all keypoints) holds two links moving relative to
+///   each other, even when their distance MADs near the joint stay small: it is split by
+///   spectral bipartition and the parts refined by reassignment;
+/// - keypoints that no link explains (-1) but that move rigidly together form a new link (a
+///   thin link absorbed into others by k-means leaves exactly such a group behind).
+///
+/// Spurious splits are undone by [`merge_rigid`]. Returns the updated median point RMS.
+fn split_and_adopt(ctx: &RefineContext, clusters: &mut Vec<Vec<usize>>, links: &mut Vec<LinkMotion>, mut point_rms: f64) -> f64 {
+    let min_pts = ctx.cfg.min_link_points.max(3);
+    for _ in 0..ctx.cfg.k_max {
+        let (labels, residuals) = reassign(ctx.tracks, links, ctx.min_co, ctx.cfg.outlier_factor);
+        point_rms = median_sqrt(&residuals).max(MIN_NOISE_M * 0.1);
+        let mut changed = false;
+        // Adopt: unassigned points seen long enough, rigid among themselves.
+        let orphans: Vec<usize> =
+            (0..ctx.n).filter(|&i| labels[i] < 0 && ctx.tracks.visible_count(i) >= ctx.min_co).collect();
+        if orphans.len() >= 2 * min_pts && clusters.len() < ctx.cfg.k_max {
+            let candidate = link_motions(ctx.tracks, std::slice::from_ref(&orphans), ctx.mcfg).remove(0);
+            let own = reassign(ctx.tracks, std::slice::from_ref(&candidate), ctx.min_co, None).1;
+            if median_sqrt(&orphans.iter().map(|&i| own[i]).collect::<Vec<_>>()) < 3.0 * point_rms {
+                clusters.push(orphans);
+                links.push(candidate);
+                changed = true;
+            }
+        }
+        // Split: the cluster whose keypoints its motion explains worst.
+        if !changed && clusters.len() < ctx.cfg.k_max {
+            let worst = clusters
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| c.len() >= 2 * min_pts)
+                .map(|(k, c)| {
+                    let mut r: Vec<f64> = c.iter().map(|&i| residuals[i].sqrt()).filter(|r| r.is_finite()).collect();
+                    let q = ((r.len().max(1) - 1) as f64 * 0.9) as usize;
+                    let p90 = if r.is_empty() { 0.0 } else { *r.select_nth_unstable_by(q, f64::total_cmp).1 };
+                    (k, p90)
+                })
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            if let Some((k, _)) = worst.filter(|w| w.1 > 3.0 * point_rms) {
+                let halves = cluster_subgraph(ctx.w, ctx.n, &clusters[k], 2, ctx.cfg.seed).unwrap_or_default();
+                let a: Vec<usize> = clusters[k].iter().zip(&halves).filter(|(_, h)| **h == 0).map(|(i, _)| *i).collect();
+                let b: Vec<usize> = clusters[k].iter().zip(&halves).filter(|(_, h)| **h == 1).map(|(i, _)| *i).collect();
+                if a.len() >= min_pts && b.len() >= min_pts {
+                    clusters[k] = a;
+                    clusters.push(b);
+                    changed = true;
+                }
+            }
+        }
+        if !changed {
+            break;
+        }
+        for _ in 0..2 {
+            *links = link_motions(ctx.tracks, clusters, ctx.mcfg);
+            let (new_labels, _) = reassign(ctx.tracks, links, ctx.min_co, ctx.cfg.outlier_factor);
+            *clusters = clusters_of(&new_labels, links.len(), min_pts);
+        }
+        *links = link_motions(ctx.tracks, clusters, ctx.mcfg);
+    }
+    point_rms
 }
 
 /// Robust merging: repeatedly joins the pair of clusters whose relative motion is the most

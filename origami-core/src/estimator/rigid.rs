@@ -315,7 +315,7 @@ mod tests {
         // Rounding past the identity: finite and zero.
         let near = Matrix3::identity() * (1.0 + 1e-15);
         assert!(log_so3(&near).norm() < 1e-12);
-        let r = exp_so3(&w);
+        let r = exp_so3(&Vector3::new(0.3, -0.2, 1.1));
         let noisy = r * 3.0 + Matrix3::from_element(1e-9);
         assert!((project_to_so3(&noisy) - r).norm() < 1e-8);
     }
