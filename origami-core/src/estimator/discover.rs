@@ -57,7 +57,9 @@ pub struct DiscoveryConfig {
     pub merge_factor: f64,
     /// Paper: merge when the pair's residual is below alpha x the median residual.
     pub paper_alpha: f64,
-    /// Clusters with fewer keypoints are absorbed into a neighbour.
+    /// Clusters with fewer keypoints are absorbed into a neighbour (paper: 3, the Kabsch
+    /// minimum; robust: 6, since a pose from 3-5 points, often nearly collinear, is too
+    /// unstable to tell a spurious cluster from a joint).
     pub min_link_points: usize,
     /// Joint fitting thresholds.
     pub fit: FitConfig,
@@ -90,7 +92,7 @@ impl Default for DiscoveryConfig {
             outlier_factor: Some(25.0),
             merge_factor: 2.0,
             paper_alpha: 0.1,
-            min_link_points: 3,
+            min_link_points: 6,
             fit: FitConfig::default(),
             ransac_iterations: 24,
             min_excitation_rad: 10f64.to_radians(),
@@ -109,6 +111,8 @@ impl DiscoveryConfig {
             rules: Rules::Paper,
             outlier_factor: None,
             refine_rounds: 0,
+            anchor_half_window: 0,
+            min_link_points: 3,
             ..Self::default()
         }
     }
@@ -561,6 +565,9 @@ fn split_and_adopt(ctx: &RefineContext, clusters: &mut Vec<Vec<usize>>, links: &
                 }
             }
         }
+        if !changed && clusters.len() < ctx.cfg.k_max {
+            changed = sequential_ransac_split(ctx, clusters, links, &residuals, point_rms);
+        }
         if !changed {
             break;
         }
@@ -572,6 +579,59 @@ fn split_and_adopt(ctx: &RefineContext, clusters: &mut Vec<Vec<usize>>, links: &
         *links = link_motions(ctx.tracks, clusters, ctx.mcfg);
     }
     point_rms
+}
+
+/// Multi-body split by sequential RANSAC: inside each cluster, the keypoints its motion
+/// explains worst seed hypotheses (a seed and its nearest neighbours in the reference shape,
+/// likely on one rigid part); a hypothesis's own motion is fitted and the cluster's keypoints
+/// that it explains at least twice as well (and better than the noise by a margin) support
+/// it. The best-supported hypothesis with enough keypoints becomes a cluster of its own. This
+/// finds a thin link that spectral clustering left inside a neighbour, where the link's
+/// keypoints near the joint keep the cluster's residual percentiles low.
+fn sequential_ransac_split(
+    ctx: &RefineContext,
+    clusters: &mut Vec<Vec<usize>>,
+    links: &mut Vec<LinkMotion>,
+    residuals: &[f64],
+    point_rms: f64,
+) -> bool {
+    let min_pts = ctx.cfg.min_link_points.max(3).max(6);
+    let margin = point_rms.powi(2);
+    let mut best: Option<(usize, Vec<usize>)> = None;
+    for (k, (members, motion)) in clusters.iter().zip(links.iter()).enumerate() {
+        if members.len() < 2 * min_pts {
+            continue;
+        }
+        let mut order: Vec<usize> = (0..members.len()).collect();
+        order.sort_by(|&a, &b| residuals[members[b]].total_cmp(&residuals[members[a]]));
+        for &seed in order.iter().take(8) {
+            let x0 = motion.reference[seed];
+            let mut near: Vec<usize> = (0..members.len()).collect();
+            near.sort_by(|&a, &b| (motion.reference[a] - x0).norm_squared().total_cmp(&(motion.reference[b] - x0).norm_squared()));
+            let subset: Vec<usize> = near.iter().take(min_pts).map(|&m| members[m]).collect();
+            let candidate = link_motions(ctx.tracks, std::slice::from_ref(&subset), ctx.mcfg).remove(0);
+            let support: Vec<usize> = members
+                .iter()
+                .copied()
+                .filter(|&i| {
+                    let own = residuals[i];
+                    super::motion::point_residuals(ctx.tracks, std::slice::from_ref(&candidate), i, ctx.min_co)[0]
+                        .is_some_and(|r| r < 0.5 * own && r + margin < own)
+                })
+                .collect();
+            if support.len() >= min_pts
+                && members.len() - support.len() >= min_pts
+                && best.as_ref().is_none_or(|(_, b)| support.len() > b.len())
+            {
+                best = Some((k, support));
+            }
+        }
+    }
+    let Some((k, support)) = best else { return false };
+    clusters[k].retain(|i| !support.contains(i));
+    clusters.push(support);
+    *links = link_motions(ctx.tracks, clusters, ctx.mcfg);
+    true
 }
 
 /// Robust merging: repeatedly joins the pair of clusters whose relative motion is the most
