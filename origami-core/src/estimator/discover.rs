@@ -255,10 +255,16 @@ fn run(tracks: &Tracks, cfg: &DiscoveryConfig, threads: usize) -> Result<Discove
         })
         .collect();
     clusters.retain(|c| !c.is_empty());
-    let mut stages = vec![("kmeans", clusters.iter().map(|c| c.len()).collect::<Vec<_>>())];
+    let mut stages = vec![(
+        "kmeans",
+        clusters.iter().map(|c| c.len()).collect::<Vec<_>>(),
+    )];
     if cfg.rules == Rules::Robust {
         clusters = split_non_rigid(clusters, &mad, &w_full, n, gamma, cfg)?;
-        stages.push(("mad_split", clusters.iter().map(|c| c.len()).collect::<Vec<_>>()));
+        stages.push((
+            "mad_split",
+            clusters.iter().map(|c| c.len()).collect::<Vec<_>>(),
+        ));
     }
     timings.segment_ms = ms(stage);
 
@@ -275,6 +281,7 @@ fn run(tracks: &Tracks, cfg: &DiscoveryConfig, threads: usize) -> Result<Discove
         anchor_half_window: cfg.anchor_half_window,
     };
     let mut links = link_motions(&smoothed, &clusters, &mcfg);
+    check_degenerate(&links, cfg.min_link_points.max(3))?;
     let mcfg = calibrate_ransac(&smoothed, &links, mcfg);
     let mut point_rms = 0.0;
     for _ in 0..cfg.refine_rounds {
@@ -283,16 +290,29 @@ fn run(tracks: &Tracks, cfg: &DiscoveryConfig, threads: usize) -> Result<Discove
         clusters = clusters_of(&new_labels, links.len(), cfg.min_link_points.max(3));
         links = link_motions(&smoothed, &clusters, &mcfg);
     }
-    stages.push(("reassigned", clusters.iter().map(|c| c.len()).collect::<Vec<_>>()));
+    stages.push((
+        "reassigned",
+        clusters.iter().map(|c| c.len()).collect::<Vec<_>>(),
+    ));
     let labels;
     match cfg.rules {
         Rules::Robust => {
             if point_rms == 0.0 {
                 point_rms = median_sqrt(&reassign(&smoothed, &links, min_co, None).1);
             }
-            let ctx = RefineContext { tracks: &smoothed, mcfg: &mcfg, cfg, min_co, w: &w_full, n };
+            let ctx = RefineContext {
+                tracks: &smoothed,
+                mcfg: &mcfg,
+                cfg,
+                min_co,
+                w: &w_full,
+                n,
+            };
             point_rms = split_and_adopt(&ctx, &mut clusters, &mut links, point_rms);
-            stages.push(("motion_split", clusters.iter().map(|c| c.len()).collect::<Vec<_>>()));
+            stages.push((
+                "motion_split",
+                clusters.iter().map(|c| c.len()).collect::<Vec<_>>(),
+            ));
             merge_rigid(
                 &smoothed,
                 &mut clusters,
@@ -300,7 +320,10 @@ fn run(tracks: &Tracks, cfg: &DiscoveryConfig, threads: usize) -> Result<Discove
                 &mcfg,
                 cfg.merge_factor * point_rms.max(MIN_NOISE_M),
             );
-            stages.push(("merged", clusters.iter().map(|c| c.len()).collect::<Vec<_>>()));
+            stages.push((
+                "merged",
+                clusters.iter().map(|c| c.len()).collect::<Vec<_>>(),
+            ));
             if cfg.refine_rounds > 0 {
                 let (new_labels, _) = reassign(&smoothed, &links, min_co, cfg.outlier_factor);
                 clusters = clusters_of(&new_labels, links.len(), cfg.min_link_points.max(3));
@@ -426,6 +449,23 @@ fn clusters_of(labels: &[i64], num: usize, min_points: usize) -> Vec<Vec<usize>>
     clusters
 }
 
+/// A cluster whose keypoints lie on a line has no pose in any frame (its rotation about the
+/// line is undetermined): an error naming it, rather than a model that silently drops it.
+fn check_degenerate(links: &[LinkMotion], min_points: usize) -> Result<()> {
+    for l in links {
+        if l.members.len() >= min_points && l.poses.iter().all(Option::is_none) {
+            let shown: Vec<String> = l.members.iter().take(6).map(|i| i.to_string()).collect();
+            return Err(OrigamiError::invalid(format!(
+                "a rigid group of {} keypoints (keypoints {}{}) is degenerate: its points are collinear, so its rotation cannot be estimated",
+                l.members.len(),
+                shown.join(", "),
+                if l.members.len() > 6 { ", ..." } else { "" }
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Sets the RANSAC inlier threshold from the data: a few times the median point residual of
 /// the first pose estimates, so that it scales with the noise of the tracker.
 fn calibrate_ransac(tracks: &Tracks, links: &[LinkMotion], mut mcfg: MotionConfig) -> MotionConfig {
@@ -523,18 +563,31 @@ struct RefineContext<'a> {
 ///   thin link absorbed into others by k-means leaves exactly such a group behind).
 ///
 /// Spurious splits are undone by [`merge_rigid`]. Returns the updated median point RMS.
-fn split_and_adopt(ctx: &RefineContext, clusters: &mut Vec<Vec<usize>>, links: &mut Vec<LinkMotion>, mut point_rms: f64) -> f64 {
+fn split_and_adopt(
+    ctx: &RefineContext,
+    clusters: &mut Vec<Vec<usize>>,
+    links: &mut Vec<LinkMotion>,
+    mut point_rms: f64,
+) -> f64 {
     let min_pts = ctx.cfg.min_link_points.max(3);
     for _ in 0..ctx.cfg.k_max {
         let (labels, residuals) = reassign(ctx.tracks, links, ctx.min_co, ctx.cfg.outlier_factor);
         point_rms = median_sqrt(&residuals).max(MIN_NOISE_M * 0.1);
         let mut changed = false;
         // Adopt: unassigned points seen long enough, rigid among themselves.
-        let orphans: Vec<usize> =
-            (0..ctx.n).filter(|&i| labels[i] < 0 && ctx.tracks.visible_count(i) >= ctx.min_co).collect();
+        let orphans: Vec<usize> = (0..ctx.n)
+            .filter(|&i| labels[i] < 0 && ctx.tracks.visible_count(i) >= ctx.min_co)
+            .collect();
         if orphans.len() >= 2 * min_pts && clusters.len() < ctx.cfg.k_max {
-            let candidate = link_motions(ctx.tracks, std::slice::from_ref(&orphans), ctx.mcfg).remove(0);
-            let own = reassign(ctx.tracks, std::slice::from_ref(&candidate), ctx.min_co, None).1;
+            let candidate =
+                link_motions(ctx.tracks, std::slice::from_ref(&orphans), ctx.mcfg).remove(0);
+            let own = reassign(
+                ctx.tracks,
+                std::slice::from_ref(&candidate),
+                ctx.min_co,
+                None,
+            )
+            .1;
             if median_sqrt(&orphans.iter().map(|&i| own[i]).collect::<Vec<_>>()) < 3.0 * point_rms {
                 clusters.push(orphans);
                 links.push(candidate);
@@ -548,16 +601,35 @@ fn split_and_adopt(ctx: &RefineContext, clusters: &mut Vec<Vec<usize>>, links: &
                 .enumerate()
                 .filter(|(_, c)| c.len() >= 2 * min_pts)
                 .map(|(k, c)| {
-                    let mut r: Vec<f64> = c.iter().map(|&i| residuals[i].sqrt()).filter(|r| r.is_finite()).collect();
+                    let mut r: Vec<f64> = c
+                        .iter()
+                        .map(|&i| residuals[i].sqrt())
+                        .filter(|r| r.is_finite())
+                        .collect();
                     let q = ((r.len().max(1) - 1) as f64 * 0.9) as usize;
-                    let p90 = if r.is_empty() { 0.0 } else { *r.select_nth_unstable_by(q, f64::total_cmp).1 };
+                    let p90 = if r.is_empty() {
+                        0.0
+                    } else {
+                        *r.select_nth_unstable_by(q, f64::total_cmp).1
+                    };
                     (k, p90)
                 })
                 .max_by(|a, b| a.1.total_cmp(&b.1));
             if let Some((k, _)) = worst.filter(|w| w.1 > 3.0 * point_rms) {
-                let halves = cluster_subgraph(ctx.w, ctx.n, &clusters[k], 2, ctx.cfg.seed).unwrap_or_default();
-                let a: Vec<usize> = clusters[k].iter().zip(&halves).filter(|(_, h)| **h == 0).map(|(i, _)| *i).collect();
-                let b: Vec<usize> = clusters[k].iter().zip(&halves).filter(|(_, h)| **h == 1).map(|(i, _)| *i).collect();
+                let halves = cluster_subgraph(ctx.w, ctx.n, &clusters[k], 2, ctx.cfg.seed)
+                    .unwrap_or_default();
+                let a: Vec<usize> = clusters[k]
+                    .iter()
+                    .zip(&halves)
+                    .filter(|(_, h)| **h == 0)
+                    .map(|(i, _)| *i)
+                    .collect();
+                let b: Vec<usize> = clusters[k]
+                    .iter()
+                    .zip(&halves)
+                    .filter(|(_, h)| **h == 1)
+                    .map(|(i, _)| *i)
+                    .collect();
                 if a.len() >= min_pts && b.len() >= min_pts {
                     clusters[k] = a;
                     clusters.push(b);
@@ -607,16 +679,26 @@ fn sequential_ransac_split(
         for &seed in order.iter().take(8) {
             let x0 = motion.reference[seed];
             let mut near: Vec<usize> = (0..members.len()).collect();
-            near.sort_by(|&a, &b| (motion.reference[a] - x0).norm_squared().total_cmp(&(motion.reference[b] - x0).norm_squared()));
+            near.sort_by(|&a, &b| {
+                (motion.reference[a] - x0)
+                    .norm_squared()
+                    .total_cmp(&(motion.reference[b] - x0).norm_squared())
+            });
             let subset: Vec<usize> = near.iter().take(min_pts).map(|&m| members[m]).collect();
-            let candidate = link_motions(ctx.tracks, std::slice::from_ref(&subset), ctx.mcfg).remove(0);
+            let candidate =
+                link_motions(ctx.tracks, std::slice::from_ref(&subset), ctx.mcfg).remove(0);
             let support: Vec<usize> = members
                 .iter()
                 .copied()
                 .filter(|&i| {
                     let own = residuals[i];
-                    super::motion::point_residuals(ctx.tracks, std::slice::from_ref(&candidate), i, ctx.min_co)[0]
-                        .is_some_and(|r| r < 0.5 * own && r + margin < own)
+                    super::motion::point_residuals(
+                        ctx.tracks,
+                        std::slice::from_ref(&candidate),
+                        i,
+                        ctx.min_co,
+                    )[0]
+                    .is_some_and(|r| r < 0.5 * own && r + margin < own)
                 })
                 .collect();
             if support.len() >= min_pts
@@ -627,7 +709,9 @@ fn sequential_ransac_split(
             }
         }
     }
-    let Some((k, support)) = best else { return false };
+    let Some((k, support)) = best else {
+        return false;
+    };
     clusters[k].retain(|i| !support.contains(i));
     clusters.push(support);
     *links = link_motions(ctx.tracks, clusters, ctx.mcfg);

@@ -1,0 +1,247 @@
+//! Discovery end to end on synthetic mechanisms with known ground truth, and its handling of
+//! bad input, degenerate data and determinism.
+
+use nalgebra::{Rotation3, Vector3};
+use origami_core::estimator::{DiscoveryConfig, OnlineEstimator, discover};
+use origami_core::metrics::{ScoreConfig, Scores, score};
+use origami_core::synth::{GenerateConfig, MechanismKind, NoiseConfig, generate};
+use origami_core::{JointType, Tracks};
+
+fn run(kind: MechanismKind, seed: u64, noise: NoiseConfig, cfg: &DiscoveryConfig) -> Scores {
+    let mut g = GenerateConfig::new(kind, seed);
+    g.noise = noise;
+    let data = generate(&g).unwrap();
+    let d = discover(&data.demo, cfg).unwrap();
+    let (q, v) = OnlineEstimator::new(&d.model)
+        .unwrap()
+        .estimate_tracks(&data.test)
+        .unwrap();
+    score(&d.model, &data.truth, &q, &v, &ScoreConfig::default()).unwrap()
+}
+
+fn assert_good(kind: MechanismKind, s: &Scores, max_axis_deg: f64) {
+    assert!(
+        s.links_right && s.topology_right,
+        "{kind}: links {} of {}, topology {}",
+        s.links_est,
+        s.links_true,
+        s.topology_right
+    );
+    assert!(s.ari >= 0.95, "{kind}: ARI {}", s.ari);
+    for j in &s.joints {
+        assert!(j.type_correct, "{kind}: joint {} type", j.true_joint);
+        let err = j.axis_dir_err_deg.unwrap();
+        assert!(
+            err <= max_axis_deg,
+            "{kind}: joint {} axis off by {err} deg",
+            j.true_joint
+        );
+        if j.joint_type == JointType::Revolute {
+            assert!(
+                j.axis_pos_err_mm.unwrap() <= 2.0,
+                "{kind}: joint {} pivot",
+                j.true_joint
+            );
+        }
+        let rmse = j.q.as_ref().and_then(|q| q.disp_rmse).unwrap();
+        assert!(
+            rmse <= 3.0,
+            "{kind}: joint {} displacement RMSE {rmse}",
+            j.true_joint
+        );
+    }
+}
+
+#[test]
+fn every_kind_is_recovered_at_default_noise() {
+    for kind in MechanismKind::ALL {
+        for seed in [1, 2] {
+            let s = run(
+                kind,
+                seed,
+                NoiseConfig::default(),
+                &DiscoveryConfig::default(),
+            );
+            assert_good(kind, &s, 1.5);
+        }
+    }
+}
+
+#[test]
+fn exact_tracks_give_exact_axes() {
+    for kind in [
+        MechanismKind::Ruler,
+        MechanismKind::Knife,
+        MechanismKind::Lamp,
+    ] {
+        let s = run(kind, 0, NoiseConfig::none(), &DiscoveryConfig::default());
+        // Smoothing a curved trajectory with a quadratic leaves a small bias even on exact data.
+        assert_good(kind, &s, 0.25);
+        assert!(s.ari > 0.99, "{kind}: ARI {}", s.ari);
+    }
+}
+
+#[test]
+fn hard_noise_still_finds_the_ruler_and_the_knife() {
+    for kind in [MechanismKind::Ruler, MechanismKind::Knife] {
+        let s = run(kind, 3, NoiseConfig::hard(), &DiscoveryConfig::default());
+        assert!(s.topology_right && s.ari >= 0.9, "{kind}: ARI {}", s.ari);
+    }
+}
+
+#[test]
+fn the_papers_gamma_undercounts_the_lamp_where_the_robust_rules_do_not() {
+    // §III-C's gamma (median of all MADs) is a between-link value for 4 links.
+    let paper = run(
+        MechanismKind::Lamp,
+        1,
+        NoiseConfig::default(),
+        &DiscoveryConfig::paper(),
+    );
+    let robust = run(
+        MechanismKind::Lamp,
+        1,
+        NoiseConfig::default(),
+        &DiscoveryConfig::default(),
+    );
+    assert!(
+        paper.links_est < 4,
+        "paper rules found {} links",
+        paper.links_est
+    );
+    assert_eq!(robust.links_est, 4);
+}
+
+#[test]
+fn discovery_is_deterministic_and_independent_of_the_thread_count() {
+    let data = generate(&GenerateConfig::new(MechanismKind::Tree, 5)).unwrap();
+    let one = discover(&data.demo, &DiscoveryConfig::default())
+        .unwrap()
+        .model;
+    let again = discover(&data.demo, &DiscoveryConfig::default())
+        .unwrap()
+        .model;
+    let two = discover(
+        &data.demo,
+        &DiscoveryConfig {
+            threads: 2,
+            ..DiscoveryConfig::default()
+        },
+    )
+    .unwrap()
+    .model;
+    assert_eq!(one.labels, again.labels);
+    assert_eq!(one.joints, again.joints);
+    assert_eq!(one.labels, two.labels);
+    assert_eq!(one.joints, two.joints);
+}
+
+/// Two boxes of keypoints; the second turns about the z axis through (0.1, 0, 0.6) by
+/// `amplitude_rad` x sin over the frames. `collinear` puts the second link's points on a line.
+fn hinge(amplitude_rad: f64, collinear: bool) -> Tracks {
+    let nt = 60;
+    let mut local = Vec::new();
+    for k in 0..40 {
+        let (u, v, w) = ((k % 5) as f64, ((k / 5) % 4) as f64, (k / 20) as f64);
+        local.push((0, Vector3::new(0.02 * u, 0.012 * v, 0.6 + 0.01 * w)));
+        let child = if collinear {
+            Vector3::new(0.11 + 0.002 * k as f64, 0.0, 0.6)
+        } else {
+            Vector3::new(0.11 + 0.02 * u, 0.012 * v, 0.6 + 0.01 * w)
+        };
+        local.push((1, child));
+    }
+    let pivot = Vector3::new(0.1, 0.0, 0.6);
+    let mut pts = Vec::new();
+    for t in 0..nt {
+        let r =
+            Rotation3::from_axis_angle(&Vector3::z_axis(), amplitude_rad * (t as f64 * 0.15).sin());
+        for (l, x) in &local {
+            let y = if *l == 0 { *x } else { r * (x - pivot) + pivot };
+            pts.push([y.x, y.y, y.z]);
+        }
+    }
+    Tracks::new(nt, local.len(), pts, vec![true; nt * local.len()]).unwrap()
+}
+
+#[test]
+fn under_excited_joints_are_flagged() {
+    let weak = discover(
+        &hinge(4f64.to_radians(), false),
+        &DiscoveryConfig::default(),
+    )
+    .unwrap()
+    .model;
+    assert_eq!(weak.joints.len(), 1);
+    assert!(weak.joints[0].warning.is_some() && !weak.warnings.is_empty());
+    let strong = discover(
+        &hinge(40f64.to_radians(), false),
+        &DiscoveryConfig::default(),
+    )
+    .unwrap()
+    .model;
+    assert_eq!(strong.joints.len(), 1);
+    assert!(strong.joints[0].warning.is_none() && strong.warnings.is_empty());
+    // The axis and pivot of the exact hinge.
+    let j = &strong.joints[0];
+    assert!(j.axis[2].abs() > 1.0 - 1e-6, "{:?}", j.axis);
+    let o = j.origin.unwrap();
+    assert!(((o[0] - 0.1).powi(2) + o[1].powi(2)).sqrt() < 1e-4, "{o:?}");
+}
+
+#[test]
+fn no_motion_is_one_link_without_joints() {
+    let m = discover(&hinge(0.0, false), &DiscoveryConfig::default())
+        .unwrap()
+        .model;
+    assert_eq!(m.num_links(), 1);
+    assert!(m.joints.is_empty());
+}
+
+#[test]
+fn a_collinear_link_is_a_clear_error() {
+    match discover(&hinge(0.5, true), &DiscoveryConfig::default()) {
+        Ok(d) => panic!(
+            "a collinear link was accepted: {} links",
+            d.model.num_links()
+        ),
+        Err(err) => assert!(
+            err.is_bad_input() && err.to_string().contains("collinear"),
+            "{err}"
+        ),
+    }
+}
+
+#[test]
+fn bad_input_gets_typed_errors() {
+    let small = Tracks::new(5, 10, vec![[0.0, 0.0, 1.0]; 50], vec![true; 50]).unwrap();
+    assert!(
+        discover(&small, &DiscoveryConfig::default())
+            .unwrap_err()
+            .to_string()
+            .contains("10")
+    );
+    let few = Tracks::new(20, 4, vec![[0.0, 0.0, 1.0]; 80], vec![true; 80]).unwrap();
+    assert!(
+        discover(&few, &DiscoveryConfig::default())
+            .unwrap_err()
+            .to_string()
+            .contains("6")
+    );
+    let none = Tracks::new(20, 10, vec![[f64::NAN; 3]; 200], vec![false; 200]).unwrap();
+    assert!(
+        discover(&none, &DiscoveryConfig::default())
+            .unwrap_err()
+            .is_bad_input()
+    );
+    // Every point seen in 1 frame of its own: no pair is ever seen together.
+    let (nt, n) = (40, 20);
+    let pts: Vec<[f64; 3]> = (0..nt * n).map(|k| [k as f64 * 1e-3, 0.0, 1.0]).collect();
+    let vis: Vec<bool> = (0..nt * n).map(|k| k / n == k % n).collect();
+    let sparse = Tracks::new(nt, n, pts, vis).unwrap();
+    let err = discover(&sparse, &DiscoveryConfig::default()).unwrap_err();
+    assert!(
+        err.is_bad_input() && err.to_string().contains("together"),
+        "{err}"
+    );
+}
