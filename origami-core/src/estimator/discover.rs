@@ -88,7 +88,7 @@ impl Default for DiscoveryConfig {
             gamma_scale: 4.0,
             noise_floor_rank: 5,
             kmeans_restarts: 10,
-            refine_rounds: 3,
+            refine_rounds: 2,
             outlier_factor: Some(25.0),
             merge_factor: 2.0,
             paper_alpha: 0.1,
@@ -676,7 +676,9 @@ fn sequential_ransac_split(
         }
         let mut order: Vec<usize> = (0..members.len()).collect();
         order.sort_by(|&a, &b| residuals[members[b]].total_cmp(&residuals[members[a]]));
-        for &seed in order.iter().take(8) {
+        // Only keypoints explained clearly worse than the typical one can seed a hypothesis;
+        // a rigid cluster has none, and costs nothing here.
+        for &seed in order.iter().take(8).filter(|&&m| residuals[members[m]] > 4.0 * point_rms * point_rms) {
             let x0 = motion.reference[seed];
             let mut near: Vec<usize> = (0..members.len()).collect();
             near.sort_by(|&a, &b| {
