@@ -2,7 +2,7 @@
 
 mod common;
 use common::{model, pose_points};
-use origami_core::estimator::OnlineEstimator;
+use origami_core::estimator::{OnlineEstimator, OnlineMethod};
 
 #[test]
 fn recovers_known_joint_positions_under_any_root_pose() {
@@ -64,5 +64,19 @@ fn wrong_frame_sizes_are_errors() {
     assert!(
         est.estimate(&pts, &vec![true; pts.len()], &mut q1, &mut v)
             .is_err()
+    );
+}
+
+#[test]
+fn the_papers_eq9_gives_the_same_q_on_exact_data() {
+    let mut est = OnlineEstimator::new(&model()).unwrap();
+    est.set_method(OnlineMethod::Eq9);
+    let (mut q, mut v) = ([0.0; 2], [false; 2]);
+    let pts = pose_points(-0.8, 0.015, 0.4);
+    est.estimate(&pts, &vec![true; pts.len()], &mut q, &mut v)
+        .unwrap();
+    assert!(
+        (q[0] + 0.8).abs() < 1e-9 && (q[1] - 0.015).abs() < 1e-9,
+        "{q:?}"
     );
 }

@@ -678,7 +678,11 @@ fn sequential_ransac_split(
         order.sort_by(|&a, &b| residuals[members[b]].total_cmp(&residuals[members[a]]));
         // Only keypoints explained clearly worse than the typical one can seed a hypothesis;
         // a rigid cluster has none, and costs nothing here.
-        for &seed in order.iter().take(8).filter(|&&m| residuals[members[m]] > 4.0 * point_rms * point_rms) {
+        for &seed in order
+            .iter()
+            .take(8)
+            .filter(|&&m| residuals[members[m]] > 4.0 * point_rms * point_rms)
+        {
             let x0 = motion.reference[seed];
             let mut near: Vec<usize> = (0..members.len()).collect();
             near.sort_by(|&a, &b| {

@@ -209,7 +209,10 @@ fn weighted_axis(
     };
     let cov = ja + mean_r * jb * mean_r.transpose();
     let e = SymmetricEigen::new(cov);
-    if e.eigenvalues.iter().any(|&l| l.is_nan() || l <= 0.0 || !l.is_finite()) {
+    if e.eigenvalues
+        .iter()
+        .any(|&l| l.is_nan() || l <= 0.0 || !l.is_finite())
+    {
         return plain();
     }
     // W^(1/2) = Σ^(-1/2) whitens; the direction found there maps back through Σ^(1/2).

@@ -54,6 +54,7 @@ pub struct OnlineEstimator {
     min_points: usize,
     trim_factor: f64,
     method: OnlineMethod,
+    is_parent: Vec<bool>,
     poses: Vec<Option<Pose>>,
     residuals: Vec<f64>,
     keep: Vec<bool>,
@@ -106,7 +107,11 @@ impl OnlineEstimator {
             })
             .collect();
         let max_members = links.iter().map(|l| l.members.len()).max().unwrap_or(0);
+        let is_parent = (0..links.len())
+            .map(|l| model.joints.iter().any(|j| j.parent == l))
+            .collect();
         Ok(Self {
+            is_parent,
             poses: vec![None; links.len()],
             links,
             joints,
@@ -158,20 +163,31 @@ impl OnlineEstimator {
             )));
         }
         for l in 0..self.links.len() {
-            self.poses[l] = self.link_pose(l, points, visible);
+            // The fixed-axis method needs the poses of parents only; a leaf link enters through
+            // its keypoints.
+            let needed = self.method == OnlineMethod::Eq9 || self.is_parent[l];
+            self.poses[l] = if needed {
+                self.link_pose(l, points, visible)
+            } else {
+                None
+            };
         }
         for (k, j) in self.joints.iter().enumerate() {
-            let (Some(pa), Some(pb)) = (self.poses[j.parent], self.poses[j.child]) else {
+            let Some(pa) = self.poses[j.parent] else {
                 q[k] = f64::NAN;
                 valid[k] = false;
                 continue;
             };
+            let pb = self.poses[j.child];
             q[k] = match (self.method, j.joint_type) {
+                (OnlineMethod::Eq9, _) if pb.is_none() => f64::NAN,
                 (OnlineMethod::Eq9, JointType::Revolute) => {
+                    let pb = pb.unwrap_or_else(Pose::identity);
                     let vp = pa.r.transpose() * (pb.r * j.v);
                     j.axis_cross_v.dot(&vp).atan2(j.v.dot(&vp))
                 }
                 (OnlineMethod::Eq9, JointType::Prismatic) => {
+                    let pb = pb.unwrap_or_else(Pose::identity);
                     let c = self.links[j.child].centroid;
                     (pa.apply_inverse(&pb.apply(&c)) - c).dot(&j.axis)
                 }
@@ -183,7 +199,7 @@ impl OnlineEstimator {
                         &pa,
                         points,
                         visible,
-                        self.trim_factor,
+                        (self.trim_factor, self.min_points),
                         scratch,
                     )
                     .unwrap_or(f64::NAN)
@@ -264,7 +280,7 @@ fn fixed_axis_q(
     parent_pose: &Pose,
     points: &[[f64; 3]],
     visible: &[bool],
-    trim: f64,
+    (trim, min_points): (f64, usize),
     (residuals, keep): (&mut Vec<f64>, &mut Vec<bool>),
 ) -> Option<f64> {
     let a = j.axis;
@@ -299,7 +315,7 @@ fn fixed_axis_q(
                 JointType::Prismatic => num += (y - x).dot(&a),
             }
         }
-        if n < 3 {
+        if n < min_points {
             return None;
         }
         Some(match j.joint_type {
