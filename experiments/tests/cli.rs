@@ -253,3 +253,82 @@ fn perf_json_has_the_core_keys() {
     assert!(v["online_us"].as_f64().unwrap() > 0.0);
     assert!(v["machine"]["cores"].as_u64().unwrap() >= 1);
 }
+
+#[test]
+fn lift_back_projects_tracks_with_depth() {
+    use origami_core::depth::DepthImage;
+    use origami_core::tracks2d::Tracks2d;
+    use origami_core::{Intrinsics, npz};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let k = Intrinsics::default_256();
+    origami_core::fsutil::write_json_atomic(&d.join("K.json"), &k).unwrap();
+    std::fs::create_dir_all(d.join("depth")).unwrap();
+    let (nt, n) = (12, 10);
+    for t in 0..nt {
+        // A plane at 0.5 m, with the frame number in millimetres added so frames differ.
+        let img = DepthImage::new(256, 256, vec![500 + t as u16; 256 * 256]).unwrap();
+        img.write(&d.join("depth").join(format!("{t:04}.png")))
+            .unwrap();
+    }
+    let uv: Vec<[f64; 2]> = (0..nt * n)
+        .map(|k| [40.0 + 15.0 * (k % n) as f64, 60.0 + (k / n) as f64])
+        .collect();
+    let mut vis = vec![true; nt * n];
+    vis[3] = false;
+    npz::write_tracks2d(
+        &d.join("t2.npz"),
+        &Tracks2d::new(nt, n, uv.clone(), vis).unwrap(),
+    )
+    .unwrap();
+    let out = d.join("demo.npz");
+    let status = origami(&[
+        "lift",
+        d.join("t2.npz").to_str().unwrap(),
+        "--depth",
+        d.join("depth").to_str().unwrap(),
+        "--intrinsics",
+        d.join("K.json").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        status.status.success(),
+        "{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    let tracks = npz::read_tracks(&out).unwrap();
+    assert_eq!((tracks.num_frames(), tracks.num_points()), (nt, n));
+    assert!(!tracks.is_visible(0, 3));
+    for t in 0..nt {
+        let z = 0.5 + t as f64 * 0.001;
+        let want = k.backproject(uv[t * n + 5], z);
+        let got = tracks.point(t, 5);
+        for a in 0..3 {
+            assert!(
+                (want[a] - got[a]).abs() < 1e-9,
+                "frame {t}: {got:?} vs {want:?}"
+            );
+        }
+    }
+    // A depth folder with a frame missing is bad input: exit 2, nothing written.
+    std::fs::remove_file(d.join("depth").join("0003.png")).unwrap();
+    let out2 = d.join("demo2.npz");
+    let r = origami(&[
+        "lift",
+        d.join("t2.npz").to_str().unwrap(),
+        "--depth",
+        d.join("depth").to_str().unwrap(),
+        "--intrinsics",
+        d.join("K.json").to_str().unwrap(),
+        "--out",
+        out2.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        r.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    assert!(!out2.exists());
+}
