@@ -53,18 +53,23 @@ pub fn run_json(script: &str, input: &serde_json::Value) -> Option<serde_json::V
         .write_all(input.to_string().as_bytes())
         .expect("write to python");
     let out = child.wait_with_output().expect("python did not finish");
+    Some(parse_output(out))
+}
+
+/// The JSON a successful script printed; a failed or silent script fails the test.
+fn parse_output(out: std::process::Output) -> serde_json::Value {
     assert!(
         out.status.success(),
         "python cross-check failed: {}\n{}",
         out.status,
         String::from_utf8_lossy(&out.stderr)
     );
-    Some(serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
         panic!(
             "python printed no JSON ({e}): {}",
             String::from_utf8_lossy(&out.stdout)
         )
-    }))
+    })
 }
 
 /// Runs a script with arguments (e.g. file paths) and returns its stdout parsed as JSON.
@@ -76,16 +81,5 @@ pub fn run_json_args(script: &str, args: &[&str]) -> Option<serde_json::Value> {
         .args(args)
         .output()
         .unwrap_or_else(|e| panic!("cannot start {}: {e}", py.display()));
-    assert!(
-        out.status.success(),
-        "python cross-check failed: {}\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
-    );
-    Some(serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
-        panic!(
-            "python printed no JSON ({e}): {}",
-            String::from_utf8_lossy(&out.stdout)
-        )
-    }))
+    Some(parse_output(out))
 }

@@ -744,12 +744,25 @@ fn merge_rigid(
             }
         }
         let Some((a, b, _)) = best else { return };
-        let moved = clusters.remove(b);
-        clusters[a].extend(moved);
-        clusters[a].sort_unstable();
-        links.remove(b);
-        links[a] = link_motions(tracks, &clusters[a..=a], mcfg).remove(0);
+        join(tracks, clusters, links, mcfg, b, a);
     }
+}
+
+/// Moves cluster `from` into cluster `into` and refits the joined motion.
+fn join(
+    tracks: &Tracks,
+    clusters: &mut Vec<Vec<usize>>,
+    links: &mut Vec<LinkMotion>,
+    mcfg: &MotionConfig,
+    from: usize,
+    into: usize,
+) {
+    let moved = clusters.remove(from);
+    links.remove(from);
+    let into = if into > from { into - 1 } else { into };
+    clusters[into].extend(moved);
+    clusters[into].sort_unstable();
+    links[into] = link_motions(tracks, &clusters[into..=into], mcfg).remove(0);
 }
 
 /// The paper's merging: join the pair with the lowest residual while it is below alpha x the
@@ -783,10 +796,7 @@ fn merge_paper(
         if r >= limit {
             return;
         }
-        let moved = clusters.remove(b);
-        clusters[a].extend(moved);
-        links.remove(b);
-        links[a] = link_motions(tracks, &clusters[a..=a], mcfg).remove(0);
+        join(tracks, clusters, links, mcfg, b, a);
     }
 }
 
@@ -811,11 +821,7 @@ fn absorb_nearest(
                     .total_cmp(&(links[b].centroid - c0).norm())
             })
             .unwrap_or(0);
-        let moved = clusters.remove(small);
-        links.remove(small);
-        let target = if target > small { target - 1 } else { target };
-        clusters[target].extend(moved);
-        links[target] = link_motions(tracks, &clusters[target..=target], mcfg).remove(0);
+        join(tracks, clusters, links, mcfg, small, target);
     }
 }
 

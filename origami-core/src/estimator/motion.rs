@@ -100,6 +100,25 @@ fn anchor_frame(tracks: &Tracks, members: &[usize], preferred: usize) -> usize {
         .unwrap_or(preferred)
 }
 
+/// (reference, observed) pairs of the members visible at frame `t` that have a reference.
+fn gather(
+    tracks: &Tracks,
+    members: &[usize],
+    reference: &[Option<Vector3<f64>>],
+    t: usize,
+    xs: &mut Vec<Vector3<f64>>,
+    ys: &mut Vec<Vector3<f64>>,
+) {
+    xs.clear();
+    ys.clear();
+    for (&i, x) in members.iter().zip(reference) {
+        if let (true, Some(x)) = (tracks.is_visible(t, i), x) {
+            xs.push(*x);
+            ys.push(v3(tracks.point(t, i)));
+        }
+    }
+}
+
 fn link_motion(tracks: &Tracks, members: &[usize], cfg: &MotionConfig, seed: u64) -> LinkMotion {
     let nt = tracks.num_frames();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -118,14 +137,7 @@ fn link_motion(tracks: &Tracks, members: &[usize], cfg: &MotionConfig, seed: u64
     let (mut xs, mut ys, mut mask) = (Vec::new(), Vec::new(), Vec::new());
     for _round in 0..cfg.rounds.max(1) {
         for (t, pose) in poses.iter_mut().enumerate() {
-            xs.clear();
-            ys.clear();
-            for (k, &i) in members.iter().enumerate() {
-                if let (true, Some(x)) = (tracks.is_visible(t, i), reference[k]) {
-                    xs.push(x);
-                    ys.push(v3(tracks.point(t, i)));
-                }
-            }
+            gather(tracks, members, &reference, t, &mut xs, &mut ys);
             *pose = kabsch_ransac(&xs, &ys, &cfg.ransac, &mut rng, &mut mask);
         }
         // Reference update: average every member's position mapped back through the poses.
@@ -147,14 +159,7 @@ fn link_motion(tracks: &Tracks, members: &[usize], cfg: &MotionConfig, seed: u64
             next.push((n > 0).then(|| sum / n as f64).or(reference[k]));
         }
         // Re-anchor: the averaged shape is expressed in the anchor frame's coordinates again.
-        xs.clear();
-        ys.clear();
-        for (k, &i) in members.iter().enumerate() {
-            if let (true, Some(x)) = (tracks.is_visible(anchor, i), next[k]) {
-                xs.push(x);
-                ys.push(v3(tracks.point(anchor, i)));
-            }
-        }
+        gather(tracks, members, &next, anchor, &mut xs, &mut ys);
         if let Some(a) = kabsch(&xs, &ys) {
             for x in next.iter_mut().flatten() {
                 *x = a.apply(x);
@@ -163,14 +168,7 @@ fn link_motion(tracks: &Tracks, members: &[usize], cfg: &MotionConfig, seed: u64
         reference = next;
     }
     for (t, pose) in poses.iter_mut().enumerate() {
-        xs.clear();
-        ys.clear();
-        for (k, &i) in members.iter().enumerate() {
-            if let (true, Some(x)) = (tracks.is_visible(t, i), reference[k]) {
-                xs.push(x);
-                ys.push(v3(tracks.point(t, i)));
-            }
-        }
+        gather(tracks, members, &reference, t, &mut xs, &mut ys);
         *pose = kabsch_ransac(&xs, &ys, &cfg.ransac, &mut rng, &mut mask);
     }
     let reference: Vec<Vector3<f64>> = reference
