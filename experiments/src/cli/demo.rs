@@ -197,7 +197,9 @@ pub fn run(args: &DemoArgs) -> Result<(), OrigamiError> {
                     print!("{}", consistency_table(&scores));
                     println!();
                 }
-                Some(f) => print_sweep_line(kind, f, rate, &agg, failed, args.seeds),
+                Some(f) => {
+                    print_sweep_line(kind, f, rate, rate == rates[0], &agg, failed, args.seeds)
+                }
             }
             all_json.push(json!({"kind": kind.to_string(), "fault": args.fault.map(|f| format!("{f:?}")), "rate": rate,
                 "failed": failed, "aggregate": agg, "scores": scores}));
@@ -221,23 +223,24 @@ fn print_sweep_line(
     kind: MechanismKind,
     fault: Fault,
     rate: f64,
+    first: bool,
     agg: &Aggregate,
     failed: usize,
     seeds: u64,
 ) {
-    if rate == 0.0 || agg.metrics.is_empty() {
+    if first {
         println!(
-            "== {kind}, {fault:?} sweep: rate | ARI | links right | topology right | axis dir (deg) | disp RMSE rev (deg) | disp RMSE pri (mm) | failed"
+            "== {kind}, {fault:?} sweep: rate | ARI | links right | topology right | axis dir rev (deg) | disp RMSE rev (deg) | disp RMSE pri (mm) | failed"
         );
     }
     println!(
         "{rate:>5.2} | {} | {}/{seeds} | {}/{seeds} | {} | {} | {} | {failed}",
-        stat(agg, "segmentation ARI"),
+        stat(agg, "Segmentation ARI"),
         agg.links_right,
         agg.topology_right,
-        stat(agg, "axis direction"),
-        stat(agg, "displacement RMSE (rev"),
-        stat(agg, "displacement RMSE (pri"),
+        stat(agg, "Axis direction error (rev"),
+        stat(agg, "Displacement RMSE (rev"),
+        stat(agg, "Displacement RMSE (pri"),
     );
 }
 
