@@ -113,6 +113,15 @@ pub enum Command {
         /// Noise preset.
         #[arg(long, value_enum, default_value_t = Noise::Default)]
         noise: Noise,
+        /// Share of demo tracks that jump to a nearby point of another link (identity swaps).
+        #[arg(long, default_value_t = 0.0)]
+        swap: f64,
+        /// Share of demo tracks that slide across their link (0.5 mm per frame).
+        #[arg(long, default_value_t = 0.0)]
+        drift: f64,
+        /// Share of demo tracks lost for 30-60% of the demonstration.
+        #[arg(long, default_value_t = 0.0)]
+        occlusion: f64,
         /// Output folder (demo.npz, test.npz, truth.json, intrinsics.json).
         #[arg(long)]
         out: PathBuf,
@@ -221,6 +230,9 @@ fn run(cli: Cli) -> Result<(), OrigamiError> {
             t,
             m,
             noise,
+            swap,
+            drift,
+            occlusion,
             out,
         } => {
             let cfg = GenerateConfig {
@@ -230,7 +242,12 @@ fn run(cli: Cli) -> Result<(), OrigamiError> {
                 num_frames: t,
                 num_test: m,
                 noise: noise.level().config(),
-                faults: FaultConfig::default(),
+                faults: FaultConfig {
+                    swap_fraction: swap,
+                    drift_fraction: drift,
+                    drift_speed: 0.0005,
+                    long_occlusion_fraction: occlusion,
+                },
             };
             let g = generate(&cfg)?;
             write_generated(&out, &g.demo, &g.test, &g.truth, &g.intrinsics)

@@ -320,6 +320,7 @@ fn run(tracks: &Tracks, cfg: &DiscoveryConfig, threads: usize) -> Result<Discove
                 &mcfg,
                 cfg.merge_factor * point_rms.max(MIN_NOISE_M),
             );
+            dissolve_non_rigid(&smoothed, &mut clusters, &mut links, min_co, point_rms);
             stages.push((
                 "merged",
                 clusters.iter().map(|c| c.len()).collect::<Vec<_>>(),
@@ -722,6 +723,32 @@ fn sequential_ransac_split(
     clusters.push(support);
     *links = link_motions(ctx.tracks, clusters, ctx.mcfg);
     true
+}
+
+/// Removes clusters that no rigid motion explains (their keypoints' median RMS residual under
+/// the cluster's own motion above 3 x the typical one): groups of mistracked points, e.g.
+/// tracks that swapped links at different times. Their keypoints go back to the reassignment,
+/// which gives them to a link that explains them or leaves them unassigned.
+fn dissolve_non_rigid(
+    tracks: &Tracks,
+    clusters: &mut Vec<Vec<usize>>,
+    links: &mut Vec<LinkMotion>,
+    min_co: usize,
+    point_rms: f64,
+) {
+    let mut k = 0;
+    while k < clusters.len() && clusters.len() > 1 {
+        let own: Vec<f64> = clusters[k]
+            .iter()
+            .filter_map(|&i| super::motion::point_residuals(tracks, &links[k..=k], i, min_co)[0])
+            .collect();
+        if median_sqrt(&own) > 3.0 * point_rms {
+            clusters.remove(k);
+            links.remove(k);
+        } else {
+            k += 1;
+        }
+    }
 }
 
 /// Robust merging: repeatedly joins the pair of clusters whose relative motion is the most

@@ -2,7 +2,7 @@
 //! RANSAC Kabsch, reassignment of keypoints to the motion that explains them, and the rigidity
 //! test of the relative motion of two clusters (used to merge over-segmented links).
 
-use super::rigid::{Pose, RansacConfig, kabsch, kabsch_ransac, log_so3, project_to_so3};
+use super::rigid::{Pose, RansacConfig, kabsch, kabsch_ransac, log_so3};
 use crate::tracks::Tracks;
 use nalgebra::{Matrix3, Vector3};
 use rand::SeedableRng;
@@ -345,27 +345,39 @@ pub fn relative_motions(a: &LinkMotion, b: &LinkMotion) -> Vec<(usize, Pose)> {
         .collect()
 }
 
-/// RMS displacement (m) of the child's points implied by the variation of the relative motion
-/// of two clusters over the demonstration: ~0 when they move as one rigid body.
+/// RMS displacement (m) of one cluster's keypoints, seen from the other cluster's frame, over
+/// the demonstration: ~0 when the two move as one rigid body. The reference is the cluster
+/// whose pose is better determined (larger smallest eigenvalue of its rotation information):
+/// a cluster whose points lie near a line has a poorly determined roll about it, which would
+/// swing the other cluster's points if it were the reference, but barely moves its own points.
 pub fn relative_motion_spread(a: &LinkMotion, b: &LinkMotion) -> Option<f64> {
-    let rel = relative_motions(a, b);
+    let conditioning = |l: &LinkMotion| {
+        let e = nalgebra::SymmetricEigen::new(l.rotation_information()).eigenvalues;
+        e.iter().copied().fold(f64::INFINITY, f64::min)
+    };
+    if conditioning(a) >= conditioning(b) {
+        one_sided_spread(a, b)
+    } else {
+        one_sided_spread(b, a)
+    }
+}
+
+/// RMS over frames and (up to 32 of) `child`'s reference points of M(t) x - mean_t M(t) x,
+/// with M(t) the child's motion in the parent's reference frame.
+fn one_sided_spread(parent: &LinkMotion, child: &LinkMotion) -> Option<f64> {
+    let rel = relative_motions(parent, child);
     if rel.len() < 3 {
         return None;
     }
-    let sum: Matrix3<f64> = rel.iter().map(|(_, m)| m.r).sum();
-    let mean_r = project_to_so3(&sum);
-    let ys: Vec<Vector3<f64>> = rel.iter().map(|(_, m)| m.apply(&b.centroid)).collect();
-    let mean_y = ys.iter().sum::<Vector3<f64>>() / ys.len() as f64;
-    let s = a.size_m.max(b.size_m);
-    let total: f64 = rel
-        .iter()
-        .zip(&ys)
-        .map(|((_, m), y)| {
-            (y - mean_y).norm_squared()
-                + s * s * log_so3(&(m.r * mean_r.transpose())).norm_squared()
-        })
-        .sum();
-    Some((total / rel.len() as f64).sqrt())
+    let step = child.reference.len().div_ceil(32).max(1);
+    let (mut total, mut count) = (0.0, 0usize);
+    for x in child.reference.iter().step_by(step) {
+        let ys: Vec<Vector3<f64>> = rel.iter().map(|(_, m)| m.apply(x)).collect();
+        let mean = ys.iter().sum::<Vector3<f64>>() / ys.len() as f64;
+        total += ys.iter().map(|y| (y - mean).norm_squared()).sum::<f64>();
+        count += ys.len();
+    }
+    Some((total / count.max(1) as f64).sqrt())
 }
 
 #[cfg(test)]
