@@ -742,7 +742,7 @@ fn dissolve_non_rigid(
             .iter()
             .filter_map(|&i| super::motion::point_residuals(tracks, &links[k..=k], i, min_co)[0])
             .collect();
-        if median_sqrt(&own) > 3.0 * point_rms {
+        if median_sqrt(&own) > 3.0 * point_rms.max(MIN_NOISE_M) {
             clusters.remove(k);
             links.remove(k);
         } else {
