@@ -245,3 +245,19 @@ fn bad_input_gets_typed_errors() {
         "{err}"
     );
 }
+
+#[test]
+fn identity_swaps_of_a_tenth_of_the_tracks_do_not_break_the_topology() {
+    for kind in [MechanismKind::Ruler, MechanismKind::Knife] {
+        let mut g = GenerateConfig::new(kind, 1);
+        g.faults.swap_fraction = 0.1;
+        let data = generate(&g).unwrap();
+        let d = discover(&data.demo, &DiscoveryConfig::default()).unwrap();
+        let (q, v) = OnlineEstimator::new(&d.model)
+            .unwrap()
+            .estimate_tracks(&data.test)
+            .unwrap();
+        let s = score(&d.model, &data.truth, &q, &v, &ScoreConfig::default()).unwrap();
+        assert!(s.topology_right, "{kind}: {} links", s.links_est);
+    }
+}
