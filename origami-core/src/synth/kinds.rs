@@ -204,28 +204,52 @@ fn lamp() -> Mechanism {
 const TREE_SLIDE_YAW: f64 = 20.0 * PI / 180.0;
 /// Travel of the tree's slider (m).
 pub const TREE_TRAVEL: f64 = 0.050;
+/// The tree's block: length along the slide, depth (front to back) and height (m). Its lid has
+/// the same length and depth.
+pub const TREE_BLOCK: [f64; 3] = [0.100, 0.050, 0.040];
+/// Thickness of the block's lid (m).
+const TREE_LID_THICKNESS: f64 = 0.005;
+/// Where the block's centre starts along the slide, from the slide's origin (m).
+const TREE_BLOCK_START: f64 = 0.015;
 
 /// A 5-link tree on a 240 x 120 x 20 mm plate (link 0). Branch A: an arm (100 x 28 x 16 mm, link 1)
 /// swings about a tilted near-vertical axis at the plate's left end and carries a folding tip
-/// (80 x 24 x 12 mm, link 3) hinged about a tilted cross axis. Branch B: a block (70 x 50 x 30 mm,
-/// link 2) slides 50 mm along a direction 20 degrees off the plate's long side and carries a
-/// lid (70 x 50 x 5 mm, link 4) hinged along its front top edge.
+/// (80 x 24 x 12 mm, link 3) hinged about a tilted cross axis. Branch B: a block (a case,
+/// 100 x 50 x 40 mm, link 2) slides 50 mm along a direction 20 degrees off the plate's long side
+/// and carries a flip lid (100 x 50 x 5 mm, link 4) hinged along the block's left top edge (the
+/// end towards the arm), opening up to 80 degrees.
+///
+/// The lid's hinge runs front to back, normal to the block's front face: that face (100 x 40
+/// mm, turned towards the camera) is never covered by the lid, and its points lie up to 108 mm
+/// from the hinge, so the block keeps a well spread set of points that move unlike the lid's. (A
+/// hinge along the front top edge would lie in the plane of the front face, the one face of the
+/// block the camera sees well, and leave every block point within the block's height of the
+/// hinge, moving almost as the lid does.)
 fn tree() -> Mechanism {
     let z = [0.0, 0.0, 1.0];
     let (s, c) = TREE_SLIDE_YAW.sin_cos();
     let u = [c, s, 0.0];
     // `v` points from the block's front (towards the camera) to its back.
     let v = [-s, c, 0.0];
+    let [len, depth, height] = TREE_BLOCK;
     let plate = Cuboid::new([0.0, 0.0, 0.01], [0.12, 0.06, 0.01]);
     let arm = Cuboid::new([-0.05, 0.0, 0.008], [0.05, 0.014, 0.008]);
     let tip = Cuboid::new([-0.04, 0.0, 0.0], [0.04, 0.012, 0.006]);
-    let block_centre = [0.03 * u[0], 0.03 * u[1], 0.015];
-    let block = Cuboid::new(block_centre, [0.035, 0.025, 0.015]).rotated(z, TREE_SLIDE_YAW);
-    // The lid hinges on the block's front top edge and opens towards the camera, so its top
-    // stays in view while it opens.
-    let hinge = [0.03 * u[0] - 0.025 * v[0], 0.03 * u[1] - 0.025 * v[1], 0.03];
-    let lid = Cuboid::new([0.025 * v[0], 0.025 * v[1], 0.0025], [0.035, 0.025, 0.0025])
-        .rotated(z, TREE_SLIDE_YAW);
+    // The block's frame sits on the plate's top, where the slide starts; the block stands on it.
+    let (cx, cy) = (TREE_BLOCK_START * u[0], TREE_BLOCK_START * u[1]);
+    let block = Cuboid::new(
+        [cx, cy, height / 2.0],
+        [len / 2.0, depth / 2.0, height / 2.0],
+    )
+    .rotated(z, TREE_SLIDE_YAW);
+    // The lid's frame sits on the hinge, the middle of the block's left top edge; the lid lies
+    // on the block's top.
+    let hinge = [cx - len / 2.0 * u[0], cy - len / 2.0 * u[1], height];
+    let lid = Cuboid::new(
+        [len / 2.0 * u[0], len / 2.0 * u[1], TREE_LID_THICKNESS / 2.0],
+        [len / 2.0, depth / 2.0, TREE_LID_THICKNESS / 2.0],
+    )
+    .rotated(z, TREE_SLIDE_YAW);
     Mechanism {
         links: vec![
             LinkGeometry::new("plate", vec![plate]),
@@ -238,8 +262,9 @@ fn tree() -> Mechanism {
             JointSpec::revolute(0, 1, [-0.10, 0.0, 0.02], [0.25, -0.2, 1.0], [-0.9, 0.9]),
             JointSpec::prismatic(0, 2, [0.0, -0.015, 0.02], u, [0.0, TREE_TRAVEL]),
             JointSpec::revolute(1, 3, [-0.10, 0.0, 0.008], [0.15, 1.0, 0.25], [-0.3, 1.2]),
-            // About +u, so that positive q lifts the lid's back edge off the block.
-            JointSpec::revolute(2, 4, hinge, u, [0.0, 1.3]),
+            // About -v, so that positive q lifts the lid's right end off the block; its top then
+            // turns left and a little towards the camera, and stays in view up to the stop.
+            JointSpec::revolute(2, 4, hinge, [-v[0], -v[1], 0.0], [0.0, 1.4]),
         ],
         root: 0,
     }
@@ -249,7 +274,7 @@ fn tree() -> Mechanism {
 mod tests {
     use super::*;
     use crate::model::JointType;
-    use nalgebra::{Isometry3, Point3};
+    use nalgebra::{Isometry3, Point3, Vector3};
 
     #[test]
     fn names_round_trip_and_unknown_is_rejected() {
@@ -312,6 +337,40 @@ mod tests {
         let root_children = tree.joints.iter().filter(|j| j.parent == tree.root).count();
         let grandchildren = tree.joints.iter().filter(|j| j.parent != tree.root).count();
         assert!(root_children == 2 && grandchildren >= 1);
+    }
+
+    #[test]
+    fn tree_block_stays_on_the_plate_and_the_lid_on_top_of_it() {
+        let m = MechanismKind::Tree.mechanism();
+        let block = &m.links[2].boxes[0];
+        let height = TREE_BLOCK[2];
+        for slide in [0.0, TREE_TRAVEL] {
+            for lid in [0.0, 0.7, 1.4] {
+                let poses = m.forward(&Isometry3::identity(), &[0.0, slide, 0.0, lid]);
+                for c in block.corners() {
+                    let p = poses[2] * c;
+                    assert!(
+                        p.x.abs() <= 0.12 && p.y.abs() <= 0.06 && (p.z - 0.02).abs() < 0.041,
+                        "block corner {p} off the plate at slide {slide}"
+                    );
+                    assert!(p.z >= 0.02 - 1e-12, "block below the plate's top");
+                }
+                // In the block's frame, the lid never dips below the block's top.
+                let lid_in_block = poses[2].inverse() * poses[4];
+                for c in m.links[4].boxes[0].corners() {
+                    let p = lid_in_block * c;
+                    assert!(
+                        p.z >= height - 1e-12,
+                        "lid corner {p} inside the block at {lid}"
+                    );
+                }
+            }
+        }
+        // The hinge is normal to the block's front face, so the lid swings beside that face and
+        // never covers it.
+        let front = block.pose.rotation * -Vector3::y();
+        assert!(m.joints[3].axis_local.dot(&front).abs() > 1.0 - 1e-12);
+        assert!(front.y < -0.9, "the front faces -y, towards the camera");
     }
 
     #[test]

@@ -498,3 +498,241 @@ fn large_demo_is_fast() {
     // Well under a second in release on one core; generous here for a busy shared machine.
     assert!(secs < 5.0, "N = 1024, T = 250 took {secs:.2} s");
 }
+
+/// Extents (m) of `pts` along their principal axes, largest first.
+fn principal_extents(pts: &[Point3<f64>]) -> [f64; 3] {
+    let n = pts.len().max(1) as f64;
+    let mean = pts.iter().fold(Vector3::zeros(), |s, p| s + p.coords) / n;
+    let cov = pts.iter().fold(Matrix3::zeros(), |c, p| {
+        let d = p.coords - mean;
+        c + d * d.transpose()
+    });
+    let axes = cov.symmetric_eigen().eigenvectors;
+    let mut ext: [f64; 3] = std::array::from_fn(|k| {
+        let a = axes.column(k);
+        let (lo, hi) = pts
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                let x = a.dot(&(p.coords - mean));
+                (lo.min(x), hi.max(x))
+            });
+        (hi - lo).max(0.0)
+    });
+    ext.sort_by(|a, b| b.total_cmp(a));
+    ext
+}
+
+/// Rigid motion y = R x + t minimising the weighted squared residuals of `xs` onto `ys`.
+fn weighted_fit(
+    xs: &[Vector3<f64>],
+    ys: &[Vector3<f64>],
+    w: &[f64],
+) -> (Matrix3<f64>, Vector3<f64>) {
+    let sw: f64 = w.iter().sum();
+    let mx = xs.iter().zip(w).map(|(x, &w)| w * x).sum::<Vector3<f64>>() / sw;
+    let my = ys.iter().zip(w).map(|(y, &w)| w * y).sum::<Vector3<f64>>() / sw;
+    let h = xs
+        .iter()
+        .zip(ys)
+        .zip(w)
+        .fold(Matrix3::zeros(), |h, ((x, y), &w)| {
+            h + w * (x - mx) * (y - my).transpose()
+        });
+    let r = crate::estimator::rigid::rotation_from_covariance(&h);
+    (r, my - r * mx)
+}
+
+/// How far the exact keypoints of links `a` and `b` are from moving as one rigid body over the
+/// demo (m): the RMS residual of the best single rigid body (generalised Procrustes: one shape,
+/// one pose per frame, the points visible in each frame), each link weighted equally so that the
+/// bigger link cannot hide the smaller one's misfit.
+fn rigid_misfit(g: &Generated, a: usize, b: usize) -> f64 {
+    let tr = &g.truth;
+    let ids: Vec<usize> = (0..tr.n)
+        .filter(|&i| tr.labels[i] == a || tr.labels[i] == b)
+        .collect();
+    let count = |l: usize| ids.iter().filter(|&&i| tr.labels[i] == l).count() as f64;
+    let (na, nb) = (count(a), count(b));
+    let w: Vec<f64> = ids
+        .iter()
+        .map(|&i| 1.0 / if tr.labels[i] == a { na } else { nb })
+        .collect();
+    let frames: Vec<Vec<(usize, Vector3<f64>)>> = (0..tr.t)
+        .map(|t| {
+            (0..ids.len())
+                .filter(|&k| g.demo.is_visible(t, ids[k]))
+                .map(|k| (k, g.truth_point(t, ids[k]).coords))
+                .collect()
+        })
+        .collect();
+    // Every keypoint is visible at frame 0: start from that shape.
+    let mut shape: Vec<Vector3<f64>> = ids.iter().map(|&i| g.truth_point(0, i).coords).collect();
+    let mut misfit = f64::INFINITY;
+    for _ in 0..50 {
+        let mut sum = vec![Vector3::zeros(); ids.len()];
+        let mut seen = vec![0.0; ids.len()];
+        let (mut ss, mut ws) = (0.0, 0.0);
+        for frame in &frames {
+            let xs: Vec<Vector3<f64>> = frame.iter().map(|&(k, _)| shape[k]).collect();
+            let ys: Vec<Vector3<f64>> = frame.iter().map(|&(_, y)| y).collect();
+            let fw: Vec<f64> = frame.iter().map(|&(k, _)| w[k]).collect();
+            let (r, t) = weighted_fit(&xs, &ys, &fw);
+            for ((&(k, y), x), &wk) in frame.iter().zip(&xs).zip(&fw) {
+                ss += wk * (r * x + t - y).norm_squared();
+                ws += wk;
+                sum[k] += r.transpose() * (y - t);
+                seen[k] += 1.0;
+            }
+        }
+        let rms = (ss / ws).sqrt();
+        let done = misfit - rms < 1e-4 * rms;
+        misfit = misfit.min(rms);
+        if done {
+            break;
+        }
+        for k in 0..ids.len() {
+            shape[k] = sum[k] / seen[k];
+        }
+    }
+    misfit
+}
+
+/// RMS 3D error of the observed points against the exact ones (m).
+fn observation_noise(g: &Generated) -> f64 {
+    let (mut ss, mut n) = (0.0, 0usize);
+    for t in 0..g.demo.num_frames() {
+        for i in (0..g.demo.num_points()).filter(|&i| g.demo.is_visible(t, i)) {
+            ss += (g.demo.point3(t, i) - g.truth_point(t, i)).norm_squared();
+            n += 1;
+        }
+    }
+    (ss / n as f64).sqrt()
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Median absolute deviation from its median of the distance between tracks `i` and `j` over
+/// the frames that show both, exact (`exact`) or observed; None when fewer than 10 frames do.
+fn distance_mad(g: &Generated, i: usize, j: usize, exact: bool) -> Option<f64> {
+    let at = |t: usize, k: usize| {
+        if exact {
+            g.truth_point(t, k)
+        } else {
+            g.demo.point3(t, k)
+        }
+    };
+    let mut d: Vec<f64> = (0..g.demo.num_frames())
+        .filter(|&t| g.demo.is_visible(t, i) && g.demo.is_visible(t, j))
+        .map(|t| (at(t, i) - at(t, j)).norm())
+        .collect();
+    if d.len() < 10 {
+        return None;
+    }
+    let m = median(&mut d);
+    let mut dev: Vec<f64> = d.iter().map(|x| (x - m).abs()).collect();
+    Some(median(&mut dev))
+}
+
+/// The estimator's view of links `a` and `b` (paper Eq. 2): the median over pairs of a point of
+/// `a` and a point of `b` of their exact distance MAD, and the median over pairs within one link
+/// of their observed distance MAD (what noise alone gives).
+fn cross_and_noise_mad(g: &Generated, a: usize, b: usize) -> (f64, f64) {
+    let of =
+        |l: usize| -> Vec<usize> { (0..g.truth.n).filter(|&i| g.truth.labels[i] == l).collect() };
+    let (ia, ib) = (of(a), of(b));
+    let mut cross: Vec<f64> = ia
+        .iter()
+        .flat_map(|&i| ib.iter().map(move |&j| (i, j)))
+        .filter_map(|(i, j)| distance_mad(g, i, j, true))
+        .collect();
+    let mut within: Vec<f64> = [&ia, &ib]
+        .into_iter()
+        .flat_map(|ids| {
+            ids.iter()
+                .enumerate()
+                .flat_map(move |(k, &i)| ids[k + 1..].iter().map(move |&j| (i, j)))
+        })
+        .filter_map(|(i, j)| distance_mad(g, i, j, false))
+        .collect();
+    (median(&mut cross), median(&mut within))
+}
+
+#[test]
+fn tree_links_get_well_spread_keypoints_in_every_frame() {
+    for seed in 0..10 {
+        // Without noise, visibility is the geometry's alone (no dropouts).
+        let g = gen_with(MechanismKind::Tree, seed, NoiseConfig::none());
+        let tr = &g.truth;
+        for l in 0..g.mechanism.num_links() {
+            let ids: Vec<usize> = (0..tr.n).filter(|&i| tr.labels[i] == l).collect();
+            // A share by area, not the floor that tops up links showing too little.
+            assert!(
+                ids.len() > MIN_POINTS_PER_LINK,
+                "tree seed {seed}: link {l} has only {} points",
+                ids.len()
+            );
+            let local = |i: &usize| g.keypoints[*i].local;
+            let all: Vec<Point3<f64>> = ids.iter().map(local).collect();
+            let e = principal_extents(&all);
+            assert!(
+                e[1] >= 0.015,
+                "tree seed {seed}: link {l} keypoints span only {e:?} m"
+            );
+            for t in 0..tr.t {
+                let shown: Vec<Point3<f64>> = ids
+                    .iter()
+                    .filter(|&&i| g.demo.is_visible(t, i))
+                    .map(local)
+                    .collect();
+                let e = principal_extents(&shown);
+                assert!(
+                    e[1] >= 0.015,
+                    "tree seed {seed} frame {t}: link {l} shows {} points spanning {e:?} m",
+                    shown.len()
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn tree_block_and_lid_move_distinguishably() {
+    for seed in 0..10 {
+        let g = gen_with(MechanismKind::Tree, seed, NoiseConfig::default());
+        let noise = observation_noise(&g);
+        let misfit = rigid_misfit(&g, 2, 4);
+        assert!(
+            misfit > 2.0 * noise,
+            "tree seed {seed}: block and lid fit one rigid body to {misfit} m, noise {noise} m"
+        );
+        let (cross, within) = cross_and_noise_mad(&g, 2, 4);
+        assert!(
+            cross > 2.5 * within,
+            "tree seed {seed}: block-lid distance MAD {cross} m, within a link {within} m"
+        );
+    }
+}
+
+#[test]
+fn adjacent_links_never_move_as_one_rigid_body() {
+    // A floor for every kind; the weakest pair is the lamp's base and lower arm (about 1.4 times
+    // the noise at worst), the tree's block and lid give at least 2.6 times.
+    for kind in MechanismKind::ALL {
+        for seed in 0..10 {
+            let g = gen_with(kind, seed, NoiseConfig::default());
+            let noise = observation_noise(&g);
+            for j in &g.truth.joints {
+                let misfit = rigid_misfit(&g, j.parent, j.child);
+                assert!(
+                    misfit > 1.25 * noise,
+                    "{kind} seed {seed}: links {} and {} fit one rigid body to {misfit} m, noise {noise} m",
+                    j.parent,
+                    j.child
+                );
+            }
+        }
+    }
+}
