@@ -29,6 +29,7 @@ use crate::error::{OrigamiError, Result};
 use crate::model::{Joint, JointType, KinematicModel, Link, MODEL_FORMAT};
 use crate::tracks::Tracks;
 use nalgebra::Vector3;
+use rayon::prelude::*;
 use std::time::Instant;
 
 /// Every setting of discovery, with the defaults used for the project's figures.
@@ -670,7 +671,9 @@ fn sequential_ransac_split(
 ) -> bool {
     let min_pts = ctx.cfg.min_link_points.max(3).max(6);
     let margin = point_rms.powi(2);
-    let mut best: Option<(usize, Vec<usize>)> = None;
+    // Hypotheses first (cheap), then their evaluation in parallel; the best is chosen in the
+    // hypotheses' order, so the result does not depend on the thread count.
+    let mut hypotheses: Vec<(usize, Vec<usize>)> = Vec::new();
     for (k, (members, motion)) in clusters.iter().zip(links.iter()).enumerate() {
         if members.len() < 2 * min_pts {
             continue;
@@ -691,10 +694,15 @@ fn sequential_ransac_split(
                     .norm_squared()
                     .total_cmp(&(motion.reference[b] - x0).norm_squared())
             });
-            let subset: Vec<usize> = near.iter().take(min_pts).map(|&m| members[m]).collect();
+            hypotheses.push((k, near.iter().take(min_pts).map(|&m| members[m]).collect()));
+        }
+    }
+    let supports: Vec<Vec<usize>> = hypotheses
+        .par_iter()
+        .map(|(k, subset)| {
             let candidate =
-                link_motions(ctx.tracks, std::slice::from_ref(&subset), ctx.mcfg).remove(0);
-            let support: Vec<usize> = members
+                link_motions(ctx.tracks, std::slice::from_ref(subset), ctx.mcfg).remove(0);
+            clusters[*k]
                 .iter()
                 .copied()
                 .filter(|&i| {
@@ -707,13 +715,16 @@ fn sequential_ransac_split(
                     )[0]
                     .is_some_and(|r| r < 0.5 * own && r + margin < own)
                 })
-                .collect();
-            if support.len() >= min_pts
-                && members.len() - support.len() >= min_pts
-                && best.as_ref().is_none_or(|(_, b)| support.len() > b.len())
-            {
-                best = Some((k, support));
-            }
+                .collect()
+        })
+        .collect();
+    let mut best: Option<(usize, Vec<usize>)> = None;
+    for ((k, _), support) in hypotheses.iter().zip(supports) {
+        if support.len() >= min_pts
+            && clusters[*k].len() - support.len() >= min_pts
+            && best.as_ref().is_none_or(|(_, b)| support.len() > b.len())
+        {
+            best = Some((*k, support));
         }
     }
     let Some((k, support)) = best else {
