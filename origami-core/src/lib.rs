@@ -4,6 +4,7 @@
 //! Data flows one way: [`Tracks`] -> [`estimator::discover`] -> [`KinematicModel`] ->
 //! [`estimator::OnlineEstimator`] -> q.
 
+pub mod arm;
 pub mod camera;
 pub mod depth;
 pub mod env;

@@ -1,0 +1,13 @@
+//! The LeRobot SO-101 arm model shared by the simulator and the hardware: the kinematic chain
+//! ([`chain`]), forward kinematics and the tool Jacobian ([`kinematics`]), differential IK as a
+//! clarabel QP ([`ik`]) and the mapping between STS3215 counts and joint radians
+//! ([`calibration`]).
+
+pub mod chain;
+pub mod kinematics;
+
+pub use chain::{
+    ARM_DOF, CollisionShape, FixedFrame, GRIPPER, JOINTS, JointSpec, LINKS, LinkSpec, NUM_JOINTS,
+    NUM_LINKS, So101, TOOL,
+};
+pub use kinematics::{ArmFrames, ToolJacobian};
