@@ -3,9 +3,14 @@
 //! clarabel QP ([`ik`]) and the mapping between STS3215 counts and joint radians
 //! ([`calibration`]).
 
+pub mod calibration;
 pub mod chain;
 pub mod kinematics;
 
+pub use calibration::{
+    ArmCalibration, COUNTS_PER_REV, JOINT_CONVENTIONS, JointConvention, JointMapping,
+    MotorCalibration, RawMapping,
+};
 pub use chain::{
     ARM_DOF, CollisionShape, FixedFrame, GRIPPER, JOINTS, JointSpec, LINKS, LinkSpec, NUM_JOINTS,
     NUM_LINKS, So101, TOOL,
