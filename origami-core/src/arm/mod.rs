@@ -5,6 +5,7 @@
 
 pub mod calibration;
 pub mod chain;
+pub mod ik;
 pub mod kinematics;
 
 pub use calibration::{
@@ -15,4 +16,5 @@ pub use chain::{
     ARM_DOF, CollisionShape, FixedFrame, GRIPPER, JOINTS, JointSpec, LINKS, LinkSpec, NUM_JOINTS,
     NUM_LINKS, So101, TOOL,
 };
+pub use ik::{IkConfig, IkReach, IkSolver, IkStatus, IkStep, ReachStatus};
 pub use kinematics::{ArmFrames, ToolJacobian};
