@@ -251,5 +251,6 @@ fn perf_json_has_the_core_keys() {
         assert!(v[key]["1024"].as_f64().unwrap() > 0.0, "{key}");
     }
     assert!(v["online_us"].as_f64().unwrap() > 0.0);
+    assert!(v["ik_us"].as_f64().unwrap() > 0.0);
     assert!(v["machine"]["cores"].as_u64().unwrap() >= 1);
 }

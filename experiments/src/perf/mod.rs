@@ -2,6 +2,7 @@
 //! adding its keys to one JSON object (FORMATS.md §5). A new issue adds a module and one line
 //! to [`sections`]; no section edits another.
 
+mod arm;
 mod core;
 mod machine;
 
@@ -72,7 +73,11 @@ impl Report {
 
 /// Every section of the report, in order.
 pub fn sections() -> Vec<Box<dyn Section>> {
-    vec![Box::new(machine::Machine), Box::new(core::CoreEstimator)]
+    vec![
+        Box::new(machine::Machine),
+        Box::new(core::CoreEstimator),
+        Box::new(arm::ArmIk),
+    ]
 }
 
 /// Runs every section; a failing section is reported on stderr and leaves its keys out.
