@@ -270,3 +270,10 @@ fn bad_input_is_a_typed_error_never_nan() {
         .unwrap();
     assert!(s.command_clamped && out.iter().all(|v| v.is_finite()));
 }
+
+#[test]
+fn solver_can_move_to_another_thread() {
+    // Vectorised environments step arms on worker threads.
+    fn send<T: Send>() {}
+    send::<IkSolver>();
+}
