@@ -242,7 +242,8 @@ fn run(tracks: &Tracks, cfg: &DiscoveryConfig, threads: usize) -> Result<Discove
     timings.affinity_ms = ms(stage);
 
     let stage = Instant::now();
-    let spec = laplacian_spectrum(&w, m, faer_par(threads))?;
+    // Below a few hundred keypoints the parallel eigen-solver costs more than it saves.
+    let spec = laplacian_spectrum(&w, m, faer_par(if m < 512 { 1 } else { threads }))?;
     let eigenvalues: Vec<f64> = spec.values.iter().take(cfg.k_max + 1).copied().collect();
     let l0 = eigengap(&spec.values, cfg.k_max.min(m.saturating_sub(1)).max(1));
     let emb = embedding(&spec, l0);
@@ -750,7 +751,7 @@ fn dissolve_non_rigid(
     let mut k = 0;
     while k < clusters.len() && clusters.len() > 1 {
         let own: Vec<f64> = clusters[k]
-            .iter()
+            .par_iter()
             .filter_map(|&i| super::motion::point_residuals(tracks, &links[k..=k], i, min_co)[0])
             .collect();
         if median_sqrt(&own) > 3.0 * point_rms.max(MIN_NOISE_M) {
