@@ -3,33 +3,7 @@
 
 use nalgebra::Vector3;
 use origami_core::arm::{IkConfig, IkSolver, NUM_JOINTS, So101};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
-struct Counting;
-
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards every call to the system allocator unchanged; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+mod counting;
 
 #[test]
 fn warm_ik_step_allocations_are_bounded() {
@@ -43,13 +17,13 @@ fn warm_ik_step_allocations_are_bounded() {
         q = next;
     }
     let steps = 100;
-    let before = ALLOCS.load(Ordering::Relaxed);
+    let before = counting::allocations();
     for k in 0..steps {
         let dk = if k % 2 == 0 { d } else { -d };
         ik.step(&q, &dk, &mut next).unwrap();
         q = next;
     }
-    let per_step = (ALLOCS.load(Ordering::Relaxed) - before) as f64 / steps as f64;
+    let per_step = (counting::allocations() - before) as f64 / steps as f64;
     let per_solve = per_step / cfg.iterations as f64;
     println!("allocations per warm IK step: {per_step} ({per_solve} per clarabel solve)");
     // clarabel's solve timers rebuild their nested maps on every solve (timers/timers.rs:

@@ -4,28 +4,7 @@
 mod common;
 use common::{model, pose_points};
 use origami_core::estimator::OnlineEstimator;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+mod counting;
 
 #[test]
 fn single_frame_estimate_does_not_allocate() {
@@ -38,11 +17,11 @@ fn single_frame_estimate_does_not_allocate() {
     let (mut q, mut v) = ([0.0; 2], [false; 2]);
     // Warm-up call, then count.
     est.estimate(&frames[0], &vis, &mut q, &mut v).unwrap();
-    let before = ALLOCS.load(Ordering::SeqCst);
+    let before = counting::allocations();
     for f in &frames {
         est.estimate(f, &vis, &mut q, &mut v).unwrap();
     }
-    let after = ALLOCS.load(Ordering::SeqCst);
+    let after = counting::allocations();
     assert_eq!(
         after - before,
         0,
