@@ -354,7 +354,7 @@ fn run(tracks: &Tracks, cfg: &DiscoveryConfig, threads: usize) -> Result<Discove
 
     let stage = Instant::now();
     let mut model = model;
-    let q_demo = finish_ranges(&mut model, &fits, &smoothed, cfg)?;
+    let q_demo = finish_ranges(&mut model, &smoothed, cfg)?;
     timings.ranges_ms = ms(stage);
     timings.total_ms = ms(start);
     model.diagnostics = Some(serde_json::json!({
@@ -1032,7 +1032,6 @@ fn joint_from_fit(
 /// Runs the online estimator over the demonstration for q ranges and excitation warnings.
 fn finish_ranges(
     model: &mut KinematicModel,
-    _fits: &[JointFit],
     tracks: &Tracks,
     cfg: &DiscoveryConfig,
 ) -> Result<Vec<Vec<f64>>> {
