@@ -708,13 +708,8 @@ fn sequential_ransac_split(
                 .copied()
                 .filter(|&i| {
                     let own = residuals[i];
-                    super::motion::point_residuals(
-                        ctx.tracks,
-                        std::slice::from_ref(&candidate),
-                        i,
-                        ctx.min_co,
-                    )[0]
-                    .is_some_and(|r| r < 0.5 * own && r + margin < own)
+                    super::motion::point_residual(ctx.tracks, &candidate, i, ctx.min_co)
+                        .is_some_and(|r| r < 0.5 * own && r + margin < own)
                 })
                 .collect()
         })
@@ -752,7 +747,7 @@ fn dissolve_non_rigid(
     while k < clusters.len() && clusters.len() > 1 {
         let own: Vec<f64> = clusters[k]
             .par_iter()
-            .filter_map(|&i| super::motion::point_residuals(tracks, &links[k..=k], i, min_co)[0])
+            .filter_map(|&i| super::motion::point_residual(tracks, &links[k], i, min_co))
             .collect();
         if median_sqrt(&own) > 3.0 * point_rms.max(MIN_NOISE_M) {
             clusters.remove(k);

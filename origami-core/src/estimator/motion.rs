@@ -255,38 +255,34 @@ fn reanchor_smoothed(
     }
 }
 
-/// Mean squared residual of keypoint `i` under each link's motion, with the point's own best
+/// Mean squared residual of keypoint `i` under one link's motion, with the point's own best
 /// reference position; None where the point and the link share fewer than `min_frames` frames.
-pub fn point_residuals(
+/// Allocation-free: it runs for every keypoint and link in the refinement loops.
+pub fn point_residual(
     tracks: &Tracks,
-    links: &[LinkMotion],
+    link: &LinkMotion,
     i: usize,
     min_frames: usize,
-) -> Vec<Option<f64>> {
-    links
-        .iter()
-        .map(|l| {
-            let mut sum = Vector3::zeros();
-            let mut n = 0usize;
-            for (t, pose) in l.poses.iter().enumerate() {
-                if let (true, Some(p)) = (tracks.is_visible(t, i), pose) {
-                    sum += p.apply_inverse(&v3(tracks.point(t, i)));
-                    n += 1;
-                }
-            }
-            if n < min_frames.max(1) {
-                return None;
-            }
-            let x = sum / n as f64;
-            let mut r = 0.0;
-            for (t, pose) in l.poses.iter().enumerate() {
-                if let (true, Some(p)) = (tracks.is_visible(t, i), pose) {
-                    r += (p.apply(&x) - v3(tracks.point(t, i))).norm_squared();
-                }
-            }
-            Some(r / n as f64)
-        })
-        .collect()
+) -> Option<f64> {
+    let mut sum = Vector3::zeros();
+    let mut n = 0usize;
+    for (t, pose) in link.poses.iter().enumerate() {
+        if let (true, Some(p)) = (tracks.is_visible(t, i), pose) {
+            sum += p.apply_inverse(&v3(tracks.point(t, i)));
+            n += 1;
+        }
+    }
+    if n < min_frames.max(1) {
+        return None;
+    }
+    let x = sum / n as f64;
+    let mut r = 0.0;
+    for (t, pose) in link.poses.iter().enumerate() {
+        if let (true, Some(p)) = (tracks.is_visible(t, i), pose) {
+            r += (p.apply(&x) - v3(tracks.point(t, i))).norm_squared();
+        }
+    }
+    Some(r / n as f64)
 }
 
 /// Reassigns every keypoint to the link whose rigid motion explains its track best.
@@ -303,10 +299,12 @@ pub fn reassign(
     let best: Vec<(i64, f64)> = (0..tracks.num_points())
         .into_par_iter()
         .map(|i| {
-            point_residuals(tracks, links, i, min_frames)
-                .into_iter()
+            links
+                .iter()
                 .enumerate()
-                .filter_map(|(l, r)| r.map(|r| (l as i64, r)))
+                .filter_map(|(l, link)| {
+                    point_residual(tracks, link, i, min_frames).map(|r| (l as i64, r))
+                })
                 .min_by(|a, b| a.1.total_cmp(&b.1))
                 .unwrap_or((-1, f64::INFINITY))
         })
