@@ -26,31 +26,13 @@ impl Tracks {
         points: Vec<[f64; 3]>,
         visible: Vec<bool>,
     ) -> Result<Self> {
-        let expected = num_frames
-            .checked_mul(num_points)
-            .ok_or_else(|| OrigamiError::invalid("T x N overflows"))?;
-        if points.len() != expected {
-            return Err(OrigamiError::invalid(format!(
-                "points has {} entries, expected T x N = {num_frames} x {num_points} = {expected}",
-                points.len()
-            )));
-        }
-        if visible.len() != expected {
-            return Err(OrigamiError::invalid(format!(
-                "visible has {} entries, expected T x N = {num_frames} x {num_points} = {expected}",
-                visible.len()
-            )));
-        }
-        for (k, (p, &v)) in points.iter().zip(&visible).enumerate() {
-            if v && !p.iter().all(|c| c.is_finite()) {
-                return Err(OrigamiError::invalid(format!(
-                    "point {} at frame {} is marked visible but has a non-finite coordinate {:?}",
-                    k % num_points,
-                    k / num_points,
-                    p
-                )));
-            }
-        }
+        check_frame_major(
+            num_frames,
+            num_points,
+            &points,
+            &visible,
+            ("points", "point"),
+        )?;
         Ok(Self {
             num_frames,
             num_points,
@@ -141,6 +123,38 @@ impl Tracks {
             .map(|ts| frames.iter().map(|&t| ts[t]).collect());
         Ok(out)
     }
+}
+
+/// Checks frame-major per-point data (`coords[t * N + i]` with a visibility flag each): both
+/// arrays hold T x N entries and every visible entry is finite. `names` are the array's name
+/// and the word for one entry, used in the messages.
+pub(crate) fn check_frame_major<const D: usize>(
+    num_frames: usize,
+    num_points: usize,
+    coords: &[[f64; D]],
+    visible: &[bool],
+    (array, entry): (&str, &str),
+) -> Result<()> {
+    let expected = num_frames
+        .checked_mul(num_points)
+        .ok_or_else(|| OrigamiError::invalid("T x N overflows"))?;
+    for (name, len) in [(array, coords.len()), ("visible", visible.len())] {
+        if len != expected {
+            return Err(OrigamiError::invalid(format!(
+                "{name} has {len} entries, expected T x N = {num_frames} x {num_points} = {expected}"
+            )));
+        }
+    }
+    if let Some(k) = (0..expected).find(|&k| visible[k] && !coords[k].iter().all(|c| c.is_finite()))
+    {
+        return Err(OrigamiError::invalid(format!(
+            "{entry} {} at frame {} is marked visible but has a non-finite coordinate {:?}",
+            k % num_points,
+            k / num_points,
+            coords[k]
+        )));
+    }
+    Ok(())
 }
 
 #[cfg(test)]

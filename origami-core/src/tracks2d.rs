@@ -1,7 +1,7 @@
 //! 2D pixel tracks as a point tracker (CoTracker3 and the like) writes them, before lifting
 //! with depth (FORMATS.md §1).
 
-use crate::error::{OrigamiError, Result};
+use crate::error::Result;
 
 /// T x N pixel coordinates (u, v) with the tracker's visibility, frame-major.
 ///
@@ -27,25 +27,13 @@ impl Tracks2d {
         uv: Vec<[f64; 2]>,
         visible: Vec<bool>,
     ) -> Result<Self> {
-        let expected = num_frames
-            .checked_mul(num_points)
-            .ok_or_else(|| OrigamiError::invalid("T x N overflows"))?;
-        for (name, len) in [("tracks", uv.len()), ("visible", visible.len())] {
-            if len != expected {
-                return Err(OrigamiError::invalid(format!(
-                    "{name} has {len} entries, expected T x N = {num_frames} x {num_points} = {expected}"
-                )));
-            }
-        }
-        if let Some(k) = (0..expected).find(|&k| visible[k] && !uv[k].iter().all(|c| c.is_finite()))
-        {
-            return Err(OrigamiError::invalid(format!(
-                "track {} at frame {} is marked visible but has a non-finite coordinate {:?}",
-                k % num_points,
-                k / num_points,
-                uv[k]
-            )));
-        }
+        crate::tracks::check_frame_major(
+            num_frames,
+            num_points,
+            &uv,
+            &visible,
+            ("tracks", "track"),
+        )?;
         Ok(Self {
             num_frames,
             num_points,
