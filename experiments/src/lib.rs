@@ -2,4 +2,5 @@
 //! registry of sections.
 
 pub mod cli;
+pub mod figures;
 pub mod perf;

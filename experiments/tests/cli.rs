@@ -333,3 +333,53 @@ fn lift_back_projects_tracks_with_depth() {
     );
     assert!(!out2.exists());
 }
+
+#[test]
+fn discover_writes_the_figures_and_a_bad_intrinsics_file_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    generate(d, "ruler");
+    let demo = d.join("demo.npz");
+    let figs = d.join("figs");
+    let out = origami(&[
+        "discover",
+        demo.to_str().unwrap(),
+        "--out",
+        d.join("model.json").to_str().unwrap(),
+        "--figures",
+        figs.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // 128 keypoints at 4 px a cell: the matrix is 512 px; the figures decode as RGB PNGs.
+    for name in ["mad.png", "affinity.png", "keypoints.png"] {
+        let img = origami_core::image::RgbImage::read_png(&figs.join(name)).unwrap();
+        assert!(
+            img.width >= 512 && img.height >= 512,
+            "{name}: {}x{}",
+            img.width,
+            img.height
+        );
+    }
+
+    let bad = d.join("bad_k.json");
+    std::fs::write(&bad, "{\"width\": 0}").unwrap();
+    let model2 = d.join("model2.json");
+    let out = origami(&[
+        "discover",
+        demo.to_str().unwrap(),
+        "--out",
+        model2.to_str().unwrap(),
+        "--figures",
+        d.join("figs2").to_str().unwrap(),
+        "--intrinsics",
+        bad.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("bad_k.json"), "{err}");
+    assert!(!model2.exists() && !d.join("figs2").exists());
+}

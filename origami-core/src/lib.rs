@@ -11,6 +11,7 @@ pub mod env;
 pub mod error;
 pub mod estimator;
 pub mod fsutil;
+pub mod image;
 pub mod lift;
 pub mod metrics;
 pub mod model;

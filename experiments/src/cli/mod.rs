@@ -68,6 +68,13 @@ pub enum Command {
         /// Also export the mechanism as URDF to this file.
         #[arg(long)]
         urdf: Option<PathBuf>,
+        /// Also write the paper's Fig. 2 into this folder: mad.png, affinity.png, keypoints.png.
+        #[arg(long)]
+        figures: Option<PathBuf>,
+        /// Camera intrinsics for the keypoint figure (default: intrinsics.json beside the demo
+        /// if there is one, else the standard 256 x 256 camera).
+        #[arg(long)]
+        intrinsics: Option<PathBuf>,
     },
     /// Estimate q for every frame of a tracks file with a discovered model.
     Estimate {
@@ -155,8 +162,15 @@ fn run(cli: Cli) -> Result<(), OrigamiError> {
             threads,
             seed,
             urdf: urdf_out,
+            figures,
+            intrinsics,
         } => {
             let tracks = npz::read_tracks(&demo)?;
+            // Read before the slow part, so a bad intrinsics file fails at once.
+            let figure_k = match &figures {
+                Some(_) => Some(figure_intrinsics(&demo, intrinsics.as_deref())?),
+                None => None,
+            };
             let mut cfg = if paper_rules {
                 DiscoveryConfig::paper()
             } else {
@@ -175,6 +189,12 @@ fn run(cli: Cli) -> Result<(), OrigamiError> {
                     .map(|s| s.to_string_lossy().into_owned())
                     .unwrap_or_else(|| "mechanism".into());
                 urdf::save_urdf(&u, &d.model, &name)?;
+            }
+            if let (Some(dir), Some(k)) = (figures, figure_k) {
+                let paths = crate::figures::write_discovery_figures(&dir, &d, &k)?;
+                for p in paths {
+                    eprintln!("origami: wrote {}", p.display());
+                }
             }
             eprintln!(
                 "origami: {} links, {} joints ({}) in {:.0} ms -> {}",
@@ -253,6 +273,22 @@ fn run(cli: Cli) -> Result<(), OrigamiError> {
             write_generated(&out, &g.demo, &g.test, &g.truth, &g.intrinsics)
         }
         Command::Demo(args) => demo::run(&args),
+    }
+}
+
+/// The intrinsics of the keypoint figure: the given file, else `intrinsics.json` beside the
+/// demonstration (what `generate` and `record_demo` write), else the standard camera.
+fn figure_intrinsics(demo: &Path, given: Option<&Path>) -> Result<Intrinsics, OrigamiError> {
+    if let Some(p) = given {
+        return Intrinsics::load(p);
+    }
+    let beside = demo
+        .parent()
+        .map(|d| d.join("intrinsics.json"))
+        .filter(|p| p.is_file());
+    match beside {
+        Some(p) => Intrinsics::load(&p),
+        None => Ok(Intrinsics::default_256()),
     }
 }
 
