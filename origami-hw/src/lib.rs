@@ -1,0 +1,11 @@
+//! origami-hw: the LeRobot SO-101 arm on its Feetech STS bus.
+//!
+//! [`protocol`] (frames, decoder, control table) -> [`transport`] (serial port or in-memory)
+//! -> [`bus`] (requests with timeouts and retries) -> [`arm`] (six motors in joint radians)
+//! -> [`safety`] (limits, watchdog, safe stop). [`emulator`] is a virtual STS3215 bus served on
+//! a pseudo-terminal, so tests and dry runs go through the same serial path as the real arm.
+
+pub mod error;
+pub mod protocol;
+
+pub use error::{HwError, Result};
