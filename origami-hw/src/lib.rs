@@ -5,7 +5,12 @@
 //! -> [`safety`] (limits, watchdog, safe stop). [`emulator`] is a virtual STS3215 bus served on
 //! a pseudo-terminal, so tests and dry runs go through the same serial path as the real arm.
 
+pub mod bus;
+pub mod emulator;
 pub mod error;
 pub mod protocol;
+pub mod transport;
 
+pub use bus::{Bus, BusConfig};
 pub use error::{HwError, Result};
+pub use transport::{DEFAULT_BAUD, SerialTransport, Transport};
