@@ -6,8 +6,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 VENV=${ORIGAMI_VENV:-.venv}
-PY_PACKAGES=(numpy==2.2.6 scipy==1.15.3 scikit-learn==1.6.1)
-if [ ! -x "$VENV/bin/python" ] || ! "$VENV/bin/python" -c 'import numpy, scipy, sklearn' 2>/dev/null; then
+PY_PACKAGES=(numpy==2.2.6 scipy==1.15.3 scikit-learn==1.6.1 feetech-servo-sdk==1.0.0 pyserial==3.5)
+if [ ! -x "$VENV/bin/python" ] || ! "$VENV/bin/python" -c 'import numpy, scipy, sklearn, scservo_sdk, serial' 2>/dev/null; then
   echo "== setting up the Python venv $VENV (${PY_PACKAGES[*]})"
   python3 -m venv "$VENV"
   "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check "${PY_PACKAGES[@]}"

@@ -9,6 +9,7 @@ pub mod bus;
 pub mod emulator;
 pub mod error;
 pub mod protocol;
+pub mod signal;
 pub mod transport;
 
 pub use bus::{Bus, BusConfig};
