@@ -1,0 +1,138 @@
+//! The scene against independent expectations: the core's forward kinematics, joint limits,
+//! resting objects, the object's own kinematics.
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use origami_core::arm::{JOINTS, NUM_JOINTS, So101};
+use origami_sim::{Scene, SceneBody, SceneConfig, Task};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rapier3d::prelude::{QueryFilter, Ray, Vector};
+
+fn across(x: f64, y: f64) -> Isometry3<f64> {
+    // The ruler lying across the arm's front.
+    Isometry3::from_parts(
+        Translation3::new(x, y, 0.0),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2),
+    )
+}
+
+/// The arm far from the table, so that it touches nothing.
+fn parked() -> [f64; NUM_JOINTS] {
+    [0.0, -1.2, 1.2, 0.0, 0.0, 0.0]
+}
+
+#[test]
+fn rapier_arm_links_follow_the_core_forward_kinematics() {
+    let arm = So101::new();
+    let mut scene = Scene::new(
+        &Task::Ruler.object(),
+        &SceneConfig::default(),
+        &across(0.45, 0.0),
+        &[0.0, 0.0],
+        &parked(),
+    )
+    .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    for _ in 0..10 {
+        let q = JOINTS.map(|j| rng.random_range(j.lower_rad..j.upper_rad));
+        // Small steps toward q, as control would (big jumps are fine too: links are kinematic).
+        scene.step(&q).unwrap();
+        let frames = arm.forward(&q).unwrap();
+        for (i, h) in scene.arm_link_bodies().iter().enumerate() {
+            let got = origami_sim::convert::pose_from_rapier(scene.world().bodies[*h].position());
+            let want = frames.links[i];
+            let dp = (got.translation.vector - want.translation.vector).norm();
+            let da = got.rotation.angle_to(&want.rotation);
+            assert!(dp < 1e-5 && da < 1e-5, "link {i}: {dp} m, {da} rad");
+        }
+        assert_eq!(scene.arm_q(), &q);
+    }
+}
+
+#[test]
+fn object_poses_match_its_own_kinematics_and_rest_on_the_table() {
+    for task in Task::ALL {
+        let obj = task.object();
+        let root = across(0.25, 0.02);
+        let q: Vec<f64> = obj
+            .q_limits()
+            .iter()
+            .map(|[lo, hi]| 0.3 * lo + 0.7 * hi)
+            .collect();
+        let mut scene = Scene::new(&obj, &SceneConfig::default(), &root, &q, &parked()).unwrap();
+        let want = obj.link_poses(&root, &q).unwrap();
+        for (l, w) in want.iter().enumerate() {
+            let got = scene.object_link_pose(l);
+            assert!((got.translation.vector - w.translation.vector).norm() < 1e-6);
+        }
+        // Two seconds at rest: nothing moves more than a millimetre, q stays.
+        let before = scene.object_link_coms();
+        assert!(scene.settle(40).unwrap().is_none());
+        for (a, b) in before.iter().zip(scene.object_link_coms()) {
+            assert!(
+                (a - b).norm() < 1e-3,
+                "{}: moved {} m",
+                task.name(),
+                (a - b).norm()
+            );
+        }
+        for (a, b) in q.iter().zip(scene.object_configuration()) {
+            assert!((a - b).abs() < 5e-3, "{}: q {a} -> {b}", task.name());
+        }
+    }
+}
+
+#[test]
+fn ruler_hinges_stop_at_their_limits_under_pushing() {
+    let obj = Task::Ruler.object();
+    let limit = obj.q_limits()[0][1];
+    let root = across(0.25, 0.0);
+    for sign in [1.0, -1.0] {
+        let mut scene =
+            Scene::new(&obj, &SceneConfig::default(), &root, &[0.0, 0.0], &parked()).unwrap();
+        // Both hinges twisted toward the same stop, 20 mN m each for three seconds, as a hand
+        // folding both would (the bodies' pair of equal and opposite torques per hinge).
+        for _ in 0..60 {
+            let tau = Vector3::new(0.0, 0.0, sign * 1e-3);
+            for (parent, child) in [(0usize, 1usize), (1, 2)] {
+                scene.twist_object_link(child, &tau);
+                scene.twist_object_link(parent, &-tau);
+            }
+            assert!(scene.step(&parked()).unwrap().is_none());
+            for q in scene.object_configuration() {
+                assert!(q.abs() <= limit + 0.03, "sign {sign}: q {q}");
+            }
+        }
+        for q in scene.object_configuration() {
+            assert!(
+                (q - sign * limit).abs() < 0.05,
+                "sign {sign}: stopped at {q}"
+            );
+        }
+    }
+}
+
+#[test]
+fn rays_hit_the_object_from_the_camera_and_say_which_link() {
+    let obj = Task::Ruler.object();
+    let root = across(0.22, 0.0);
+    let mut scene =
+        Scene::new(&obj, &SceneConfig::default(), &root, &[0.0, 0.0], &parked()).unwrap();
+    scene.settle(1).unwrap();
+    let cam = scene.world_from_camera();
+    let eye = Point3::from(cam.translation.vector);
+    let target = scene.object_link_com(0);
+    let dir = (target - eye).normalize();
+    let ray = Ray::new(
+        Vector::new(eye.x as f32, eye.y as f32, eye.z as f32),
+        Vector::new(dir.x as f32, dir.y as f32, dir.z as f32),
+    );
+    let (c, toi) = scene
+        .world()
+        .cast_ray(&ray, 5.0, true, QueryFilter::default())
+        .unwrap();
+    assert_eq!(scene.body_of_collider(c), Some(SceneBody::Object(0)));
+    // The hit is the ruler's top face, 2 mm above its centre of mass.
+    let expected = (target - eye).norm() - 0.002 / dir.z.abs();
+    assert!((toi as f64 - expected).abs() < 1e-3, "{toi} vs {expected}");
+}
