@@ -136,3 +136,28 @@ fn rays_hit_the_object_from_the_camera_and_say_which_link() {
     let expected = (target - eye).norm() - 0.002 / dir.z.abs();
     assert!((toi as f64 - expected).abs() < 1e-3, "{toi} vs {expected}");
 }
+
+#[test]
+fn posing_the_object_right_after_building_keeps_queries_and_physics_sound() {
+    let obj = Task::KnifeB.object();
+    let mut scene = Scene::new(
+        &obj,
+        &SceneConfig::default(),
+        &across(0.25, 0.0),
+        &[0.0],
+        &parked(),
+    )
+    .unwrap();
+    let root = across(0.2, 0.05);
+    scene.set_object_state(&root, &[0.02]).unwrap();
+    let q = scene.object_configuration();
+    assert!((q[0] - 0.02).abs() < 1e-6, "{q:?}");
+    assert!(scene.settle(5).unwrap().is_none());
+    let got = scene.object_link_pose(0);
+    assert!((got.translation.vector - root.translation.vector).norm() < 1e-3);
+    // The axis of the slide is the handle's x axis, through the handle's frame origin.
+    let (origin, axis) = scene.joint_axes_world()[0];
+    let handle = scene.object_link_pose(0);
+    assert!((axis.into_inner() - handle.rotation * Vector3::x()).norm() < 1e-5);
+    assert!((origin - Point3::from(handle.translation.vector)).norm() < 1e-5);
+}

@@ -306,6 +306,12 @@ impl Scene {
                 );
             }
         }
+        // One physics step of a microsecond before anything else: Rapier 0.36.1 panics in its
+        // joint colouring when collisions are detected (`detect_collisions`, which pose edits
+        // need for fresh queries) before the first step of a world with joints.
+        world.integration_parameters.dt = 1e-6;
+        world.step();
+        world.integration_parameters.dt = cfg.physics.dt_s() as f32;
         let scene = Self {
             world,
             cfg: *cfg,
