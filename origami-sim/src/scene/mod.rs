@@ -478,6 +478,22 @@ impl Scene {
         b.apply_torque_impulse(convert::vec_to_rapier(impulse_n_m_s), true);
     }
 
+    /// The lowest height the fingertip's centre can take at (x, y) without entering an object
+    /// from above: where a ball of the fingertip's radius dropped from 30 cm first touches an
+    /// object link; None when nothing is below. (The env keeps the arm from pressing an object
+    /// into the table: the real servos stall there, a kinematic arm would not.)
+    pub fn fingertip_floor_m(&self, x: f64, y: f64) -> Option<f64> {
+        let start = 0.3f32;
+        let ball = Ball::new(arm::fingertip_radius_m() as f32);
+        let pose = Pose::from_translation(Vector::new(x as f32, y as f32, start));
+        let filter = QueryFilter::new().groups(groups(GROUP_ARM, GROUP_OBJECT));
+        let opts = rapier3d::parry::query::ShapeCastOptions::with_max_time_of_impact(start);
+        self.world
+            .query_pipeline_with_filter(filter)
+            .cast_shape(&pose, Vector::new(0.0, 0.0, -1.0), &ball, opts)
+            .map(|(_, hit)| (start - hit.time_of_impact) as f64)
+    }
+
     /// Arm joint angles, rad.
     pub fn arm_q(&self) -> &[f64; NUM_JOINTS] {
         &self.arm_q

@@ -1,0 +1,397 @@
+//! The Gymnasium-style environment of §IV-A on the scene: end-effector delta-position control
+//! of the SO-101 through origami-core's IK, the ruler and knife tasks, `gt` observations, and a
+//! vector environment on a thread pool.
+//!
+//! Action: a in [-1, 1]^3, the tool point's displacement over one 20 Hz control step in units
+//! of [`EnvConfig::max_step_m`] (1 cm) per axis, shortened by the IK to at most 1 cm; the
+//! gripper's orientation is held at the home pose's (pointing down) and the gripper closed.
+//! Observation (`gt`): arm joint positions (6, rad), velocities (6, rad/s), the tool point
+//! (3, m, world), then the [`ObservationSource`]'s part: Δq (and the root's planar
+//! displacement when switched on).
+
+pub mod observation;
+pub mod task;
+pub mod vector;
+
+pub use observation::{GtSource, ObservationSource};
+pub use task::{Episode, Placement, SUCCESS_RADIUS_M, Score};
+pub use vector::ParVecEnv;
+
+use crate::config::SceneConfig;
+use crate::objects::Task;
+use crate::randomise::randomise;
+use crate::scene::Scene;
+use nalgebra::{Point3, Vector3};
+use origami_core::arm::{IkConfig, IkSolver, JOINTS, NUM_JOINTS, So101};
+use origami_core::env::{
+    BoxSpace, Env, EnvRng, EpisodeGuard, Info, Observation, Space, Step, env_rng,
+};
+use origami_core::{OrigamiError, Result};
+use std::sync::OnceLock;
+
+/// Observation modes by name.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ObsMode {
+    /// Ground truth Δq from the simulator (§IV-A's GT State).
+    Gt,
+}
+
+impl ObsMode {
+    /// The mode called `name`. Modes built on the simulated camera (`origami`, `keypoints`)
+    /// come as [`ObservationSource`]s given to [`SimEnv::with_source`].
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "gt" => Ok(Self::Gt),
+            other => Err(OrigamiError::invalid(format!(
+                "observation mode {other:?} is not built into the simulator (known: gt)"
+            ))),
+        }
+    }
+}
+
+/// Settings of one environment.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EnvConfig {
+    /// The task.
+    pub task: Task,
+    /// Physics, table, camera, randomisation.
+    pub scene: SceneConfig,
+    /// Append the root's planar displacement to the observation (off: the paper's).
+    pub root_pose_obs: bool,
+    /// Control steps after which an episode is truncated.
+    pub max_episode_steps: usize,
+    /// End the episode (terminated) when the task is solved.
+    pub terminate_on_success: bool,
+    /// Largest tool displacement per axis and control step, m.
+    pub max_step_m: f64,
+    /// Lowest tool-point height, m: the fingertip envelope's centre, so its lower half may
+    /// dip into the table (arm-table contact is not modelled; the real jaw tips are thin).
+    pub tool_z_min_m: f64,
+    /// Box the tool point is kept in, m: [x_lo, y_lo, z_lo] .. [x_hi, y_hi, z_hi] (z_lo is
+    /// raised to `tool_z_min_m`).
+    pub workspace_m: [[f64; 3]; 2],
+    /// Where objects are placed and how far goals are.
+    pub placement: Placement,
+}
+
+impl EnvConfig {
+    /// The defaults for `task`: 20 Hz, 10 physics substeps, episodes of 200 control steps
+    /// (10 s) for the ruler and 100 (5 s) for the knives.
+    pub fn new(task: Task) -> Self {
+        Self {
+            task,
+            scene: SceneConfig::default(),
+            root_pose_obs: false,
+            max_episode_steps: if task.is_knife() { 100 } else { 200 },
+            terminate_on_success: true,
+            max_step_m: 0.01,
+            tool_z_min_m: 0.003,
+            workspace_m: [[0.04, -0.36, 0.0], [0.40, 0.36, 0.25]],
+            placement: Placement::for_task(task),
+        }
+    }
+}
+
+/// The arm's home: gripper pointing down, tool point 8 cm above the table in front of the base.
+pub fn home_q() -> [f64; NUM_JOINTS] {
+    static HOME: OnceLock<[f64; NUM_JOINTS]> = OnceLock::new();
+    *HOME.get_or_init(|| {
+        let arm = So101::new();
+        // Wrist flexed a quarter turn points the gripper straight down at q = 0; the IK then
+        // brings the tool point to the home position holding that orientation.
+        let seed = [0.0, 0.0, 0.0, std::f64::consts::FRAC_PI_2, 0.0, 0.0];
+        let mut q = seed;
+        if let Ok(mut ik) = IkSolver::new(arm, IkConfig::default()) {
+            let _ = ik.reach(&seed, &HOME_TOOL_M.into(), 1e-5, 200, &mut q);
+        }
+        q
+    })
+}
+
+/// The tool point at [`home_q`], m.
+pub const HOME_TOOL_M: [f64; 3] = [0.2, 0.0, 0.08];
+
+/// The ruler or knife task on a Rapier scene, with the SO-101 under delta-position control.
+pub struct SimEnv {
+    cfg: EnvConfig,
+    source: Box<dyn ObservationSource>,
+    obs_space: Space,
+    action_space: BoxSpace,
+    obs_low: Vec<f32>,
+    obs_high: Vec<f32>,
+    ik: IkSolver,
+    rng: EnvRng,
+    guard: EpisodeGuard,
+    scene: Option<Scene>,
+    episode: Option<Episode>,
+    last_obs: Vec<f32>,
+    steps: usize,
+}
+
+impl std::fmt::Debug for SimEnv {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SimEnv")
+            .field("task", &self.cfg.task)
+            .field("source", &self.source.name())
+            .field("steps", &self.steps)
+            .finish_non_exhaustive()
+    }
+}
+
+impl SimEnv {
+    /// An environment with a built-in observation mode.
+    pub fn new(cfg: EnvConfig, mode: ObsMode) -> Result<Self> {
+        let source: Box<dyn ObservationSource> = match mode {
+            ObsMode::Gt => Box::new(GtSource {
+                root_pose: cfg.root_pose_obs,
+            }),
+        };
+        Self::with_source(cfg, source)
+    }
+
+    /// An environment whose object observation comes from `source` (the extension point for
+    /// camera-based modes).
+    pub fn with_source(cfg: EnvConfig, source: Box<dyn ObservationSource>) -> Result<Self> {
+        cfg.scene.validate()?;
+        if cfg.max_episode_steps == 0 {
+            return Err(OrigamiError::invalid(
+                "env: max_episode_steps must be at least 1",
+            ));
+        }
+        if !(cfg.max_step_m.is_finite() && cfg.max_step_m > 0.0) {
+            return Err(OrigamiError::invalid(format!(
+                "env: max_step_m = {}",
+                cfg.max_step_m
+            )));
+        }
+        let object = cfg.task.object();
+        let arm = So101::new();
+        let mut low: Vec<f32> = JOINTS.iter().map(|j| j.lower_rad as f32).collect();
+        let mut high: Vec<f32> = JOINTS.iter().map(|j| j.upper_rad as f32).collect();
+        let vmax: Vec<f32> = JOINTS
+            .iter()
+            .map(|j| j.max_velocity_rad_s as f32 * 1.05)
+            .collect();
+        low.extend(vmax.iter().map(|v| -v));
+        high.extend(&vmax);
+        let ws = cfg.workspace_m;
+        low.extend(ws[0].iter().map(|v| *v as f32 - 0.01));
+        high.extend(ws[1].iter().map(|v| *v as f32 + 0.01));
+        let (slo, shi) = source.bounds(&object);
+        low.extend(slo);
+        high.extend(shi);
+        let obs_space = Space::Box(BoxSpace::new(low.clone(), high.clone())?);
+        let ik_cfg = IkConfig {
+            max_step_m: cfg.max_step_m,
+            ..IkConfig::default()
+        };
+        Ok(Self {
+            action_space: BoxSpace::cube(3, -1.0, 1.0)?,
+            obs_space,
+            obs_low: low,
+            obs_high: high,
+            ik: IkSolver::new(arm, ik_cfg)?,
+            rng: env_rng(0),
+            guard: EpisodeGuard::new(),
+            scene: None,
+            episode: None,
+            last_obs: Vec::new(),
+            steps: 0,
+            source,
+            cfg,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &EnvConfig {
+        &self.cfg
+    }
+
+    /// The scene of the current episode (None before the first reset).
+    pub fn scene(&self) -> Option<&Scene> {
+        self.scene.as_ref()
+    }
+
+    /// The current episode's start and goal (None before the first reset).
+    pub fn episode(&self) -> Option<&Episode> {
+        self.episode.as_ref()
+    }
+
+    /// Steps taken in the current episode.
+    pub fn elapsed_steps(&self) -> usize {
+        self.steps
+    }
+
+    fn observe(&mut self) -> Result<Vec<f32>> {
+        let (Some(scene), Some(episode)) = (&self.scene, &self.episode) else {
+            return Err(OrigamiError::Env("observe before reset".into()));
+        };
+        let mut out = Vec::with_capacity(self.obs_low.len());
+        out.extend(scene.arm_q().iter().map(|v| *v as f32));
+        out.extend(scene.arm_qvel().iter().map(|v| *v as f32));
+        out.extend(
+            scene
+                .tool_pose()
+                .translation
+                .vector
+                .iter()
+                .map(|v| *v as f32),
+        );
+        self.source
+            .observe(scene, episode, &mut self.rng, &mut out)?;
+        if out.len() != self.obs_low.len() {
+            return Err(OrigamiError::Env(format!(
+                "observation source {} wrote {} values, its bounds say {}",
+                self.source.name(),
+                out.len() - 15,
+                self.obs_low.len() - 15
+            )));
+        }
+        // Bounds are a contract: a value outside (a link pushed off the table) is clipped.
+        for ((v, lo), hi) in out.iter_mut().zip(&self.obs_low).zip(&self.obs_high) {
+            *v = if v.is_nan() { 0.0 } else { v.clamp(*lo, *hi) };
+        }
+        Ok(out)
+    }
+
+    fn info(&self, score: &Score, scene: &Scene) -> Info {
+        let mut info = Info {
+            success: score.success,
+            true_q: Some(scene.object_configuration()),
+            ..Info::default()
+        };
+        info.set_extra("max_link_error_m", score.max_link_error_m);
+        info.set_extra("root_position_error_m", score.root_position_error_m);
+        info.set_extra("root_angle_error_rad", score.root_angle_error_rad);
+        info.set_extra("joint_error", score.joint_error);
+        for (l, c) in scene.object_link_coms().iter().enumerate() {
+            info.set_extra(format!("link{l}_x_m"), c.x);
+            info.set_extra(format!("link{l}_y_m"), c.y);
+            info.set_extra(format!("link{l}_z_m"), c.z);
+        }
+        info
+    }
+
+    /// The tool displacement for a clipped action, kept inside the workspace box.
+    fn command(&self, scene: &Scene, action: &[f32]) -> Vector3<f64> {
+        let p = scene.tool_pose().translation.vector;
+        let mut lo = Vector3::from(self.cfg.workspace_m[0]);
+        let hi = Vector3::from(self.cfg.workspace_m[1]);
+        lo.z = lo.z.max(self.cfg.tool_z_min_m);
+        let mut want = Vector3::zeros();
+        for k in 0..3 {
+            want[k] =
+                (p[k] + action[k] as f64 * self.cfg.max_step_m).clamp(lo[k], hi[k].max(lo[k]));
+        }
+        // Over an object the fingertip may press on it (1 mm) but not through it: a kinematic
+        // arm would crush the object into the table, a real one stalls.
+        if let Some(floor) = scene.fingertip_floor_m(want.x, want.y) {
+            let floor = floor - 0.001;
+            if p.z >= floor - 0.002 {
+                want.z = want.z.max(floor);
+            }
+        }
+        want - p
+    }
+}
+
+impl Env for SimEnv {
+    fn observation_space(&self) -> &Space {
+        &self.obs_space
+    }
+
+    fn action_space(&self) -> &BoxSpace {
+        &self.action_space
+    }
+
+    fn reset(&mut self, seed: Option<u64>) -> Result<(Observation, Info)> {
+        if let Some(s) = seed {
+            self.rng = env_rng(s);
+        }
+        let (object, scene_cfg) =
+            randomise(&self.cfg.task.object(), &self.cfg.scene, &mut self.rng);
+        let home = home_q();
+        // Build at the goal, let the source see it, then pose the start.
+        let origin = nalgebra::Isometry3::identity();
+        let zeros = vec![0.0; object.dof()];
+        let probe = Scene::new(&object, &scene_cfg, &origin, &zeros, &home)?;
+        let local_coms: Vec<Point3<f64>> = (0..object.links.len())
+            .map(|l| probe.object_link_local_com(l))
+            .collect();
+        drop(probe);
+        let episode = task::sample_episode(
+            self.cfg.task,
+            &object,
+            &local_coms,
+            &self.cfg.placement,
+            &mut self.rng,
+        )?;
+        let mut scene = Scene::new(
+            &object,
+            &scene_cfg,
+            &episode.root_pose,
+            &episode.goal_q,
+            &home,
+        )?;
+        self.source.reset(&mut scene, &episode, &mut self.rng)?;
+        scene.set_object_state(&episode.root_pose, &episode.start_q)?;
+        scene.set_arm_q(&home)?;
+        self.ik.hold_orientation(scene.tool_pose().rotation);
+        let score = task::score(&scene, &episode);
+        let info = self.info(&score, &scene);
+        self.scene = Some(scene);
+        self.episode = Some(episode);
+        self.steps = 0;
+        let obs = self.observe()?;
+        self.last_obs = obs.clone();
+        self.guard.start();
+        Ok((Observation::Vector(obs), info))
+    }
+
+    fn step(&mut self, action: &[f32]) -> Result<Step> {
+        self.guard.check_step(&self.action_space, action)?;
+        let a = self.action_space.clip(action);
+        let (Some(scene), Some(_)) = (&self.scene, &self.episode) else {
+            return Err(OrigamiError::Env("step before reset".into()));
+        };
+        let delta = self.command(scene, &a);
+        let q = *scene.arm_q();
+        let mut q_next = [0.0; NUM_JOINTS];
+        self.ik.step(&q, &delta, &mut q_next)?;
+        let scene = self.scene.as_mut().expect("checked above");
+        let blow_up = scene.step(&q_next)?;
+        self.steps += 1;
+        let episode = self.episode.as_ref().expect("checked above");
+        let scene = self.scene.as_ref().expect("checked above");
+        let truncated_by_time = self.steps >= self.cfg.max_episode_steps;
+        let step = if let Some(b) = blow_up {
+            // The state is not to be trusted: the last good observation, no reward, truncated.
+            let mut info = Info {
+                blow_up: true,
+                ..Info::default()
+            };
+            info.set_extra(format!("blow_up_{}", b.name()), 1.0);
+            Step {
+                obs: Observation::Vector(self.last_obs.clone()),
+                reward: 0.0,
+                terminated: false,
+                truncated: true,
+                info,
+            }
+        } else {
+            let score = task::score(scene, episode);
+            let info = self.info(&score, scene);
+            let obs = self.observe()?;
+            self.last_obs.clone_from(&obs);
+            Step {
+                obs: Observation::Vector(obs),
+                reward: score.reward,
+                terminated: score.success && self.cfg.terminate_on_success,
+                truncated: truncated_by_time,
+                info,
+            }
+        };
+        self.guard.record(step.terminated, step.truncated);
+        Ok(step)
+    }
+}

@@ -1,0 +1,295 @@
+//! The task of §IV-A: episode sampling, rewards and success.
+
+use crate::objects::Task;
+use crate::scene::Scene;
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use origami_core::env::EnvRng;
+use origami_core::{OrigamiError, Result};
+use rand::RngExt;
+
+/// Success radius: every link's centre of mass within this of its target, m (§IV-A).
+pub const SUCCESS_RADIUS_M: f64 = 0.01;
+
+/// One episode's start and goal.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Episode {
+    /// The task.
+    pub task: Task,
+    /// The root's pose, at the start and as the target (the same: §IV-A).
+    pub root_pose: Isometry3<f64>,
+    /// Joint positions at the start.
+    pub start_q: Vec<f64>,
+    /// Goal joint positions.
+    pub goal_q: Vec<f64>,
+    /// Link frames at the goal, world.
+    pub goal_link_poses: Vec<Isometry3<f64>>,
+    /// Link centres of mass at the goal, world.
+    pub goal_link_coms: Vec<Point3<f64>>,
+}
+
+/// Where objects are placed: every link's centre of mass at the start and the goal must lie in
+/// this annulus around the arm's base axis, in front of the base, so that the fingertip can
+/// reach round it with the gripper pointing down; the links' ends must clear the base.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Placement {
+    /// Range of the root's x, m.
+    pub x_m: [f64; 2],
+    /// Range of the root's y, m.
+    pub y_m: [f64; 2],
+    /// Range of the root's yaw, rad.
+    pub yaw_rad: [f64; 2],
+    /// Innermost reach, m (the base and the arm's own links).
+    pub min_radius_m: f64,
+    /// Outermost reach, m.
+    pub max_radius_m: f64,
+    /// Largest |y|, m.
+    pub max_abs_y_m: f64,
+    /// Smallest |Δq|_inf between start and goal, in units of each joint's range.
+    pub min_displacement: f64,
+}
+
+impl Placement {
+    /// The placement of `task`'s object.
+    pub fn for_task(task: Task) -> Self {
+        match task {
+            Task::Ruler => Self {
+                x_m: [0.12, 0.32],
+                y_m: [-0.25, 0.25],
+                yaw_rad: [-std::f64::consts::PI, std::f64::consts::PI],
+                min_radius_m: 0.12,
+                max_radius_m: 0.34,
+                max_abs_y_m: 0.28,
+                // 0.2 of pi: 0.63 rad, a link's centre 6 cm from its goal.
+                min_displacement: 0.2,
+            },
+            _ => Self {
+                x_m: [0.16, 0.26],
+                y_m: [-0.12, 0.12],
+                yaw_rad: [-std::f64::consts::PI, std::f64::consts::PI],
+                min_radius_m: 0.12,
+                max_radius_m: 0.31,
+                max_abs_y_m: 0.22,
+                // Half the travel: 15 to 25 mm.
+                min_displacement: 0.5,
+            },
+        }
+    }
+
+    fn reachable(&self, p: &Point3<f64>) -> bool {
+        let r = p.x.hypot(p.y);
+        p.x > 0.05
+            && r >= self.min_radius_m
+            && r <= self.max_radius_m
+            && p.y.abs() <= self.max_abs_y_m
+    }
+
+    /// Clear of the arm's base (its 9 cm foot) with a margin, and over the table.
+    fn clear(p: &Point3<f64>) -> bool {
+        p.x.hypot(p.y) >= 0.1 && p.x > -0.15 && p.y.abs() < 0.45
+    }
+}
+
+/// Samples an episode for `scene`'s object: the root pose, and start and goal configurations
+/// uniformly within the limits, at least `min_displacement` apart, all links reachable.
+pub fn sample_episode(
+    task: Task,
+    object: &crate::object::ObjectSpec,
+    local_coms: &[Point3<f64>],
+    placement: &Placement,
+    rng: &mut EnvRng,
+) -> Result<Episode> {
+    let limits = object.q_limits();
+    let ends: Vec<[Point3<f64>; 2]> = object.links.iter().map(link_ends).collect();
+    for _ in 0..10_000 {
+        let root_pose = Isometry3::from_parts(
+            Translation3::new(
+                rng.random_range(placement.x_m[0]..=placement.x_m[1]),
+                rng.random_range(placement.y_m[0]..=placement.y_m[1]),
+                0.0,
+            ),
+            UnitQuaternion::from_axis_angle(
+                &Vector3::z_axis(),
+                rng.random_range(placement.yaw_rad[0]..=placement.yaw_rad[1]),
+            ),
+        );
+        let start_q: Vec<f64> = limits
+            .iter()
+            .map(|[a, b]| rng.random_range(*a..=*b))
+            .collect();
+        let goal_q: Vec<f64> = limits
+            .iter()
+            .map(|[a, b]| rng.random_range(*a..=*b))
+            .collect();
+        let disp = start_q
+            .iter()
+            .zip(&goal_q)
+            .zip(&limits)
+            .map(|((s, g), [a, b])| (s - g).abs() / (b - a))
+            .fold(0.0, f64::max);
+        if disp < placement.min_displacement {
+            continue;
+        }
+        let start = object.link_poses(&root_pose, &start_q)?;
+        let goal = object.link_poses(&root_pose, &goal_q)?;
+        let ok = [&start, &goal].iter().all(|poses| {
+            poses
+                .iter()
+                .zip(&ends)
+                .zip(local_coms)
+                .all(|((pose, e), c)| {
+                    placement.reachable(&(pose * c))
+                        && Placement::clear(&(pose * e[0]))
+                        && Placement::clear(&(pose * e[1]))
+                })
+        });
+        if !ok {
+            continue;
+        }
+        let goal_link_coms = goal.iter().zip(local_coms).map(|(p, c)| p * c).collect();
+        return Ok(Episode {
+            task,
+            root_pose,
+            start_q,
+            goal_q,
+            goal_link_poses: goal,
+            goal_link_coms,
+        });
+    }
+    Err(OrigamiError::Env(format!(
+        "no reachable start and goal for {} in 10000 draws: the placement is too tight",
+        object.name
+    )))
+}
+
+/// The two ends of a link along its longest box (for the reach test).
+fn link_ends(link: &crate::object::LinkSpec) -> [Point3<f64>; 2] {
+    use crate::object::ShapeSpec;
+    let mut best = (0.0, [Point3::origin(); 2]);
+    for s in &link.shapes {
+        if let ShapeSpec::Cuboid {
+            pose,
+            half_extents_m,
+        } = s
+        {
+            let h = half_extents_m[0];
+            if h > best.0 {
+                best = (
+                    h,
+                    [
+                        pose * Point3::new(-h, 0.0, 0.0),
+                        pose * Point3::new(h, 0.0, 0.0),
+                    ],
+                );
+            }
+        }
+    }
+    best.1
+}
+
+/// Geodesic angle between two orientations, 2 acos(|<q1, q2>|), rad.
+pub fn quaternion_distance(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> f64 {
+    let dot = a.coords.dot(&b.coords).abs().min(1.0);
+    2.0 * dot.acos()
+}
+
+/// The planar displacement of `pose` toward `target`: (dx, dy, dyaw) in the world, yaw
+/// wrapped to (-pi, pi].
+pub fn planar_displacement(pose: &Isometry3<f64>, target: &Isometry3<f64>) -> [f64; 3] {
+    let yaw = |p: &Isometry3<f64>| {
+        let x = p.rotation * Vector3::x();
+        x.y.atan2(x.x)
+    };
+    let d = target.translation.vector - pose.translation.vector;
+    let mut dyaw = yaw(target) - yaw(pose);
+    while dyaw > std::f64::consts::PI {
+        dyaw -= std::f64::consts::TAU;
+    }
+    while dyaw <= -std::f64::consts::PI {
+        dyaw += std::f64::consts::TAU;
+    }
+    [d.x, d.y, dyaw]
+}
+
+/// The reward terms and success of one state.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Score {
+    /// The reward of §IV-A-c.
+    pub reward: f64,
+    /// Every link's centre of mass within [`SUCCESS_RADIUS_M`] of its target.
+    pub success: bool,
+    /// The largest distance of a link's centre of mass from its target, m.
+    pub max_link_error_m: f64,
+    /// Root position error, m.
+    pub root_position_error_m: f64,
+    /// Root orientation error (geodesic), rad.
+    pub root_angle_error_rad: f64,
+    /// Sum of |q - q_goal| (rad or m).
+    pub joint_error: f64,
+}
+
+/// Scores the scene's state against the episode (§IV-A-c): for the ruler
+/// -10 (|p_root - p*| + d_q) - sum |theta_i - theta_i*| + 10 [success]; for the knives
+/// -(|p_blade - p*| + |p_handle - p*|) + 10 [success]. Link positions are centres of mass.
+pub fn score(scene: &Scene, episode: &Episode) -> Score {
+    let coms = scene.object_link_coms();
+    let errors: Vec<f64> = coms
+        .iter()
+        .zip(&episode.goal_link_coms)
+        .map(|(a, b)| (a - b).norm())
+        .collect();
+    let max_link_error_m = errors.iter().copied().fold(0.0, f64::max);
+    let success = max_link_error_m <= SUCCESS_RADIUS_M;
+    let root = scene.object().root;
+    let root_pose = scene.object_link_pose(root);
+    let root_angle_error_rad =
+        quaternion_distance(&root_pose.rotation, &episode.goal_link_poses[root].rotation);
+    let q = scene.object_configuration();
+    let joint_error: f64 = q
+        .iter()
+        .zip(&episode.goal_q)
+        .map(|(a, b)| (a - b).abs())
+        .sum();
+    let bonus = if success { 10.0 } else { 0.0 };
+    let reward = if episode.task.is_knife() {
+        -errors.iter().sum::<f64>() + bonus
+    } else {
+        -10.0 * (errors[root] + root_angle_error_rad) - joint_error + bonus
+    };
+    Score {
+        reward,
+        success,
+        max_link_error_m,
+        root_position_error_m: errors[root],
+        root_angle_error_rad,
+        joint_error,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quaternion_distance_is_the_rotation_angle_for_either_sign() {
+        let a = UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3);
+        let turn = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.7);
+        let b = turn * a;
+        assert!((quaternion_distance(&a, &b) - 0.7).abs() < 1e-9);
+        let neg = UnitQuaternion::new_unchecked(-b.into_inner());
+        assert!((quaternion_distance(&a, &neg) - 0.7).abs() < 1e-9);
+        assert_eq!(quaternion_distance(&a, &a), 0.0);
+    }
+
+    #[test]
+    fn planar_displacement_wraps_yaw() {
+        let at = |x: f64, yaw: f64| {
+            Isometry3::from_parts(
+                Translation3::new(x, 0.0, 0.0),
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
+            )
+        };
+        let d = planar_displacement(&at(0.1, 3.0), &at(0.3, -3.0));
+        assert!((d[0] - 0.2).abs() < 1e-12);
+        assert!((d[2] - (std::f64::consts::TAU - 6.0)).abs() < 1e-9, "{d:?}");
+    }
+}

@@ -1,0 +1,265 @@
+//! The environment's contract: determinism, bad actions, clipping, rewards and success against
+//! the closed form, the vector env against origami-core's SyncVecEnv.
+
+use origami_core::env::{Env, Observation, SyncVecEnv, VecEnv};
+use origami_sim::env::task::{sample_episode, score};
+use origami_sim::{EnvConfig, ObsMode, ParVecEnv, Scene, SimEnv, Task};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn env(task: Task) -> SimEnv {
+    SimEnv::new(EnvConfig::new(task), ObsMode::Gt).unwrap()
+}
+
+fn actions(seed: u64, n: usize) -> Vec<[f32; 3]> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n)
+        .map(|_| [0; 3].map(|_| rng.random_range(-1.0..1.0)))
+        .collect()
+}
+
+fn vector(o: &Observation) -> Vec<f32> {
+    o.as_vector().unwrap().to_vec()
+}
+
+#[test]
+fn same_seed_same_actions_give_bit_identical_episodes() {
+    for task in [Task::Ruler, Task::KnifeC] {
+        let run = || {
+            let mut e = env(task);
+            let mut trace = Vec::new();
+            for ep in 0..2 {
+                let (obs, _) = e.reset(if ep == 0 { Some(42) } else { None }).unwrap();
+                trace.push(
+                    vector(&obs)
+                        .iter()
+                        .map(|v| v.to_bits() as u64)
+                        .collect::<Vec<_>>(),
+                );
+                for a in actions(ep, 30) {
+                    let s = e.step(&a).unwrap();
+                    let mut row: Vec<u64> =
+                        vector(&s.obs).iter().map(|v| v.to_bits() as u64).collect();
+                    row.push(s.reward.to_bits());
+                    trace.push(row);
+                    if s.done() {
+                        break;
+                    }
+                }
+            }
+            trace
+        };
+        let (a, b) = (run(), run());
+        assert_eq!(a, b, "{}", task.name());
+        // A different seed is a different episode.
+        let mut e = env(task);
+        let (o1, _) = e.reset(Some(42)).unwrap();
+        let (o2, _) = e.reset(Some(43)).unwrap();
+        assert_ne!(vector(&o1), vector(&o2));
+    }
+}
+
+#[test]
+fn nan_actions_are_errors_and_leave_the_episode_usable() {
+    let mut e = env(Task::Ruler);
+    assert!(e.step(&[0.0, 0.0, 0.0]).is_err(), "step before reset");
+    e.reset(Some(1)).unwrap();
+    let q0 = e.scene().unwrap().arm_q().to_vec();
+    let err = e.step(&[0.0, f32::NAN, 0.0]).unwrap_err();
+    assert!(err.is_bad_input(), "{err}");
+    assert!(e.step(&[0.0, 0.0]).unwrap_err().is_bad_input());
+    assert_eq!(
+        e.scene().unwrap().arm_q().to_vec(),
+        q0,
+        "a refused action moved the arm"
+    );
+    assert!(e.step(&[0.0, 0.0, 0.5]).is_ok());
+}
+
+#[test]
+fn out_of_bounds_actions_are_clipped() {
+    let mut a = env(Task::KnifeA);
+    let mut b = env(Task::KnifeA);
+    a.reset(Some(7)).unwrap();
+    b.reset(Some(7)).unwrap();
+    for _ in 0..5 {
+        let sa = a.step(&[5.0, -7.0, 0.25]).unwrap();
+        let sb = b.step(&[1.0, -1.0, 0.25]).unwrap();
+        assert_eq!(sa.obs, sb.obs);
+        assert_eq!(sa.reward, sb.reward);
+    }
+    // A full-scale command moves the tool point at most 1 cm per step (the IK shortens it).
+    let p0 = a.scene().unwrap().tool_pose().translation.vector;
+    a.step(&[1.0, 1.0, 1.0]).unwrap();
+    let p1 = a.scene().unwrap().tool_pose().translation.vector;
+    assert!((p1 - p0).norm() <= 0.01 + 1e-6, "{}", (p1 - p0).norm());
+}
+
+#[test]
+fn rewards_at_the_goal_are_the_closed_form_maxima_and_succeed() {
+    for task in Task::ALL {
+        let e = {
+            let mut e = env(task);
+            e.reset(Some(11)).unwrap();
+            e
+        };
+        let episode = e.episode().unwrap().clone();
+        let scene = e.scene().unwrap();
+        // The start is not a success: the minimum displacement keeps a link > 1 cm away.
+        let start = score(scene, &episode);
+        assert!(
+            !start.success && start.max_link_error_m > 0.01,
+            "{task:?}: {start:?}"
+        );
+        assert!(start.reward < 0.0);
+        let goal_scene = Scene::new(
+            scene.object(),
+            scene.config(),
+            &episode.root_pose,
+            &episode.goal_q,
+            scene.arm_q(),
+        )
+        .unwrap();
+        let at_goal = score(&goal_scene, &episode);
+        assert!(at_goal.success, "{task:?}: {at_goal:?}");
+        // Maximum: 10 (success bonus) minus nothing; f32 poses leave micrometres.
+        assert!(
+            (at_goal.reward - 10.0).abs() < 1e-4,
+            "{task:?}: {}",
+            at_goal.reward
+        );
+        // The ruler's reward weighs the root 10 to 1 against the joints: move the goal's
+        // joints by 0.1 rad each and the reward drops by exactly their sum (0.2), plus the
+        // success bonus once the far link leaves the 1 cm ball.
+        if task == Task::Ruler {
+            let mut off = episode.goal_q.clone();
+            for q in &mut off {
+                *q = (*q + 0.1).min(1.5);
+            }
+            let moved = Scene::new(
+                scene.object(),
+                scene.config(),
+                &episode.root_pose,
+                &off,
+                scene.arm_q(),
+            )
+            .unwrap();
+            let s = score(&moved, &episode);
+            let dq: f64 = off
+                .iter()
+                .zip(&episode.goal_q)
+                .map(|(a, b)| (a - b).abs())
+                .sum();
+            let bonus = if s.success { 10.0 } else { 0.0 };
+            assert!((s.reward - (bonus - dq)).abs() < 1e-4, "{s:?} vs {dq}");
+            assert!(!s.success);
+        }
+    }
+}
+
+#[test]
+fn observations_lie_in_the_space_and_root_pose_is_switchable() {
+    let mut e = env(Task::Ruler);
+    let space = e.observation_space().clone();
+    assert_eq!(space.flat_dim(), Some(15 + 2));
+    let (obs, info) = e.reset(Some(3)).unwrap();
+    assert!(space.contains(&obs));
+    let q = info.true_q.clone().unwrap();
+    let goal = e.episode().unwrap().goal_q.clone();
+    let v = vector(&obs);
+    for j in 0..2 {
+        assert!((v[15 + j] as f64 - (goal[j] - q[j])).abs() < 1e-5);
+    }
+    for a in actions(5, 40) {
+        let s = e.step(&a).unwrap();
+        assert!(space.contains(&s.obs));
+        if s.done() {
+            break;
+        }
+    }
+    let mut cfg = EnvConfig::new(Task::Ruler);
+    cfg.root_pose_obs = true;
+    let mut e = SimEnv::new(cfg, ObsMode::Gt).unwrap();
+    assert_eq!(e.observation_space().flat_dim(), Some(15 + 2 + 3));
+    let (obs, _) = e.reset(Some(3)).unwrap();
+    // At the start the root is at its target: zero planar displacement.
+    let v = vector(&obs);
+    assert!(v[17..].iter().all(|d| d.abs() < 1e-4), "{:?}", &v[17..]);
+    assert!(ObsMode::parse("origami").unwrap_err().is_bad_input());
+}
+
+#[test]
+fn time_limit_truncates_and_the_vector_env_matches_sync_vec_env() {
+    let make = || {
+        let mut cfg = EnvConfig::new(Task::KnifeB);
+        cfg.max_episode_steps = 4;
+        SimEnv::new(cfg, ObsMode::Gt).unwrap()
+    };
+    let mut par = ParVecEnv::new((0..3).map(|_| make()).collect(), 2).unwrap();
+    let mut sync = SyncVecEnv::new((0..3).map(|_| make()).collect()).unwrap();
+    assert!(par.step(&[0.0; 9]).is_err(), "step before reset");
+    let (rp, rs) = (
+        par.reset(Some(100)).unwrap(),
+        sync.reset(Some(100)).unwrap(),
+    );
+    assert_eq!(rp, rs);
+    let acts = actions(9, 10);
+    for t in 0..10 {
+        let a: Vec<f32> = (0..3).flat_map(|i| acts[(t + i) % 10]).collect();
+        let (sp, ss) = (par.step(&a).unwrap(), sync.step(&a).unwrap());
+        assert_eq!(sp, ss, "step {t}");
+        for e in &sp.envs {
+            if e.done() {
+                // Auto-reset: the final observation differs from the new episode's first.
+                assert!(e.final_observation.is_some() && e.episode.is_some());
+                assert_ne!(e.final_observation.as_ref(), Some(&e.obs));
+            }
+        }
+        if t == 3 {
+            assert!(
+                sp.envs
+                    .iter()
+                    .all(|e| e.truncated && e.episode.unwrap().length == 4)
+            );
+        }
+    }
+    let mut bad = vec![0.0; 9];
+    bad[4] = f32::NAN;
+    assert!(par.step(&bad).unwrap_err().is_bad_input());
+    assert!(
+        par.step(&[0.0; 9]).is_ok(),
+        "a refused batch leaves the vector env usable"
+    );
+}
+
+#[test]
+fn episodes_respect_the_minimum_displacement_and_placement() {
+    let task = Task::Ruler;
+    let obj = task.object();
+    let placement = origami_sim::env::Placement::for_task(task);
+    let coms: Vec<_> = obj
+        .links
+        .iter()
+        .map(|l| match &l.shapes[0] {
+            origami_sim::ShapeSpec::Cuboid { pose, .. } => {
+                nalgebra::Point3::from(pose.translation.vector)
+            }
+            _ => unreachable!(),
+        })
+        .collect();
+    let mut rng = origami_core::env::env_rng(5);
+    for _ in 0..50 {
+        let ep = sample_episode(task, &obj, &coms, &placement, &mut rng).unwrap();
+        let d = ep
+            .start_q
+            .iter()
+            .zip(&ep.goal_q)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(d >= placement.min_displacement * std::f64::consts::PI - 1e-12);
+        for c in &ep.goal_link_coms {
+            let r = c.x.hypot(c.y);
+            assert!(r >= placement.min_radius_m && r <= placement.max_radius_m);
+        }
+    }
+}
