@@ -1,0 +1,128 @@
+//! Named f32 arrays in one binary file (checkpoint networks, optimiser moments, replay buffer).
+//!
+//! Layout: the 8 bytes `ORIGF32\x01`, a little-endian u64 `n`, `n` bytes of JSON
+//! `[["name", length], ...]`, then every array's values as little-endian f32 in that order.
+
+use origami_core::error::{OrigamiError, Result};
+use std::collections::BTreeMap;
+use std::io::{BufWriter, Read, Write};
+use std::path::Path;
+
+const MAGIC: &[u8; 8] = b"ORIGF32\x01";
+
+/// Named arrays, kept in name order so files are byte-identical for identical content.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Arrays {
+    map: BTreeMap<String, Vec<f32>>,
+}
+
+impl Arrays {
+    /// No arrays.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds (or replaces) one array.
+    pub fn insert(&mut self, name: impl Into<String>, values: Vec<f32>) {
+        self.map.insert(name.into(), values);
+    }
+
+    /// Adds a list of arrays as `prefix/0`, `prefix/1`, ...
+    pub fn insert_list(&mut self, prefix: &str, values: &[Vec<f32>]) {
+        for (i, v) in values.iter().enumerate() {
+            self.insert(format!("{prefix}/{i}"), v.clone());
+        }
+    }
+
+    /// Takes the array called `name` out; `path` names the file in the error.
+    pub fn take(&mut self, name: &str, path: &Path) -> Result<Vec<f32>> {
+        self.map
+            .remove(name)
+            .ok_or_else(|| OrigamiError::bad_file(path, Some(name), "array missing"))
+    }
+
+    /// Takes `prefix/0 ..` out, as many as there are.
+    pub fn take_list(&mut self, prefix: &str) -> Vec<Vec<f32>> {
+        let mut out = Vec::new();
+        while let Some(v) = self.map.remove(&format!("{prefix}/{}", out.len())) {
+            out.push(v);
+        }
+        out
+    }
+
+    /// Writes the file atomically.
+    pub fn write(&self, path: &Path) -> Result<()> {
+        let index: Vec<(&str, usize)> = self.map.iter().map(|(k, v)| (k.as_str(), v.len())).collect();
+        let header = serde_json::to_vec(&index)
+            .map_err(|e| OrigamiError::Numerical(format!("cannot serialise array index: {e}")))?;
+        origami_core::fsutil::write_atomic_with(path, |f| {
+            let mut w = BufWriter::new(f);
+            w.write_all(MAGIC)?;
+            w.write_all(&(header.len() as u64).to_le_bytes())?;
+            w.write_all(&header)?;
+            for v in self.map.values() {
+                for x in v {
+                    w.write_all(&x.to_le_bytes())?;
+                }
+            }
+            w.flush()
+        })
+    }
+
+    /// Reads a file written by [`write`](Self::write).
+    pub fn read(path: &Path) -> Result<Self> {
+        let bad = |msg: String| OrigamiError::bad_file(path, None, msg);
+        let mut f = std::fs::File::open(path).map_err(|e| OrigamiError::io(path, e))?;
+        let mut bytes = Vec::new();
+        f.read_to_end(&mut bytes).map_err(|e| OrigamiError::io(path, e))?;
+        if bytes.len() < 16 || &bytes[..8] != MAGIC {
+            return Err(bad("not an origami-rl array file".into()));
+        }
+        let n = u64::from_le_bytes(bytes[8..16].try_into().expect("8 bytes")) as usize;
+        let header = bytes
+            .get(16..16 + n)
+            .ok_or_else(|| bad("truncated index".into()))?;
+        let index: Vec<(String, usize)> =
+            serde_json::from_slice(header).map_err(|e| bad(format!("bad index: {e}")))?;
+        let mut pos = 16 + n;
+        let mut map = BTreeMap::new();
+        for (name, len) in index {
+            let end = pos + 4 * len;
+            let raw = bytes
+                .get(pos..end)
+                .ok_or_else(|| bad(format!("truncated array {name}")))?;
+            let v = raw
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
+                .collect();
+            map.insert(name, v);
+            pos = end;
+        }
+        if pos != bytes.len() {
+            return Err(bad(format!("{} trailing bytes", bytes.len() - pos)));
+        }
+        Ok(Self { map })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_and_truncation_is_detected() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.bin");
+        let mut a = Arrays::new();
+        a.insert("x", vec![1.0, -2.5, f32::MIN_POSITIVE]);
+        a.insert_list("net", &[vec![3.0], vec![]]);
+        a.write(&p).unwrap();
+        let mut b = Arrays::read(&p).unwrap();
+        assert_eq!(a, b);
+        assert_eq!(b.take_list("net"), vec![vec![3.0], vec![]]);
+        assert!(b.take("missing", &p).unwrap_err().to_string().contains("missing"));
+        let bytes = std::fs::read(&p).unwrap();
+        std::fs::write(&p, &bytes[..bytes.len() - 2]).unwrap();
+        assert!(Arrays::read(&p).is_err());
+    }
+}

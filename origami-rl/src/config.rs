@@ -1,0 +1,212 @@
+//! Every hyperparameter of a SAC run in one [`SacConfig`], read from and written to TOML.
+
+use crate::device::Backend;
+use origami_core::error::{OrigamiError, Result};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// All settings of a SAC training run. Defaults (see the crate README for sources): the
+/// paper's network (3 x 256), CleanRL's `sac_continuous_action.py` learning rates and
+/// `learning_starts`, SB3's clamped log-std and every-update actor step, and an
+/// update-to-data ratio of one update per 8 environment steps for CPU budgets.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SacConfig {
+    /// Seed of everything random in the run (networks, sampling, exploration, env seeds).
+    pub seed: u64,
+    /// Environment steps to train for, summed over the vector env's sub-environments.
+    pub total_steps: u64,
+    /// Sub-environments stepped together.
+    pub num_envs: usize,
+    /// Hidden layer widths of the actor and of each critic (paper: 3 x 256).
+    pub hidden: Vec<usize>,
+    /// Discount factor (CleanRL, SB3: 0.99).
+    pub gamma: f64,
+    /// Polyak coefficient of the target critics (CleanRL, SB3: 0.005).
+    pub tau: f64,
+    /// Transitions per gradient step (CleanRL, SB3: 256).
+    pub batch_size: usize,
+    /// Replay capacity in transitions (CleanRL, SB3: 1e6).
+    pub buffer_size: usize,
+    /// Environment steps of uniformly random actions before learning (CleanRL: 5e3).
+    pub learning_starts: u64,
+    /// Actor learning rate (CleanRL: 3e-4).
+    pub policy_lr: f64,
+    /// Critic learning rate (CleanRL: 1e-3).
+    pub q_lr: f64,
+    /// Temperature learning rate (CleanRL uses q_lr: 1e-3).
+    pub alpha_lr: f64,
+    /// Tune the temperature automatically (CleanRL, SB3: true).
+    pub autotune: bool,
+    /// Temperature when not tuned; the initial one when tuned (SB3's "auto" starts at 1.0).
+    pub alpha: f64,
+    /// Target entropy of the temperature loss; None means -|A| (Haarnoja et al. 2018).
+    pub target_entropy: Option<f64>,
+    /// Lower clamp of the actor's log standard deviation (CleanRL: -5).
+    pub log_std_min: f64,
+    /// Upper clamp of the actor's log standard deviation (CleanRL, SB3: 2).
+    pub log_std_max: f64,
+    /// Environment steps per gradient update: the inverse update-to-data ratio (CleanRL,
+    /// SB3: 1; 8 here so a CPU run sees enough environment steps).
+    pub env_steps_per_update: u64,
+    /// Updates between target-network updates (CleanRL: 1).
+    pub target_network_frequency: u64,
+    /// Environment steps between deterministic evaluations; 0 disables periodic ones.
+    pub eval_interval: u64,
+    /// Episodes of each periodic evaluation.
+    pub eval_episodes: usize,
+    /// Episodes of the final evaluation (the paper's tables: 100).
+    pub final_eval_episodes: usize,
+    /// Step cap of one evaluation episode, a guard against environments without a time limit.
+    pub eval_max_episode_steps: usize,
+    /// Environment steps between rows of `progress.csv` and training scalars.
+    pub log_interval: u64,
+    /// Environment steps between checkpoints; 0 writes only the final one.
+    pub checkpoint_interval: u64,
+    /// Store the replay buffer in checkpoints, which a bit-identical resume needs.
+    pub save_replay_buffer: bool,
+    /// Burn device the networks run on.
+    pub backend: Backend,
+}
+
+impl Default for SacConfig {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            total_steps: 1_000_000,
+            num_envs: 8,
+            hidden: vec![256, 256, 256],
+            gamma: 0.99,
+            tau: 0.005,
+            batch_size: 256,
+            buffer_size: 1_000_000,
+            learning_starts: 5_000,
+            policy_lr: 3e-4,
+            q_lr: 1e-3,
+            alpha_lr: 1e-3,
+            autotune: true,
+            alpha: 1.0,
+            target_entropy: None,
+            log_std_min: -5.0,
+            log_std_max: 2.0,
+            env_steps_per_update: 8,
+            target_network_frequency: 1,
+            eval_interval: 50_000,
+            eval_episodes: 10,
+            final_eval_episodes: 100,
+            eval_max_episode_steps: 10_000,
+            log_interval: 2_000,
+            checkpoint_interval: 100_000,
+            save_replay_buffer: true,
+            backend: Backend::Flex,
+        }
+    }
+}
+
+impl SacConfig {
+    /// Reads a TOML file; keys left out keep their defaults, unknown keys are errors.
+    pub fn from_toml_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| OrigamiError::bad_file(path, None, format!("cannot read: {e}")))?;
+        let cfg: Self = toml::from_str(&text)
+            .map_err(|e| OrigamiError::bad_file(path, None, format!("invalid config: {e}")))?;
+        cfg.validate()
+            .map_err(|e| OrigamiError::bad_file(path, None, e.to_string()))?;
+        Ok(cfg)
+    }
+
+    /// The config as TOML text.
+    pub fn to_toml(&self) -> Result<String> {
+        toml::to_string(self)
+            .map_err(|e| OrigamiError::Numerical(format!("cannot write config as TOML: {e}")))
+    }
+
+    /// Fails with a message naming the first setting that cannot work.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |key: &str, why: &str| Err(OrigamiError::invalid(format!("config {key}: {why}")));
+        let finite_pos = |v: f64| v.is_finite() && v > 0.0;
+        if self.num_envs == 0 {
+            return bad("num_envs", "must be at least 1");
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return bad("hidden", "needs at least one layer, none of width 0");
+        }
+        if !(self.gamma.is_finite() && (0.0..=1.0).contains(&self.gamma)) {
+            return bad("gamma", "must lie in [0, 1]");
+        }
+        if !(self.tau.is_finite() && self.tau > 0.0 && self.tau <= 1.0) {
+            return bad("tau", "must lie in (0, 1]");
+        }
+        if self.batch_size == 0 {
+            return bad("batch_size", "must be at least 1");
+        }
+        if self.buffer_size < self.batch_size {
+            return bad("buffer_size", "must hold at least one batch");
+        }
+        for (k, v) in [
+            ("policy_lr", self.policy_lr),
+            ("q_lr", self.q_lr),
+            ("alpha_lr", self.alpha_lr),
+            ("alpha", self.alpha),
+        ] {
+            if !finite_pos(v) {
+                return bad(k, "must be a finite positive number");
+            }
+        }
+        if self.target_entropy.is_some_and(|h| !h.is_finite()) {
+            return bad("target_entropy", "must be finite");
+        }
+        if !(self.log_std_min.is_finite()
+            && self.log_std_max.is_finite()
+            && self.log_std_min < self.log_std_max)
+        {
+            return bad("log_std_min/log_std_max", "need finite min < max");
+        }
+        if self.env_steps_per_update == 0 {
+            return bad("env_steps_per_update", "must be at least 1");
+        }
+        if self.target_network_frequency == 0 {
+            return bad("target_network_frequency", "must be at least 1");
+        }
+        if self.log_interval == 0 {
+            return bad("log_interval", "must be at least 1");
+        }
+        if self.eval_max_episode_steps == 0 {
+            return bad("eval_max_episode_steps", "must be at least 1");
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn toml_round_trip_and_partial_files_keep_defaults() {
+        let cfg = SacConfig {
+            seed: 7,
+            hidden: vec![64, 64],
+            backend: Backend::Flex,
+            ..SacConfig::default()
+        };
+        let back: SacConfig = toml::from_str(&cfg.to_toml().unwrap()).unwrap();
+        assert_eq!(back, cfg);
+        let partial: SacConfig = toml::from_str("q_lr = 0.0005\n").unwrap();
+        assert_eq!(partial.q_lr, 5e-4);
+        assert_eq!(partial.batch_size, 256);
+    }
+
+    #[test]
+    fn bad_files_name_the_file_and_the_key() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("c.toml");
+        std::fs::write(&p, "gama = 0.9\n").unwrap();
+        let e = SacConfig::from_toml_file(&p).unwrap_err().to_string();
+        assert!(e.contains("c.toml") && e.contains("gama"), "{e}");
+        std::fs::write(&p, "tau = 0.0\n").unwrap();
+        let e = SacConfig::from_toml_file(&p).unwrap_err().to_string();
+        assert!(e.contains("tau"), "{e}");
+        assert!(SacConfig::from_toml_file(&dir.path().join("none.toml")).is_err());
+    }
+}

@@ -1,0 +1,108 @@
+//! The evaluation protocol: the deterministic policy (`tanh` of the mean) on seeded episodes.
+
+use crate::collector::splitmix64;
+use crate::sac::Sac;
+use origami_core::env::Env;
+use origami_core::error::{OrigamiError, Result};
+use serde::{Deserialize, Serialize};
+
+/// One evaluation episode.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeResult {
+    /// Undiscounted return.
+    #[serde(rename = "return")]
+    pub episode_return: f64,
+    /// The task reported success at some step.
+    pub success: bool,
+    /// Steps taken.
+    pub steps: usize,
+}
+
+/// The result of [`evaluate`]; serialises as the `evaluate --json` output.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalResult {
+    /// Every episode, in seed order.
+    pub episodes: Vec<EpisodeResult>,
+    /// Fraction of successful episodes.
+    pub success_rate: f64,
+    /// Mean return.
+    #[serde(rename = "return")]
+    pub return_mean: f64,
+    /// Standard deviation of the return (population).
+    pub return_std: f64,
+    /// Seed the episodes' seeds derive from.
+    pub seed: u64,
+}
+
+/// The reset seed of evaluation episode `k` under `seed`: the same episodes for every policy
+/// evaluated with the same seed.
+pub fn eval_episode_seed(seed: u64, k: usize) -> u64 {
+    splitmix64(splitmix64(seed ^ 0x6576_616c_7561_7465) ^ k as u64)
+}
+
+/// Runs `episodes` episodes of the deterministic policy of `sac` in `env`; an episode longer
+/// than `max_steps` is an error (an environment without a time limit would never end).
+pub fn evaluate<E: Env>(
+    sac: &Sac,
+    env: &mut E,
+    episodes: usize,
+    seed: u64,
+    max_steps: usize,
+) -> Result<EvalResult> {
+    if episodes == 0 {
+        return Err(OrigamiError::invalid("evaluation of 0 episodes"));
+    }
+    let dim = env
+        .observation_space()
+        .flat_dim()
+        .ok_or_else(|| OrigamiError::invalid("evaluation needs vector observations"))?;
+    if dim != sac.obs_dim() || env.action_space().dim() != sac.act_dim() {
+        return Err(OrigamiError::invalid(format!(
+            "policy of {} -> {} values cannot act in an environment of {} -> {}",
+            sac.obs_dim(),
+            sac.act_dim(),
+            dim,
+            env.action_space().dim()
+        )));
+    }
+    let mut out = Vec::with_capacity(episodes);
+    for k in 0..episodes {
+        let (mut obs, info) = env.reset(Some(eval_episode_seed(seed, k)))?;
+        let mut r = EpisodeResult {
+            episode_return: 0.0,
+            success: info.success,
+            steps: 0,
+        };
+        loop {
+            let action = sac.act(&obs.flatten()?, 1, None)?;
+            let s = env.step(&action)?;
+            r.episode_return += s.reward;
+            r.success |= s.info.success;
+            r.steps += 1;
+            if s.done() {
+                break;
+            }
+            if r.steps >= max_steps {
+                return Err(OrigamiError::Env(format!(
+                    "evaluation episode {k} ran {max_steps} steps without ending: wrap the environment in a TimeLimit"
+                )));
+            }
+            obs = s.obs;
+        }
+        out.push(r);
+    }
+    let n = out.len() as f64;
+    let mean = out.iter().map(|e| e.episode_return).sum::<f64>() / n;
+    let var = out
+        .iter()
+        .map(|e| (e.episode_return - mean).powi(2))
+        .sum::<f64>()
+        / n;
+    Ok(EvalResult {
+        success_rate: out.iter().filter(|e| e.success).count() as f64 / n,
+        return_mean: mean,
+        return_std: var.sqrt(),
+        episodes: out,
+        seed,
+    })
+}

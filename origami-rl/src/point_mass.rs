@@ -1,0 +1,168 @@
+//! A 2-D point mass that must reach a goal: a small continuous-control task with a known
+//! solution, for testing SAC and the run machinery without a simulator.
+//!
+//! State: position `p` in the square `[-1, 1]^2` m, goal `g` in the same square, both drawn
+//! uniformly at reset. Action: a velocity command in `[-1, 1]^2`, moving `p` by
+//! `STEP_M * a` (clipped to the square). Observation: `[g - p, p]` (4 values, m). Reward per
+//! step: `-|g - p|` after the move, plus `SUCCESS_BONUS` when the goal is reached, which
+//! terminates the episode. [`point_mass`] adds a time limit (truncation).
+//!
+//! The optimal policy moves straight at the goal at full speed: [`PointMass::expert_action`].
+
+use origami_core::env::{BoxSpace, Env, EnvRng, EpisodeGuard, Info, Observation, Space, Step};
+use origami_core::env::{TimeLimit, env_rng};
+use origami_core::error::Result;
+use rand::RngExt;
+
+/// Distance moved by a full-scale action in one step (m).
+pub const STEP_M: f32 = 0.1;
+/// Distance under which the goal counts as reached (m).
+pub const GOAL_RADIUS_M: f32 = 0.05;
+/// Reward added on the step that reaches the goal.
+pub const SUCCESS_BONUS: f64 = 1.0;
+
+/// The point-mass task without a time limit.
+#[derive(Clone, Debug)]
+pub struct PointMass {
+    obs_space: Space,
+    act_space: BoxSpace,
+    pos: [f32; 2],
+    goal: [f32; 2],
+    rng: EnvRng,
+    guard: EpisodeGuard,
+}
+
+/// The point-mass task truncated after `max_steps` steps.
+pub fn point_mass(max_steps: usize) -> Result<TimeLimit<PointMass>> {
+    TimeLimit::new(PointMass::new()?, max_steps)
+}
+
+impl PointMass {
+    /// A point mass with no episode running; call `reset`.
+    pub fn new() -> Result<Self> {
+        Ok(Self {
+            obs_space: Space::Box(BoxSpace::new(
+                vec![-2.0, -2.0, -1.0, -1.0],
+                vec![2.0, 2.0, 1.0, 1.0],
+            )?),
+            act_space: BoxSpace::cube(2, -1.0, 1.0)?,
+            pos: [0.0; 2],
+            goal: [0.0; 2],
+            rng: env_rng(0),
+            guard: EpisodeGuard::new(),
+        })
+    }
+
+    fn obs(&self) -> Observation {
+        Observation::Vector(vec![
+            self.goal[0] - self.pos[0],
+            self.goal[1] - self.pos[1],
+            self.pos[0],
+            self.pos[1],
+        ])
+    }
+
+    fn dist(&self) -> f32 {
+        (self.goal[0] - self.pos[0]).hypot(self.goal[1] - self.pos[1])
+    }
+
+    /// The optimal action for observation `obs` (`[g - p, p]`): full speed towards the goal,
+    /// slowing down on the last step so as not to overshoot.
+    pub fn expert_action(obs: &[f32]) -> Vec<f32> {
+        let (dx, dy) = (obs[0], obs[1]);
+        let d = dx.hypot(dy);
+        let k = if d > STEP_M { 1.0 / d } else { 1.0 / STEP_M };
+        vec![(dx * k).clamp(-1.0, 1.0), (dy * k).clamp(-1.0, 1.0)]
+    }
+}
+
+impl Env for PointMass {
+    fn observation_space(&self) -> &Space {
+        &self.obs_space
+    }
+
+    fn action_space(&self) -> &BoxSpace {
+        &self.act_space
+    }
+
+    fn reset(&mut self, seed: Option<u64>) -> Result<(Observation, Info)> {
+        if let Some(s) = seed {
+            self.rng = env_rng(s);
+        }
+        let mut draw = || [self.rng.random_range(-1.0..1.0), self.rng.random_range(-1.0..1.0)];
+        self.pos = draw();
+        self.goal = draw();
+        self.guard.start();
+        let info = Info {
+            success: self.dist() < GOAL_RADIUS_M,
+            ..Info::default()
+        };
+        Ok((self.obs(), info))
+    }
+
+    fn step(&mut self, action: &[f32]) -> Result<Step> {
+        self.guard.check_step(&self.act_space, action)?;
+        let a = self.act_space.clip(action);
+        for d in 0..2 {
+            self.pos[d] = (self.pos[d] + STEP_M * a[d]).clamp(-1.0, 1.0);
+        }
+        let dist = self.dist();
+        let success = dist < GOAL_RADIUS_M;
+        let reward = -f64::from(dist) + if success { SUCCESS_BONUS } else { 0.0 };
+        self.guard.record(success, false);
+        Ok(Step {
+            obs: self.obs(),
+            reward,
+            terminated: success,
+            truncated: false,
+            info: Info {
+                success,
+                ..Info::default()
+            },
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn expert_reaches_every_goal_and_episodes_repeat_by_seed() {
+        let mut env = point_mass(50).unwrap();
+        for seed in 0..50 {
+            let (obs, _) = env.reset(Some(seed)).unwrap();
+            let mut o = obs.as_vector().unwrap().to_vec();
+            let start_dist = o[0].hypot(o[1]);
+            let mut steps = 0;
+            loop {
+                let s = env.step(&PointMass::expert_action(&o)).unwrap();
+                steps += 1;
+                assert!(env.observation_space().contains(&s.obs));
+                o = s.obs.as_vector().unwrap().to_vec();
+                if s.done() {
+                    assert!(s.terminated && s.info.success, "seed {seed} not reached");
+                    break;
+                }
+            }
+            // Straight at full speed: ceil(d / step) steps, one more when it lands on the rim.
+            assert!(steps as f32 <= (start_dist / STEP_M).ceil() + 1.0);
+        }
+        let first = env.reset(Some(9)).unwrap().0;
+        env.reset(Some(3)).unwrap();
+        assert_eq!(env.reset(Some(9)).unwrap().0, first);
+    }
+
+    #[test]
+    fn misuse_is_an_error_not_a_panic() {
+        let mut env = point_mass(5).unwrap();
+        assert!(env.step(&[0.0, 0.0]).is_err());
+        env.reset(Some(1)).unwrap();
+        assert!(env.step(&[f32::NAN, 0.0]).is_err());
+        assert!(env.step(&[0.0]).is_err());
+        for _ in 0..5 {
+            assert!(env.step(&[0.0, 0.0]).is_ok());
+        }
+        assert!(env.step(&[0.0, 0.0]).is_err(), "truncated episode must be reset");
+    }
+}

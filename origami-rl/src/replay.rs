@@ -1,0 +1,245 @@
+//! A replay buffer preallocated in f32, overwritten oldest-first, sampled uniformly with its own
+//! seeded generator so that a run's batches depend only on its seed.
+
+use crate::sac::Batch;
+use origami_core::error::{OrigamiError, Result};
+use rand::RngExt;
+
+/// Transitions in flat f32 arrays of fixed capacity.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReplayBuffer {
+    obs_dim: usize,
+    act_dim: usize,
+    capacity: usize,
+    len: usize,
+    pos: usize,
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+    rewards: Vec<f32>,
+    next_obs: Vec<f32>,
+    terminated: Vec<f32>,
+}
+
+impl ReplayBuffer {
+    /// An empty buffer for `capacity` transitions, all memory allocated now.
+    pub fn new(capacity: usize, obs_dim: usize, act_dim: usize) -> Result<Self> {
+        if capacity == 0 || obs_dim == 0 || act_dim == 0 {
+            return Err(OrigamiError::invalid(format!(
+                "replay buffer of capacity {capacity} for {obs_dim}-value observations and {act_dim}-value actions: none may be 0"
+            )));
+        }
+        Ok(Self {
+            obs_dim,
+            act_dim,
+            capacity,
+            len: 0,
+            pos: 0,
+            obs: vec![0.0; capacity * obs_dim],
+            actions: vec![0.0; capacity * act_dim],
+            rewards: vec![0.0; capacity],
+            next_obs: vec![0.0; capacity * obs_dim],
+            terminated: vec![0.0; capacity],
+        })
+    }
+
+    /// Transitions stored.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// True when nothing is stored yet.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Maximum number of transitions.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// Stores one transition, replacing the oldest when full. `terminated` is the task's
+    /// terminal flag only: truncated transitions are stored as not terminated.
+    pub fn push(
+        &mut self,
+        obs: &[f32],
+        action: &[f32],
+        reward: f32,
+        next_obs: &[f32],
+        terminated: bool,
+    ) -> Result<()> {
+        if obs.len() != self.obs_dim || next_obs.len() != self.obs_dim || action.len() != self.act_dim
+        {
+            return Err(OrigamiError::invalid(format!(
+                "replay buffer: transition of {} / {} / {} values, expected {} / {} / {}",
+                obs.len(),
+                action.len(),
+                next_obs.len(),
+                self.obs_dim,
+                self.act_dim,
+                self.obs_dim
+            )));
+        }
+        if !reward.is_finite()
+            || obs.iter().chain(action).chain(next_obs).any(|v| !v.is_finite())
+        {
+            return Err(OrigamiError::invalid(
+                "replay buffer: transition with a non-finite value",
+            ));
+        }
+        let (o, a, i) = (self.obs_dim, self.act_dim, self.pos);
+        self.obs[i * o..(i + 1) * o].copy_from_slice(obs);
+        self.next_obs[i * o..(i + 1) * o].copy_from_slice(next_obs);
+        self.actions[i * a..(i + 1) * a].copy_from_slice(action);
+        self.rewards[i] = reward;
+        self.terminated[i] = if terminated { 1.0 } else { 0.0 };
+        self.pos = (self.pos + 1) % self.capacity;
+        self.len = (self.len + 1).min(self.capacity);
+        Ok(())
+    }
+
+    /// Fills `batch` with `n` transitions drawn uniformly with replacement by `rng`, reusing its
+    /// allocations.
+    pub fn sample_into<R: rand::Rng>(&self, n: usize, rng: &mut R, batch: &mut Batch) -> Result<()> {
+        if self.len == 0 || n == 0 {
+            return Err(OrigamiError::invalid(format!(
+                "replay buffer: cannot sample {n} transitions from {} stored",
+                self.len
+            )));
+        }
+        let (o, a) = (self.obs_dim, self.act_dim);
+        batch.len = n;
+        for v in [
+            &mut batch.obs,
+            &mut batch.actions,
+            &mut batch.rewards,
+            &mut batch.next_obs,
+            &mut batch.terminated,
+        ] {
+            v.clear();
+        }
+        for _ in 0..n {
+            let i = rng.random_range(0..self.len);
+            batch.obs.extend_from_slice(&self.obs[i * o..(i + 1) * o]);
+            batch.actions.extend_from_slice(&self.actions[i * a..(i + 1) * a]);
+            batch.rewards.push(self.rewards[i]);
+            batch.next_obs.extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
+            batch.terminated.push(self.terminated[i]);
+        }
+        Ok(())
+    }
+
+    /// The stored arrays (first `len` rows of each) and the write position, for checkpoints.
+    pub fn arrays(&self) -> [(&'static str, &[f32]); 5] {
+        let (n, o, a) = (self.len, self.obs_dim, self.act_dim);
+        [
+            ("obs", &self.obs[..n * o]),
+            ("actions", &self.actions[..n * a]),
+            ("rewards", &self.rewards[..n]),
+            ("next_obs", &self.next_obs[..n * o]),
+            ("terminated", &self.terminated[..n]),
+        ]
+    }
+
+    /// Next slot to be written.
+    pub fn position(&self) -> usize {
+        self.pos
+    }
+
+    /// Rebuilds the content written by [`arrays`](Self::arrays) and [`position`](Self::position).
+    pub fn restore(
+        &mut self,
+        len: usize,
+        pos: usize,
+        mut get: impl FnMut(&str) -> Result<Vec<f32>>,
+    ) -> Result<()> {
+        if len > self.capacity || pos >= self.capacity || (len < self.capacity && pos != len) {
+            return Err(OrigamiError::invalid(format!(
+                "replay buffer: stored length {len} / position {pos} do not fit capacity {}",
+                self.capacity
+            )));
+        }
+        let (o, a) = (self.obs_dim, self.act_dim);
+        for (name, dst, width) in [
+            ("obs", &mut self.obs, o),
+            ("actions", &mut self.actions, a),
+            ("rewards", &mut self.rewards, 1),
+            ("next_obs", &mut self.next_obs, o),
+            ("terminated", &mut self.terminated, 1),
+        ] {
+            let v = get(name)?;
+            if v.len() != len * width {
+                return Err(OrigamiError::invalid(format!(
+                    "replay buffer: array {name} holds {} values, expected {}",
+                    v.len(),
+                    len * width
+                )));
+            }
+            dst[..v.len()].copy_from_slice(&v);
+        }
+        self.len = len;
+        self.pos = pos;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn filled(cap: usize, n: usize) -> ReplayBuffer {
+        let mut b = ReplayBuffer::new(cap, 2, 1).unwrap();
+        for i in 0..n {
+            let x = i as f32;
+            b.push(&[x, -x], &[x / 10.0], x, &[x + 1.0, -x - 1.0], i % 3 == 0)
+                .unwrap();
+        }
+        b
+    }
+
+    #[test]
+    fn wraps_oldest_first_and_samples_rows_intact() {
+        let b = filled(4, 6);
+        assert_eq!((b.len(), b.position()), (4, 2));
+        // Rows 0 and 1 were overwritten by transitions 4 and 5.
+        assert_eq!(&b.obs[..4], &[4.0, -4.0, 5.0, -5.0]);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut batch = Batch::default();
+        b.sample_into(64, &mut rng, &mut batch).unwrap();
+        let mut seen = std::collections::BTreeSet::new();
+        for r in 0..64 {
+            let x = batch.obs[2 * r];
+            assert!((2.0..=5.0).contains(&x), "stale row {x}");
+            assert_eq!(batch.obs[2 * r + 1], -x);
+            assert_eq!(batch.next_obs[2 * r], x + 1.0);
+            assert_eq!(batch.actions[r], x / 10.0);
+            assert_eq!(batch.rewards[r], x);
+            let term = if (x as usize) % 3 == 0 { 1.0 } else { 0.0 };
+            assert_eq!(batch.terminated[r], term);
+            seen.insert(x as i32);
+        }
+        assert_eq!(seen.len(), 4, "every stored row is drawn");
+        // Same seed, same batch.
+        let mut again = Batch::default();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        b.sample_into(64, &mut rng, &mut again).unwrap();
+        assert_eq!(batch, again);
+    }
+
+    #[test]
+    fn restore_round_trips_and_bad_input_is_refused() {
+        let b = filled(8, 5);
+        let arrays: std::collections::BTreeMap<&str, Vec<f32>> =
+            b.arrays().iter().map(|(k, v)| (*k, v.to_vec())).collect();
+        let mut c = ReplayBuffer::new(8, 2, 1).unwrap();
+        c.restore(b.len(), b.position(), |k| Ok(arrays[k].clone()))
+            .unwrap();
+        assert_eq!(b, c);
+        assert!(c.restore(5, 1, |k| Ok(arrays[k].clone())).is_err());
+        let mut d = ReplayBuffer::new(8, 2, 1).unwrap();
+        assert!(d.push(&[f32::NAN, 0.0], &[0.0], 0.0, &[0.0, 0.0], false).is_err());
+        assert!(d.push(&[0.0], &[0.0], 0.0, &[0.0, 0.0], false).is_err());
+        assert!(d.is_empty());
+        assert!(d.sample_into(4, &mut rand_chacha::ChaCha8Rng::seed_from_u64(0), &mut Batch::default()).is_err());
+    }
+}

@@ -1,0 +1,510 @@
+//! Soft Actor-Critic (Haarnoja et al. 2018, with automatic temperature): twin critics fused into
+//! one batched network, Polyak-averaged target critics, a tanh-squashed Gaussian actor with
+//! clamped log-std and the exact change-of-variables log-probability, and Adam everywhere.
+//!
+//! One [`Sac::update`], in the order SB3 uses:
+//! 1. `y = r + gamma (1 - terminated) (min_i Q'_i(s', a') - alpha log pi(a'|s'))`,
+//!    `a' ~ pi(.|s')`; truncated transitions bootstrap, terminated ones do not;
+//! 2. critic step on `sum_i mean (Q_i(s, a) - y)^2`;
+//! 3. actor step on `mean (alpha log pi(a~|s) - min_i Q_i(s, a~))` with the updated critics
+//!    as constants (no gradient is computed for their weights);
+//! 4. temperature step on CleanRL's `mean(-alpha (log pi + H))`, `H = -|A|` by default;
+//! 5. every `target_network_frequency` updates, `Q' <- tau Q + (1 - tau) Q'`.
+
+use crate::adam::{Adam, AdamState};
+use crate::config::SacConfig;
+use crate::nets::{EnsembleMlp, tensor_to_vec};
+use burn::tensor::{Device, Tensor, TensorData};
+use origami_core::env::BoxSpace;
+use origami_core::error::{OrigamiError, Result};
+use serde::{Deserialize, Serialize};
+
+const HALF_LOG_2PI: f64 = 0.918_938_533_204_672_8;
+
+/// A batch of transitions, row-major, as the replay buffer samples them.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Batch {
+    /// Rows in the batch.
+    pub len: usize,
+    /// Observations, `len x obs_dim`.
+    pub obs: Vec<f32>,
+    /// Actions taken, `len x act_dim`, in the environment's units.
+    pub actions: Vec<f32>,
+    /// Rewards, `len`.
+    pub rewards: Vec<f32>,
+    /// Observations the actions led to (the final observation at an episode's end).
+    pub next_obs: Vec<f32>,
+    /// 1 where the transition reached a terminal state (no bootstrap), 0 otherwise, truncation
+    /// included.
+    pub terminated: Vec<f32>,
+}
+
+/// The scalars of one update, with CleanRL's meaning.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct UpdateStats {
+    /// Mean squared TD error of the first critic.
+    pub qf1_loss: f64,
+    /// Mean squared TD error of the second critic.
+    pub qf2_loss: f64,
+    /// Actor loss.
+    pub actor_loss: f64,
+    /// Temperature used in this update.
+    pub alpha: f64,
+    /// Temperature loss (0 when the temperature is fixed).
+    pub alpha_loss: f64,
+}
+
+/// Gaussian noise for one update: `2 x batch x act_dim` standard normals, the first half for
+/// the target's next actions, the second for the actor's actions.
+pub type UpdateNoise = Vec<f32>;
+
+/// CleanRL's temperature loss `mean(-exp(log_alpha) (log_pi + H))` and its derivative in
+/// `log_alpha`, from the batch mean of `log_pi`.
+pub fn alpha_loss_and_grad(log_alpha: f64, mean_log_pi: f64, target_entropy: f64) -> (f64, f64) {
+    let alpha = log_alpha.exp();
+    let loss = -alpha * (mean_log_pi + target_entropy);
+    (loss, loss)
+}
+
+/// The soft TD target `r + gamma (1 - terminated) (min(q1', q2') - alpha log pi')`, elementwise
+/// on `[1, B, 1]` tensors; `next_q` is `[2, B, 1]`.
+pub fn soft_td_target(
+    rewards: Tensor<3>,
+    terminated: Tensor<3>,
+    next_q: Tensor<3>,
+    next_log_pi: Tensor<3>,
+    alpha: f64,
+    gamma: f64,
+) -> Tensor<3> {
+    let min_q = next_q.clone().narrow(0, 0, 1).min_pair(next_q.narrow(0, 1, 1));
+    let soft_v = min_q - next_log_pi.mul_scalar(alpha);
+    let not_done = terminated.neg().add_scalar(1.0);
+    rewards + (not_done * soft_v).mul_scalar(gamma)
+}
+
+/// Numerically stable `log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u))`.
+fn log_one_minus_tanh_sq(u: Tensor<3>) -> Tensor<3> {
+    let x = u.clone().mul_scalar(-2.0);
+    // softplus(x) = max(x, 0) + log1p(exp(-|x|)), finite for every x.
+    let softplus = x.clone().clamp_min(0.0) + x.abs().neg().exp().log1p();
+    (u.neg().add_scalar(std::f64::consts::LN_2) - softplus).mul_scalar(2.0)
+}
+
+/// The squashed Gaussian policy's actions and log-probabilities.
+///
+/// `mean` and `log_std` (already clamped) are `[1, B, A]`, `noise` standard normals of the same
+/// shape; the action is `tanh(mean + std * noise) * scale + bias` and the log-probability is
+/// the Gaussian's minus `sum log |d action / d u|` (change of variables), `[1, B, 1]`.
+pub fn squashed_sample(
+    mean: Tensor<3>,
+    log_std: Tensor<3>,
+    noise: Tensor<3>,
+    scale: &Tensor<3>,
+    bias: &Tensor<3>,
+    log_scale_sum: f64,
+) -> (Tensor<3>, Tensor<3>) {
+    let u = mean + log_std.clone().exp() * noise.clone();
+    let action = u.clone().tanh() * scale.clone() + bias.clone();
+    let gauss = noise.square().mul_scalar(-0.5) - log_std;
+    let log_pi = (gauss - log_one_minus_tanh_sq(u)).sum_dim(2);
+    let a = action.dims()[2] as f64;
+    let log_pi = log_pi.sub_scalar(a * HALF_LOG_2PI + log_scale_sum);
+    (action, log_pi)
+}
+
+/// Everything a SAC agent learns, with its optimiser states.
+#[derive(Clone, Debug)]
+pub struct Sac {
+    device: Device,
+    obs_dim: usize,
+    act_dim: usize,
+    scale: Tensor<3>,
+    bias: Tensor<3>,
+    scale_host: Vec<f32>,
+    bias_host: Vec<f32>,
+    log_scale_sum: f64,
+    actor: EnsembleMlp,
+    critic: EnsembleMlp,
+    critic_target: EnsembleMlp,
+    actor_opt: Adam,
+    critic_opt: Adam,
+    log_alpha: f64,
+    alpha_adam: ScalarAdam,
+    target_entropy: f64,
+    cfg: SacConfig,
+    updates: u64,
+}
+
+/// Adam on one scalar (the log-temperature), with the same formula as [`Adam`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ScalarAdam {
+    /// First moment.
+    pub m: f64,
+    /// Second moment.
+    pub v: f64,
+    /// Steps taken.
+    pub t: u64,
+}
+
+impl ScalarAdam {
+    /// The change of the parameter for gradient `g` at learning rate `lr`.
+    pub fn delta(&mut self, g: f64, lr: f64) -> f64 {
+        self.t += 1;
+        self.m = 0.9 * self.m + 0.1 * g;
+        self.v = 0.999 * self.v + 0.001 * g * g;
+        let b1 = 1.0 - 0.9f64.powi(self.t as i32);
+        let b2 = 1.0 - 0.999f64.powi(self.t as i32);
+        -(lr / b1) * self.m / (self.v.sqrt() / b2.sqrt() + 1e-8)
+    }
+}
+
+/// The learnable state of a [`Sac`] as plain vectors, for checkpoints.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SacState {
+    /// Actor parameters.
+    pub actor: Vec<Vec<f32>>,
+    /// Critic parameters (both critics, member-major).
+    pub critic: Vec<Vec<f32>>,
+    /// Target critic parameters.
+    pub critic_target: Vec<Vec<f32>>,
+    /// Actor optimiser.
+    pub actor_opt: AdamState,
+    /// Critic optimiser.
+    pub critic_opt: AdamState,
+    /// Log-temperature.
+    pub log_alpha: f64,
+    /// Temperature optimiser.
+    pub alpha_adam: ScalarAdam,
+    /// Updates taken.
+    pub updates: u64,
+}
+
+impl Sac {
+    /// A fresh agent for observations of `obs_dim` values and actions in `action_space`
+    /// (bounded), its networks drawn from `rng`.
+    pub fn new<R: rand::Rng>(
+        cfg: &SacConfig,
+        obs_dim: usize,
+        action_space: &BoxSpace,
+        device: &Device,
+        rng: &mut R,
+    ) -> Result<Self> {
+        cfg.validate()?;
+        let act_dim = action_space.dim();
+        if obs_dim == 0 || act_dim == 0 {
+            return Err(OrigamiError::invalid(format!(
+                "SAC needs observations and actions of at least one value (got {obs_dim} and {act_dim})"
+            )));
+        }
+        if !action_space.is_bounded() {
+            return Err(OrigamiError::invalid(
+                "SAC's tanh-squashed policy needs a bounded action space",
+            ));
+        }
+        let scale_host: Vec<f32> = action_space
+            .low()
+            .iter()
+            .zip(action_space.high())
+            .map(|(l, h)| 0.5 * (h - l))
+            .collect();
+        if scale_host.iter().any(|&s| s <= 0.0 || !s.is_finite()) {
+            return Err(OrigamiError::invalid(
+                "SAC needs an action space of positive finite width in every dimension",
+            ));
+        }
+        let bias_host: Vec<f32> = action_space
+            .low()
+            .iter()
+            .zip(action_space.high())
+            .map(|(l, h)| 0.5 * (h + l))
+            .collect();
+        let row = |v: &[f32]| Tensor::from_data(TensorData::new(v.to_vec(), [1, 1, act_dim]), device);
+        let mut sizes = vec![obs_dim];
+        sizes.extend(&cfg.hidden);
+        sizes.push(2 * act_dim);
+        let actor = EnsembleMlp::new(&sizes, 1, rng, device)?;
+        let mut csizes = vec![obs_dim + act_dim];
+        csizes.extend(&cfg.hidden);
+        csizes.push(1);
+        let critic = EnsembleMlp::new(&csizes, 2, rng, device)?;
+        Ok(Self {
+            device: device.clone(),
+            obs_dim,
+            act_dim,
+            scale: row(&scale_host),
+            bias: row(&bias_host),
+            log_scale_sum: scale_host.iter().map(|s| f64::from(*s).ln()).sum(),
+            scale_host,
+            bias_host,
+            actor_opt: Adam::new(&actor.params, cfg.policy_lr),
+            critic_opt: Adam::new(&critic.params, cfg.q_lr),
+            critic_target: critic.clone(),
+            actor,
+            critic,
+            log_alpha: cfg.alpha.ln(),
+            alpha_adam: ScalarAdam::default(),
+            target_entropy: cfg.target_entropy.unwrap_or(-(act_dim as f64)),
+            cfg: cfg.clone(),
+            updates: 0,
+        })
+    }
+
+    /// Observation width.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// Action width.
+    pub fn act_dim(&self) -> usize {
+        self.act_dim
+    }
+
+    /// The current temperature.
+    pub fn alpha(&self) -> f64 {
+        self.log_alpha.exp()
+    }
+
+    /// The target entropy of the temperature loss.
+    pub fn target_entropy(&self) -> f64 {
+        self.target_entropy
+    }
+
+    /// Updates taken so far.
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    /// The device the networks live on.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    fn tensor(&self, data: &[f32], rows: usize, cols: usize) -> Tensor<3> {
+        Tensor::from_data(TensorData::new(data.to_vec(), [1, rows, cols]), &self.device)
+    }
+
+    /// Mean and clamped log-std of the actor for `obs` (`[1, B, O]`), run with `params`.
+    fn actor_head(&self, params: &[Tensor<3>], obs: Tensor<3>) -> (Tensor<3>, Tensor<3>) {
+        let out = EnsembleMlp::forward_with(params, obs);
+        let a = self.act_dim;
+        let mean = out.clone().narrow(2, 0, a);
+        let log_std = out
+            .narrow(2, a, a)
+            .clamp(self.cfg.log_std_min, self.cfg.log_std_max);
+        (mean, log_std)
+    }
+
+    /// Actions for `rows` observations: sampled with `noise` (`rows x act_dim` standard
+    /// normals), or the deterministic `tanh(mean)` when `noise` is None.
+    pub fn act(&self, obs: &[f32], rows: usize, noise: Option<&[f32]>) -> Result<Vec<f32>> {
+        self.check_rows(obs, rows, self.obs_dim, "observation")?;
+        let x = self.tensor(obs, rows, self.obs_dim);
+        let (mean, log_std) = self.actor_head(&self.actor.params, x);
+        let action = match noise {
+            Some(n) => {
+                self.check_rows(n, rows, self.act_dim, "noise")?;
+                let noise = self.tensor(n, rows, self.act_dim);
+                squashed_sample(mean, log_std, noise, &self.scale, &self.bias, 0.0).0
+            }
+            None => mean.tanh() * self.scale.clone() + self.bias.clone(),
+        };
+        let mut out = tensor_to_vec(&action)?;
+        // tanh can reach +-1 in f32, so clamp what scale and bias make of it into the box.
+        for (i, v) in out.iter_mut().enumerate() {
+            let d = i % self.act_dim;
+            let (lo, hi) = (
+                self.bias_host[d] - self.scale_host[d],
+                self.bias_host[d] + self.scale_host[d],
+            );
+            *v = v.clamp(lo, hi);
+        }
+        Ok(out)
+    }
+
+    fn check_rows(&self, v: &[f32], rows: usize, cols: usize, what: &str) -> Result<()> {
+        if v.len() != rows * cols || rows == 0 {
+            return Err(OrigamiError::invalid(format!(
+                "SAC: expected {rows} x {cols} {what} values, got {}",
+                v.len()
+            )));
+        }
+        if v.iter().any(|x| !x.is_finite()) {
+            return Err(OrigamiError::invalid(format!(
+                "SAC: {what} values must be finite"
+            )));
+        }
+        Ok(())
+    }
+
+    fn check_batch(&self, b: &Batch, noise: &[f32]) -> Result<()> {
+        let n = b.len;
+        self.check_rows(&b.obs, n, self.obs_dim, "batch observation")?;
+        self.check_rows(&b.next_obs, n, self.obs_dim, "batch next-observation")?;
+        self.check_rows(&b.actions, n, self.act_dim, "batch action")?;
+        self.check_rows(&b.rewards, n, 1, "batch reward")?;
+        self.check_rows(&b.terminated, n, 1, "batch terminated")?;
+        self.check_rows(noise, 2 * n, self.act_dim, "update noise")
+    }
+
+    /// Soft TD targets `[1, B, 1]` for `batch`, the next actions drawn with `noise`
+    /// (`B x act_dim` standard normals).
+    pub fn critic_target(&self, batch: &Batch, noise: &[f32]) -> Result<Vec<f32>> {
+        self.check_rows(noise, batch.len, self.act_dim, "target noise")?;
+        tensor_to_vec(&self.target_tensor(batch, noise, self.alpha()))
+    }
+
+    fn target_tensor(&self, b: &Batch, noise: &[f32], alpha: f64) -> Tensor<3> {
+        let n = b.len;
+        let next_obs = self.tensor(&b.next_obs, n, self.obs_dim);
+        let (mean, log_std) = self.actor_head(&self.actor.params, next_obs.clone());
+        let noise = self.tensor(noise, n, self.act_dim);
+        let (next_a, next_log_pi) = squashed_sample(
+            mean,
+            log_std,
+            noise,
+            &self.scale,
+            &self.bias,
+            self.log_scale_sum,
+        );
+        let next_q = self
+            .critic_target
+            .forward(Tensor::cat(vec![next_obs, next_a], 2));
+        soft_td_target(
+            self.tensor(&b.rewards, n, 1),
+            self.tensor(&b.terminated, n, 1),
+            next_q,
+            next_log_pi,
+            alpha,
+            self.cfg.gamma,
+        )
+    }
+
+    /// One full SAC update (critics, actor, temperature, targets) on `batch`, with `noise`
+    /// (`2 x B x act_dim` standard normals, see [`UpdateNoise`]).
+    pub fn update(&mut self, batch: &Batch, noise: &[f32]) -> Result<UpdateStats> {
+        self.check_batch(batch, noise)?;
+        let n = batch.len;
+        let half = n * self.act_dim;
+        let alpha = self.alpha();
+        let y = self.target_tensor(batch, &noise[..half], alpha).autodiff();
+
+        // Critics: both in one batched pass; gradients only for the critic weights.
+        let obs = self.tensor(&batch.obs, n, self.obs_dim).autodiff();
+        let act = self.tensor(&batch.actions, n, self.act_dim).autodiff();
+        let tracked = self.critic.tracked();
+        let q = EnsembleMlp::forward_with(&tracked, Tensor::cat(vec![obs.clone(), act], 2));
+        let sq = (q - y).square();
+        let per_critic = sq.clone().sum_dim(1).div_scalar(n as f64);
+        let loss = per_critic.clone().sum();
+        let grads = loss.backward();
+        let critic_grads = grad_list(&tracked, &grads)?;
+        self.critic_opt.step(&mut self.critic.params, critic_grads);
+        let qf = tensor_to_vec(&per_critic)?;
+
+        // Actor: the updated critics enter as constants.
+        let tracked = self.actor.tracked();
+        let (mean, log_std) = self.actor_head(&tracked, obs.clone());
+        let noise = self.tensor(&noise[half..], n, self.act_dim).autodiff();
+        let (a, log_pi) = squashed_sample(
+            mean,
+            log_std,
+            noise,
+            &self.scale.clone().autodiff(),
+            &self.bias.clone().autodiff(),
+            self.log_scale_sum,
+        );
+        let consts: Vec<Tensor<3>> = self
+            .critic
+            .params
+            .iter()
+            .map(|p| p.clone().autodiff())
+            .collect();
+        let q = EnsembleMlp::forward_with(&consts, Tensor::cat(vec![obs, a], 2));
+        let min_q = q.clone().narrow(0, 0, 1).min_pair(q.narrow(0, 1, 1));
+        let actor_loss = (log_pi.clone().mul_scalar(alpha) - min_q).mean();
+        let grads = actor_loss.backward();
+        let actor_grads = grad_list(&tracked, &grads)?;
+        self.actor_opt.step(&mut self.actor.params, actor_grads);
+        let actor_loss = f64::from(tensor_to_vec(&actor_loss.inner())?[0]);
+        let mean_log_pi = f64::from(tensor_to_vec(&log_pi.inner().mean())?[0]);
+
+        let mut alpha_loss = 0.0;
+        if self.cfg.autotune {
+            let (l, g) = alpha_loss_and_grad(self.log_alpha, mean_log_pi, self.target_entropy);
+            alpha_loss = l;
+            self.log_alpha += self.alpha_adam.delta(g, self.cfg.alpha_lr);
+        }
+
+        self.updates += 1;
+        if self.updates % self.cfg.target_network_frequency == 0 {
+            self.critic_target.polyak_from(&self.critic, self.cfg.tau);
+        }
+        let stats = UpdateStats {
+            qf1_loss: f64::from(qf[0]),
+            qf2_loss: f64::from(qf[1]),
+            actor_loss,
+            alpha,
+            alpha_loss,
+        };
+        if [stats.qf1_loss, stats.qf2_loss, stats.actor_loss, self.log_alpha]
+            .iter()
+            .any(|v| !v.is_finite())
+        {
+            return Err(OrigamiError::Numerical(format!(
+                "SAC update {} diverged (losses {stats:?}, log_alpha {})",
+                self.updates, self.log_alpha
+            )));
+        }
+        Ok(stats)
+    }
+
+    /// The learnable state, for checkpoints.
+    pub fn state(&self) -> Result<SacState> {
+        Ok(SacState {
+            actor: self.actor.to_vecs()?,
+            critic: self.critic.to_vecs()?,
+            critic_target: self.critic_target.to_vecs()?,
+            actor_opt: self.actor_opt.state()?,
+            critic_opt: self.critic_opt.state()?,
+            log_alpha: self.log_alpha,
+            alpha_adam: self.alpha_adam,
+            updates: self.updates,
+        })
+    }
+
+    /// Restores a state written by [`state`](Self::state) for an agent of the same shapes.
+    pub fn load_state(&mut self, s: &SacState) -> Result<()> {
+        let dev = self.device.clone();
+        let mut next = self.clone();
+        next.actor.load_vecs(&s.actor, &dev)?;
+        next.critic.load_vecs(&s.critic, &dev)?;
+        next.critic_target.load_vecs(&s.critic_target, &dev)?;
+        next.actor_opt.load_state(&s.actor_opt, &dev)?;
+        next.critic_opt.load_state(&s.critic_opt, &dev)?;
+        if !s.log_alpha.is_finite() {
+            return Err(OrigamiError::invalid("SAC state: log_alpha is not finite"));
+        }
+        next.log_alpha = s.log_alpha;
+        next.alpha_adam = s.alpha_adam;
+        next.updates = s.updates;
+        *self = next;
+        Ok(())
+    }
+}
+
+/// The gradients of `tracked` (plain tensors), in order; a missing one is a bug in the graph.
+fn grad_list(tracked: &[Tensor<3>], grads: &burn::tensor::Gradients) -> Result<Vec<Tensor<3>>> {
+    tracked
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            p.grad(grads).map(|g| g.inner()).ok_or_else(|| {
+                OrigamiError::Numerical(format!("SAC: no gradient for parameter tensor {i}"))
+            })
+        })
+        .collect()
+}
+
+#[cfg(test)]
+#[path = "sac_tests.rs"]
+mod tests;

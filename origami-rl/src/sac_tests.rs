@@ -1,0 +1,249 @@
+//! Checks of the SAC math against independent expectations: finite differences, closed forms,
+//! a hand-computed batch and an f64 re-implementation of the networks.
+
+use super::*;
+use burn::tensor::{Device, Tensor, TensorData};
+use origami_core::env::BoxSpace;
+use rand::SeedableRng;
+
+fn dev() -> Device {
+    Device::flex()
+}
+
+fn t3(v: &[f32], rows: usize, cols: usize) -> Tensor<3> {
+    Tensor::from_data(TensorData::new(v.to_vec(), [1, rows, cols]), &dev())
+}
+
+fn vals(t: &Tensor<3>) -> Vec<f32> {
+    tensor_to_vec(t).unwrap()
+}
+
+/// log N(u; mu, sigma) in f64.
+fn log_normal(u: f64, mu: f64, sigma: f64) -> f64 {
+    let z = (u - mu) / sigma;
+    -0.5 * z * z - sigma.ln() - HALF_LOG_2PI
+}
+
+#[test]
+fn squashed_log_prob_is_the_change_of_variables_density() {
+    // Per dimension: mean, log-std, noise, scale, bias; |u| up to 6, where tanh saturates in f32.
+    let cases: [[f64; 5]; 6] = [
+        [0.0, 0.0, 0.3, 1.0, 0.0],
+        [0.5, -1.0, -1.2, 2.0, 0.5],
+        [-2.0, 0.5, 1.5, 0.25, -1.0],
+        [3.0, -3.0, 2.0, 1.0, 0.0],
+        [-5.5, -2.0, -0.5, 3.0, 2.0],
+        [1.0, 1.5, 1.8, 0.5, 0.0],
+    ];
+    let a = cases.len();
+    let col = |k: usize| cases.iter().map(|c| c[k] as f32).collect::<Vec<f32>>();
+    let scale = col(3);
+    let log_scale_sum: f64 = cases.iter().map(|c| c[3].ln()).sum();
+    let (action, log_pi) = squashed_sample(
+        t3(&col(0), 1, a),
+        t3(&col(1), 1, a),
+        t3(&col(2), 1, a),
+        &t3(&scale, 1, a),
+        &t3(&col(4), 1, a),
+        log_scale_sum,
+    );
+    let mut expected = 0.0;
+    for (i, c) in cases.iter().enumerate() {
+        let [mu, ls, eps, s, b] = *c;
+        let sigma = ls.exp();
+        let u = mu + sigma * eps;
+        let f = |u: f64| u.tanh() * s + b;
+        assert!((f64::from(vals(&action)[i]) - f(u)).abs() < 1e-5);
+        // |da/du| by central finite differences: the density of a is p_u(u) / |da/du|.
+        let h = 1e-5;
+        let jac = (f(u + h) - f(u - h)) / (2.0 * h);
+        expected += log_normal(u, mu, sigma) - jac.ln();
+    }
+    let got = f64::from(vals(&log_pi)[0]);
+    assert!((got - expected).abs() < 2e-3, "log pi {got} vs {expected}");
+}
+
+#[test]
+fn squashed_density_integrates_to_one_and_stays_exact_when_saturated() {
+    // 1-D: integrate exp(log pi(a)) over the action interval on a fine grid of u.
+    let (mu, ls, s, b) = (0.7f32, -0.3f32, 2.0f32, 0.5f32);
+    let n = 4001;
+    let eps: Vec<f32> = (0..n).map(|k| -8.0 + 16.0 * k as f32 / (n - 1) as f32).collect();
+    let (act, lp) = squashed_sample(
+        t3(&vec![mu; n], n, 1),
+        t3(&vec![ls; n], n, 1),
+        t3(&eps, n, 1),
+        &t3(&[s], 1, 1),
+        &t3(&[b], 1, 1),
+        f64::from(s).ln(),
+    );
+    let (act, lp) = (vals(&act), vals(&lp));
+    let mut integral = 0.0;
+    for k in 1..n {
+        let da = f64::from(act[k] - act[k - 1]);
+        integral += 0.5 * da * (f64::from(lp[k]).exp() + f64::from(lp[k - 1]).exp());
+    }
+    assert!((integral - 1.0).abs() < 2e-3, "density integrates to {integral}");
+    // At u = 10 the naive f32 form log(1 - tanh^2 u + 1e-6) is off by 4.8 nats; this one is not.
+    let (_, lp) = squashed_sample(
+        t3(&[10.0], 1, 1),
+        t3(&[0.0], 1, 1),
+        t3(&[0.0], 1, 1),
+        &t3(&[1.0], 1, 1),
+        &t3(&[0.0], 1, 1),
+        0.0,
+    );
+    let exact = log_normal(10.0, 10.0, 1.0) - (1.0 / 10f64.cosh().powi(2)).ln();
+    assert!((f64::from(vals(&lp)[0]) - exact).abs() < 1e-3);
+}
+
+#[test]
+fn temperature_gradient_matches_finite_differences() {
+    for (log_alpha, mean_log_pi, h_target) in [(0.0, 1.2, -3.0), (-2.3, -4.5, -3.0), (0.7, 0.0, -1.0)] {
+        let (loss, grad) = alpha_loss_and_grad(log_alpha, mean_log_pi, h_target);
+        assert!((loss + f64::exp(log_alpha) * (mean_log_pi + h_target)).abs() < 1e-12);
+        let h = 1e-6;
+        let fd = (alpha_loss_and_grad(log_alpha + h, mean_log_pi, h_target).0
+            - alpha_loss_and_grad(log_alpha - h, mean_log_pi, h_target).0)
+            / (2.0 * h);
+        assert!((grad - fd).abs() < 1e-6 * (1.0 + fd.abs()), "{grad} vs {fd}");
+        // Descent raises alpha when the policy's entropy (-mean log pi) is below the target.
+        assert_eq!(grad < 0.0, -mean_log_pi < h_target);
+    }
+}
+
+#[test]
+fn td_target_on_a_hand_computed_batch() {
+    // Rows: plain, terminated (no bootstrap), truncated (stored as not terminated: bootstraps).
+    let r = t3(&[1.0, 2.0, -1.0], 3, 1);
+    let term = t3(&[0.0, 1.0, 0.0], 3, 1);
+    let next_q = Tensor::from_data(
+        TensorData::new(vec![5.0f32, 3.0, 4.0, 6.0, 1.0, 2.0], [2, 3, 1]),
+        &dev(),
+    );
+    let logp = t3(&[-1.0, 0.5, 2.0], 3, 1);
+    let y = vals(&soft_td_target(r, term, next_q, logp, 0.5, 0.9));
+    // min(5, 6) - 0.5 * -1 = 5.5 -> 1 + 0.9 * 5.5; row 2 -> 2; min(4, 2) - 0.5 * 2 = 1 -> -1 + 0.9.
+    let expected = [5.95f32, 2.0, -0.1];
+    for (a, b) in y.iter().zip(expected) {
+        assert!((a - b).abs() < 1e-6, "{y:?} vs {expected:?}");
+    }
+}
+
+/// The f64 forward of member `e` of an ensemble stored as `SacState` vectors.
+fn mlp_f64(params: &[Vec<f32>], sizes: &[usize], members: usize, e: usize, x: &[f64]) -> Vec<f64> {
+    let mut h = x.to_vec();
+    let layers = sizes.len() - 1;
+    for l in 0..layers {
+        let (fi, fo) = (sizes[l], sizes[l + 1]);
+        assert_eq!(params[2 * l].len(), members * fi * fo);
+        let w = &params[2 * l][e * fi * fo..(e + 1) * fi * fo];
+        let b = &params[2 * l + 1][e * fo..(e + 1) * fo];
+        let mut out: Vec<f64> = b.iter().map(|&v| f64::from(v)).collect();
+        for (i, hi) in h.iter().enumerate() {
+            for (j, o) in out.iter_mut().enumerate() {
+                *o += hi * f64::from(w[i * fo + j]);
+            }
+        }
+        if l + 1 < layers {
+            out.iter_mut().for_each(|v| *v = v.max(0.0));
+        }
+        h = out;
+    }
+    h
+}
+
+fn small_sac(seed: u64) -> (Sac, SacConfig) {
+    let cfg = SacConfig {
+        hidden: vec![16, 8],
+        ..SacConfig::default()
+    };
+    let space = BoxSpace::new(vec![-1.0, 0.0], vec![1.0, 4.0]).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    (Sac::new(&cfg, 3, &space, &dev(), &mut rng).unwrap(), cfg)
+}
+
+fn small_batch() -> (Batch, Vec<f32>) {
+    let batch = Batch {
+        len: 2,
+        obs: vec![0.1, -0.2, 0.3, 1.0, 0.5, -0.5],
+        actions: vec![0.5, 1.0, -0.3, 3.5],
+        rewards: vec![0.25, -1.0],
+        next_obs: vec![0.2, -0.1, 0.0, -0.7, 0.9, 0.4],
+        terminated: vec![0.0, 1.0],
+    };
+    (batch, vec![0.3, -1.1, 0.8, 0.05, -0.4, 1.3, 0.2, -0.9])
+}
+
+#[test]
+fn critic_target_matches_an_independent_f64_forward() {
+    let (sac, cfg) = small_sac(5);
+    let (batch, noise) = small_batch();
+    let got = sac.critic_target(&batch, &noise[..4]).unwrap();
+    let st = sac.state().unwrap();
+    let (scale, bias) = ([1.0, 2.0], [0.0, 2.0]);
+    let alpha = cfg.alpha;
+    for row in 0..2 {
+        let s: Vec<f64> = batch.next_obs[3 * row..3 * row + 3].iter().map(|&v| f64::from(v)).collect();
+        let out = mlp_f64(&st.actor, &[3, 16, 8, 4], 1, 0, &s);
+        let mut input = s.clone();
+        let mut log_pi = 0.0;
+        for d in 0..2 {
+            let ls = out[2 + d].clamp(cfg.log_std_min, cfg.log_std_max);
+            let eps = f64::from(noise[2 * row + d]);
+            let u = out[d] + ls.exp() * eps;
+            input.push(u.tanh() * scale[d] + bias[d]);
+            log_pi += log_normal(u, out[d], ls.exp()) - (scale[d] * (1.0 - u.tanh().powi(2))).ln();
+        }
+        let q: Vec<f64> = (0..2)
+            .map(|e| mlp_f64(&st.critic_target, &[5, 16, 8, 1], 2, e, &input)[0])
+            .collect();
+        let bootstrap = 1.0 - f64::from(batch.terminated[row]);
+        let y = f64::from(batch.rewards[row])
+            + cfg.gamma * bootstrap * (q[0].min(q[1]) - alpha * log_pi);
+        assert!((f64::from(got[row]) - y).abs() < 1e-4, "row {row}: {} vs {y}", got[row]);
+    }
+}
+
+#[test]
+fn updates_are_deterministic_and_state_round_trips() {
+    let (mut a, _) = small_sac(9);
+    let (mut b, _) = small_sac(9);
+    let (batch, noise) = small_batch();
+    let before = a.state().unwrap();
+    let sa: Vec<UpdateStats> = (0..3).map(|_| a.update(&batch, &noise).unwrap()).collect();
+    let sb: Vec<UpdateStats> = (0..3).map(|_| b.update(&batch, &noise).unwrap()).collect();
+    assert_eq!(sa, sb);
+    let after = a.state().unwrap();
+    assert_eq!(after, b.state().unwrap());
+    assert_ne!(after.actor, before.actor, "the actor learns");
+    assert_ne!(after.critic, before.critic, "the critics learn");
+    assert_ne!(after.critic_target, before.critic_target, "targets follow");
+    assert_ne!(after.log_alpha, before.log_alpha, "the temperature is tuned");
+    // A restored agent continues exactly like the original.
+    let (mut c, _) = small_sac(1);
+    c.load_state(&after).unwrap();
+    assert_eq!(a.update(&batch, &noise).unwrap(), c.update(&batch, &noise).unwrap());
+    assert_eq!(a.state().unwrap(), c.state().unwrap());
+    // Bad input is refused with an error.
+    let mut bad = batch.clone();
+    bad.rewards[0] = f32::NAN;
+    assert!(a.update(&bad, &noise).is_err());
+    assert!(a.update(&batch, &noise[..3]).is_err());
+    assert!(a.act(&[0.0; 2], 1, None).is_err());
+    let mut wrong = after.clone();
+    wrong.actor.pop();
+    assert!(c.load_state(&wrong).is_err());
+}
+
+#[test]
+fn actions_stay_inside_the_box() {
+    let (sac, _) = small_sac(2);
+    let obs = [100.0f32, -100.0, 50.0];
+    for noise in [[8.0f32, -8.0], [-8.0, 8.0]] {
+        let a = sac.act(&obs, 1, Some(&noise)).unwrap();
+        assert!((-1.0..=1.0).contains(&a[0]) && (0.0..=4.0).contains(&a[1]), "{a:?}");
+    }
+    let det = sac.act(&obs, 1, None).unwrap();
+    assert_eq!(det, sac.act(&obs, 1, None).unwrap());
+}

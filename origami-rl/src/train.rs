@@ -1,0 +1,502 @@
+//! The training entry point: a SAC run in a run directory, from a caller-built environment.
+//!
+//! Run directory layout:
+//! ```text
+//! RUN_DIR/
+//!   config.toml          the SacConfig of the run
+//!   run.json             git revision(s), origami-rl version, shapes, the caller's extras
+//!   progress.csv         every log_interval env steps: losses, temperature, episode statistics
+//!   eval.csv             every eval_interval env steps and at the end: deterministic evaluation
+//!   tb/events.out.tfevents.origami-rl   TensorBoard scalars (CleanRL's names)
+//!   checkpoint/          meta.json, arrays.bin, replay.bin (see `checkpoint`)
+//!   summary.json         at the end: success_rate, return, steps, wall_s, steps_per_s, config
+//! ```
+
+use crate::checkpoint::{self, Checkpoint, Meta, Progress};
+use crate::collector::Collector;
+use crate::config::SacConfig;
+use crate::evaluate::{EvalResult, evaluate};
+use crate::replay::ReplayBuffer;
+use crate::runlog::{Csv, cell, git_revision};
+use crate::sac::{Batch, Sac, UpdateStats};
+use crate::tboard::EventWriter;
+use origami_core::env::Env;
+use origami_core::error::{OrigamiError, Result};
+use rand::{RngExt, SeedableRng};
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, VecDeque};
+use std::path::Path;
+use std::time::Instant;
+
+/// Header of `progress.csv`.
+pub const PROGRESS_HEADER: &str =
+    "step,updates,episodes,episodic_return,success_rate,qf1_loss,qf2_loss,actor_loss,alpha,alpha_loss";
+/// Header of `eval.csv`.
+pub const EVAL_HEADER: &str = "step,episodes,success_rate,return,return_std,final";
+/// Episodes in the training statistics windows (CleanRL's and SB3's 100).
+const WINDOW: usize = 100;
+/// Salt of the evaluation environment's construction seed.
+const EVAL_ENV_SALT: u64 = 0x0e7a_1e7a_1e7a_1e7a;
+
+/// How to run, beside the config.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    /// Continue the run in the directory from its checkpoint; the saved config is used, except
+    /// `total_steps`, which the caller's config may raise.
+    pub resume: bool,
+    /// Draw a progress bar on stderr (never when stderr is not a terminal).
+    pub progress_bar: bool,
+    /// Stop without a final checkpoint or summary once this many steps are done, leaving the
+    /// directory as a killed run would (what the resume tests use).
+    pub stop_after_steps: Option<u64>,
+    /// Extra keys for `run.json` and `summary.json` (e.g. task, observation mode).
+    pub extra: BTreeMap<String, serde_json::Value>,
+}
+
+/// The result of a run, written as `summary.json` (FORMATS.md: `success_rate`, `return`,
+/// `steps`, `wall_s`, `steps_per_s`, the config).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    /// Success rate of the final deterministic evaluation.
+    pub success_rate: f64,
+    /// Mean return of the final evaluation.
+    #[serde(rename = "return")]
+    pub return_mean: f64,
+    /// Standard deviation of the final evaluation's returns.
+    pub return_std: f64,
+    /// Episodes of the final evaluation.
+    pub eval_episodes: usize,
+    /// Environment steps trained.
+    pub steps: u64,
+    /// SAC updates taken.
+    pub updates: u64,
+    /// Training episodes finished.
+    pub episodes: u64,
+    /// Wall time of training and evaluation over every session of the run (s).
+    pub wall_s: f64,
+    /// `steps / wall_s`.
+    pub steps_per_s: f64,
+    /// False when the run stopped early (`stop_after_steps`): no final evaluation then.
+    pub completed: bool,
+    /// Revision of the code that finished the run.
+    pub git_revision: String,
+    /// The run's config.
+    pub config: SacConfig,
+    /// The caller's extra keys.
+    #[serde(flatten)]
+    pub extra: BTreeMap<String, serde_json::Value>,
+}
+
+struct Logs {
+    progress: Csv,
+    eval: Csv,
+    tb: EventWriter,
+}
+
+/// Trains SAC on environments built by `make_env` (called with `seed + i` for training
+/// environment `i` and with a salted seed for the evaluation environment) into `run_dir`.
+pub fn run<E: Env, F: Fn(u64) -> Result<E>>(
+    make_env: F,
+    cfg: &SacConfig,
+    run_dir: &Path,
+    opts: &RunOptions,
+) -> Result<Summary> {
+    let cfg = settle_config(cfg, run_dir, opts.resume)?;
+    let device = cfg.backend.device()?;
+    let envs = (0..cfg.num_envs)
+        .map(|i| make_env(cfg.seed.wrapping_add(i as u64)))
+        .collect::<Result<Vec<E>>>()?;
+    let mut eval_env = make_env(cfg.seed ^ EVAL_ENV_SALT)?;
+    let mut collector = Collector::new(envs, cfg.seed)?;
+    let space = collector.env().action_space().clone();
+    let (obs_dim, act_dim) = (collector.obs_dim(), space.dim());
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
+    let mut sac = Sac::new(&cfg, obs_dim, &space, &device, &mut rng)?;
+    let mut replay = ReplayBuffer::new(cfg.buffer_size, obs_dim, act_dim)?;
+    let mut progress = Progress {
+        next_log: cfg.log_interval,
+        next_eval: interval_start(cfg.eval_interval),
+        next_checkpoint: interval_start(cfg.checkpoint_interval),
+        ..Progress::default()
+    };
+    let keep = if opts.resume {
+        let dir = checkpoint::find(run_dir).ok_or_else(|| {
+            OrigamiError::invalid(format!(
+                "{}: no checkpoint to resume from",
+                run_dir.display()
+            ))
+        })?;
+        let ck = Checkpoint::read(&dir, true)?;
+        if (ck.meta.obs_dim, ck.meta.act_dim) != (obs_dim, act_dim)
+            || ck.meta.action_low != space.low()
+            || ck.meta.action_high != space.high()
+        {
+            return Err(OrigamiError::invalid(format!(
+                "{}: the checkpoint's policy ({} -> {}) does not fit this environment ({obs_dim} -> {act_dim})",
+                dir.display(),
+                ck.meta.obs_dim,
+                ck.meta.act_dim
+            )));
+        }
+        sac.load_state(&ck.sac)?;
+        collector.restore(ck.collector)?;
+        match (ck.meta.replay, ck.replay) {
+            (Some((len, pos)), Some(mut arrays)) => {
+                let path = dir.join("replay.bin");
+                replay.restore(len, pos, |k| arrays.take(k, &path))?;
+            }
+            _ => eprintln!(
+                "resume: the checkpoint has no replay buffer (save_replay_buffer = false); the run continues with an empty one and will not match an uninterrupted run"
+            ),
+        }
+        let pos: u128 = ck.meta.rng_word_pos.parse().map_err(|_| {
+            OrigamiError::bad_file(dir.join("meta.json"), Some("rng_word_pos"), "not a number")
+        })?;
+        rng.set_word_pos(pos);
+        progress = ck.meta.progress;
+        Some(progress.step)
+    } else {
+        None
+    };
+    write_run_json(run_dir, &cfg, obs_dim, act_dim, opts)?;
+    let mut logs = Logs {
+        progress: Csv::open(&run_dir.join("progress.csv"), PROGRESS_HEADER, keep)?,
+        eval: Csv::open(&run_dir.join("eval.csv"), EVAL_HEADER, keep)?,
+        tb: EventWriter::open(&run_dir.join("tb"), keep.map(|s| s as i64))?,
+    };
+    let mut windows = (
+        VecDeque::from(progress.recent_returns.clone()),
+        VecDeque::from(progress.recent_successes.clone()),
+    );
+    let bar = progress_bar(opts.progress_bar, cfg.total_steps, progress.step);
+    let session = Instant::now();
+    let (session_start_step, wall_before) = (progress.step, progress.wall_s);
+    let n = collector.num_envs();
+    let mut batch = Batch::default();
+    let mut noise = Vec::new();
+    while progress.step < cfg.total_steps {
+        if opts.stop_after_steps.is_some_and(|s| progress.step >= s) {
+            logs.tb.flush()?;
+            bar.abandon();
+            return Ok(summary(&cfg, &progress, &sac, None, false, opts));
+        }
+        let actions = if progress.step < cfg.learning_starts {
+            (0..n).flat_map(|_| space.sample(&mut rng)).collect::<Vec<f32>>()
+        } else {
+            normals(&mut rng, n * act_dim, &mut noise);
+            sac.act(collector.obs(), n, Some(&noise))?
+        };
+        let finished = collector.step(&actions, &mut replay)?;
+        progress.step += n as u64;
+        for f in finished {
+            progress.episodes += 1;
+            push_window(&mut windows.0, f.episode_return);
+            push_window(&mut windows.1, f.success);
+            logs.tb.scalar("charts/episodic_return", f.episode_return, progress.step)?;
+            logs.tb.scalar("charts/episodic_length", f.length as f64, progress.step)?;
+        }
+        if progress.step >= cfg.learning_starts {
+            let due = (progress.step - cfg.learning_starts) / cfg.env_steps_per_update;
+            while sac.updates() < due {
+                replay.sample_into(cfg.batch_size, &mut rng, &mut batch)?;
+                normals(&mut rng, 2 * cfg.batch_size * act_dim, &mut noise);
+                progress.last_update = Some(sac.update(&batch, &noise)?);
+            }
+        }
+        progress.recent_returns = windows.0.iter().copied().collect();
+        progress.recent_successes = windows.1.iter().copied().collect();
+        let sps = (progress.step - session_start_step) as f64 / session.elapsed().as_secs_f64().max(1e-9);
+        if progress.step >= progress.next_log {
+            log_progress(&mut logs, &progress, sac.updates(), sps)?;
+            progress.next_log = next_boundary(progress.step, cfg.log_interval);
+        }
+        if progress.step >= progress.next_eval {
+            let r = evaluate(&sac, &mut eval_env, cfg.eval_episodes, cfg.seed, cfg.eval_max_episode_steps)?;
+            log_eval(&mut logs, progress.step, &r, false)?;
+            progress.next_eval = next_boundary(progress.step, cfg.eval_interval);
+        }
+        if progress.step >= progress.next_checkpoint {
+            progress.next_checkpoint = next_boundary(progress.step, cfg.checkpoint_interval);
+            progress.wall_s = wall_before + session.elapsed().as_secs_f64();
+            logs.tb.flush()?;
+            save(run_dir, &cfg, &progress, &sac, &collector, &replay, &rng, &space, opts)?;
+        }
+        bar.set_position(progress.step.min(cfg.total_steps));
+        bar.set_message(bar_message(&progress, &windows.1));
+    }
+    let final_eval = evaluate(
+        &sac,
+        &mut eval_env,
+        cfg.final_eval_episodes,
+        cfg.seed,
+        cfg.eval_max_episode_steps,
+    )?;
+    log_eval(&mut logs, progress.step, &final_eval, true)?;
+    logs.tb.flush()?;
+    progress.wall_s = wall_before + session.elapsed().as_secs_f64();
+    progress.next_checkpoint = u64::MAX;
+    save(run_dir, &cfg, &progress, &sac, &collector, &replay, &rng, &space, opts)?;
+    bar.finish_and_clear();
+    let s = summary(&cfg, &progress, &sac, Some(&final_eval), true, opts);
+    origami_core::fsutil::write_json_atomic(&run_dir.join("summary.json"), &s)?;
+    origami_core::fsutil::write_json_atomic(&run_dir.join("final_eval.json"), &final_eval)?;
+    Ok(s)
+}
+
+/// The config of the run: the caller's for a new run (into an empty or new folder), the saved
+/// one for a resume (with the caller's `total_steps` when larger).
+fn settle_config(cfg: &SacConfig, run_dir: &Path, resume: bool) -> Result<SacConfig> {
+    cfg.validate()?;
+    let path = run_dir.join("config.toml");
+    if resume {
+        let mut saved = SacConfig::from_toml_file(&path)?;
+        saved.total_steps = saved.total_steps.max(cfg.total_steps);
+        return Ok(saved);
+    }
+    if run_dir.exists() {
+        let used = std::fs::read_dir(run_dir)
+            .map_err(|e| OrigamiError::io(run_dir, e))?
+            .next()
+            .is_some();
+        if used {
+            return Err(OrigamiError::invalid(format!(
+                "{} is not empty: choose a new run directory, or resume this one",
+                run_dir.display()
+            )));
+        }
+    }
+    std::fs::create_dir_all(run_dir).map_err(|e| OrigamiError::io(run_dir, e))?;
+    origami_core::fsutil::write_atomic(&path, cfg.to_toml()?.as_bytes())?;
+    Ok(cfg.clone())
+}
+
+fn write_run_json(
+    run_dir: &Path,
+    cfg: &SacConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    opts: &RunOptions,
+) -> Result<()> {
+    let path = run_dir.join("run.json");
+    let mut revisions: Vec<String> = if opts.resume && path.exists() {
+        let v: serde_json::Value = origami_core::fsutil::read_json(&path)?;
+        v.get("git_revisions")
+            .and_then(|r| serde_json::from_value(r.clone()).ok())
+            .unwrap_or_default()
+    } else {
+        Vec::new()
+    };
+    revisions.push(git_revision());
+    let json = serde_json::json!({
+        "format": "origami-sac-run/1",
+        "git_revision": revisions[0],
+        "git_revisions": revisions,
+        "origami_rl_version": env!("CARGO_PKG_VERSION"),
+        "obs_dim": obs_dim,
+        "act_dim": act_dim,
+        "backend": cfg.backend,
+        "extra": opts.extra,
+    });
+    origami_core::fsutil::write_json_atomic(&path, &json)
+}
+
+fn interval_start(interval: u64) -> u64 {
+    if interval == 0 { u64::MAX } else { interval }
+}
+
+/// The first multiple of `interval` after `step`.
+fn next_boundary(step: u64, interval: u64) -> u64 {
+    (step / interval + 1) * interval
+}
+
+fn normals<R: rand::Rng>(rng: &mut R, n: usize, out: &mut Vec<f32>) {
+    out.clear();
+    out.extend((0..n).map(|_| rng.sample::<f32, _>(StandardNormal)));
+}
+
+fn push_window<T>(w: &mut VecDeque<T>, v: T) {
+    if w.len() == WINDOW {
+        w.pop_front();
+    }
+    w.push_back(v);
+}
+
+fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
+    let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    (n > 0).then(|| s / n as f64)
+}
+
+fn log_progress(logs: &mut Logs, p: &Progress, updates: u64, sps: f64) -> Result<()> {
+    let ret = mean(p.recent_returns.iter().copied());
+    let succ = mean(p.recent_successes.iter().map(|&s| f64::from(u8::from(s))));
+    let u = p.last_update;
+    let pick = |f: fn(&UpdateStats) -> f64| u.as_ref().map(f);
+    logs.progress.row(&[
+        p.step.to_string(),
+        updates.to_string(),
+        p.episodes.to_string(),
+        cell(ret),
+        cell(succ),
+        cell(pick(|u| u.qf1_loss)),
+        cell(pick(|u| u.qf2_loss)),
+        cell(pick(|u| u.actor_loss)),
+        cell(pick(|u| u.alpha)),
+        cell(pick(|u| u.alpha_loss)),
+    ])?;
+    let tb = &mut logs.tb;
+    if let Some(s) = succ {
+        tb.scalar("charts/success_rate", s, p.step)?;
+    }
+    tb.scalar("charts/SPS", sps, p.step)?;
+    if let Some(u) = u {
+        tb.scalar("losses/qf1_loss", u.qf1_loss, p.step)?;
+        tb.scalar("losses/qf2_loss", u.qf2_loss, p.step)?;
+        tb.scalar("losses/actor_loss", u.actor_loss, p.step)?;
+        tb.scalar("losses/alpha", u.alpha, p.step)?;
+        tb.scalar("losses/alpha_loss", u.alpha_loss, p.step)?;
+    }
+    tb.flush()
+}
+
+fn log_eval(logs: &mut Logs, step: u64, r: &EvalResult, is_final: bool) -> Result<()> {
+    logs.eval.row(&[
+        step.to_string(),
+        r.episodes.len().to_string(),
+        cell(Some(r.success_rate)),
+        cell(Some(r.return_mean)),
+        cell(Some(r.return_std)),
+        u8::from(is_final).to_string(),
+    ])?;
+    logs.tb.scalar("eval/success_rate", r.success_rate, step)?;
+    logs.tb.scalar("eval/return", r.return_mean, step)?;
+    logs.tb.flush()
+}
+
+#[allow(clippy::too_many_arguments)]
+fn save<E: Env>(
+    run_dir: &Path,
+    cfg: &SacConfig,
+    progress: &Progress,
+    sac: &Sac,
+    collector: &Collector<E>,
+    replay: &ReplayBuffer,
+    rng: &rand_chacha::ChaCha8Rng,
+    space: &origami_core::env::BoxSpace,
+    opts: &RunOptions,
+) -> Result<()> {
+    let state = sac.state()?;
+    let col = collector.state();
+    let replay_arrays = cfg.save_replay_buffer.then(|| {
+        let mut a = crate::arrays::Arrays::new();
+        for (k, v) in replay.arrays() {
+            a.insert(k, v.to_vec());
+        }
+        a
+    });
+    let meta = Meta {
+        format: checkpoint::FORMAT.into(),
+        obs_dim: sac.obs_dim(),
+        act_dim: sac.act_dim(),
+        action_low: space.low().to_vec(),
+        action_high: space.high().to_vec(),
+        config: cfg.clone(),
+        progress: progress.clone(),
+        rng_word_pos: rng.get_word_pos().to_string(),
+        log_alpha: state.log_alpha,
+        alpha_adam: state.alpha_adam,
+        updates: state.updates,
+        adam_steps: [state.actor_opt.t, state.critic_opt.t],
+        episodes_started: col.episodes_started.clone(),
+        episode_returns: col.returns.clone(),
+        episode_successes: col.successes.clone(),
+        replay: cfg
+            .save_replay_buffer
+            .then(|| (replay.len(), replay.position())),
+        extra: opts.extra.clone(),
+    };
+    Checkpoint {
+        meta,
+        sac: state,
+        collector: col,
+        replay: replay_arrays,
+    }
+    .write(run_dir)
+}
+
+fn summary(
+    cfg: &SacConfig,
+    p: &Progress,
+    sac: &Sac,
+    eval: Option<&EvalResult>,
+    completed: bool,
+    opts: &RunOptions,
+) -> Summary {
+    Summary {
+        success_rate: eval.map_or(f64::NAN, |e| e.success_rate),
+        return_mean: eval.map_or(f64::NAN, |e| e.return_mean),
+        return_std: eval.map_or(f64::NAN, |e| e.return_std),
+        eval_episodes: eval.map_or(0, |e| e.episodes.len()),
+        steps: p.step,
+        updates: sac.updates(),
+        episodes: p.episodes,
+        wall_s: p.wall_s,
+        steps_per_s: if p.wall_s > 0.0 {
+            p.step as f64 / p.wall_s
+        } else {
+            0.0
+        },
+        completed,
+        git_revision: git_revision(),
+        config: cfg.clone(),
+        extra: opts.extra.clone(),
+    }
+}
+
+fn progress_bar(show: bool, total: u64, pos: u64) -> indicatif::ProgressBar {
+    let target = if show {
+        indicatif::ProgressDrawTarget::stderr()
+    } else {
+        indicatif::ProgressDrawTarget::hidden()
+    };
+    let bar = indicatif::ProgressBar::with_draw_target(Some(total), target);
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{elapsed_precise} [{bar:30}] {pos}/{len} steps, {per_sec}, eta {eta} {msg}",
+    ) {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.set_position(pos);
+    bar
+}
+
+fn bar_message(p: &Progress, successes: &VecDeque<bool>) -> String {
+    let rate = mean(successes.iter().map(|&s| f64::from(u8::from(s))));
+    format!(
+        "{} episodes, success {}",
+        p.episodes,
+        rate.map_or("-".into(), |r| format!("{:.0}%", 100.0 * r))
+    )
+}
+
+/// Loads the policy of a checkpoint folder (or of the run directory holding it), for
+/// evaluation; the replay buffer is not read.
+pub fn load_policy(path: &Path) -> Result<(Sac, Meta)> {
+    let dir = if path.join("meta.json").is_file() {
+        path.to_path_buf()
+    } else {
+        checkpoint::find(path).ok_or_else(|| {
+            OrigamiError::invalid(format!("{}: neither a checkpoint nor a run directory with one", path.display()))
+        })?
+    };
+    let ck = Checkpoint::read(&dir, false)?;
+    let space = origami_core::env::BoxSpace::new(ck.meta.action_low.clone(), ck.meta.action_high.clone())?;
+    let device = ck.meta.config.backend.device()?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let mut sac = Sac::new(&ck.meta.config, ck.meta.obs_dim, &space, &device, &mut rng)?;
+    sac.load_state(&ck.sac)?;
+    Ok((sac, ck.meta))
+}
+
+#[cfg(test)]
+#[path = "train_tests.rs"]
+mod tests;
