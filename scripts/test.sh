@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # The test command of the README: sets up what the tests need, then runs the whole suite.
-# - a Python venv (.venv) with the packages of the cross-checks (NumPy, SciPy, scikit-learn);
+# - a Python venv (.venv) with the packages of the cross-checks (NumPy, SciPy, scikit-learn,
+#   TensorBoard's own event reader);
 # - every test of the workspace, built once in the release profile.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 VENV=${ORIGAMI_VENV:-.venv}
-PY_PACKAGES=(numpy==2.2.6 scipy==1.15.3 scikit-learn==1.6.1)
-if [ ! -x "$VENV/bin/python" ] || ! "$VENV/bin/python" -c 'import numpy, scipy, sklearn' 2>/dev/null; then
+PY_PACKAGES=(numpy==2.2.6 scipy==1.15.3 scikit-learn==1.6.1 tensorboard==2.21.0)
+if [ ! -x "$VENV/bin/python" ] || ! "$VENV/bin/python" -c 'import numpy, scipy, sklearn, tensorboard' 2>/dev/null; then
   echo "== setting up the Python venv $VENV (${PY_PACKAGES[*]})"
   python3 -m venv "$VENV"
   "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check "${PY_PACKAGES[@]}"
@@ -17,3 +18,8 @@ export ORIGAMI_REQUIRE_PYTHON=1
 
 echo "== cargo test (release)"
 cargo test --release --workspace --all-targets "$@"
+
+# The GPU backends of origami-rl only compile here (no GPU in CI); their own target directory
+# keeps burn's wgpu feature set from rebuilding the main tree (STACK.md).
+echo "== cargo check origami-rl --features wgpu,cuda"
+CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-target}/gpu-check" cargo check -p origami-rl --features wgpu,cuda

@@ -1,5 +1,6 @@
-//! Shared pieces of the experiments binaries: the `origami` command line and the perf report's
-//! registry of sections.
+//! Shared pieces of the experiments binaries: the `origami` command line, the perf report's
+//! registry of sections, and what the SAC binaries share (`train_cli`).
 
 pub mod cli;
 pub mod perf;
+pub mod train_cli;

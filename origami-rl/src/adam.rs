@@ -60,7 +60,11 @@ impl Adam {
         for (i, g) in grads.into_iter().enumerate() {
             let m = self.m[i].clone().mul_scalar(b1) + g.clone().mul_scalar(1.0 - b1);
             let v = self.v[i].clone().mul_scalar(b2) + g.square().mul_scalar(1.0 - b2);
-            let denom = v.clone().sqrt().mul_scalar(inv_sqrt_bias2).add_scalar(self.eps);
+            let denom = v
+                .clone()
+                .sqrt()
+                .mul_scalar(inv_sqrt_bias2)
+                .add_scalar(self.eps);
             params[i] = params[i].clone() - (m.clone() / denom).mul_scalar(step_size);
             self.m[i] = m;
             self.v[i] = v;

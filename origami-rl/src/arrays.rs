@@ -52,7 +52,11 @@ impl Arrays {
 
     /// Writes the file atomically.
     pub fn write(&self, path: &Path) -> Result<()> {
-        let index: Vec<(&str, usize)> = self.map.iter().map(|(k, v)| (k.as_str(), v.len())).collect();
+        let index: Vec<(&str, usize)> = self
+            .map
+            .iter()
+            .map(|(k, v)| (k.as_str(), v.len()))
+            .collect();
         let header = serde_json::to_vec(&index)
             .map_err(|e| OrigamiError::Numerical(format!("cannot serialise array index: {e}")))?;
         origami_core::fsutil::write_atomic_with(path, |f| {
@@ -74,7 +78,8 @@ impl Arrays {
         let bad = |msg: String| OrigamiError::bad_file(path, None, msg);
         let mut f = std::fs::File::open(path).map_err(|e| OrigamiError::io(path, e))?;
         let mut bytes = Vec::new();
-        f.read_to_end(&mut bytes).map_err(|e| OrigamiError::io(path, e))?;
+        f.read_to_end(&mut bytes)
+            .map_err(|e| OrigamiError::io(path, e))?;
         if bytes.len() < 16 || &bytes[..8] != MAGIC {
             return Err(bad("not an origami-rl array file".into()));
         }
@@ -120,7 +125,12 @@ mod tests {
         let mut b = Arrays::read(&p).unwrap();
         assert_eq!(a, b);
         assert_eq!(b.take_list("net"), vec![vec![3.0], vec![]]);
-        assert!(b.take("missing", &p).unwrap_err().to_string().contains("missing"));
+        assert!(
+            b.take("missing", &p)
+                .unwrap_err()
+                .to_string()
+                .contains("missing")
+        );
         let bytes = std::fs::read(&p).unwrap();
         std::fs::write(&p, &bytes[..bytes.len() - 2]).unwrap();
         assert!(Arrays::read(&p).is_err());

@@ -20,13 +20,19 @@ pub const BATCH: usize = 256;
 /// A random batch of the benchmark's shapes and the noise of one update.
 pub fn random_batch(seed: u64) -> (Batch, Vec<f32>) {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let mut normal = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.sample(StandardNormal)).collect() };
+    let mut normal =
+        |n: usize| -> Vec<f32> { (0..n).map(|_| rng.sample(StandardNormal)).collect() };
     let obs = normal(BATCH * OBS_DIM);
     let next_obs = normal(BATCH * OBS_DIM);
-    let actions = normal(BATCH * ACT_DIM).iter().map(|v: &f32| v.tanh()).collect();
+    let actions = normal(BATCH * ACT_DIM)
+        .iter()
+        .map(|v: &f32| v.tanh())
+        .collect();
     let rewards = normal(BATCH);
     let noise = normal(2 * BATCH * ACT_DIM);
-    let terminated = (0..BATCH).map(|i| if i % 50 == 0 { 1.0 } else { 0.0 }).collect();
+    let terminated = (0..BATCH)
+        .map(|i| if i % 50 == 0 { 1.0 } else { 0.0 })
+        .collect();
     (
         Batch {
             len: BATCH,

@@ -85,7 +85,8 @@ impl<E: Env> Collector<E> {
         })?;
         let act_dim = first.action_space().dim();
         if let Some(i) = envs.iter().position(|e| {
-            e.observation_space() != first.observation_space() || e.action_space() != first.action_space()
+            e.observation_space() != first.observation_space()
+                || e.action_space() != first.action_space()
         }) {
             return Err(OrigamiError::invalid(format!(
                 "environment {i} has other spaces than environment 0"
@@ -201,9 +202,14 @@ impl<E: Env> Collector<E> {
     pub fn restore(&mut self, state: CollectorState) -> Result<()> {
         let n = self.envs.len();
         let (o, a) = (self.obs_dim, self.act_dim);
-        if [state.episodes_started.len(), state.episode_actions.len(), state.returns.len(), state.successes.len()]
-            .iter()
-            .any(|&l| l != n)
+        if [
+            state.episodes_started.len(),
+            state.episode_actions.len(),
+            state.returns.len(),
+            state.successes.len(),
+        ]
+        .iter()
+        .any(|&l| l != n)
             || state.obs.len() != n * o
         {
             return Err(OrigamiError::invalid(format!(

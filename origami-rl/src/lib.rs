@@ -35,6 +35,6 @@ pub mod train;
 
 pub use config::SacConfig;
 pub use device::Backend;
-pub use sac::{Batch, Sac, UpdateStats};
 pub use evaluate::{EvalResult, evaluate};
+pub use sac::{Batch, Sac, UpdateStats};
 pub use train::{RunOptions, Summary, load_policy, run};

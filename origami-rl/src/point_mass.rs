@@ -7,7 +7,8 @@
 //! step: `-|g - p|` after the move, plus `SUCCESS_BONUS` when the goal is reached, which
 //! terminates the episode. [`point_mass`] adds a time limit (truncation).
 //!
-//! The optimal policy moves straight at the goal at full speed: [`PointMass::expert_action`].
+//! The optimal policy closes each coordinate's gap as fast as the box of actions allows (the
+//! distance after every step is then the smallest reachable): [`PointMass::expert_action`].
 
 use origami_core::env::{BoxSpace, Env, EnvRng, EpisodeGuard, Info, Observation, Space, Step};
 use origami_core::env::{TimeLimit, env_rng};
@@ -66,13 +67,13 @@ impl PointMass {
         (self.goal[0] - self.pos[0]).hypot(self.goal[1] - self.pos[1])
     }
 
-    /// The optimal action for observation `obs` (`[g - p, p]`): full speed towards the goal,
-    /// slowing down on the last step so as not to overshoot.
+    /// The optimal action for observation `obs` (`[g - p, p]`): each coordinate moves by its
+    /// whole gap, or by the most one step allows.
     pub fn expert_action(obs: &[f32]) -> Vec<f32> {
-        let (dx, dy) = (obs[0], obs[1]);
-        let d = dx.hypot(dy);
-        let k = if d > STEP_M { 1.0 / d } else { 1.0 / STEP_M };
-        vec![(dx * k).clamp(-1.0, 1.0), (dy * k).clamp(-1.0, 1.0)]
+        vec![
+            (obs[0] / STEP_M).clamp(-1.0, 1.0),
+            (obs[1] / STEP_M).clamp(-1.0, 1.0),
+        ]
     }
 }
 
@@ -89,7 +90,12 @@ impl Env for PointMass {
         if let Some(s) = seed {
             self.rng = env_rng(s);
         }
-        let mut draw = || [self.rng.random_range(-1.0..1.0), self.rng.random_range(-1.0..1.0)];
+        let mut draw = || {
+            [
+                self.rng.random_range(-1.0..1.0),
+                self.rng.random_range(-1.0..1.0),
+            ]
+        };
         self.pos = draw();
         self.goal = draw();
         self.guard.start();
@@ -103,8 +109,8 @@ impl Env for PointMass {
     fn step(&mut self, action: &[f32]) -> Result<Step> {
         self.guard.check_step(&self.act_space, action)?;
         let a = self.act_space.clip(action);
-        for d in 0..2 {
-            self.pos[d] = (self.pos[d] + STEP_M * a[d]).clamp(-1.0, 1.0);
+        for (p, a) in self.pos.iter_mut().zip(&a) {
+            *p = (*p + STEP_M * a).clamp(-1.0, 1.0);
         }
         let dist = self.dist();
         let success = dist < GOAL_RADIUS_M;
@@ -133,7 +139,7 @@ mod tests {
         for seed in 0..50 {
             let (obs, _) = env.reset(Some(seed)).unwrap();
             let mut o = obs.as_vector().unwrap().to_vec();
-            let start_dist = o[0].hypot(o[1]);
+            let start_gap = o[0].abs().max(o[1].abs());
             let mut steps = 0;
             loop {
                 let s = env.step(&PointMass::expert_action(&o)).unwrap();
@@ -145,8 +151,8 @@ mod tests {
                     break;
                 }
             }
-            // Straight at full speed: ceil(d / step) steps, one more when it lands on the rim.
-            assert!(steps as f32 <= (start_dist / STEP_M).ceil() + 1.0);
+            // Both coordinates at full speed: the larger gap sets the number of steps.
+            assert!(steps as f32 <= (start_gap / STEP_M).ceil());
         }
         let first = env.reset(Some(9)).unwrap().0;
         env.reset(Some(3)).unwrap();
@@ -163,6 +169,9 @@ mod tests {
         for _ in 0..5 {
             assert!(env.step(&[0.0, 0.0]).is_ok());
         }
-        assert!(env.step(&[0.0, 0.0]).is_err(), "truncated episode must be reset");
+        assert!(
+            env.step(&[0.0, 0.0]).is_err(),
+            "truncated episode must be reset"
+        );
     }
 }

@@ -67,7 +67,9 @@ impl ReplayBuffer {
         next_obs: &[f32],
         terminated: bool,
     ) -> Result<()> {
-        if obs.len() != self.obs_dim || next_obs.len() != self.obs_dim || action.len() != self.act_dim
+        if obs.len() != self.obs_dim
+            || next_obs.len() != self.obs_dim
+            || action.len() != self.act_dim
         {
             return Err(OrigamiError::invalid(format!(
                 "replay buffer: transition of {} / {} / {} values, expected {} / {} / {}",
@@ -80,7 +82,11 @@ impl ReplayBuffer {
             )));
         }
         if !reward.is_finite()
-            || obs.iter().chain(action).chain(next_obs).any(|v| !v.is_finite())
+            || obs
+                .iter()
+                .chain(action)
+                .chain(next_obs)
+                .any(|v| !v.is_finite())
         {
             return Err(OrigamiError::invalid(
                 "replay buffer: transition with a non-finite value",
@@ -99,7 +105,12 @@ impl ReplayBuffer {
 
     /// Fills `batch` with `n` transitions drawn uniformly with replacement by `rng`, reusing its
     /// allocations.
-    pub fn sample_into<R: rand::Rng>(&self, n: usize, rng: &mut R, batch: &mut Batch) -> Result<()> {
+    pub fn sample_into<R: rand::Rng>(
+        &self,
+        n: usize,
+        rng: &mut R,
+        batch: &mut Batch,
+    ) -> Result<()> {
         if self.len == 0 || n == 0 {
             return Err(OrigamiError::invalid(format!(
                 "replay buffer: cannot sample {n} transitions from {} stored",
@@ -120,9 +131,13 @@ impl ReplayBuffer {
         for _ in 0..n {
             let i = rng.random_range(0..self.len);
             batch.obs.extend_from_slice(&self.obs[i * o..(i + 1) * o]);
-            batch.actions.extend_from_slice(&self.actions[i * a..(i + 1) * a]);
+            batch
+                .actions
+                .extend_from_slice(&self.actions[i * a..(i + 1) * a]);
             batch.rewards.push(self.rewards[i]);
-            batch.next_obs.extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
+            batch
+                .next_obs
+                .extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
             batch.terminated.push(self.terminated[i]);
         }
         Ok(())
@@ -214,7 +229,11 @@ mod tests {
             assert_eq!(batch.next_obs[2 * r], x + 1.0);
             assert_eq!(batch.actions[r], x / 10.0);
             assert_eq!(batch.rewards[r], x);
-            let term = if (x as usize) % 3 == 0 { 1.0 } else { 0.0 };
+            let term = if (x as usize).is_multiple_of(3) {
+                1.0
+            } else {
+                0.0
+            };
             assert_eq!(batch.terminated[r], term);
             seen.insert(x as i32);
         }
@@ -237,9 +256,19 @@ mod tests {
         assert_eq!(b, c);
         assert!(c.restore(5, 1, |k| Ok(arrays[k].clone())).is_err());
         let mut d = ReplayBuffer::new(8, 2, 1).unwrap();
-        assert!(d.push(&[f32::NAN, 0.0], &[0.0], 0.0, &[0.0, 0.0], false).is_err());
+        assert!(
+            d.push(&[f32::NAN, 0.0], &[0.0], 0.0, &[0.0, 0.0], false)
+                .is_err()
+        );
         assert!(d.push(&[0.0], &[0.0], 0.0, &[0.0, 0.0], false).is_err());
         assert!(d.is_empty());
-        assert!(d.sample_into(4, &mut rand_chacha::ChaCha8Rng::seed_from_u64(0), &mut Batch::default()).is_err());
+        assert!(
+            d.sample_into(
+                4,
+                &mut rand_chacha::ChaCha8Rng::seed_from_u64(0),
+                &mut Batch::default()
+            )
+            .is_err()
+        );
     }
 }

@@ -76,7 +76,10 @@ pub fn soft_td_target(
     alpha: f64,
     gamma: f64,
 ) -> Tensor<3> {
-    let min_q = next_q.clone().narrow(0, 0, 1).min_pair(next_q.narrow(0, 1, 1));
+    let min_q = next_q
+        .clone()
+        .narrow(0, 0, 1)
+        .min_pair(next_q.narrow(0, 1, 1));
     let soft_v = min_q - next_log_pi.mul_scalar(alpha);
     let not_done = terminated.neg().add_scalar(1.0);
     rewards + (not_done * soft_v).mul_scalar(gamma)
@@ -218,7 +221,8 @@ impl Sac {
             .zip(action_space.high())
             .map(|(l, h)| 0.5 * (h + l))
             .collect();
-        let row = |v: &[f32]| Tensor::from_data(TensorData::new(v.to_vec(), [1, 1, act_dim]), device);
+        let row =
+            |v: &[f32]| Tensor::from_data(TensorData::new(v.to_vec(), [1, 1, act_dim]), device);
         let mut sizes = vec![obs_dim];
         sizes.extend(&cfg.hidden);
         sizes.push(2 * act_dim);
@@ -280,7 +284,10 @@ impl Sac {
     }
 
     fn tensor(&self, data: &[f32], rows: usize, cols: usize) -> Tensor<3> {
-        Tensor::from_data(TensorData::new(data.to_vec(), [1, rows, cols]), &self.device)
+        Tensor::from_data(
+            TensorData::new(data.to_vec(), [1, rows, cols]),
+            &self.device,
+        )
     }
 
     /// Mean and clamped log-std of the actor for `obs` (`[1, B, O]`), run with `params`.
@@ -436,7 +443,10 @@ impl Sac {
         }
 
         self.updates += 1;
-        if self.updates % self.cfg.target_network_frequency == 0 {
+        if self
+            .updates
+            .is_multiple_of(self.cfg.target_network_frequency)
+        {
             self.critic_target.polyak_from(&self.critic, self.cfg.tau);
         }
         let stats = UpdateStats {
@@ -446,9 +456,14 @@ impl Sac {
             alpha,
             alpha_loss,
         };
-        if [stats.qf1_loss, stats.qf2_loss, stats.actor_loss, self.log_alpha]
-            .iter()
-            .any(|v| !v.is_finite())
+        if [
+            stats.qf1_loss,
+            stats.qf2_loss,
+            stats.actor_loss,
+            self.log_alpha,
+        ]
+        .iter()
+        .any(|v| !v.is_finite())
         {
             return Err(OrigamiError::Numerical(format!(
                 "SAC update {} diverged (losses {stats:?}, log_alpha {})",

@@ -68,7 +68,9 @@ fn squashed_density_integrates_to_one_and_stays_exact_when_saturated() {
     // 1-D: integrate exp(log pi(a)) over the action interval on a fine grid of u.
     let (mu, ls, s, b) = (0.7f32, -0.3f32, 2.0f32, 0.5f32);
     let n = 4001;
-    let eps: Vec<f32> = (0..n).map(|k| -8.0 + 16.0 * k as f32 / (n - 1) as f32).collect();
+    let eps: Vec<f32> = (0..n)
+        .map(|k| -8.0 + 16.0 * k as f32 / (n - 1) as f32)
+        .collect();
     let (act, lp) = squashed_sample(
         t3(&vec![mu; n], n, 1),
         t3(&vec![ls; n], n, 1),
@@ -83,7 +85,10 @@ fn squashed_density_integrates_to_one_and_stays_exact_when_saturated() {
         let da = f64::from(act[k] - act[k - 1]);
         integral += 0.5 * da * (f64::from(lp[k]).exp() + f64::from(lp[k - 1]).exp());
     }
-    assert!((integral - 1.0).abs() < 2e-3, "density integrates to {integral}");
+    assert!(
+        (integral - 1.0).abs() < 2e-3,
+        "density integrates to {integral}"
+    );
     // At u = 10 the naive f32 form log(1 - tanh^2 u + 1e-6) is off by 4.8 nats; this one is not.
     let (_, lp) = squashed_sample(
         t3(&[10.0], 1, 1),
@@ -99,14 +104,19 @@ fn squashed_density_integrates_to_one_and_stays_exact_when_saturated() {
 
 #[test]
 fn temperature_gradient_matches_finite_differences() {
-    for (log_alpha, mean_log_pi, h_target) in [(0.0, 1.2, -3.0), (-2.3, -4.5, -3.0), (0.7, 0.0, -1.0)] {
+    for (log_alpha, mean_log_pi, h_target) in
+        [(0.0, 1.2, -3.0), (-2.3, -4.5, -3.0), (0.7, 0.0, -1.0)]
+    {
         let (loss, grad) = alpha_loss_and_grad(log_alpha, mean_log_pi, h_target);
         assert!((loss + f64::exp(log_alpha) * (mean_log_pi + h_target)).abs() < 1e-12);
         let h = 1e-6;
         let fd = (alpha_loss_and_grad(log_alpha + h, mean_log_pi, h_target).0
             - alpha_loss_and_grad(log_alpha - h, mean_log_pi, h_target).0)
             / (2.0 * h);
-        assert!((grad - fd).abs() < 1e-6 * (1.0 + fd.abs()), "{grad} vs {fd}");
+        assert!(
+            (grad - fd).abs() < 1e-6 * (1.0 + fd.abs()),
+            "{grad} vs {fd}"
+        );
         // Descent raises alpha when the policy's entropy (-mean log pi) is below the target.
         assert_eq!(grad < 0.0, -mean_log_pi < h_target);
     }
@@ -184,7 +194,10 @@ fn critic_target_matches_an_independent_f64_forward() {
     let (scale, bias) = ([1.0, 2.0], [0.0, 2.0]);
     let alpha = cfg.alpha;
     for row in 0..2 {
-        let s: Vec<f64> = batch.next_obs[3 * row..3 * row + 3].iter().map(|&v| f64::from(v)).collect();
+        let s: Vec<f64> = batch.next_obs[3 * row..3 * row + 3]
+            .iter()
+            .map(|&v| f64::from(v))
+            .collect();
         let out = mlp_f64(&st.actor, &[3, 16, 8, 4], 1, 0, &s);
         let mut input = s.clone();
         let mut log_pi = 0.0;
@@ -201,7 +214,11 @@ fn critic_target_matches_an_independent_f64_forward() {
         let bootstrap = 1.0 - f64::from(batch.terminated[row]);
         let y = f64::from(batch.rewards[row])
             + cfg.gamma * bootstrap * (q[0].min(q[1]) - alpha * log_pi);
-        assert!((f64::from(got[row]) - y).abs() < 1e-4, "row {row}: {} vs {y}", got[row]);
+        assert!(
+            (f64::from(got[row]) - y).abs() < 1e-4,
+            "row {row}: {} vs {y}",
+            got[row]
+        );
     }
 }
 
@@ -219,11 +236,17 @@ fn updates_are_deterministic_and_state_round_trips() {
     assert_ne!(after.actor, before.actor, "the actor learns");
     assert_ne!(after.critic, before.critic, "the critics learn");
     assert_ne!(after.critic_target, before.critic_target, "targets follow");
-    assert_ne!(after.log_alpha, before.log_alpha, "the temperature is tuned");
+    assert_ne!(
+        after.log_alpha, before.log_alpha,
+        "the temperature is tuned"
+    );
     // A restored agent continues exactly like the original.
     let (mut c, _) = small_sac(1);
     c.load_state(&after).unwrap();
-    assert_eq!(a.update(&batch, &noise).unwrap(), c.update(&batch, &noise).unwrap());
+    assert_eq!(
+        a.update(&batch, &noise).unwrap(),
+        c.update(&batch, &noise).unwrap()
+    );
     assert_eq!(a.state().unwrap(), c.state().unwrap());
     // Bad input is refused with an error.
     let mut bad = batch.clone();
@@ -242,7 +265,10 @@ fn actions_stay_inside_the_box() {
     let obs = [100.0f32, -100.0, 50.0];
     for noise in [[8.0f32, -8.0], [-8.0, 8.0]] {
         let a = sac.act(&obs, 1, Some(&noise)).unwrap();
-        assert!((-1.0..=1.0).contains(&a[0]) && (0.0..=4.0).contains(&a[1]), "{a:?}");
+        assert!(
+            (-1.0..=1.0).contains(&a[0]) && (0.0..=4.0).contains(&a[1]),
+            "{a:?}"
+        );
     }
     let det = sac.act(&obs, 1, None).unwrap();
     assert_eq!(det, sac.act(&obs, 1, None).unwrap());

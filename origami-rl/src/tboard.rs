@@ -52,7 +52,12 @@ fn bytes_field(field: u32, payload: &[u8], out: &mut Vec<u8>) {
 }
 
 /// A serialised `Event` with wall time, step and either a file version or one scalar.
-fn event(wall_time_s: f64, step: i64, file_version: Option<&str>, scalar: Option<(&str, f32)>) -> Vec<u8> {
+fn event(
+    wall_time_s: f64,
+    step: i64,
+    file_version: Option<&str>,
+    scalar: Option<(&str, f32)>,
+) -> Vec<u8> {
     let mut e = Vec::new();
     e.push(0x09); // field 1, 64-bit: wall_time
     e.extend_from_slice(&wall_time_s.to_le_bytes());
@@ -101,7 +106,10 @@ fn read_records(path: &Path) -> Result<Vec<(i64, Vec<u8>)>> {
         if crc != masked_crc(data) {
             return Err(bad("corrupt TensorBoard record (checksum)"));
         }
-        out.push((event_step(data).ok_or_else(|| bad("event without a step"))?, bytes[i..end].to_vec()));
+        out.push((
+            event_step(data).ok_or_else(|| bad("event without a step"))?,
+            bytes[i..end].to_vec(),
+        ));
         i = end;
     }
     Ok(out)
@@ -187,12 +195,19 @@ impl EventWriter {
 
     /// Adds one scalar at an environment step.
     pub fn scalar(&mut self, tag: &str, value: f64, step: u64) -> Result<()> {
-        self.write(&event(now_s(), step as i64, None, Some((tag, value as f32))))
+        self.write(&event(
+            now_s(),
+            step as i64,
+            None,
+            Some((tag, value as f32)),
+        ))
     }
 
     /// Writes buffered events to disk.
     pub fn flush(&mut self) -> Result<()> {
-        self.out.flush().map_err(|e| OrigamiError::io(&self.path, e))
+        self.out
+            .flush()
+            .map_err(|e| OrigamiError::io(&self.path, e))
     }
 }
 

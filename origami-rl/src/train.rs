@@ -30,8 +30,7 @@ use std::path::Path;
 use std::time::Instant;
 
 /// Header of `progress.csv`.
-pub const PROGRESS_HEADER: &str =
-    "step,updates,episodes,episodic_return,success_rate,qf1_loss,qf2_loss,actor_loss,alpha,alpha_loss";
+pub const PROGRESS_HEADER: &str = "step,updates,episodes,episodic_return,success_rate,qf1_loss,qf2_loss,actor_loss,alpha,alpha_loss";
 /// Header of `eval.csv`.
 pub const EVAL_HEADER: &str = "step,episodes,success_rate,return,return_std,final";
 /// Episodes in the training statistics windows (CleanRL's and SB3's 100).
@@ -182,7 +181,9 @@ pub fn run<E: Env, F: Fn(u64) -> Result<E>>(
             return Ok(summary(&cfg, &progress, &sac, None, false, opts));
         }
         let actions = if progress.step < cfg.learning_starts {
-            (0..n).flat_map(|_| space.sample(&mut rng)).collect::<Vec<f32>>()
+            (0..n)
+                .flat_map(|_| space.sample(&mut rng))
+                .collect::<Vec<f32>>()
         } else {
             normals(&mut rng, n * act_dim, &mut noise);
             sac.act(collector.obs(), n, Some(&noise))?
@@ -193,8 +194,10 @@ pub fn run<E: Env, F: Fn(u64) -> Result<E>>(
             progress.episodes += 1;
             push_window(&mut windows.0, f.episode_return);
             push_window(&mut windows.1, f.success);
-            logs.tb.scalar("charts/episodic_return", f.episode_return, progress.step)?;
-            logs.tb.scalar("charts/episodic_length", f.length as f64, progress.step)?;
+            logs.tb
+                .scalar("charts/episodic_return", f.episode_return, progress.step)?;
+            logs.tb
+                .scalar("charts/episodic_length", f.length as f64, progress.step)?;
         }
         if progress.step >= cfg.learning_starts {
             let due = (progress.step - cfg.learning_starts) / cfg.env_steps_per_update;
@@ -206,13 +209,20 @@ pub fn run<E: Env, F: Fn(u64) -> Result<E>>(
         }
         progress.recent_returns = windows.0.iter().copied().collect();
         progress.recent_successes = windows.1.iter().copied().collect();
-        let sps = (progress.step - session_start_step) as f64 / session.elapsed().as_secs_f64().max(1e-9);
+        let sps =
+            (progress.step - session_start_step) as f64 / session.elapsed().as_secs_f64().max(1e-9);
         if progress.step >= progress.next_log {
             log_progress(&mut logs, &progress, sac.updates(), sps)?;
             progress.next_log = next_boundary(progress.step, cfg.log_interval);
         }
         if progress.step >= progress.next_eval {
-            let r = evaluate(&sac, &mut eval_env, cfg.eval_episodes, cfg.seed, cfg.eval_max_episode_steps)?;
+            let r = evaluate(
+                &sac,
+                &mut eval_env,
+                cfg.eval_episodes,
+                cfg.seed,
+                cfg.eval_max_episode_steps,
+            )?;
             log_eval(&mut logs, progress.step, &r, false)?;
             progress.next_eval = next_boundary(progress.step, cfg.eval_interval);
         }
@@ -220,7 +230,9 @@ pub fn run<E: Env, F: Fn(u64) -> Result<E>>(
             progress.next_checkpoint = next_boundary(progress.step, cfg.checkpoint_interval);
             progress.wall_s = wall_before + session.elapsed().as_secs_f64();
             logs.tb.flush()?;
-            save(run_dir, &cfg, &progress, &sac, &collector, &replay, &rng, &space, opts)?;
+            save(
+                run_dir, &cfg, &progress, &sac, &collector, &replay, &rng, &space, opts,
+            )?;
         }
         bar.set_position(progress.step.min(cfg.total_steps));
         bar.set_message(bar_message(&progress, &windows.1));
@@ -236,7 +248,9 @@ pub fn run<E: Env, F: Fn(u64) -> Result<E>>(
     logs.tb.flush()?;
     progress.wall_s = wall_before + session.elapsed().as_secs_f64();
     progress.next_checkpoint = u64::MAX;
-    save(run_dir, &cfg, &progress, &sac, &collector, &replay, &rng, &space, opts)?;
+    save(
+        run_dir, &cfg, &progress, &sac, &collector, &replay, &rng, &space, opts,
+    )?;
     bar.finish_and_clear();
     let s = summary(&cfg, &progress, &sac, Some(&final_eval), true, opts);
     origami_core::fsutil::write_json_atomic(&run_dir.join("summary.json"), &s)?;
@@ -485,11 +499,15 @@ pub fn load_policy(path: &Path) -> Result<(Sac, Meta)> {
         path.to_path_buf()
     } else {
         checkpoint::find(path).ok_or_else(|| {
-            OrigamiError::invalid(format!("{}: neither a checkpoint nor a run directory with one", path.display()))
+            OrigamiError::invalid(format!(
+                "{}: neither a checkpoint nor a run directory with one",
+                path.display()
+            ))
         })?
     };
     let ck = Checkpoint::read(&dir, false)?;
-    let space = origami_core::env::BoxSpace::new(ck.meta.action_low.clone(), ck.meta.action_high.clone())?;
+    let space =
+        origami_core::env::BoxSpace::new(ck.meta.action_low.clone(), ck.meta.action_high.clone())?;
     let device = ck.meta.config.backend.device()?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let mut sac = Sac::new(&ck.meta.config, ck.meta.obs_dim, &space, &device, &mut rng)?;

@@ -9,13 +9,13 @@ use crate::point_mass::{PointMass, point_mass};
 pub(crate) fn point_mass_config() -> SacConfig {
     SacConfig {
         seed: 3,
-        total_steps: 6_000,
+        total_steps: 8_000,
         num_envs: 4,
         hidden: vec![64, 64],
         batch_size: 64,
         buffer_size: 20_000,
         learning_starts: 500,
-        env_steps_per_update: 2,
+        env_steps_per_update: 1,
         eval_interval: 2_000,
         eval_episodes: 10,
         final_eval_episodes: 50,
@@ -49,36 +49,75 @@ fn read(dir: &Path, name: &str) -> String {
 }
 
 #[test]
-fn sac_learns_the_point_mass_and_a_resumed_run_matches_an_uninterrupted_one() {
+fn sac_learns_the_point_mass_within_8000_steps() {
     let cfg = point_mass_config();
+    let dir = tempfile::tempdir().unwrap();
+    let s = run(|_| point_mass(50), &cfg, dir.path(), &RunOptions::default()).unwrap();
+    let expert = expert_return(cfg.seed, cfg.final_eval_episodes);
+    eprintln!(
+        "point mass: success {} return {} (expert {expert}), {} updates, {:.1} s\n{}",
+        s.success_rate,
+        s.return_mean,
+        s.updates,
+        s.wall_s,
+        read(dir.path(), "eval.csv")
+    );
+    assert!(s.completed && s.steps == cfg.total_steps);
+    assert!(s.success_rate >= 0.9, "success rate {}", s.success_rate);
+    assert!(
+        s.return_mean >= expert - 1.0,
+        "return {} vs expert {expert}",
+        s.return_mean
+    );
+    // Random actions: the starting point of the curve.
+    let first: f64 = read(dir.path(), "eval.csv")
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .nth(3)
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        first < expert - 5.0,
+        "first evaluation {first} already near the expert"
+    );
+}
+
+#[test]
+fn a_run_stopped_and_resumed_writes_the_same_curves_as_one_never_stopped() {
+    let cfg = SacConfig {
+        total_steps: 3_000,
+        env_steps_per_update: 4,
+        eval_interval: 500,
+        checkpoint_interval: 1_000,
+        log_interval: 250,
+        ..point_mass_config()
+    };
     let make = |_seed: u64| point_mass(50);
     let root = tempfile::tempdir().unwrap();
     let (a, b) = (root.path().join("a"), root.path().join("b"));
     let opts = RunOptions::default();
     let full = run(make, &cfg, &a, &opts).unwrap();
-
-    let expert = expert_return(cfg.seed, cfg.final_eval_episodes);
-    eprintln!(
-        "point mass: success {} return {} (expert {expert}), {} updates, {:.1} s",
-        full.success_rate, full.return_mean, full.updates, full.wall_s
-    );
-    assert!(full.completed && full.steps == cfg.total_steps);
-    assert!(full.success_rate >= 0.9, "success rate {}", full.success_rate);
-    assert!(full.return_mean >= expert - 1.0, "return {} vs expert {expert}", full.return_mean);
-
-    // Stop after the checkpoint at 2000 steps (rows up to 3000 written), then resume.
+    // Stop after the checkpoint at 1000 steps (rows up to 1500 written), then resume.
     let stopped = run(
         make,
         &cfg,
         &b,
         &RunOptions {
-            stop_after_steps: Some(3_000),
+            stop_after_steps: Some(1_500),
             ..RunOptions::default()
         },
     )
     .unwrap();
-    assert!(!stopped.completed && stopped.steps == 3_000);
+    assert!(!stopped.completed && stopped.steps == 1_500);
     assert!(!b.join("summary.json").exists());
+    assert!(
+        read(&b, "progress.csv")
+            .lines()
+            .any(|l| l.starts_with("1500,"))
+    );
     let resumed = run(
         make,
         &cfg,
@@ -93,8 +132,18 @@ fn sac_learns_the_point_mass_and_a_resumed_run_matches_an_uninterrupted_one() {
         assert_eq!(read(&a, f), read(&b, f), "{f} differs after resume");
     }
     assert_eq!(
-        (resumed.success_rate, resumed.return_mean, resumed.updates, resumed.episodes),
-        (full.success_rate, full.return_mean, full.updates, full.episodes)
+        (
+            resumed.success_rate,
+            resumed.return_mean,
+            resumed.updates,
+            resumed.episodes
+        ),
+        (
+            full.success_rate,
+            full.return_mean,
+            full.updates,
+            full.episodes
+        )
     );
     // The final checkpoint's policy evaluates as the run did.
     let (policy, meta) = load_policy(&a).unwrap();
@@ -103,8 +152,11 @@ fn sac_learns_the_point_mass_and_a_resumed_run_matches_an_uninterrupted_one() {
     let again = evaluate(&policy, &mut env, cfg.final_eval_episodes, cfg.seed, 1_000).unwrap();
     assert_eq!(again.success_rate, full.success_rate);
     assert_eq!(again.return_mean, full.return_mean);
-    // A used directory is refused unless resumed; a resume of an empty one names the problem.
+    // A used directory is refused unless resumed; resuming a directory with no run fails.
     assert!(run(make, &cfg, &a, &opts).is_err());
-    let e = run(make, &cfg, &root.path().join("c"), &RunOptions { resume: true, ..opts.clone() });
-    assert!(e.is_err());
+    let none = RunOptions {
+        resume: true,
+        ..opts
+    };
+    assert!(run(make, &cfg, &root.path().join("c"), &none).is_err());
 }

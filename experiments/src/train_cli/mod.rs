@@ -1,0 +1,230 @@
+//! What the SAC binaries (`ruler_sac`, `knife_sac`, `evaluate`) share: the FORMATS.md §6
+//! flags, the config they resolve to, the final table, and the evaluation command's core.
+//! The binaries only build their environment and call [`train_main`] / [`evaluate_main`].
+
+pub mod plot;
+
+use clap::{Args, ValueEnum};
+use origami_core::env::Env;
+use origami_core::error::{OrigamiError, Result};
+use origami_rl::{Backend, EvalResult, RunOptions, SacConfig, Summary};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// What the policy observes (FORMATS.md §6 `--obs`; `pixels` comes with the image baselines).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ObsMode {
+    /// Ground-truth joint displacements (the oracle).
+    Gt,
+    /// Displacements estimated by the ORIGAMI estimator.
+    Origami,
+    /// Raw keypoint coordinates.
+    Keypoints,
+}
+
+impl ObsMode {
+    /// The flag's spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Gt => "gt",
+            Self::Origami => "origami",
+            Self::Keypoints => "keypoints",
+        }
+    }
+}
+
+/// The training flags of `ruler_sac` and `knife_sac`; a flag given overrides the config file,
+/// which overrides the binary's defaults.
+#[derive(Args, Clone, Debug)]
+pub struct TrainArgs {
+    /// Observation mode.
+    #[arg(long, value_enum, default_value_t = ObsMode::Origami)]
+    pub obs: ObsMode,
+    /// Environment steps to train for.
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// Seed of the run.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Run directory (default runs/TASK-OBS-sSEED).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Environments stepped together.
+    #[arg(long)]
+    pub num_envs: Option<usize>,
+    /// SacConfig as TOML (keys left out keep the defaults).
+    #[arg(long, value_name = "FILE.toml")]
+    pub config: Option<PathBuf>,
+    /// Continue the run in DIR from its checkpoint.
+    #[arg(long, value_name = "DIR")]
+    pub resume: Option<PathBuf>,
+    /// Burn backend.
+    #[arg(long, value_parser = parse_backend)]
+    pub backend: Option<Backend>,
+}
+
+fn parse_backend(s: &str) -> std::result::Result<Backend, String> {
+    s.parse::<Backend>().map_err(|e| e.to_string())
+}
+
+impl TrainArgs {
+    /// The run's config: `defaults`, then the `--config` file, then the flags.
+    pub fn resolve_config(&self, defaults: SacConfig) -> Result<SacConfig> {
+        let mut cfg = match &self.config {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .map_err(|e| OrigamiError::bad_file(path, None, format!("cannot read: {e}")))?;
+                // Keys the file leaves out keep the binary's defaults, not SacConfig's.
+                let mut table: toml::Table = toml::from_str(&defaults.to_toml()?)
+                    .map_err(|e| OrigamiError::Numerical(format!("defaults as TOML: {e}")))?;
+                let file: toml::Table = toml::from_str(&text).map_err(|e| {
+                    OrigamiError::bad_file(path, None, format!("invalid TOML: {e}"))
+                })?;
+                table.extend(file);
+                let cfg: SacConfig = table.try_into().map_err(|e| {
+                    OrigamiError::bad_file(path, None, format!("invalid config: {e}"))
+                })?;
+                cfg
+            }
+            None => defaults,
+        };
+        if let Some(v) = self.steps {
+            cfg.total_steps = v;
+        }
+        if let Some(v) = self.seed {
+            cfg.seed = v;
+        }
+        if let Some(v) = self.num_envs {
+            cfg.num_envs = v;
+        }
+        if let Some(v) = self.backend {
+            cfg.backend = v;
+        }
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The run directory: `--resume DIR`, else `--out`, else `runs/TASK-OBS-sSEED`.
+    pub fn run_dir(&self, task: &str, seed: u64) -> PathBuf {
+        self.resume
+            .clone()
+            .or_else(|| self.out.clone())
+            .unwrap_or_else(|| PathBuf::from(format!("runs/{task}-{}-s{seed}", self.obs.name())))
+    }
+}
+
+/// Trains on `task` with environments from `make_env` (see [`origami_rl::run`]), printing the
+/// final table on stdout; `summary.json` lands in the run directory.
+pub fn train_main<E: Env, F: Fn(u64) -> Result<E>>(
+    args: &TrainArgs,
+    task: &str,
+    defaults: SacConfig,
+    make_env: F,
+) -> Result<Summary> {
+    let cfg = args.resolve_config(defaults)?;
+    let dir = args.run_dir(task, cfg.seed);
+    let mut extra = BTreeMap::new();
+    extra.insert("task".to_owned(), serde_json::json!(task));
+    extra.insert("obs".to_owned(), serde_json::json!(args.obs.name()));
+    let opts = RunOptions {
+        resume: args.resume.is_some(),
+        progress_bar: true,
+        stop_after_steps: None,
+        extra,
+    };
+    let summary = origami_rl::run(make_env, &cfg, &dir, &opts)?;
+    print!("{}", final_table(task, args.obs.name(), &summary, &dir));
+    Ok(summary)
+}
+
+/// The table printed at the end of a run.
+pub fn final_table(task: &str, obs: &str, s: &Summary, dir: &Path) -> String {
+    let rows = [
+        ("task", task.to_owned()),
+        ("observations", obs.to_owned()),
+        (
+            "success rate",
+            format!(
+                "{:.1}% ({} episodes)",
+                100.0 * s.success_rate,
+                s.eval_episodes
+            ),
+        ),
+        (
+            "mean return",
+            format!("{:.2} +- {:.2}", s.return_mean, s.return_std),
+        ),
+        ("steps", s.steps.to_string()),
+        ("updates", s.updates.to_string()),
+        ("wall time", format!("{:.1} s", s.wall_s)),
+        ("steps/s", format!("{:.0}", s.steps_per_s)),
+        ("run directory", dir.display().to_string()),
+    ];
+    let mut out = String::new();
+    for (k, v) in rows {
+        out.push_str(&format!("{k:<14} {v}\n"));
+    }
+    out
+}
+
+/// The flags of `evaluate` (FORMATS.md §6).
+#[derive(Args, Clone, Debug)]
+pub struct EvaluateArgs {
+    /// A checkpoint folder or a run directory holding one.
+    pub checkpoint: PathBuf,
+    /// Episodes to run.
+    #[arg(long, default_value_t = 100)]
+    pub episodes: usize,
+    /// Seed of the evaluation episodes.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Print the result as JSON (`{"episodes": [..], "success_rate": .., "return": ..}`).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Loads the checkpoint's policy, builds its environment with `make_env` from the run's
+/// extra keys (`task`, `obs`), runs the deterministic policy and prints JSON or a line.
+pub fn evaluate_main<E: Env>(
+    args: &EvaluateArgs,
+    make_env: impl FnOnce(&BTreeMap<String, serde_json::Value>) -> Result<E>,
+) -> Result<EvalResult> {
+    let (policy, meta) = origami_rl::load_policy(&args.checkpoint)?;
+    let mut env = make_env(&meta.extra)?;
+    let r = origami_rl::evaluate(
+        &policy,
+        &mut env,
+        args.episodes,
+        args.seed,
+        meta.config.eval_max_episode_steps,
+    )?;
+    if args.json {
+        let text = serde_json::to_string(&r)
+            .map_err(|e| OrigamiError::Numerical(format!("cannot write JSON: {e}")))?;
+        println!("{text}");
+    } else {
+        println!(
+            "success rate {:.1}% over {} episodes, mean return {:.2} +- {:.2}",
+            100.0 * r.success_rate,
+            r.episodes.len(),
+            r.return_mean,
+            r.return_std
+        );
+    }
+    Ok(r)
+}
+
+/// The exit status of a command (FORMATS.md §6): 0 done, 2 bad input, 1 anything else, with
+/// the error on stderr.
+pub fn exit_code<T>(result: &Result<T>) -> i32 {
+    match result {
+        Ok(_) => 0,
+        Err(e) => {
+            eprintln!("error: {e}");
+            if e.is_bad_input() { 2 } else { 1 }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,159 @@
+//! The shared pieces of the SAC binaries, exercised on the point-mass task (the simulator's
+//! tasks are wired by the binaries themselves).
+
+use super::*;
+use clap::Parser;
+use origami_rl::point_mass::point_mass;
+
+#[derive(Parser)]
+struct TrainCmd {
+    #[command(flatten)]
+    args: TrainArgs,
+}
+
+#[derive(Parser)]
+struct EvalCmd {
+    #[command(flatten)]
+    args: EvaluateArgs,
+}
+
+const SMALL: &str = "hidden = [32, 32]\nbatch_size = 32\nbuffer_size = 5000\nlearning_starts = 200\n\
+eval_interval = 400\neval_episodes = 5\nfinal_eval_episodes = 10\nlog_interval = 200\n\
+checkpoint_interval = 400\nenv_steps_per_update = 4\n";
+
+fn parse(argv: &[&str]) -> TrainArgs {
+    TrainCmd::try_parse_from(std::iter::once("x").chain(argv.iter().copied()))
+        .unwrap()
+        .args
+}
+
+#[test]
+fn flags_override_the_config_file_which_overrides_the_defaults() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("c.toml");
+    std::fs::write(&file, "q_lr = 0.0005\nseed = 4\nnum_envs = 3\n").unwrap();
+    let defaults = SacConfig {
+        total_steps: 777,
+        ..SacConfig::default()
+    };
+    let a = parse(&[
+        "--config",
+        file.to_str().unwrap(),
+        "--seed",
+        "9",
+        "--obs",
+        "gt",
+        "--backend",
+        "flex",
+    ]);
+    let cfg = a.resolve_config(defaults.clone()).unwrap();
+    assert_eq!(
+        (cfg.q_lr, cfg.seed, cfg.num_envs, cfg.total_steps),
+        (5e-4, 9, 3, 777)
+    );
+    assert_eq!(a.obs, ObsMode::Gt);
+    assert_eq!(
+        a.run_dir("ruler", cfg.seed),
+        PathBuf::from("runs/ruler-gt-s9")
+    );
+    let none = parse(&[]);
+    assert_eq!(none.obs, ObsMode::Origami);
+    assert_eq!(none.resolve_config(defaults.clone()).unwrap(), defaults);
+    // Bad values are refused at parse time or with the key named.
+    assert!(TrainCmd::try_parse_from(["x", "--backend", "tpu"]).is_err());
+    assert!(TrainCmd::try_parse_from(["x", "--obs", "pixels"]).is_err());
+    std::fs::write(&file, "tau = 2.0\n").unwrap();
+    let e = parse(&["--config", file.to_str().unwrap()]).resolve_config(defaults.clone());
+    assert!(e.unwrap_err().to_string().contains("tau"));
+    std::fs::write(&file, "taux = 0.1\n").unwrap();
+    let e = parse(&["--config", file.to_str().unwrap()]).resolve_config(defaults);
+    let e = e.unwrap_err();
+    assert!(e.is_bad_input() && e.to_string().contains("c.toml"), "{e}");
+    assert_eq!(exit_code::<()>(&Err(e)), 2);
+}
+
+#[test]
+fn train_main_writes_a_run_that_evaluate_and_plot_curves_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg_file = dir.path().join("small.toml");
+    std::fs::write(&cfg_file, SMALL).unwrap();
+    let mut runs = Vec::new();
+    for (obs, seed) in [("gt", "1"), ("gt", "2"), ("origami", "1")] {
+        let out = dir.path().join(format!("{obs}-{seed}"));
+        let args = parse(&[
+            "--obs",
+            obs,
+            "--steps",
+            "1200",
+            "--seed",
+            seed,
+            "--num-envs",
+            "2",
+            "--config",
+            cfg_file.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let s = train_main(&args, "point-mass", SacConfig::default(), |_| {
+            point_mass(40)
+        })
+        .unwrap();
+        assert_eq!(s.steps, 1200);
+        assert_eq!(s.extra["obs"], serde_json::json!(obs));
+        let table = final_table("point-mass", obs, &s, &out);
+        assert!(table.contains("success rate") && table.contains("steps/s"));
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                .unwrap();
+        for k in [
+            "success_rate",
+            "return",
+            "steps",
+            "wall_s",
+            "steps_per_s",
+            "config",
+        ] {
+            assert!(json.get(k).is_some(), "summary.json lacks {k}");
+        }
+        runs.push(out);
+    }
+    // evaluate: same protocol as the run's final evaluation when given the run's seed.
+    let ev = EvalCmd::try_parse_from([
+        "x",
+        runs[0].to_str().unwrap(),
+        "--episodes",
+        "10",
+        "--seed",
+        "1",
+        "--json",
+    ])
+    .unwrap()
+    .args;
+    let r = evaluate_main(&ev, |extra| {
+        assert_eq!(extra["task"], serde_json::json!("point-mass"));
+        point_mass(40)
+    })
+    .unwrap();
+    let summary: Summary =
+        serde_json::from_str(&std::fs::read_to_string(runs[0].join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(r.episodes.len(), 10);
+    assert_eq!(
+        (r.success_rate, r.return_mean),
+        (summary.success_rate, summary.return_mean)
+    );
+
+    // plot_curves: two groups, the gt one over two seeds.
+    let curves = plot::load_curves(&runs).unwrap();
+    assert_eq!(curves.len(), 2);
+    let gt = curves.iter().find(|c| c.label == "point-mass gt").unwrap();
+    assert_eq!(gt.runs, 2);
+    assert_eq!(gt.steps, vec![400, 800, 1200]);
+    let png = dir.path().join("curves.png");
+    plot::plot(&curves, &png, (900, 360)).unwrap();
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png).unwrap()));
+    let reader = decoder.read_info().unwrap();
+    assert_eq!((reader.info().width, reader.info().height), (900, 360));
+    assert!(plot::load_curves(&[dir.path().join("missing")]).is_err());
+    assert!(plot::load_curves(&[]).is_err());
+}
