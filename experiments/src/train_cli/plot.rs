@@ -7,10 +7,6 @@ use plotters::prelude::*;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-/// The font every label is drawn with, shipped in the repository (plotters' `ttf` feature
-/// would need fontconfig at build and run time).
-static FONT: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
-
 /// One group's curve, at the evaluation steps every run of the group has.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Curve {
@@ -133,11 +129,8 @@ fn plot_err(e: impl std::fmt::Display) -> OrigamiError {
 /// Draws the curves side by side (success rate, return) into a PNG of `size` pixels, written
 /// atomically.
 pub fn plot(curves: &[Curve], out: &Path, size: (u32, u32)) -> Result<()> {
-    static REGISTER: std::sync::Once = std::sync::Once::new();
-    REGISTER.call_once(|| {
-        // The font is the repository's own file; a failure here is caught by the first label.
-        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
-    });
+    // The repository's own font (plotters' `ttf` feature would need fontconfig).
+    crate::figures::ensure_font();
     let name = out
         .file_name()
         .ok_or_else(|| OrigamiError::invalid(format!("{} is not a file path", out.display())))?;
