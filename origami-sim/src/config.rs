@@ -35,7 +35,7 @@ impl Default for PhysicsConfig {
             gravity_m_s2: 9.81,
             max_link_speed_m_s: 3.0,
             max_link_spin_rad_s: 60.0,
-            max_penetration_m: 0.006,
+            max_penetration_m: 0.01,
         }
     }
 }

@@ -15,9 +15,11 @@ pub mod object;
 pub mod objects;
 pub mod randomise;
 pub mod scene;
+pub mod scripted;
 
 pub use config::{CONTROL_DT_S, CameraConfig, PhysicsConfig, Randomisation, SceneConfig};
 pub use env::{EnvConfig, ObsMode, ObservationSource, ParVecEnv, SimEnv};
 pub use object::{JointKind, JointSpec, LinkSpec, ObjectSpec, ShapeSpec};
 pub use objects::Task;
 pub use scene::{BlowUp, Scene, SceneBody};
+pub use scripted::ScriptedPolicy;

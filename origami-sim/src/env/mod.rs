@@ -75,14 +75,14 @@ pub struct EnvConfig {
 }
 
 impl EnvConfig {
-    /// The defaults for `task`: 20 Hz, 10 physics substeps, episodes of 200 control steps
-    /// (10 s) for the ruler and 100 (5 s) for the knives.
+    /// The defaults for `task`: 20 Hz, 10 physics substeps, episodes of 300 control steps
+    /// (15 s) for the ruler and 100 (5 s) for the knives.
     pub fn new(task: Task) -> Self {
         Self {
             task,
             scene: SceneConfig::default(),
             root_pose_obs: false,
-            max_episode_steps: if task.is_knife() { 100 } else { 200 },
+            max_episode_steps: if task.is_knife() { 100 } else { 300 },
             terminate_on_success: true,
             max_step_m: 0.01,
             tool_z_min_m: 0.003,

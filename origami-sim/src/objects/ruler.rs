@@ -3,11 +3,12 @@
 //! Real numbers (a 2 m beech "Zollstock", DIN 6403 style): segments about 0.2 m between hinge
 //! pins, 16 mm wide, 3 to 4 mm thick; beech about 700 kg/m^3, so a segment weighs
 //! 0.2 x 0.016 x 0.004 x 700 = 9.0 g. Lacquered wood on a wooden or laminate table: Coulomb
-//! friction about 0.3 to 0.5 (0.4 here). The rivet hinges are stiff enough that a segment held
-//! horizontally by its neighbour does not droop, but a finger turns them easily; lying on the
-//! table the segments' own friction is what keeps them where they are pushed, so the hinge
-//! friction is set low (1 mN m, about a tenth of the torque the table's friction puts on a
-//! turning segment) and the task stays one of pushing, not of prying.
+//! friction about 0.3 to 0.5 (0.4 here). A real ruler's rivet hinges hold a segment
+//! horizontally (at least m g L / 2 = 9 mN m); here they are looser, 0.3 mN m: lying on the
+//! table the segments' own friction (4.4 mN m for a segment turning about its end) keeps them
+//! where they are pushed, and with stiff hinges a one-finger push on a segment turns the root
+//! with it (measured: the scripted policy solves 0 of 40 episodes at 3 mN m, 28 of 40 at
+//! 0.3 mN m, 20 of 40 at 1 mN m).
 //!
 //! Links form a chain: 0 the first segment (the root, frame at its centre on the table), 1 the
 //! middle one and 2 the last, each with its frame on the hinge it hangs from and its body along
@@ -48,7 +49,7 @@ impl Default for RulerParams {
             thickness_m: 0.004,
             density_kg_m3: 700.0,
             friction: 0.4,
-            hinge_friction_n_m: 1e-3,
+            hinge_friction_n_m: 3e-4,
             hinge_limit_rad: std::f64::consts::FRAC_PI_2,
         }
     }

@@ -1,0 +1,363 @@
+//! A scripted policy from ground truth: it reads the true joint positions and link poses and
+//! pushes one joint at a time toward its goal with the fingertip, steering the tool point
+//! through the env's own delta-position actions (so through the same IK as any policy). It
+//! proves the tasks solvable within their time limits; `rollout --policy scripted` reports
+//! its success rate.
+//!
+//! A push: pick the joint furthest from its goal; lift; move above a point beside the child
+//! link (ruler: at a fixed distance from the hinge, on the side the link must turn away from;
+//! knife: behind the slider knob); go down; sweep the fingertip along the link's arc (or the
+//! slide) with a small lead until the joint is within tolerance; back off; repeat.
+
+use crate::SimEnv;
+use crate::objects::Task;
+use crate::objects::knife::KnifeParams;
+use crate::objects::ruler::RulerParams;
+use crate::scene::arm::fingertip_radius_m;
+use nalgebra::{Point3, Vector3};
+
+/// Phases of one push.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Phase {
+    Pick,
+    Lift,
+    Approach,
+    Descend,
+    Push,
+    Retreat,
+}
+
+/// The scripted policy's state.
+#[derive(Clone, Debug)]
+pub struct ScriptedPolicy {
+    phase: Phase,
+    joint: usize,
+    sign: f64,
+    timer: usize,
+    /// The root's centre of mass when the current push began.
+    root_at_push: Point3<f64>,
+    /// Pushes so far (varies the contact point from one try to the next).
+    attempts: usize,
+}
+
+impl Default for ScriptedPolicy {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// How close a joint is brought: the links it carries move their centres of mass by at most
+/// this much more, m (the task's tolerance is 10 mm for every link).
+const TOL_M: f64 = 0.003;
+/// The root is pushed back when its centre of mass is further than this from its target, m.
+const ROOT_TOL_M: f64 = 0.005;
+/// Fraction of full speed the fingertip pushes at.
+const PUSH_SPEED: f32 = 0.2;
+/// `joint` value of a push of the ruler's root.
+const ROOT: usize = usize::MAX;
+/// Height the fingertip travels at between pushes, m.
+const SAFE_Z_M: f64 = 0.05;
+
+/// Where the fingertip should be for one push.
+struct Plan {
+    /// Beside the contact, before touching, at push height.
+    pre: Point3<f64>,
+    /// The point to steer toward while pushing.
+    push: Point3<f64>,
+    /// The direction the fingertip pushes in.
+    dir: Vector3<f64>,
+}
+
+impl ScriptedPolicy {
+    /// A policy at the start of an episode.
+    pub fn new() -> Self {
+        Self {
+            phase: Phase::Pick,
+            joint: 0,
+            sign: 1.0,
+            timer: 0,
+            root_at_push: Point3::origin(),
+            attempts: 0,
+        }
+    }
+
+    /// Forgets the current push (call at every reset).
+    pub fn reset(&mut self) {
+        *self = Self::new();
+    }
+
+    fn plan(&self, env: &SimEnv) -> Option<Plan> {
+        let scene = env.scene()?;
+        let episode = env.episode()?;
+        let q = scene.object_configuration();
+        let r = fingertip_radius_m();
+        let j = self.joint;
+        let s = self.sign;
+        if j == ROOT {
+            return self.root_plan(env);
+        }
+        let e = episode.goal_q[j] - q[j];
+        match episode.task {
+            Task::Ruler => {
+                let ruler = RulerParams::default();
+                let child = scene.object().joints[j].child;
+                let (pivot, _) = scene.joint_axes_world()[j];
+                let pose = scene.object_link_pose(child);
+                // Where a push leaves the hinge with no force to pass on to the links behind
+                // it: at the mean distance of the links it turns (their table friction is
+                // spread along them), just past the middle for the last link.
+                // Every third try elsewhere along the link, in case the first spot is blocked.
+                let shift = [0.0, 0.03, -0.03, 0.05][self.attempts % 4];
+                let d = (self.lever(env, j, true) + 0.03 + shift).clamp(0.06, 0.19);
+                let side = ruler.width_m / 2.0 + r;
+                let z = env.config().tool_z_min_m;
+                let at = |lead: f64, gap: f64| {
+                    let rot = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), lead);
+                    let u = rot * (pose.rotation * Vector3::x());
+                    let n = Vector3::z().cross(&u);
+                    let p = pivot + u * d - n * s * (side + gap);
+                    Point3::new(p.x, p.y, z)
+                };
+                // The lead shrinks with the error, so the link does not overshoot.
+                let lead = s * (0.3 * e.abs() + 0.005).min(0.15);
+                let u = pose.rotation * Vector3::x();
+                Some(Plan {
+                    pre: at(0.0, 0.012),
+                    push: at(lead, -0.002),
+                    dir: Vector3::z().cross(&u) * s,
+                })
+            }
+            _ => {
+                let knife = match episode.task {
+                    Task::KnifeB => KnifeParams::variant_b(),
+                    Task::KnifeC => KnifeParams::variant_c(),
+                    _ => KnifeParams::variant_a(),
+                };
+                let blade = scene.object_link_pose(1);
+                let axis = blade.rotation * Vector3::x();
+                let knob = blade
+                    * Point3::new(
+                        knife.knob_x_m(),
+                        0.0,
+                        knife.handle_height_m + KnifeParams::KNOB_HEIGHT_M / 2.0,
+                    );
+                let z = knife.handle_height_m + r + 0.0005;
+                let back = KnifeParams::KNOB_LENGTH_M / 2.0 + r;
+                let lead = s * (e.abs() + 0.002).min(0.01);
+                let pre = knob - axis * s * (back + 0.01);
+                let push = knob - axis * s * (back - 0.002) + axis * lead;
+                Some(Plan {
+                    pre: Point3::new(pre.x, pre.y, z),
+                    push: Point3::new(push.x, push.y, z),
+                    dir: axis * s,
+                })
+            }
+        }
+    }
+
+    /// The root's position error (target minus now), m, in the table plane.
+    fn root_error(env: &SimEnv) -> Vector3<f64> {
+        let (Some(scene), Some(episode)) = (env.scene(), env.episode()) else {
+            return Vector3::zeros();
+        };
+        let root = scene.object().root;
+        let d = episode.goal_link_coms[root] - scene.object_link_com(root);
+        Vector3::new(d.x, d.y, 0.0)
+    }
+
+    /// A push of the root toward its target: on its side when the error is mostly across it,
+    /// on an end when along it.
+    fn root_plan(&self, env: &SimEnv) -> Option<Plan> {
+        let scene = env.scene()?;
+        let root = scene.object().root;
+        let pose = scene.object_link_pose(root);
+        let com = scene.object_link_com(root);
+        let u = pose.rotation * Vector3::x();
+        let n = Vector3::z().cross(&u);
+        let err = Self::root_error(env);
+        let r = fingertip_radius_m();
+        let z = env.config().tool_z_min_m;
+        let (half, axis) = if err.dot(&n).abs() >= err.dot(&u).abs() {
+            (
+                RulerParams::default().width_m / 2.0,
+                n * err.dot(&n).signum(),
+            )
+        } else {
+            (
+                RulerParams::default().segment_length_m / 2.0,
+                u * err.dot(&u).signum(),
+            )
+        };
+        let goal = com + err;
+        let pre = com - axis * (half + r + 0.012);
+        let push = goal - axis * (half + r - 0.002);
+        Some(Plan {
+            pre: Point3::new(pre.x, pre.y, z),
+            push: Point3::new(push.x, push.y, z),
+            dir: axis,
+        })
+    }
+
+    /// Distances from joint `j`'s axis to the centres of mass of the links it carries: the
+    /// mean when `mean`, else the largest (m); 1 for a prismatic joint (q is a length).
+    fn lever(&self, env: &SimEnv, j: usize, mean: bool) -> f64 {
+        let Some(scene) = env.scene() else { return 1.0 };
+        let obj = scene.object();
+        if obj.joints[j].kind != crate::JointKind::Revolute {
+            return 1.0;
+        }
+        let (pivot, _) = scene.joint_axes_world()[j];
+        // Links downstream of the joint: the child and every link whose chain passes it.
+        let mut carried = vec![false; obj.links.len()];
+        carried[obj.joints[j].child] = true;
+        for jj in &obj.joints {
+            if carried[jj.parent] {
+                carried[jj.child] = true;
+            }
+        }
+        let d: Vec<f64> = (0..obj.links.len())
+            .filter(|&l| carried[l])
+            .map(|l| (scene.object_link_com(l) - pivot).xy().norm())
+            .collect();
+        if mean {
+            d.iter().sum::<f64>() / d.len().max(1) as f64
+        } else {
+            d.iter().copied().fold(0.0, f64::max)
+        }
+    }
+
+    /// The action for the env's current state: a tool displacement in units of 1 cm.
+    pub fn act(&mut self, env: &SimEnv) -> [f32; 3] {
+        let (Some(scene), Some(episode)) = (env.scene(), env.episode()) else {
+            return [0.0; 3];
+        };
+        let tool = Point3::from(scene.tool_pose().translation.vector);
+        let q = scene.object_configuration();
+        let levers: Vec<f64> = (0..q.len()).map(|j| self.lever(env, j, false)).collect();
+        let step = env.config().max_step_m;
+        let toward = |p: Point3<f64>| {
+            let d = (p - tool) / step;
+            [d.x as f32, d.y as f32, d.z as f32].map(|v| v.clamp(-1.0, 1.0))
+        };
+        self.timer += 1;
+        for _ in 0..4 {
+            match self.phase {
+                Phase::Pick => {
+                    // The joint whose error moves its links furthest from their goals.
+                    let (j, e) = q
+                        .iter()
+                        .zip(&episode.goal_q)
+                        .map(|(a, b)| b - a)
+                        .enumerate()
+                        .max_by(|a, b| {
+                            (a.1.abs() * levers[a.0]).total_cmp(&(b.1.abs() * levers[b.0]))
+                        })
+                        .unwrap_or((0, 0.0));
+                    let root_err = Self::root_error(env).norm();
+                    let ruler = !episode.task.is_knife();
+                    if ruler && root_err > ROOT_TOL_M && root_err >= e.abs() * levers[j] {
+                        self.joint = ROOT;
+                        self.sign = 1.0;
+                        self.enter(Phase::Lift);
+                        continue;
+                    }
+                    if e.abs() * levers[j] < TOL_M {
+                        return toward(Point3::new(tool.x, tool.y, SAFE_Z_M));
+                    }
+                    self.joint = j;
+                    self.sign = e.signum();
+                    self.enter(Phase::Lift);
+                }
+                Phase::Lift => {
+                    if tool.z >= SAFE_Z_M - 0.003 {
+                        self.enter(Phase::Approach);
+                        continue;
+                    }
+                    return toward(Point3::new(tool.x, tool.y, SAFE_Z_M));
+                }
+                Phase::Approach => {
+                    let Some(plan) = self.plan(env) else {
+                        return [0.0; 3];
+                    };
+                    let above = Point3::new(plan.pre.x, plan.pre.y, SAFE_Z_M);
+                    if (above.xy() - tool.xy()).norm() < 0.003 {
+                        self.enter(Phase::Descend);
+                        continue;
+                    }
+                    if self.timer > 30 {
+                        // Out of reach (or outside the workspace box): another spot next time.
+                        self.attempts += 1;
+                        self.enter(Phase::Pick);
+                        continue;
+                    }
+                    return toward(above);
+                }
+                Phase::Descend => {
+                    let Some(plan) = self.plan(env) else {
+                        return [0.0; 3];
+                    };
+                    if tool.z <= plan.pre.z + 0.002 || self.timer > 12 {
+                        self.root_at_push = scene.object_link_com(scene.object().root);
+                        self.enter(Phase::Push);
+                        continue;
+                    }
+                    return toward(plan.pre);
+                }
+                Phase::Push if self.joint == ROOT => {
+                    let Some(plan) = self.plan(env) else {
+                        return [0.0; 3];
+                    };
+                    let left = Self::root_error(env).dot(&plan.dir);
+                    if left < 0.0015 || self.timer > 40 {
+                        self.enter(Phase::Retreat);
+                        continue;
+                    }
+                    return toward(plan.push);
+                }
+                Phase::Push => {
+                    let e = episode.goal_q[self.joint] - q[self.joint];
+                    // Stop when done, past the goal, or when the push drags the root along
+                    // (the joint is stuck: try again from elsewhere).
+                    let dragged = (scene.object_link_com(scene.object().root) - self.root_at_push)
+                        .norm()
+                        > 1.0;
+                    if dragged || self.timer > 60 {
+                        self.attempts += 1;
+                    }
+                    if e.abs() * levers[self.joint] < 0.5 * TOL_M
+                        || e * self.sign < 0.0
+                        || dragged
+                        || self.timer > 60
+                    {
+                        self.enter(Phase::Retreat);
+                        continue;
+                    }
+                    let Some(plan) = self.plan(env) else {
+                        return [0.0; 3];
+                    };
+                    // A fifth of full speed (4 cm/s): a 9 g segment shoved at 20 cm/s slides on
+                    // and drags the rest (measured: 20 of 40 ruler episodes solved at full
+                    // speed, 28 of 40 at a fifth).
+                    return toward(plan.push).map(|v| v * PUSH_SPEED);
+                }
+                Phase::Retreat => {
+                    if self.timer > 2 {
+                        self.enter(Phase::Pick);
+                        continue;
+                    }
+                    let Some(plan) = self.plan(env) else {
+                        return [0.0; 3];
+                    };
+                    let back = tool - plan.dir * 0.02;
+                    return toward(Point3::new(back.x, back.y, tool.z + 0.01));
+                }
+            }
+        }
+        [0.0; 3]
+    }
+
+    fn enter(&mut self, phase: Phase) {
+        self.phase = phase;
+        self.timer = 0;
+    }
+}
