@@ -1,0 +1,84 @@
+//! origami-sim figures: control steps per second of the simulated tasks with `gt`
+//! observations and random actions (resets included), on one thread (`env_steps_per_s`) and as
+//! a vector env with one copy per core on a pool of all cores (`env_steps_per_s_all`).
+
+use super::{PerfOptions, Report, Section};
+use origami_core::env::{Env, VecEnv};
+use origami_sim::{EnvConfig, ObsMode, ParVecEnv, SimEnv, Task};
+use rand::{RngExt, SeedableRng};
+use serde_json::{Map, Value, json};
+use std::time::Instant;
+
+/// Simulator throughput.
+pub struct SimEnvSteps;
+
+fn env(task: Task) -> Result<SimEnv, String> {
+    SimEnv::new(EnvConfig::new(task), ObsMode::Gt).map_err(|e| e.to_string())
+}
+
+/// Control steps per second of one env on the calling thread.
+fn single(task: Task, steps: usize) -> Result<f64, String> {
+    let mut e = env(task)?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    e.reset(Some(0)).map_err(|e| e.to_string())?;
+    let t0 = Instant::now();
+    for _ in 0..steps {
+        let a = [0; 3].map(|_| rng.random_range(-1.0f32..=1.0));
+        if e.step(&a).map_err(|e| e.to_string())?.done() {
+            e.reset(None).map_err(|e| e.to_string())?;
+        }
+    }
+    Ok(steps as f64 / t0.elapsed().as_secs_f64())
+}
+
+/// Control steps per second (all copies together) of a vector env of one copy per core.
+fn vectorised(task: Task, steps_per_env: usize) -> Result<(f64, usize), String> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let envs = (0..cores)
+        .map(|_| env(task))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut v = ParVecEnv::new(envs, cores).map_err(|e| e.to_string())?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    v.reset(Some(0)).map_err(|e| e.to_string())?;
+    let t0 = Instant::now();
+    for _ in 0..steps_per_env {
+        let a: Vec<f32> = (0..3 * cores)
+            .map(|_| rng.random_range(-1.0f32..=1.0))
+            .collect();
+        v.step(&a).map_err(|e| e.to_string())?;
+    }
+    Ok((
+        (steps_per_env * cores) as f64 / t0.elapsed().as_secs_f64(),
+        cores,
+    ))
+}
+
+impl Section for SimEnvSteps {
+    fn name(&self) -> &'static str {
+        "sim"
+    }
+
+    fn run(&self, opts: &PerfOptions, report: &mut Report) -> Result<(), String> {
+        let steps = if opts.quick { 300 } else { 6000 };
+        let (mut one, mut all) = (Map::new(), Map::new());
+        for (key, task) in [("ruler_gt", Task::Ruler), ("knife_gt", Task::KnifeA)] {
+            let s = single(task, steps)?;
+            report.row(
+                "sim",
+                format!("{key} control steps, 1 thread"),
+                format!("{s:.0} /s"),
+            );
+            one.insert(key.into(), json!(s));
+            let (s, cores) = vectorised(task, steps / 2)?;
+            report.row(
+                "sim",
+                format!("{key} control steps, {cores} envs on {cores} threads"),
+                format!("{s:.0} /s"),
+            );
+            all.insert(key.into(), json!(s));
+        }
+        report.set("env_steps_per_s", Value::Object(one));
+        report.set("env_steps_per_s_all", Value::Object(all));
+        Ok(())
+    }
+}
