@@ -6,6 +6,7 @@
 //! - [`env`]: the Gymnasium-style [`SimEnv`] (origami-core's `Env`), its tasks and rewards, the
 //!   observation extension point and the thread-pool vector env.
 //! - [`config`]: physics, table, camera and domain-randomisation settings.
+//! - [`urdf`]: PartNet-Mobility style `mobility.urdf` files with OBJ meshes as objects.
 //! - [`convert`]: the one place where nalgebra (origami) meets glam (Rapier).
 
 pub mod config;
@@ -16,6 +17,7 @@ pub mod objects;
 pub mod randomise;
 pub mod scene;
 pub mod scripted;
+pub mod urdf;
 
 pub use config::{CONTROL_DT_S, CameraConfig, PhysicsConfig, Randomisation, SceneConfig};
 pub use env::{EnvConfig, ObsMode, ObservationSource, ParVecEnv, SimEnv};

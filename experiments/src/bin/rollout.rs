@@ -40,7 +40,7 @@ struct Args {
 }
 
 enum Policy {
-    Random(rand_chacha::ChaCha8Rng),
+    Random(Box<rand_chacha::ChaCha8Rng>),
     Scripted(ScriptedPolicy),
 }
 
@@ -48,7 +48,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
     let task = Task::parse(&args.task)?;
     let mode = ObsMode::parse(&args.obs)?;
     let mut policy = match args.policy.as_str() {
-        "random" => Policy::Random(rand_chacha::ChaCha8Rng::seed_from_u64(args.seed)),
+        "random" => Policy::Random(Box::new(rand_chacha::ChaCha8Rng::seed_from_u64(args.seed))),
         "scripted" => Policy::Scripted(ScriptedPolicy::new()),
         other => {
             return Err(OrigamiError::invalid(format!(

@@ -181,8 +181,11 @@ impl SimEnv {
         low.extend(slo);
         high.extend(shi);
         let obs_space = Space::Box(BoxSpace::new(low.clone(), high.clone())?);
+        // Two QP solves per step, not the default three: the second already brings a 1 cm
+        // step within 0.05 mm of its command (origami-core's notes), the third costs ~25 us.
         let ik_cfg = IkConfig {
             max_step_m: cfg.max_step_m,
+            iterations: 2,
             ..IkConfig::default()
         };
         Ok(Self {
