@@ -15,6 +15,16 @@ pub const CONTROL_DT_S: f64 = 0.05;
 pub struct PhysicsConfig {
     /// Physics steps per 20 Hz control step.
     pub substeps: usize,
+    /// Physics steps of a quiet control step: the tool point at least
+    /// [`quiet_distance_m`](Self::quiet_distance_m) from every object link's bounding box and
+    /// every link at rest. Nothing can touch the object in such a step; 0 (the default) holds
+    /// the object still and only moves the arm, which also stops resting contact from
+    /// creeping (about 1 mm in 2 s for a resting knife at 2 physics steps per control step).
+    /// Set it to `substeps` to always simulate in full.
+    pub quiet_substeps: usize,
+    /// Distance from the tool point to an object link's bounding box below which a step is
+    /// not quiet, m (the tool moves at most 1 cm per step).
+    pub quiet_distance_m: f64,
     /// Rapier velocity-solver iterations per physics step.
     pub solver_iterations: usize,
     /// Gravity along -z, m/s^2.
@@ -31,6 +41,8 @@ impl Default for PhysicsConfig {
     fn default() -> Self {
         Self {
             substeps: 10,
+            quiet_substeps: 0,
+            quiet_distance_m: 0.05,
             solver_iterations: 4,
             gravity_m_s2: 9.81,
             max_link_speed_m_s: 3.0,
@@ -276,10 +288,14 @@ impl SceneConfig {
     /// Checks every number.
     pub fn validate(&self) -> Result<()> {
         let p = &self.physics;
-        if !(1..=200).contains(&p.substeps) || !(1..=50).contains(&p.solver_iterations) {
+        if !(1..=200).contains(&p.substeps)
+            || p.quiet_substeps > p.substeps
+            || !(1..=50).contains(&p.solver_iterations)
+        {
             return Err(OrigamiError::invalid(format!(
-                "physics: substeps {} (1..=200), solver_iterations {} (1..=50)",
-                p.substeps, p.solver_iterations
+                "physics: substeps {} (1..=200), quiet_substeps {} (0..=substeps), \
+                 solver_iterations {} (1..=50)",
+                p.substeps, p.quiet_substeps, p.solver_iterations
             )));
         }
         for (name, v) in [
@@ -287,6 +303,7 @@ impl SceneConfig {
             ("max_link_speed_m_s", p.max_link_speed_m_s),
             ("max_link_spin_rad_s", p.max_link_spin_rad_s),
             ("max_penetration_m", p.max_penetration_m),
+            ("quiet_distance_m", p.quiet_distance_m),
             ("table friction", self.table.friction),
             ("table half_size x", self.table.half_size_m[0]),
             ("table half_size y", self.table.half_size_m[1]),

@@ -161,3 +161,36 @@ fn posing_the_object_right_after_building_keeps_queries_and_physics_sound() {
     assert!((axis.into_inner() - handle.rotation * Vector3::x()).norm() < 1e-5);
     assert!((origin - Point3::from(handle.translation.vector)).norm() < 1e-5);
 }
+
+#[test]
+fn quiet_steps_hold_a_resting_object_and_move_the_arm() {
+    let obj = Task::Ruler.object();
+    let root = across(0.5, -0.2);
+    let mut scene = Scene::new(
+        &obj,
+        &SceneConfig::default(),
+        &root,
+        &[0.4, -0.4],
+        &parked(),
+    )
+    .unwrap();
+    // Contacts settle first (full steps until the links are at rest).
+    assert!(scene.settle(20).unwrap().is_none());
+    let before = scene.object_link_poses();
+    let mut q = parked();
+    for k in 0..20 {
+        q[0] = -0.02 * k as f64;
+        assert!(scene.step(&q).unwrap().is_none());
+    }
+    // The arm far above: every step quiet, the ruler exactly where it was.
+    assert_eq!(scene.object_link_poses(), before);
+    let want = So101::new().forward(&q).unwrap().links[5];
+    let got = origami_sim::convert::pose_from_rapier(
+        scene.world().bodies[scene.arm_link_bodies()[5]].position(),
+    );
+    assert!((got.translation.vector - want.translation.vector).norm() < 1e-5);
+    // A push wakes it: not at rest, so the next step simulates.
+    scene.push_object_link(1, &Vector3::new(0.0, 2e-3, 0.0), &scene.object_link_com(1));
+    scene.step(&q).unwrap();
+    assert_ne!(scene.object_link_poses(), before);
+}

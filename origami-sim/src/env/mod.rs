@@ -72,6 +72,9 @@ pub struct EnvConfig {
     pub workspace_m: [[f64; 3]; 2],
     /// Where objects are placed and how far goals are.
     pub placement: Placement,
+    /// QP solves per IK step (origami-core's `IkConfig::iterations`): 2 by default, not the
+    /// core's 3; the second solve already brings a 1 cm step within 0.05 mm of its command.
+    pub ik_iterations: usize,
 }
 
 impl EnvConfig {
@@ -88,6 +91,7 @@ impl EnvConfig {
             tool_z_min_m: 0.003,
             workspace_m: [[0.04, -0.36, 0.0], [0.40, 0.36, 0.25]],
             placement: Placement::for_task(task),
+            ik_iterations: 2,
         }
     }
 }
@@ -181,11 +185,9 @@ impl SimEnv {
         low.extend(slo);
         high.extend(shi);
         let obs_space = Space::Box(BoxSpace::new(low.clone(), high.clone())?);
-        // Two QP solves per step, not the default three: the second already brings a 1 cm
-        // step within 0.05 mm of its command (origami-core's notes), the third costs ~25 us.
         let ik_cfg = IkConfig {
             max_step_m: cfg.max_step_m,
-            iterations: 2,
+            iterations: cfg.ik_iterations,
             ..IkConfig::default()
         };
         Ok(Self {

@@ -519,14 +519,7 @@ impl Scene {
 
     /// Moves the arm to `q` at once (no sweep through the objects), at rest.
     pub fn set_arm_q(&mut self, q: &[f64; NUM_JOINTS]) -> Result<()> {
-        let frames = self.arm_model.forward(q)?;
-        for (h, pose) in self
-            .arm_bodies
-            .iter()
-            .zip(arm::link_poses(&Isometry3::identity(), &frames))
-        {
-            self.world.bodies[*h].set_position(convert::pose_to_rapier(&pose), true);
-        }
+        self.place_arm(q)?;
         self.arm_q = *q;
         self.arm_qvel = [0.0; NUM_JOINTS];
         self.refresh_queries();
@@ -535,26 +528,46 @@ impl Scene {
 
     /// One control step ([`CONTROL_DT_S`]) of physics: the arm moves from its q to `q_target`
     /// along the straight joint-space line, the kinematic links following it substep by
-    /// substep. Returns the first blow-up seen, if any (the state is then not to be trusted).
+    /// substep; a quiet step (see [`PhysicsConfig::quiet_substeps`](crate::PhysicsConfig))
+    /// takes fewer substeps or none. Returns the first blow-up seen, if any (the state is
+    /// then not to be trusted).
     pub fn step(&mut self, q_target: &[f64; NUM_JOINTS]) -> Result<Option<BlowUp>> {
-        self.arm_model.forward(q_target)?;
-        let n = self.cfg.physics.substeps;
+        let end = self.arm_model.tool_pose(q_target)?;
         let q0 = self.arm_q;
-        let mut q = [0.0; NUM_JOINTS];
-        for s in 1..=n {
-            let f = s as f64 / n as f64;
-            for k in 0..NUM_JOINTS {
-                q[k] = q0[k] + (q_target[k] - q0[k]) * f;
+        let quiet = self.is_quiet(&Point3::from(end.translation.vector));
+        let n = if quiet {
+            self.cfg.physics.quiet_substeps
+        } else {
+            self.cfg.physics.substeps
+        };
+        if n == 0 {
+            // Nothing can touch the resting object: hold it and move the arm.
+            for h in &self.object_bodies {
+                let b = &mut self.world.bodies[*h];
+                b.set_linvel(Vector::ZERO, false);
+                b.set_angvel(Vector::ZERO, false);
             }
-            let frames = self.arm_model.forward(&q)?;
-            for (h, pose) in self
-                .arm_bodies
-                .iter()
-                .zip(arm::link_poses(&Isometry3::identity(), &frames))
-            {
-                self.world.bodies[*h].set_next_kinematic_position(convert::pose_to_rapier(&pose));
+            self.place_arm(q_target)?;
+            self.refresh_queries();
+        } else {
+            self.world.integration_parameters.dt = (CONTROL_DT_S / n as f64) as f32;
+            let mut q = [0.0; NUM_JOINTS];
+            for s in 1..=n {
+                let f = s as f64 / n as f64;
+                for k in 0..NUM_JOINTS {
+                    q[k] = q0[k] + (q_target[k] - q0[k]) * f;
+                }
+                let frames = self.arm_model.forward(&q)?;
+                for (h, pose) in self
+                    .arm_bodies
+                    .iter()
+                    .zip(arm::link_poses(&Isometry3::identity(), &frames))
+                {
+                    self.world.bodies[*h]
+                        .set_next_kinematic_position(convert::pose_to_rapier(&pose));
+                }
+                self.world.step();
             }
-            self.world.step();
         }
         for k in 0..NUM_JOINTS {
             self.arm_qvel[k] = (q_target[k] - q0[k]) / CONTROL_DT_S;
@@ -562,6 +575,42 @@ impl Scene {
         self.arm_q = *q_target;
         self.time_s += CONTROL_DT_S;
         Ok(self.blow_up())
+    }
+
+    /// Puts the arm's link bodies at `q` at once.
+    fn place_arm(&mut self, q: &[f64; NUM_JOINTS]) -> Result<()> {
+        let frames = self.arm_model.forward(q)?;
+        for (h, pose) in self
+            .arm_bodies
+            .iter()
+            .zip(arm::link_poses(&Isometry3::identity(), &frames))
+        {
+            self.world.bodies[*h].set_position(convert::pose_to_rapier(&pose), false);
+        }
+        Ok(())
+    }
+
+    /// True when neither the tool point now nor at `tool_end` comes within the quiet distance
+    /// of an object link's bounding box and every object link is at rest (below 5 mm/s and
+    /// 0.05 rad/s: resting contact jitters below that): a step that only the resting contacts take part in.
+    fn is_quiet(&self, tool_end: &Point3<f64>) -> bool {
+        let p = &self.cfg.physics;
+        if p.quiet_substeps == p.substeps {
+            return false;
+        }
+        let now = Point3::from(self.tool_pose().translation.vector);
+        let at_rest = self.object_bodies.iter().all(|h| {
+            let b = &self.world.bodies[*h];
+            b.linvel().length() < 5e-3 && b.angvel().length() < 5e-2
+        });
+        at_rest
+            && self.object_colliders.iter().all(|c| {
+                let aabb = self.world.colliders[*c].compute_aabb();
+                [now, *tool_end].iter().all(|t| {
+                    let d = aabb.distance_to_local_point(convert::point_to_rapier(t), true);
+                    d as f64 > p.quiet_distance_m
+                })
+            })
     }
 
     /// Lets the object settle for `steps` control steps with the arm still.
