@@ -133,3 +133,48 @@ fn main() -> ExitCode {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(task: &str, obs: &str, policy: &str) -> Args {
+        Args {
+            task: task.into(),
+            obs: obs.into(),
+            policy: policy.into(),
+            episodes: 2,
+            seed: 3,
+            root_pose: false,
+            json: true,
+        }
+    }
+
+    #[test]
+    fn report_has_the_formats_keys_and_one_entry_per_episode() {
+        let r = run(&args("knife-b", "gt", "scripted")).unwrap();
+        let eps = r["episodes"].as_array().unwrap();
+        assert_eq!(eps.len(), 2);
+        for e in eps {
+            assert!(e["return"].is_f64() && e["success"].is_boolean() && e["steps"].is_u64());
+        }
+        let rate = r["success_rate"].as_f64().unwrap();
+        let solved = eps.iter().filter(|e| e["success"] == true).count();
+        assert_eq!(rate, solved as f64 / 2.0);
+        assert!(r["steps_per_s"].as_f64().unwrap() > 0.0);
+        // Same seed, same episodes.
+        let again = run(&args("knife-b", "gt", "scripted")).unwrap();
+        assert_eq!(again["episodes"], r["episodes"]);
+    }
+
+    #[test]
+    fn bad_names_are_bad_input() {
+        for a in [
+            args("lamp", "gt", "random"),
+            args("ruler", "pixels", "random"),
+            args("ruler", "gt", "greedy"),
+        ] {
+            assert!(run(&a).unwrap_err().is_bad_input());
+        }
+    }
+}
