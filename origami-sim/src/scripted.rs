@@ -51,8 +51,14 @@ impl Default for ScriptedPolicy {
 const TOL_M: f64 = 0.003;
 /// The root is pushed back when its centre of mass is further than this from its target, m.
 const ROOT_TOL_M: f64 = 0.005;
-/// Fraction of full speed the fingertip pushes at.
+/// Fraction of full speed the fingertip pushes at near the goal.
 const PUSH_SPEED: f32 = 0.2;
+/// Fraction of full speed the fingertip pushes at far from the goal.
+const FAST_PUSH_SPEED: f32 = 0.4;
+/// The push speed is the carried links' remaining travel over this, clamped to
+/// [`PUSH_SPEED`]..[`FAST_PUSH_SPEED`], m (measured on 100 ruler episodes: 58 solved at a
+/// constant 0.2, 65 with this schedule, 61 with 0.1 m here, 64 with a 0.6 top speed).
+const FAST_PUSH_FROM_M: f32 = 0.25;
 /// `joint` value of a push of the ruler's root.
 const ROOT: usize = usize::MAX;
 /// Height the fingertip travels at between pushes, m.
@@ -335,10 +341,12 @@ impl ScriptedPolicy {
                     let Some(plan) = self.plan(env) else {
                         return [0.0; 3];
                     };
-                    // A fifth of full speed (4 cm/s): a 9 g segment shoved at 20 cm/s slides on
-                    // and drags the rest (measured: 20 of 40 ruler episodes solved at full
-                    // speed, 28 of 40 at a fifth).
-                    return toward(plan.push).map(|v| v * PUSH_SPEED);
+                    // Slow pushes: a 9 g segment shoved at 20 cm/s slides on and drags the
+                    // rest (measured: 20 of 40 ruler episodes solved at full speed, 28 of 40 at
+                    // a fifth); faster while far from the goal, to finish in time.
+                    let left_m = (e.abs() * levers[self.joint]) as f32;
+                    let speed = (left_m / FAST_PUSH_FROM_M).clamp(PUSH_SPEED, FAST_PUSH_SPEED);
+                    return toward(plan.push).map(|v| v * speed);
                 }
                 Phase::Retreat => {
                     if self.timer > 2 {

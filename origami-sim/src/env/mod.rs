@@ -70,6 +70,9 @@ pub struct EnvConfig {
     /// Box the tool point is kept in, m: [x_lo, y_lo, z_lo] .. [x_hi, y_hi, z_hi] (z_lo is
     /// raised to `tool_z_min_m`).
     pub workspace_m: [[f64; 3]; 2],
+    /// The tool point keeps at least this far from the base's vertical axis, m (the base's
+    /// foot: arm-to-arm contact is not modelled).
+    pub min_tool_radius_m: f64,
     /// Where objects are placed and how far goals are.
     pub placement: Placement,
     /// QP solves per IK step (origami-core's `IkConfig::iterations`): 2 by default, not the
@@ -89,7 +92,8 @@ impl EnvConfig {
             terminate_on_success: true,
             max_step_m: 0.01,
             tool_z_min_m: 0.003,
-            workspace_m: [[0.04, -0.36, 0.0], [0.40, 0.36, 0.25]],
+            workspace_m: [[-0.10, -0.36, 0.0], [0.40, 0.36, 0.25]],
+            min_tool_radius_m: 0.09,
             placement: Placement::for_task(task),
             ik_iterations: 2,
         }
@@ -287,6 +291,16 @@ impl SimEnv {
         for k in 0..3 {
             want[k] =
                 (p[k] + action[k] as f64 * self.cfg.max_step_m).clamp(lo[k], hi[k].max(lo[k]));
+        }
+        let r = want.x.hypot(want.y);
+        if r < self.cfg.min_tool_radius_m {
+            let (ux, uy) = if r > 1e-9 {
+                (want.x / r, want.y / r)
+            } else {
+                (1.0, 0.0)
+            };
+            want.x = ux * self.cfg.min_tool_radius_m;
+            want.y = uy * self.cfg.min_tool_radius_m;
         }
         // Over an object the fingertip may press on it (1 mm) but not through it: a kinematic
         // arm would crush the object into the table, a real one stalls.
