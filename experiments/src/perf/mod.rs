@@ -6,6 +6,7 @@ mod arm;
 mod core;
 mod machine;
 mod rl;
+mod sim;
 
 use serde_json::{Map, Value};
 
@@ -79,6 +80,7 @@ pub fn sections() -> Vec<Box<dyn Section>> {
         Box::new(core::CoreEstimator),
         Box::new(arm::ArmIk),
         Box::new(rl::SacUpdates),
+        Box::new(sim::SimEnvSteps),
     ]
 }
 
