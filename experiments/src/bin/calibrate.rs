@@ -1,0 +1,149 @@
+//! `calibrate -- --port PORT --out CALIBRATION.json`: LeRobot's calibration of an SO-101 on its
+//! bus (a real arm or `virtual_bus`): the arm goes limp, you put it mid-range and press Enter,
+//! then move every joint but wrist_roll through its whole range and press Enter again. Writes
+//! LeRobot's JSON atomically. Exit status: 0 done, 2 bad input, 1 other failure.
+
+use clap::Parser;
+use origami_core::arm::{JOINTS, NUM_JOINTS};
+use origami_hw::calibrate::{CalibrateConfig, Operator, calibrate};
+use origami_hw::{Bus, BusConfig, DEFAULT_BAUD, HwError, SerialTransport};
+use std::io::BufRead;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, mpsc};
+
+/// Command-line arguments.
+#[derive(Parser, Debug)]
+#[command(name = "calibrate", about = "LeRobot calibration of an SO-101 arm")]
+struct Args {
+    /// Serial port of the arm's bus (e.g. /dev/ttyACM0, or a virtual_bus link).
+    #[arg(long)]
+    port: String,
+    /// Output calibration file (LeRobot JSON).
+    #[arg(long)]
+    out: PathBuf,
+    /// Baud rate of the bus.
+    #[arg(long, default_value_t = DEFAULT_BAUD)]
+    baud: u32,
+}
+
+/// A person at the terminal: Enter ends each phase.
+struct Terminal {
+    lines: mpsc::Receiver<()>,
+    reads: usize,
+}
+
+impl Terminal {
+    fn new() -> Self {
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in std::io::stdin().lock().lines() {
+                if line.is_err() || tx.send(()).is_err() {
+                    break;
+                }
+            }
+        });
+        Self {
+            lines: rx,
+            reads: 0,
+        }
+    }
+
+    fn enter_pressed(&self) -> Result<bool, HwError> {
+        match self.lines.try_recv() {
+            Ok(()) => Ok(true),
+            Err(mpsc::TryRecvError::Empty) => Ok(false),
+            Err(mpsc::TryRecvError::Disconnected) => Err(HwError::invalid(
+                "standard input closed before the calibration was confirmed",
+            )),
+        }
+    }
+}
+
+impl Operator for Terminal {
+    fn place_mid_range(&mut self) -> origami_hw::Result<()> {
+        eprintln!("Move the arm to the middle of every joint's range, then press Enter.");
+        self.lines
+            .recv()
+            .map_err(|_| HwError::invalid("standard input closed before the arm was placed"))
+    }
+
+    fn sweep_step(
+        &mut self,
+        p: &[i32; NUM_JOINTS],
+        r: &[(i32, i32); NUM_JOINTS],
+    ) -> origami_hw::Result<bool> {
+        if self.reads == 0 {
+            eprintln!("Move every joint but wrist_roll through its whole range, then press Enter.");
+        }
+        self.reads += 1;
+        if self.reads % 25 == 1 {
+            let row: Vec<String> = (0..NUM_JOINTS)
+                .map(|k| format!("{} {} [{}..{}]", JOINTS[k].name, p[k], r[k].0, r[k].1))
+                .collect();
+            eprintln!("{}", row.join("  "));
+        }
+        self.enter_pressed()
+    }
+}
+
+fn main() {
+    let args = Args::parse();
+    std::process::exit(match run(&args) {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("calibrate: {e}");
+            if e.is_bad_input() { 2 } else { 1 }
+        }
+    });
+}
+
+fn run(args: &Args) -> origami_hw::Result<()> {
+    origami_hw::signal::install().map_err(|e| HwError::os("install signal handlers", e))?;
+    let port = SerialTransport::open(&args.port, args.baud)?;
+    let mut bus = Bus::new(port, BusConfig::default());
+    let stopped = Arc::new(AtomicBool::new(false));
+    let mut op = Interruptible {
+        inner: Terminal::new(),
+        stopped: stopped.clone(),
+    };
+    let cal = calibrate(&mut bus, &mut op, &CalibrateConfig::default())?;
+    cal.write(&args.out)?;
+    eprintln!("calibrate: wrote {}", args.out.display());
+    Ok(())
+}
+
+/// Ends the procedure (arm left limp, nothing written) on Ctrl-C.
+struct Interruptible {
+    inner: Terminal,
+    stopped: Arc<AtomicBool>,
+}
+
+impl Interruptible {
+    fn check(&self) -> origami_hw::Result<()> {
+        if origami_hw::signal::stop_requested() {
+            self.stopped.store(true, Ordering::SeqCst);
+            return Err(HwError::SafetyStop(
+                "interrupted; no calibration written".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Operator for Interruptible {
+    fn place_mid_range(&mut self) -> origami_hw::Result<()> {
+        self.check()?;
+        self.inner.place_mid_range()?;
+        self.check()
+    }
+
+    fn sweep_step(
+        &mut self,
+        p: &[i32; NUM_JOINTS],
+        r: &[(i32, i32); NUM_JOINTS],
+    ) -> origami_hw::Result<bool> {
+        self.check()?;
+        self.inner.sweep_step(p, r)
+    }
+}

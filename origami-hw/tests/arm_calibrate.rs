@@ -1,0 +1,235 @@
+//! The SO-101 over the emulated bus: calibration by LeRobot's procedure with a scripted
+//! operator moving the limp joints, then positions in radians, goals, speed, telemetry.
+
+use origami_core::arm::{ArmCalibration, JOINTS, NUM_JOINTS, RawMapping};
+use origami_hw::arm::{So101Arm, motor_ids};
+use origami_hw::calibrate::{CalibrateConfig, Operator, calibrate};
+use origami_hw::emulator::{PtyServer, SharedBus, VirtualBus, lock};
+use origami_hw::protocol::registers as reg;
+use origami_hw::{Bus, BusConfig, DEFAULT_BAUD, HwError, SerialTransport};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+/// Encoder readings where the script puts each joint's middle, and how far it sweeps down/up.
+const MID_ENCODER: [f64; NUM_JOINTS] = [1000.0, 3000.0, 2500.0, 700.0, 2048.0, 3500.0];
+const SWEEP: [(i32, i32); NUM_JOINTS] = [
+    (1300, 1250),
+    (1100, 1200),
+    (1000, 1050),
+    (950, 900),
+    (300, 300),
+    (150, 1500),
+];
+
+/// Places the joints as a person would: mid-range, then down, up and back along a path.
+struct Script {
+    bus: SharedBus,
+    step: usize,
+}
+
+const STEPS: usize = 60;
+
+impl Operator for Script {
+    fn place_mid_range(&mut self) -> origami_hw::Result<()> {
+        let mut b = lock(&self.bus);
+        for (k, id) in motor_ids().iter().enumerate() {
+            b.servo_mut(*id).unwrap().place_encoder(MID_ENCODER[k]);
+        }
+        Ok(())
+    }
+
+    fn sweep_step(
+        &mut self,
+        _p: &[i32; NUM_JOINTS],
+        _r: &[(i32, i32); NUM_JOINTS],
+    ) -> origami_hw::Result<bool> {
+        self.step += 1;
+        let s = self.step as f64 / STEPS as f64;
+        let mut b = lock(&self.bus);
+        for (k, id) in motor_ids().iter().enumerate() {
+            // mid -> mid - down -> mid + up -> mid, piecewise linear.
+            let (down, up) = (f64::from(SWEEP[k].0), f64::from(SWEEP[k].1));
+            let d = if s < 0.25 {
+                -down * s / 0.25
+            } else if s < 0.75 {
+                -down + (down + up) * (s - 0.25) / 0.5
+            } else {
+                up - up * (s - 0.75) / 0.25
+            };
+            b.servo_mut(*id).unwrap().place_encoder(MID_ENCODER[k] + d);
+        }
+        Ok(self.step > STEPS)
+    }
+}
+
+fn serve(ids: &[u8]) -> (PtyServer, Bus<SerialTransport>) {
+    let bus: SharedBus = Arc::new(Mutex::new(VirtualBus::new(ids).unwrap()));
+    let server = PtyServer::start(bus, None).unwrap();
+    let port = SerialTransport::open(server.path().to_str().unwrap(), DEFAULT_BAUD).unwrap();
+    (server, Bus::new(port, BusConfig::default()))
+}
+
+fn quick() -> CalibrateConfig {
+    CalibrateConfig {
+        poll: Duration::from_millis(1),
+        max_reads: 1000,
+    }
+}
+
+#[test]
+fn calibration_by_lerobots_procedure_on_the_virtual_bus() {
+    let (server, mut bus) = serve(&[1, 2, 3, 4, 5, 6]);
+    let mut op = Script {
+        bus: server.bus().clone(),
+        step: 0,
+    };
+    let cal = calibrate(&mut bus, &mut op, &quick()).unwrap();
+    for (k, m) in cal.motors.iter().enumerate() {
+        let name = JOINTS[k].name;
+        assert_eq!(m.id, JOINTS[k].motor_id);
+        assert_eq!(m.homing_offset, MID_ENCODER[k] as i32 - 2047, "{name}");
+        if name == "wrist_roll" {
+            assert_eq!((m.range_min, m.range_max), (0, 4095));
+        } else {
+            assert_eq!(i32::from(m.range_min), 2047 - SWEEP[k].0, "{name}");
+            assert_eq!(i32::from(m.range_max), 2047 + SWEEP[k].1, "{name}");
+        }
+        let s = lock(server.bus());
+        let servo = s.servo(m.id).unwrap();
+        assert_eq!(servo.get(&reg::HOMING_OFFSET), m.homing_offset);
+        assert_eq!(servo.get(&reg::MIN_POSITION_LIMIT), i32::from(m.range_min));
+        assert_eq!(servo.get(&reg::LOCK), 1);
+    }
+    // The LeRobot JSON round trip through origami-core.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("so101.json");
+    cal.write(&path).unwrap();
+    assert_eq!(ArmCalibration::read(&path).unwrap(), cal);
+
+    // At mid-range every joint reads its model angle at mid-range (0, gripper 0.785 rad).
+    {
+        let mut b = lock(server.bus());
+        for (k, id) in motor_ids().iter().enumerate() {
+            b.servo_mut(*id).unwrap().place_encoder(MID_ENCODER[k]);
+        }
+    }
+    let mut arm = So101Arm::connect(bus, cal).unwrap();
+    let q = arm.positions_rad().unwrap();
+    let map = RawMapping::new(&cal).unwrap();
+    for k in 0..NUM_JOINTS {
+        let want = map.joints[k].rad_from_raw(2047);
+        assert!(
+            (q[k] - want).abs() < 1e-12,
+            "{}: {} vs {want}",
+            JOINTS[k].name,
+            q[k]
+        );
+    }
+}
+
+#[test]
+fn goals_in_radians_move_the_joints_there() {
+    let (server, bus) = serve(&[1, 2, 3, 4, 5, 6]);
+    let cal = ArmCalibration::nominal();
+    let mut arm = So101Arm::connect(bus, cal).unwrap();
+    arm.configure().unwrap();
+    assert_eq!(arm.torque().unwrap(), [false; NUM_JOINTS]);
+    arm.set_speed_accel(0, 0).unwrap();
+    arm.set_torque(true).unwrap();
+    let goal = [0.3, -0.4, 0.5, -0.2, 1.0, 0.9];
+    let raw = arm.write_goals_rad(&goal).unwrap();
+    // Full speed is ~3072 steps/s: half a second is plenty for these moves.
+    std::thread::sleep(Duration::from_millis(500));
+    let q = arm.positions_rad().unwrap();
+    assert_eq!(
+        lock(server.bus())
+            .servo(3)
+            .unwrap()
+            .get(&reg::GOAL_POSITION),
+        i32::from(raw[2])
+    );
+    for k in 0..NUM_JOINTS {
+        // One count is 1.5 mrad.
+        assert!(
+            (q[k] - goal[k]).abs() < 2e-3,
+            "{}: {} vs {}",
+            JOINTS[k].name,
+            q[k],
+            goal[k]
+        );
+    }
+    let t = arm.telemetry().unwrap();
+    assert_eq!(t.position_raw.map(|p| p as u16), raw);
+    assert!(t.voltage_v.iter().all(|&v| (v - 12.0).abs() < 1e-9));
+    assert!(t.temperature_c.iter().all(|&c| (20.0..40.0).contains(&c)));
+    assert!(t.status.iter().all(|s| s.is_ok()));
+    // A push on the wrist shows as load and current.
+    lock(server.bus())
+        .servo_mut(4)
+        .unwrap()
+        .surroundings
+        .external_load_permille = 400.0;
+    std::thread::sleep(Duration::from_millis(20));
+    let t = arm.telemetry().unwrap();
+    assert!((t.load[3] - 0.4).abs() < 0.01, "{}", t.load[3]);
+    assert!(t.current_a[3] > 0.9, "{}", t.current_a[3]);
+    arm.set_torque(false).unwrap();
+    assert_eq!(arm.torque().unwrap(), [false; NUM_JOINTS]);
+}
+
+#[test]
+fn missing_motor_and_unswept_joint_are_named() {
+    let (server, mut bus) = serve(&[1, 2, 3, 4, 5]);
+    let mut op = Script {
+        bus: server.bus().clone(),
+        step: 0,
+    };
+    let e = calibrate(&mut bus, &mut op, &quick()).unwrap_err();
+    assert!(e.to_string().contains("gripper (id 6)"), "{e}");
+    let e = So101Arm::connect(bus, ArmCalibration::nominal())
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("gripper (id 6)"), "{e}");
+
+    /// An operator who never moves the arm.
+    struct Idle;
+    impl Operator for Idle {
+        fn place_mid_range(&mut self) -> origami_hw::Result<()> {
+            Ok(())
+        }
+        fn sweep_step(
+            &mut self,
+            _: &[i32; NUM_JOINTS],
+            _: &[(i32, i32); NUM_JOINTS],
+        ) -> origami_hw::Result<bool> {
+            Ok(true)
+        }
+    }
+    let (server, mut bus) = serve(&[1, 2, 3, 4, 5, 6]);
+    let e = calibrate(&mut bus, &mut Idle, &quick()).unwrap_err();
+    assert!(
+        matches!(e, HwError::InvalidInput(_))
+            && e.to_string().contains("shoulder_pan was not swept"),
+        "{e}"
+    );
+    // The arm was left limp.
+    assert!(motor_ids().iter().all(|id| {
+        lock(server.bus())
+            .servo(*id)
+            .unwrap()
+            .get(&reg::TORQUE_ENABLE)
+            == 0
+    }));
+}
+
+#[test]
+fn impossible_calibration_is_refused_before_anything_is_written() {
+    let (_server, bus) = serve(&[1, 2, 3, 4, 5, 6]);
+    let mut cal = ArmCalibration::nominal();
+    cal.motors[2].range_max = cal.motors[2].range_min;
+    let e = So101Arm::connect(bus, cal).err().unwrap();
+    assert!(
+        e.is_bad_input() && e.to_string().contains("empty range"),
+        "{e}"
+    );
+}
