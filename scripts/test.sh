@@ -15,5 +15,17 @@ fi
 export ORIGAMI_PYTHON="$PWD/$VENV/bin/python"
 export ORIGAMI_REQUIRE_PYTHON=1
 
+# The renderer's tests need a Vulkan driver: Debian's lavapipe (software Vulkan) where none is.
+if ! ls /usr/share/vulkan/icd.d/lvp_icd*.json >/dev/null 2>&1; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+    echo "== installing mesa-vulkan-drivers (lavapipe) for the renderer's tests"
+    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq mesa-vulkan-drivers) >/dev/null 2>&1 \
+      || echo "could not install mesa-vulkan-drivers: the renderer's tests will skip without an adapter"
+  else
+    echo "note: without a Vulkan driver the renderer's tests skip; install one: sudo apt-get install mesa-vulkan-drivers"
+  fi
+fi
+if ls /usr/share/vulkan/icd.d/lvp_icd*.json >/dev/null 2>&1; then export ORIGAMI_REQUIRE_GPU=1; fi
+
 echo "== cargo test (release)"
 cargo test --release --workspace --all-targets "$@"

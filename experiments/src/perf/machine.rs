@@ -24,9 +24,16 @@ impl Section for Machine {
             .map(|n| n.get())
             .unwrap_or(1);
         let cpu = cpu_model().unwrap_or_else(|| std::env::consts::ARCH.to_owned());
+        // The graphics adapter the renderer's figures come from (null where none).
+        let adapter = origami_sim::render::probe_adapter().ok().map(|a| a.name);
         report.set(
             "machine",
-            json!({"cores": cores, "cpu": cpu, "os": std::env::consts::OS}),
+            json!({"cores": cores, "cpu": cpu, "os": std::env::consts::OS, "adapter": adapter}),
+        );
+        report.row(
+            "machine",
+            "adapter",
+            adapter.unwrap_or_else(|| "none".to_owned()),
         );
         report.row("machine", "cores", cores.to_string());
         report.row("machine", "cpu", cpu);

@@ -5,6 +5,7 @@
 mod arm;
 mod core;
 mod machine;
+mod render;
 
 use serde_json::{Map, Value};
 
@@ -77,6 +78,7 @@ pub fn sections() -> Vec<Box<dyn Section>> {
         Box::new(machine::Machine),
         Box::new(core::CoreEstimator),
         Box::new(arm::ArmIk),
+        Box::new(render::Render),
     ]
 }
 

@@ -1,0 +1,795 @@
+//! The wgpu side: adapter choice, pipelines, the frame atlas and its readback.
+//!
+//! A batch of K frames is drawn into one tall atlas (K images stacked vertically) in one
+//! render pass, each frame through its own viewport and dynamically offset uniform; the
+//! colour and depth atlases are copied into one reused staging buffer, and the CPU waits once
+//! per submission.
+
+use super::{AdapterSummary, FrameSpec, MeshData, MeshId, NO_ADAPTER, RenderConfig, RgbdFrame};
+use origami_core::camera::Intrinsics;
+use origami_core::error::{OrigamiError, Result};
+use rapier3d::glamx::{Mat4, Vec3};
+use std::future::Future;
+use std::sync::{Arc, Mutex, mpsc};
+use std::task::{Context, Poll, Wake, Waker};
+
+const COLOUR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
+const DEPTH_BITS_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
+const ZBUFFER_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+
+/// Runs a future to completion on this thread (wgpu's native futures are ready at once or
+/// after a device poll; no executor is needed).
+pub(crate) fn block_on<F: Future>(f: F) -> F::Output {
+    struct Unpark(std::thread::Thread);
+    impl Wake for Unpark {
+        fn wake(self: Arc<Self>) {
+            self.0.unpark();
+        }
+    }
+    let waker = Waker::from(Arc::new(Unpark(std::thread::current())));
+    let mut cx = Context::from_waker(&waker);
+    let mut f = std::pin::pin!(f);
+    loop {
+        if let Poll::Ready(v) = f.as_mut().poll(&mut cx) {
+            return v;
+        }
+        std::thread::park();
+    }
+}
+
+/// GPUs before software rasterisers, then Vulkan before GL.
+fn rank(info: &wgpu::AdapterInfo) -> (u8, u8) {
+    let ty = match info.device_type {
+        wgpu::DeviceType::DiscreteGpu => 4,
+        wgpu::DeviceType::IntegratedGpu => 3,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Cpu => 1,
+        wgpu::DeviceType::Other => 0,
+    };
+    let backend = match info.backend {
+        wgpu::Backend::Vulkan => 3,
+        wgpu::Backend::Metal | wgpu::Backend::Dx12 => 2,
+        wgpu::Backend::Gl => 1,
+        _ => 0,
+    };
+    (ty, backend)
+}
+
+pub(crate) fn summary(info: &wgpu::AdapterInfo) -> AdapterSummary {
+    AdapterSummary {
+        name: info.name.clone(),
+        backend: info.backend.to_string(),
+        device_type: format!("{:?}", info.device_type),
+        driver: format!("{} {}", info.driver, info.driver_info)
+            .trim()
+            .to_owned(),
+    }
+}
+
+/// The instance (honouring `WGPU_BACKEND`) and its best adapter. Without `WGPU_BACKEND`,
+/// Vulkan alone is tried first: probing GL (EGL) is slow and noisy where Vulkan works.
+pub(crate) fn choose_adapter() -> Result<(wgpu::Instance, wgpu::Adapter)> {
+    let from_env = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+    let tries = if std::env::var_os("WGPU_BACKEND").is_some() {
+        vec![from_env]
+    } else {
+        let mut vulkan = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+        vulkan.backends = wgpu::Backends::VULKAN;
+        vec![vulkan, from_env]
+    };
+    let mut found = None;
+    for desc in tries {
+        let instance = wgpu::Instance::new(desc);
+        let adapters = block_on(instance.enumerate_adapters(wgpu::Backends::all()));
+        if let Some(best) = adapters.into_iter().max_by_key(|a| rank(&a.get_info())) {
+            found = Some((instance, best));
+            break;
+        }
+    }
+    found.ok_or_else(|| {
+        let backend = std::env::var("WGPU_BACKEND")
+            .map(|b| format!(" (WGPU_BACKEND={b})"))
+            .unwrap_or_default();
+        OrigamiError::Env(format!(
+            "{NO_ADAPTER}{backend}: install a Vulkan driver, e.g. Debian's software \
+                 Vulkan `apt-get install mesa-vulkan-drivers` (lavapipe), or your GPU's driver"
+        ))
+    })
+}
+
+/// Per-frame uniform: the projection, the light and the shading weights.
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct FrameUniform {
+    proj: [[f32; 4]; 4],
+    light: [f32; 4],
+    params: [f32; 4],
+}
+
+/// Per-vertex data.
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Vertex {
+    position: [f32; 3],
+    normal: [f32; 3],
+}
+
+/// Per-instance data: camera_from_mesh (scale folded in), colour with alpha, 1/scale^2.
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct InstanceRaw {
+    camera_from_mesh: [[f32; 4]; 4],
+    colour: [f32; 4],
+    normal_scale: [f32; 4],
+}
+
+struct GpuMesh {
+    vertices: wgpu::Buffer,
+    indices: wgpu::Buffer,
+    num_indices: u32,
+    two_sided: bool,
+}
+
+/// A run of instances of one mesh in one frame.
+#[derive(Clone, Copy)]
+struct Draw {
+    mesh: u32,
+    first: u32,
+    count: u32,
+}
+
+/// The atlases and staging buffer for up to `frames` frames.
+struct Targets {
+    frames: u32,
+    colour: wgpu::Texture,
+    colour_view: wgpu::TextureView,
+    depth_bits: wgpu::Texture,
+    depth_bits_view: wgpu::TextureView,
+    zbuffer_view: wgpu::TextureView,
+    readback: wgpu::Buffer,
+    /// Bytes per padded row (both targets have 4 bytes per texel).
+    row_bytes: u32,
+    /// Offset of the depth part in `readback`.
+    depth_offset: u64,
+}
+
+/// The device and everything reused between batches.
+pub(crate) struct Gpu {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    pub(crate) summary: AdapterSummary,
+    pub(crate) capacity: u32,
+    /// [solid, two-sided] x [opaque, ghost].
+    pipelines: [[wgpu::RenderPipeline; 2]; 2],
+    uniforms: wgpu::Buffer,
+    uniform_stride: u64,
+    bind_group: wgpu::BindGroup,
+    instances: wgpu::Buffer,
+    meshes: Vec<GpuMesh>,
+    targets: Option<Targets>,
+    errors: Arc<Mutex<Vec<String>>>,
+    // Scratch reused across batches.
+    uniform_bytes: Vec<u8>,
+    instance_data: Vec<InstanceRaw>,
+    draws: Vec<Draw>,
+    /// Per frame: (start, ghost start, end) in `draws`.
+    frame_draws: Vec<(usize, usize, usize)>,
+    order: Vec<(u32, u32)>,
+}
+
+fn device_error(what: &str, e: impl std::fmt::Display) -> OrigamiError {
+    OrigamiError::Env(format!("render device: {what}: {e}"))
+}
+
+impl Gpu {
+    pub(crate) fn new(cfg: &RenderConfig) -> Result<Self> {
+        let (_instance, adapter) = choose_adapter()?;
+        let info = adapter.get_info();
+        let limits = adapter.limits();
+        let (device, queue) = block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("origami-render"),
+            required_features: wgpu::Features::empty(),
+            required_limits: limits.clone(),
+            ..Default::default()
+        }))
+        .map_err(|e| device_error(&format!("cannot open {}", info.name), e))?;
+        let errors = Arc::new(Mutex::new(Vec::new()));
+        {
+            let log = errors.clone();
+            device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+                if let Ok(mut v) = log.lock() {
+                    v.push(e.to_string());
+                }
+            }));
+            let errors = Arc::downgrade(&errors);
+            device.set_device_lost_callback(move |reason, msg| {
+                if let Some(errors) = errors.upgrade()
+                    && let Ok(mut v) = errors.lock()
+                {
+                    v.push(format!("device lost ({reason:?}): {msg}"));
+                }
+            });
+        }
+        let max_dim = limits.max_texture_dimension_2d;
+        if cfg.width > max_dim || cfg.height > max_dim {
+            return Err(OrigamiError::invalid(format!(
+                "render size {} x {} exceeds the adapter's texture limit {max_dim}",
+                cfg.width, cfg.height
+            )));
+        }
+        let capacity = cfg.max_batch.min(max_dim / cfg.height).max(1);
+
+        let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("origami-render shader"),
+            source: wgpu::ShaderSource::Wgsl(include_str!("shader.wgsl").into()),
+        });
+        let uniform_size = std::mem::size_of::<FrameUniform>() as u64;
+        let align = limits.min_uniform_buffer_offset_alignment.max(1) as u64;
+        let uniform_stride = uniform_size.div_ceil(align) * align;
+        let bgl = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("frame"),
+            entries: &[wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::VERTEX | wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Uniform,
+                    has_dynamic_offset: true,
+                    min_binding_size: wgpu::BufferSize::new(uniform_size),
+                },
+                count: None,
+            }],
+        });
+        let uniforms = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("frame uniforms"),
+            size: uniform_stride * capacity as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("frame"),
+            layout: &bgl,
+            entries: &[wgpu::BindGroupEntry {
+                binding: 0,
+                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                    buffer: &uniforms,
+                    offset: 0,
+                    size: wgpu::BufferSize::new(uniform_size),
+                }),
+            }],
+        });
+        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("origami-render"),
+            bind_group_layouts: &[Some(&bgl)],
+            immediate_size: 0,
+        });
+        let make = |two_sided: bool, ghost: bool| {
+            make_pipeline(&device, &layout, &shader, two_sided, ghost)
+        };
+        let pipelines = [
+            [make(false, false), make(false, true)],
+            [make(true, false), make(true, true)],
+        ];
+        let instances = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("instances"),
+            size: 64 * std::mem::size_of::<InstanceRaw>() as u64,
+            usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let gpu = Self {
+            device,
+            queue,
+            summary: summary(&info),
+            capacity,
+            pipelines,
+            uniforms,
+            uniform_stride,
+            bind_group,
+            instances,
+            meshes: Vec::new(),
+            targets: None,
+            errors,
+            uniform_bytes: Vec::new(),
+            instance_data: Vec::new(),
+            draws: Vec::new(),
+            frame_draws: Vec::new(),
+            order: Vec::new(),
+        };
+        gpu.check_errors("creating pipelines")?;
+        Ok(gpu)
+    }
+
+    pub(crate) fn num_meshes(&self) -> usize {
+        self.meshes.len()
+    }
+
+    fn check_errors(&self, what: &str) -> Result<()> {
+        let mut v = self
+            .errors
+            .lock()
+            .map_err(|_| device_error(what, "error log poisoned"))?;
+        if v.is_empty() {
+            Ok(())
+        } else {
+            let msg = v.join("; ");
+            v.clear();
+            Err(device_error(what, msg))
+        }
+    }
+
+    pub(crate) fn add_mesh(&mut self, mesh: &MeshData) -> Result<MeshId> {
+        mesh.validate()?;
+        let id = u32::try_from(self.meshes.len())
+            .map_err(|_| OrigamiError::invalid("too many meshes"))?;
+        let vertices: Vec<Vertex> = mesh
+            .positions
+            .iter()
+            .zip(&mesh.normals)
+            .map(|(p, n)| Vertex {
+                position: *p,
+                normal: *n,
+            })
+            .collect();
+        let vb = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("mesh vertices"),
+            size: std::mem::size_of_val(vertices.as_slice()) as u64,
+            usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        self.queue
+            .write_buffer(&vb, 0, bytemuck::cast_slice(&vertices));
+        // Index buffers must be a multiple of 4 bytes long: u32 indices always are.
+        let ib = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("mesh indices"),
+            size: 4 * mesh.indices.len() as u64,
+            usage: wgpu::BufferUsages::INDEX | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        self.queue
+            .write_buffer(&ib, 0, bytemuck::cast_slice(&mesh.indices));
+        self.meshes.push(GpuMesh {
+            vertices: vb,
+            indices: ib,
+            num_indices: mesh.indices.len() as u32,
+            two_sided: mesh.two_sided,
+        });
+        self.check_errors("uploading a mesh")?;
+        Ok(MeshId(id))
+    }
+
+    fn ensure_targets(&mut self, cfg: &RenderConfig, frames: u32) {
+        if self.targets.as_ref().is_some_and(|t| t.frames >= frames) {
+            return;
+        }
+        // Grow to the full capacity at once so that a second size never reallocates.
+        let frames = self.capacity.max(frames);
+        let size = wgpu::Extent3d {
+            width: cfg.width,
+            height: cfg.height * frames,
+            depth_or_array_layers: 1,
+        };
+        let texture = |label, format, usage| {
+            self.device.create_texture(&wgpu::TextureDescriptor {
+                label: Some(label),
+                size,
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format,
+                usage,
+                view_formats: &[],
+            })
+        };
+        let attach_copy = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
+        let colour = texture("colour atlas", COLOUR_FORMAT, attach_copy);
+        let depth_bits = texture("depth atlas", DEPTH_BITS_FORMAT, attach_copy);
+        let zbuffer = texture(
+            "z-buffer atlas",
+            ZBUFFER_FORMAT,
+            wgpu::TextureUsages::RENDER_ATTACHMENT,
+        );
+        let align = wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+        let row_bytes = (4 * cfg.width).div_ceil(align) * align;
+        let part = row_bytes as u64 * size.height as u64;
+        let readback = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: 2 * part,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        self.targets = Some(Targets {
+            frames,
+            colour_view: colour.create_view(&Default::default()),
+            colour,
+            depth_bits_view: depth_bits.create_view(&Default::default()),
+            depth_bits,
+            zbuffer_view: zbuffer.create_view(&Default::default()),
+            readback,
+            row_bytes,
+            depth_offset: part,
+        });
+    }
+
+    /// Fills the uniform bytes, the instance data and the draw list of a chunk.
+    fn prepare(&mut self, cfg: &RenderConfig, specs: &[FrameSpec<'_>]) {
+        self.uniform_bytes.clear();
+        self.uniform_bytes
+            .resize(self.uniform_stride as usize * specs.len(), 0);
+        self.instance_data.clear();
+        self.draws.clear();
+        self.frame_draws.clear();
+        let l = Vec3::from(cfg.light_dir_camera).normalize();
+        for (k, spec) in specs.iter().enumerate() {
+            let u = FrameUniform {
+                proj: projection(&spec.camera.intrinsics, cfg.near_m).to_cols_array_2d(),
+                light: [l.x, l.y, l.z, 0.0],
+                params: [cfg.ambient, cfg.diffuse, 0.0, 0.0],
+            };
+            let at = k * self.uniform_stride as usize;
+            self.uniform_bytes[at..at + std::mem::size_of::<FrameUniform>()]
+                .copy_from_slice(bytemuck::bytes_of(&u));
+            let camera_from_world = spec.camera.world_from_camera.inverse();
+            let start = self.draws.len();
+            let mut ghost_start = start;
+            for (ghost, list) in [(false, spec.instances), (true, spec.ghosts)] {
+                if ghost {
+                    ghost_start = self.draws.len();
+                }
+                let alpha = if ghost { cfg.ghost_alpha } else { 1.0 };
+                // Sorted by mesh (then input order) so that each mesh is one instanced draw.
+                self.order.clear();
+                self.order.extend(
+                    list.iter()
+                        .enumerate()
+                        .map(|(i, inst)| (inst.mesh.0, i as u32)),
+                );
+                self.order.sort_unstable();
+                for &(mesh, i) in &self.order {
+                    let inst = &list[i as usize];
+                    let s = Vec3::from(inst.scale);
+                    let m =
+                        (camera_from_world * inst.world_from_mesh).to_mat4() * Mat4::from_scale(s);
+                    let ns = Vec3::ONE / (s * s);
+                    let c = inst.colour.map(|v| v.clamp(0.0, 1.0));
+                    let first = self.instance_data.len() as u32;
+                    self.instance_data.push(InstanceRaw {
+                        camera_from_mesh: m.to_cols_array_2d(),
+                        colour: [c[0], c[1], c[2], alpha],
+                        normal_scale: [ns.x, ns.y, ns.z, 0.0],
+                    });
+                    // Only a draw of this frame's current section (opaque or ghost) can grow.
+                    let section_open = self.draws.len() > ghost_start;
+                    match self.draws.last_mut() {
+                        Some(d) if section_open && d.mesh == mesh && d.first + d.count == first => {
+                            d.count += 1
+                        }
+                        _ => self.draws.push(Draw {
+                            mesh,
+                            first,
+                            count: 1,
+                        }),
+                    }
+                }
+            }
+            self.frame_draws
+                .push((start, ghost_start, self.draws.len()));
+        }
+    }
+
+    pub(crate) fn render_chunk(
+        &mut self,
+        cfg: &RenderConfig,
+        specs: &[FrameSpec<'_>],
+        out: &mut [RgbdFrame],
+    ) -> Result<()> {
+        let n = specs.len() as u32;
+        self.ensure_targets(cfg, n);
+        self.prepare(cfg, specs);
+        self.queue
+            .write_buffer(&self.uniforms, 0, &self.uniform_bytes);
+        let inst_bytes: &[u8] = bytemuck::cast_slice(&self.instance_data);
+        if inst_bytes.len() as u64 > self.instances.size() {
+            self.instances = self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("instances"),
+                size: (inst_bytes.len() as u64).next_power_of_two(),
+                usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+        }
+        if !inst_bytes.is_empty() {
+            self.queue.write_buffer(&self.instances, 0, inst_bytes);
+        }
+        let t = self.targets.as_ref().expect("targets were just ensured");
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("origami-render batch"),
+            });
+        {
+            let bg = cfg.background;
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("frames"),
+                color_attachments: &[
+                    Some(wgpu::RenderPassColorAttachment {
+                        view: &t.colour_view,
+                        depth_slice: None,
+                        resolve_target: None,
+                        ops: wgpu::Operations {
+                            load: wgpu::LoadOp::Clear(wgpu::Color {
+                                r: bg[0] as f64,
+                                g: bg[1] as f64,
+                                b: bg[2] as f64,
+                                a: 1.0,
+                            }),
+                            store: wgpu::StoreOp::Store,
+                        },
+                    }),
+                    Some(wgpu::RenderPassColorAttachment {
+                        view: &t.depth_bits_view,
+                        depth_slice: None,
+                        resolve_target: None,
+                        ops: wgpu::Operations {
+                            load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                            store: wgpu::StoreOp::Store,
+                        },
+                    }),
+                ],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &t.zbuffer_view,
+                    // Reverse-Z: 0 is infinitely far.
+                    depth_ops: Some(wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(0.0),
+                        store: wgpu::StoreOp::Discard,
+                    }),
+                    stencil_ops: None,
+                }),
+                ..Default::default()
+            });
+            pass.set_vertex_buffer(1, self.instances.slice(..));
+            let (w, h) = (cfg.width, cfg.height);
+            for (k, &(start, ghost_start, end)) in self.frame_draws.iter().enumerate() {
+                let y = k as u32 * h;
+                pass.set_viewport(0.0, y as f32, w as f32, h as f32, 0.0, 1.0);
+                pass.set_scissor_rect(0, y, w, h);
+                pass.set_bind_group(
+                    0,
+                    &self.bind_group,
+                    &[(k as u64 * self.uniform_stride) as u32],
+                );
+                let mut current: Option<(bool, bool)> = None;
+                for (di, d) in self.draws[start..end].iter().enumerate() {
+                    let mesh = &self.meshes[d.mesh as usize];
+                    let ghost = start + di >= ghost_start;
+                    let key = (mesh.two_sided, ghost);
+                    if current != Some(key) {
+                        pass.set_pipeline(&self.pipelines[mesh.two_sided as usize][ghost as usize]);
+                        current = Some(key);
+                    }
+                    pass.set_vertex_buffer(0, mesh.vertices.slice(..));
+                    pass.set_index_buffer(mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
+                    pass.draw_indexed(0..mesh.num_indices, 0, d.first..d.first + d.count);
+                }
+            }
+        }
+        let rows = cfg.height * n;
+        let extent = wgpu::Extent3d {
+            width: cfg.width,
+            height: rows,
+            depth_or_array_layers: 1,
+        };
+        for (texture, offset) in [(&t.colour, 0), (&t.depth_bits, t.depth_offset)] {
+            encoder.copy_texture_to_buffer(
+                wgpu::TexelCopyTextureInfo {
+                    texture,
+                    mip_level: 0,
+                    origin: wgpu::Origin3d::ZERO,
+                    aspect: wgpu::TextureAspect::All,
+                },
+                wgpu::TexelCopyBufferInfo {
+                    buffer: &t.readback,
+                    layout: wgpu::TexelCopyBufferLayout {
+                        offset,
+                        bytes_per_row: Some(t.row_bytes),
+                        rows_per_image: Some(rows),
+                    },
+                },
+                extent,
+            );
+        }
+        self.queue.submit(Some(encoder.finish()));
+        let part = t.row_bytes as u64 * rows as u64;
+        let colour_range = 0..part;
+        let depth_range = t.depth_offset..t.depth_offset + part;
+        let (tx, rx) = mpsc::channel();
+        let slice = t.readback.slice(..t.depth_offset + part);
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| device_error("waiting for the frames", e))?;
+        self.check_errors("rendering")?;
+        rx.try_recv()
+            .map_err(|_| device_error("reading back", "the map callback never ran"))?
+            .map_err(|e| device_error("reading back", e))?;
+        {
+            let colour = t
+                .readback
+                .get_mapped_range(colour_range)
+                .map_err(|e| device_error("mapping colour", e))?;
+            let depth = t
+                .readback
+                .get_mapped_range(depth_range)
+                .map_err(|e| device_error("mapping depth", e))?;
+            let (w, h) = (cfg.width as usize, cfg.height as usize);
+            let row = t.row_bytes as usize;
+            for (k, f) in out.iter_mut().enumerate() {
+                f.width = cfg.width;
+                f.height = cfg.height;
+                f.rgb.resize(3 * w * h, 0);
+                f.depth_m.resize(w * h, 0.0);
+                f.depth_mm.resize(w * h, 0);
+                for y in 0..h {
+                    let src = (k * h + y) * row;
+                    let c = &colour[src..src + 4 * w];
+                    let rgb = &mut f.rgb[3 * w * y..3 * w * (y + 1)];
+                    for (d, s) in rgb.chunks_exact_mut(3).zip(c.chunks_exact(4)) {
+                        d.copy_from_slice(&s[..3]);
+                    }
+                    let z = &depth[src..src + 4 * w];
+                    let zm = &mut f.depth_m[w * y..w * (y + 1)];
+                    let zmm = &mut f.depth_mm[w * y..w * (y + 1)];
+                    for ((m, mm), s) in zm.iter_mut().zip(zmm.iter_mut()).zip(z.chunks_exact(4)) {
+                        let v = f32::from_bits(u32::from_le_bytes([s[0], s[1], s[2], s[3]]));
+                        *m = v;
+                        *mm = depth_to_mm(v);
+                    }
+                }
+            }
+        }
+        t.readback.unmap();
+        Ok(())
+    }
+}
+
+/// RealSense-style 16-bit millimetres: rounded, saturating, 0 for no surface.
+#[inline]
+fn depth_to_mm(z_m: f32) -> u16 {
+    if z_m > 0.0 {
+        (z_m * 1000.0).round().min(65535.0) as u16
+    } else {
+        0
+    }
+}
+
+/// clip_from_camera for an OpenCV pinhole camera, exact at pixel centres: pixel (u, v) =
+/// (column, row) covers window coordinates [u, u+1) x [v, v+1), so its centre u + 0.5 must
+/// map from fx x/z + cx + 0.5; NDC y points up while image rows go down. Depth is reverse-Z
+/// with an infinite far plane (ndc z = near / z), kept only for the z-test.
+pub(crate) fn projection(k: &Intrinsics, near_m: f32) -> Mat4 {
+    let (w, h) = (k.width as f64, k.height as f64);
+    let a = (2.0 * k.fx / w) as f32;
+    let b = (2.0 * k.fy / h) as f32;
+    let c = (2.0 * (k.cx + 0.5) / w - 1.0) as f32;
+    let d = (1.0 - 2.0 * (k.cy + 0.5) / h) as f32;
+    Mat4::from_cols(
+        [a, 0.0, 0.0, 0.0].into(),
+        [0.0, -b, 0.0, 0.0].into(),
+        [c, d, 0.0, 1.0].into(),
+        [0.0, 0.0, near_m, 0.0].into(),
+    )
+}
+
+fn make_pipeline(
+    device: &wgpu::Device,
+    layout: &wgpu::PipelineLayout,
+    shader: &wgpu::ShaderModule,
+    two_sided: bool,
+    ghost: bool,
+) -> wgpu::RenderPipeline {
+    let vertex_attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3];
+    let instance_attrs = wgpu::vertex_attr_array![
+        2 => Float32x4, 3 => Float32x4, 4 => Float32x4, 5 => Float32x4,
+        6 => Float32x4, 7 => Float32x4
+    ];
+    let buffers = [
+        Some(wgpu::VertexBufferLayout {
+            array_stride: std::mem::size_of::<Vertex>() as u64,
+            step_mode: wgpu::VertexStepMode::Vertex,
+            attributes: &vertex_attrs,
+        }),
+        Some(wgpu::VertexBufferLayout {
+            array_stride: std::mem::size_of::<InstanceRaw>() as u64,
+            step_mode: wgpu::VertexStepMode::Instance,
+            attributes: &instance_attrs,
+        }),
+    ];
+    let targets = [
+        Some(wgpu::ColorTargetState {
+            format: COLOUR_FORMAT,
+            blend: ghost.then_some(wgpu::BlendState::ALPHA_BLENDING),
+            write_mask: wgpu::ColorWrites::ALL,
+        }),
+        Some(wgpu::ColorTargetState {
+            format: DEPTH_BITS_FORMAT,
+            blend: None,
+            // Ghosts are not seen by the depth camera.
+            write_mask: if ghost {
+                wgpu::ColorWrites::empty()
+            } else {
+                wgpu::ColorWrites::ALL
+            },
+        }),
+    ];
+    device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+        label: Some("origami-render pipeline"),
+        layout: Some(layout),
+        vertex: wgpu::VertexState {
+            module: shader,
+            entry_point: Some("vs_main"),
+            compilation_options: Default::default(),
+            buffers: &buffers,
+        },
+        primitive: wgpu::PrimitiveState {
+            topology: wgpu::PrimitiveTopology::TriangleList,
+            front_face: wgpu::FrontFace::Ccw,
+            cull_mode: (!two_sided).then_some(wgpu::Face::Back),
+            ..Default::default()
+        },
+        depth_stencil: Some(wgpu::DepthStencilState {
+            format: ZBUFFER_FORMAT,
+            depth_write_enabled: Some(!ghost),
+            depth_compare: Some(wgpu::CompareFunction::Greater),
+            stencil: Default::default(),
+            bias: Default::default(),
+        }),
+        multisample: Default::default(),
+        fragment: Some(wgpu::FragmentState {
+            module: shader,
+            entry_point: Some("fs_main"),
+            compilation_options: Default::default(),
+            targets: &targets,
+        }),
+        multiview_mask: None,
+        cache: None,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The projection sends a camera point to the window position of its pinhole pixel
+    /// centre (independent check against `Intrinsics::project`).
+    #[test]
+    fn projection_matches_the_pinhole_model_at_pixel_centres() {
+        let k = Intrinsics {
+            width: 84,
+            height: 60,
+            fx: 70.0,
+            fy: 65.0,
+            cx: 40.2,
+            cy: 31.7,
+            depth_scale: 0.001,
+        };
+        let p = projection(&k, 0.05);
+        for cam in [[0.1f64, -0.05, 0.7], [-0.2, 0.3, 1.9], [0.0, 0.0, 0.05]] {
+            let clip =
+                p * rapier3d::glamx::Vec4::new(cam[0] as f32, cam[1] as f32, cam[2] as f32, 1.0);
+            let ndc = clip / clip.w;
+            let xw = (ndc.x as f64 + 1.0) / 2.0 * k.width as f64;
+            let yw = (1.0 - ndc.y as f64) / 2.0 * k.height as f64;
+            let uv = k.project(cam).unwrap();
+            assert!((xw - (uv[0] + 0.5)).abs() < 1e-4, "{xw} vs {uv:?}");
+            assert!((yw - (uv[1] + 0.5)).abs() < 1e-4, "{yw} vs {uv:?}");
+            assert!((ndc.z as f64 - 0.05 / cam[2]).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn millimetres_round_saturate_and_keep_zero_for_no_surface() {
+        assert_eq!(depth_to_mm(0.0), 0);
+        assert_eq!(depth_to_mm(0.6004), 600);
+        assert_eq!(depth_to_mm(0.6006), 601);
+        assert_eq!(depth_to_mm(100.0), 65535);
+    }
+}

@@ -1,0 +1,177 @@
+//! Glue from any Rapier world: instances for the colliders of a `ColliderSet`, at their world
+//! poses, with meshes made once per shape and cached.
+
+use super::{Instance, MeshData, MeshId, Pose, Renderer};
+use origami_core::error::{OrigamiError, Result};
+use rapier3d::geometry::{Collider, ColliderHandle, ColliderSet, SharedShape, TypedShape};
+use rapier3d::glamx::{Quat, Vec3};
+use std::collections::HashMap;
+use std::sync::Arc;
+
+/// Makes instances of colliders; remembers the meshes of triangle meshes, convex polyhedra
+/// and height fields (keyed by the shape's allocation, which the cache keeps alive so the key
+/// cannot be reused by another shape).
+#[derive(Default)]
+pub struct ColliderDrawer {
+    meshes: HashMap<usize, (SharedShape, MeshId)>,
+}
+
+impl ColliderDrawer {
+    /// An empty cache.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Number of cached shape meshes.
+    pub fn num_cached_meshes(&self) -> usize {
+        self.meshes.len()
+    }
+
+    /// Appends to `out` the instances of every enabled collider that `colour_of` gives a
+    /// colour (None hides it: sensors, helpers), in the set's order. Cuboids, balls,
+    /// cylinders, cones, capsules, triangle meshes, convex polyhedra, height fields,
+    /// triangles and compounds of these are drawn; round shapes as their outer envelope's
+    /// unrounded counterpart; any other shape with a colour is an error naming the collider.
+    pub fn instances(
+        &mut self,
+        renderer: &mut Renderer,
+        colliders: &ColliderSet,
+        mut colour_of: impl FnMut(ColliderHandle, &Collider) -> Option<[f32; 3]>,
+        out: &mut Vec<Instance>,
+    ) -> Result<()> {
+        for (handle, collider) in colliders.iter() {
+            if !collider.is_enabled() {
+                continue;
+            }
+            let Some(colour) = colour_of(handle, collider) else {
+                continue;
+            };
+            self.push_shape(
+                renderer,
+                collider.shared_shape(),
+                *collider.position(),
+                colour,
+                out,
+            )
+            .map_err(|e| match e {
+                OrigamiError::InvalidInput(m) => {
+                    OrigamiError::invalid(format!("collider {handle:?}: {m}"))
+                }
+                other => other,
+            })?;
+        }
+        Ok(())
+    }
+
+    fn cached(
+        &mut self,
+        renderer: &mut Renderer,
+        shape: &SharedShape,
+        make: impl FnOnce() -> Result<MeshData>,
+    ) -> Result<MeshId> {
+        let key = Arc::as_ptr(&shape.0) as *const u8 as usize;
+        if let Some((_, id)) = self.meshes.get(&key) {
+            return Ok(*id);
+        }
+        let id = renderer.add_mesh(&make()?)?;
+        self.meshes.insert(key, (shape.clone(), id));
+        Ok(id)
+    }
+
+    fn push_shape(
+        &mut self,
+        renderer: &mut Renderer,
+        shape: &SharedShape,
+        pose: Pose,
+        colour: [f32; 3],
+        out: &mut Vec<Instance>,
+    ) -> Result<()> {
+        let mesh_instance = |mesh| Instance {
+            mesh,
+            world_from_mesh: pose,
+            scale: [1.0; 3],
+            colour,
+        };
+        let inst = match shape.as_typed_shape() {
+            TypedShape::Ball(b) => renderer.ball(pose, b.radius, colour),
+            TypedShape::Cuboid(c) => renderer.cuboid(pose, c.half_extents.to_array(), colour),
+            TypedShape::RoundCuboid(c) => renderer.cuboid(
+                pose,
+                (c.inner_shape.half_extents + Vec3::splat(c.border_radius)).to_array(),
+                colour,
+            ),
+            TypedShape::Cylinder(c) => renderer.cylinder(pose, c.radius, c.half_height, colour),
+            TypedShape::RoundCylinder(c) => {
+                let b = c.border_radius;
+                let s = &c.inner_shape;
+                renderer.cylinder(pose, s.radius + b, s.half_height + b, colour)
+            }
+            TypedShape::Cone(c) => renderer.cone(pose, c.radius, c.half_height, colour),
+            TypedShape::RoundCone(c) => {
+                let b = c.border_radius;
+                let s = &c.inner_shape;
+                renderer.cone(pose, s.radius + b, s.half_height + b, colour)
+            }
+            TypedShape::Capsule(c) => {
+                let (a, b) = (c.segment.a, c.segment.b);
+                let axis = b - a;
+                let half_height = 0.5 * axis.length();
+                let centre = Pose::from_parts(0.5 * (a + b), Quat::IDENTITY);
+                if half_height <= 1e-7 {
+                    renderer.ball(pose * centre, c.radius, colour)
+                } else {
+                    // The mesh's capsule runs along y; turn y onto the segment.
+                    let rot = Quat::from_rotation_arc(Vec3::Y, axis / (2.0 * half_height));
+                    let local = Pose::from_parts(centre.translation, rot);
+                    renderer.capsule(pose * local, c.radius, half_height, colour)?
+                }
+            }
+            TypedShape::TriMesh(t) => mesh_instance(self.cached(renderer, shape, || {
+                let v: Vec<[f32; 3]> = t.vertices().iter().map(|p| p.to_array()).collect();
+                MeshData::from_triangles(&v, t.indices())
+            })?),
+            TypedShape::ConvexPolyhedron(p) => {
+                mesh_instance(self.cached(renderer, shape, || {
+                    let (v, i) = p.to_trimesh();
+                    let v: Vec<[f32; 3]> = v.iter().map(|p| p.to_array()).collect();
+                    MeshData::from_triangles(&v, &i)
+                })?)
+            }
+            TypedShape::HeightField(h) => mesh_instance(self.cached(renderer, shape, || {
+                let (v, i) = h.to_trimesh();
+                let v: Vec<[f32; 3]> = v.iter().map(|p| p.to_array()).collect();
+                MeshData::from_triangles(&v, &i)
+            })?),
+            TypedShape::Triangle(t) => mesh_instance(self.cached(renderer, shape, || {
+                MeshData::from_triangles(&[t.a, t.b, t.c].map(|p| p.to_array()), &[[0, 1, 2]])
+            })?),
+            TypedShape::Compound(c) => {
+                for (sub_pose, sub) in c.shapes() {
+                    self.push_shape(renderer, sub, pose * *sub_pose, colour, out)?;
+                }
+                return Ok(());
+            }
+            _ => {
+                return Err(OrigamiError::invalid(format!(
+                    "shape {:?} cannot be drawn (give it no colour to hide it)",
+                    shape.shape_type()
+                )));
+            }
+        };
+        out.push(inst);
+        Ok(())
+    }
+}
+
+/// Copies of `instances` with their colours moved a fraction `amount` (0..=1) towards
+/// `colour`: with [`super::FrameSpec::ghosts`], how a target configuration is drawn.
+pub fn tint(instances: &[Instance], colour: [f32; 3], amount: f32) -> Vec<Instance> {
+    let t = amount.clamp(0.0, 1.0);
+    instances
+        .iter()
+        .map(|i| Instance {
+            colour: [0, 1, 2].map(|c| i.colour[c] + t * (colour[c] - i.colour[c])),
+            ..*i
+        })
+        .collect()
+}

@@ -1,0 +1,692 @@
+//! The renderer against independent expectations: Rapier ray casts for depth, the pinhole
+//! projection for silhouettes, closed-form Lambert shading for colours.
+//!
+//! Without any graphics adapter a test prints why and returns, unless ORIGAMI_REQUIRE_GPU is
+//! set (scripts/test.sh sets it where lavapipe is installed).
+
+use origami_core::camera::Intrinsics;
+use origami_core::depth::DepthImage;
+use origami_core::error::OrigamiError;
+use origami_core::image::RgbImage;
+use origami_sim::render::{
+    Camera, ColliderDrawer, FrameSpec, Instance, MeshData, Pose, RenderConfig, Renderer, RgbdFrame,
+    is_no_adapter, save_rgbd_pngs, tint,
+};
+use rapier3d::glamx::{Mat3, Quat, Vec3};
+use rapier3d::parry::query::Ray;
+use rapier3d::prelude::{ColliderBuilder, ColliderSet, SharedShape};
+
+fn renderer(cfg: RenderConfig) -> Option<Renderer> {
+    match Renderer::new(cfg) {
+        Ok(r) => Some(r),
+        Err(e) if is_no_adapter(&e) && std::env::var_os("ORIGAMI_REQUIRE_GPU").is_none() => {
+            eprintln!(
+                "skipping the renderer test: {e} (set ORIGAMI_REQUIRE_GPU=1 to fail instead)"
+            );
+            None
+        }
+        Err(e) => panic!("cannot create the renderer: {e}"),
+    }
+}
+
+/// A camera at `eye` looking at `target`, world z up, OpenCV axes (x right, y down).
+fn look_at(eye: Vec3, target: Vec3) -> Pose {
+    let z = (target - eye).normalize();
+    let x = z.cross(Vec3::Z).normalize();
+    let y = z.cross(x);
+    Pose::from_parts(eye, Quat::from_mat3(&Mat3::from_cols(x, y, z)))
+}
+
+fn intrinsics(w: u32, h: u32) -> Intrinsics {
+    let mut k = Intrinsics::default_256();
+    let s = w as f64 / 256.0;
+    k.width = w;
+    k.height = h;
+    k.fx *= s;
+    k.fy *= s;
+    k.cx = (w as f64 - 1.0) / 2.0;
+    k.cy = (h as f64 - 1.0) / 2.0;
+    k
+}
+
+/// A table with a box, a ball, a capsule (and a cylinder) on it, z up. The depth test leaves
+/// the cylinder out: parry's cylinder ray cast is iterative (GJK) and was measured 4.5 mm off
+/// the analytic intersection near a rim, where the rendered depth was 0.2 mm off.
+fn table_scene(with_cylinder: bool) -> ColliderSet {
+    let mut set = ColliderSet::new();
+    let rot_z = |a: f32| Quat::from_rotation_z(a);
+    set.insert(
+        ColliderBuilder::cuboid(0.3, 0.25, 0.01)
+            .position(Pose::from_parts(Vec3::new(0.0, 0.0, -0.01), Quat::IDENTITY))
+            .build(),
+    );
+    set.insert(
+        ColliderBuilder::cuboid(0.05, 0.03, 0.04)
+            .position(Pose::from_parts(Vec3::new(0.1, 0.02, 0.04), rot_z(0.4)))
+            .build(),
+    );
+    set.insert(
+        ColliderBuilder::ball(0.045)
+            .position(Pose::from_parts(
+                Vec3::new(-0.1, 0.06, 0.045),
+                Quat::IDENTITY,
+            ))
+            .build(),
+    );
+    set.insert(
+        ColliderBuilder::capsule_y(0.06, 0.025)
+            .position(Pose::from_parts(
+                Vec3::new(-0.05, -0.1, 0.025),
+                Quat::from_rotation_z(0.9) * Quat::from_rotation_x(std::f32::consts::FRAC_PI_2),
+            ))
+            .build(),
+    );
+    if with_cylinder {
+        set.insert(
+            ColliderBuilder::cylinder(0.05, 0.03)
+                .position(Pose::from_parts(
+                    Vec3::new(0.12, -0.12, 0.05),
+                    Quat::IDENTITY,
+                ))
+                .build(),
+        );
+    }
+    set
+}
+
+/// Ray-cast depth (camera z), surface normal and collider index through pixel centre (u, v).
+fn cast(set: &ColliderSet, cam: &Camera, u: f64, v: f64) -> Option<(f32, Vec3, usize)> {
+    let k = &cam.intrinsics;
+    let d_cam = Vec3::new(((u - k.cx) / k.fx) as f32, ((v - k.cy) / k.fy) as f32, 1.0);
+    // The direction has unit camera z, so the time of impact is the depth along the axis.
+    let dir = cam.world_from_camera.rotation * d_cam;
+    let ray = Ray::new(cam.world_from_camera.translation, dir);
+    set.iter()
+        .enumerate()
+        .filter_map(|(i, (_, c))| {
+            c.shape()
+                .cast_ray_and_get_normal(c.position(), &ray, 100.0, true)
+                .map(|hit| (hit.time_of_impact, hit.normal, i))
+        })
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+}
+
+/// Pixels whose colour differs by more than `colour_tol` or depth by more than `depth_tol_m`.
+fn differing_pixels(a: &RgbdFrame, b: &RgbdFrame, colour_tol: u8, depth_tol_m: f32) -> usize {
+    assert_eq!((a.width, a.height), (b.width, b.height));
+    (0..a.depth_m.len())
+        .filter(|&i| {
+            let c = (0..3).any(|c| a.rgb[3 * i + c].abs_diff(b.rgb[3 * i + c]) > colour_tol);
+            let (p, q) = (a.depth_m[i], b.depth_m[i]);
+            c || (p > 0.0) != (q > 0.0) || (p - q).abs() > depth_tol_m
+        })
+        .count()
+}
+
+/// A frame of a batch sits lower in the atlas than a single render, so window coordinates
+/// round differently in the last float bits: depth may differ by float rounding and a
+/// silhouette pixel may flip where an edge passes through a pixel centre; nothing else.
+fn assert_batch_matches(single: &RgbdFrame, batched: &RgbdFrame, i: usize) {
+    let flips = differing_pixels(single, batched, 1, 1e-6);
+    let n = single.depth_m.len();
+    assert!(flips * 500 <= n, "frame {i}: {flips} of {n} pixels differ");
+    if i == 0 {
+        // The first frame of a batch is drawn where a single frame is: bit for bit equal.
+        assert!(single == batched, "frame 0 differs from its single render");
+    }
+}
+
+fn draw(r: &mut Renderer, set: &ColliderSet) -> Vec<Instance> {
+    let mut out = Vec::new();
+    ColliderDrawer::new()
+        .instances(r, set, |_, _| Some([0.7, 0.6, 0.5]), &mut out)
+        .unwrap();
+    out
+}
+
+#[test]
+fn depth_agrees_with_rapier_ray_casts_away_from_edges() {
+    let (w, h) = (128, 96);
+    let Some(mut r) = renderer(RenderConfig::new(w, h)) else {
+        return;
+    };
+    let set = table_scene(false);
+    let inst = draw(&mut r, &set);
+    let cam = Camera {
+        intrinsics: intrinsics(w, h),
+        world_from_camera: look_at(Vec3::new(0.05, -0.45, 0.4), Vec3::new(0.0, 0.0, 0.02)),
+    };
+    let f = r
+        .render(&FrameSpec {
+            camera: cam,
+            instances: &inst,
+            ghosts: &[],
+        })
+        .unwrap();
+    // Ray-cast depth on every pixel; 0 where the ray misses.
+    let truth: Vec<Option<(f32, Vec3, usize)>> = (0..h)
+        .flat_map(|v| (0..w).map(move |u| (u, v)))
+        .map(|(u, v)| cast(&set, &cam, u as f64, v as f64))
+        .collect();
+    let at = |u: i64, v: i64| truth[(v * w as i64 + u) as usize];
+    let (mut compared, mut misses, mut worst) = (0, 0, 0.0f32);
+    for v in 1..h as i64 - 1 {
+        for u in 1..w as i64 - 1 {
+            let centre = at(u, v);
+            // Away from edges: all 8 neighbours hit the same face of the same collider
+            // (normals within 25 degrees, so no crease such as a cylinder's rim), or all miss.
+            let smooth = (-1..=1).all(|dv| {
+                (-1..=1).all(|du| match (at(u + du, v + dv), centre) {
+                    (Some((a, na, i)), Some((b, nb, j))) => {
+                        i == j && (a - b).abs() < 0.01 && na.dot(nb) > 0.9
+                    }
+                    (None, None) => true,
+                    _ => false,
+                })
+            });
+            if !smooth {
+                continue;
+            }
+            let got = f.depth_at(u as u32, v as u32);
+            match centre {
+                None => {
+                    assert_eq!(got, 0.0, "pixel ({u}, {v}) should see nothing");
+                    assert_eq!(f.depth_mm[(v * w as i64 + u) as usize], 0);
+                    misses += 1;
+                }
+                Some((z, n, _)) => {
+                    // Facets of round shapes are chords: compare where the view is not
+                    // grazing, as a depth camera's own tolerance would.
+                    let dir = cam.world_from_camera.rotation
+                        * Vec3::new(
+                            ((u as f64 - cam.intrinsics.cx) / cam.intrinsics.fx) as f32,
+                            ((v as f64 - cam.intrinsics.cy) / cam.intrinsics.fy) as f32,
+                            1.0,
+                        )
+                        .normalize();
+                    if n.dot(dir).abs() < 0.5 {
+                        continue;
+                    }
+                    let err = (got - z).abs();
+                    worst = worst.max(err);
+                    assert!(
+                        err < 1e-3,
+                        "pixel ({u}, {v}): rendered {got} m, ray cast {z} m"
+                    );
+                    let mm = f.depth_mm[(v * w as i64 + u) as usize];
+                    assert!((mm as f32 - z * 1000.0).abs() <= 1.5, "{mm} mm vs {z} m");
+                    compared += 1;
+                }
+            }
+        }
+    }
+    eprintln!(
+        "depth vs ray cast: {compared} surface and {misses} background pixels, worst {worst:.2e} m"
+    );
+    assert!(compared > 3000 && misses > 300, "{compared} {misses}");
+}
+
+/// Monotone-chain convex hull, counter-clockwise.
+fn hull(mut p: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
+    p.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| {
+        (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+    };
+    let mut lower: Vec<[f64; 2]> = Vec::new();
+    for &q in &p {
+        while lower.len() >= 2 && cross(lower[lower.len() - 2], lower[lower.len() - 1], q) <= 0.0 {
+            lower.pop();
+        }
+        lower.push(q);
+    }
+    let mut upper: Vec<[f64; 2]> = Vec::new();
+    for &q in p.iter().rev() {
+        while upper.len() >= 2 && cross(upper[upper.len() - 2], upper[upper.len() - 1], q) <= 0.0 {
+            upper.pop();
+        }
+        upper.push(q);
+    }
+    lower.pop();
+    upper.pop();
+    lower.extend(upper);
+    lower
+}
+
+/// Signed distance of a point to a counter-clockwise convex polygon (positive inside).
+fn inside_distance(poly: &[[f64; 2]], q: [f64; 2]) -> f64 {
+    (0..poly.len())
+        .map(|i| {
+            let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+            let (ex, ey) = (b[0] - a[0], b[1] - a[1]);
+            (ex * (q[1] - a[1]) - ey * (q[0] - a[0])) / (ex * ex + ey * ey).sqrt()
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+#[test]
+fn cuboid_silhouette_matches_the_pinhole_projection_of_its_corners() {
+    let (w, h) = (84, 84);
+    let Some(mut r) = renderer(RenderConfig::new(w, h)) else {
+        return;
+    };
+    let half = [0.06f32, 0.04, 0.03];
+    let pose = Pose::from_parts(
+        Vec3::new(0.02, -0.01, 0.0),
+        Quat::from_rotation_z(0.5) * Quat::from_rotation_x(0.3),
+    );
+    let inst = [r.cuboid(pose, half, [0.2, 0.8, 0.3])];
+    let cam = Camera {
+        intrinsics: intrinsics(w, h),
+        world_from_camera: look_at(Vec3::new(0.1, -0.3, 0.25), Vec3::ZERO),
+    };
+    let f = r
+        .render(&FrameSpec {
+            camera: cam,
+            instances: &inst,
+            ghosts: &[],
+        })
+        .unwrap();
+    let camera_from_world = cam.world_from_camera.inverse();
+    let mut corners = Vec::new();
+    for sx in [-1.0, 1.0] {
+        for sy in [-1.0, 1.0] {
+            for sz in [-1.0, 1.0] {
+                let p = pose * Vec3::new(sx * half[0], sy * half[1], sz * half[2]);
+                let c = camera_from_world * p;
+                corners.push(
+                    cam.intrinsics
+                        .project([c.x as f64, c.y as f64, c.z as f64])
+                        .unwrap(),
+                );
+            }
+        }
+    }
+    let poly = hull(corners);
+    // The hull's orientation in (u, v) with v down: make the distance positive inside.
+    let centre = poly
+        .iter()
+        .fold([0.0, 0.0], |s, p| [s[0] + p[0], s[1] + p[1]]);
+    let centre = [centre[0] / poly.len() as f64, centre[1] / poly.len() as f64];
+    let sign = inside_distance(&poly, centre).signum();
+    let (mut inside, mut checked) = (0, 0);
+    for v in 0..h {
+        for u in 0..w {
+            let d = sign * inside_distance(&poly, [u as f64, v as f64]);
+            if d.abs() < 0.1 {
+                continue;
+            }
+            let hit = f.depth_at(u, v) > 0.0;
+            assert_eq!(
+                hit,
+                d > 0.0,
+                "pixel ({u}, {v}) at {d:.2} px from the silhouette"
+            );
+            inside += hit as usize;
+            checked += 1;
+        }
+    }
+    assert!(inside > 200 && checked > 6500, "{inside} of {checked}");
+}
+
+#[test]
+fn lambert_shading_matches_its_closed_form_and_background_is_kept() {
+    let (w, h) = (96, 96);
+    let mut cfg = RenderConfig::new(w, h);
+    cfg.light_dir_camera = [0.0, 0.0, -1.0];
+    cfg.background = [0.2, 0.4, 0.6];
+    let Some(mut r) = renderer(cfg.clone()) else {
+        return;
+    };
+    // A cube seen along the horizontal: one face turned 25 degrees from the camera, the
+    // next 65 degrees (grazing); a light at the camera.
+    let yaw = 25f32.to_radians();
+    let pose = Pose::from_parts(Vec3::ZERO, Quat::from_rotation_z(yaw));
+    let albedo = [0.9, 0.5, 0.25];
+    let inst = [r.cuboid(pose, [0.05; 3], albedo)];
+    let cam = Camera {
+        intrinsics: intrinsics(w, h),
+        world_from_camera: look_at(Vec3::new(0.0, -0.5, 0.0), Vec3::ZERO),
+    };
+    let f = r
+        .render(&FrameSpec {
+            camera: cam,
+            instances: &inst,
+            ghosts: &[],
+        })
+        .unwrap();
+    let camera_from_world = cam.world_from_camera.inverse();
+    let expected = |normal_world: Vec3| {
+        let n = camera_from_world.rotation * normal_world;
+        let lambert = n.dot(Vec3::new(0.0, 0.0, -1.0)).max(0.0);
+        albedo.map(|a| (a * (cfg.ambient + cfg.diffuse * lambert) * 255.0).round() as i32)
+    };
+    // Hit the two faces through their centres' projections.
+    let face_pixel = |n_local: Vec3| {
+        let p = camera_from_world * (pose * (n_local * 0.05));
+        let uv = cam
+            .intrinsics
+            .project([p.x as f64, p.y as f64, p.z as f64])
+            .unwrap();
+        (uv[0].round() as u32, uv[1].round() as u32)
+    };
+    let front = pose.rotation * -Vec3::Y;
+    let side = pose.rotation * -Vec3::X;
+    let (lit, grazing) = (expected(front), expected(side));
+    for (n_local, want) in [(-Vec3::Y, lit), (-Vec3::X, grazing)] {
+        let (u, v) = face_pixel(n_local);
+        let got = f.rgb_at(u, v).map(i32::from);
+        for c in 0..3 {
+            assert!(
+                (got[c] - want[c]).abs() <= 1,
+                "({u}, {v}): {got:?} vs {want:?}"
+            );
+        }
+    }
+    assert!(lit[0] > grazing[0] + 20);
+    let bg = cfg.background.map(|c| (c * 255.0).round() as i32);
+    assert_eq!(f.rgb_at(1, 1).map(i32::from), bg);
+    assert_eq!(f.depth_at(1, 1), 0.0);
+}
+
+#[test]
+fn a_batch_of_k_frames_equals_k_single_renders() {
+    let (w, h) = (84, 84);
+    let Some(mut r) = renderer(RenderConfig::new(w, h)) else {
+        return;
+    };
+    let set = table_scene(true);
+    let inst = draw(&mut r, &set);
+    let ghosts = tint(&inst[1..3], [0.1, 0.9, 0.1], 0.6);
+    let k = 7;
+    let specs: Vec<FrameSpec> = (0..k)
+        .map(|i| {
+            let a = i as f32 * 0.6;
+            FrameSpec {
+                camera: Camera {
+                    intrinsics: intrinsics(w, h),
+                    world_from_camera: look_at(
+                        Vec3::new(0.45 * a.cos(), 0.45 * a.sin(), 0.35),
+                        Vec3::ZERO,
+                    ),
+                },
+                instances: &inst[..inst.len() - i % 3],
+                ghosts: if i % 2 == 0 { &ghosts } else { &[] },
+            }
+        })
+        .collect();
+    let batch = r.render_batch(&specs).unwrap();
+    assert_eq!(batch.len(), k);
+    for (i, s) in specs.iter().enumerate() {
+        let single = r.render(s).unwrap();
+        assert_batch_matches(&single, &batch[i], i);
+    }
+    // Frames differ from each other (the batch is not one frame repeated).
+    assert_ne!(batch[0].rgb, batch[1].rgb);
+    // The allocation-light variant reuses its buffers and gives the same frames.
+    let mut out = batch.clone();
+    let ptr = out[0].rgb.as_ptr();
+    r.render_batch_into(&specs, &mut out).unwrap();
+    assert!(out == batch);
+    assert_eq!(out[0].rgb.as_ptr(), ptr);
+}
+
+#[test]
+fn batches_larger_than_one_submission_are_split_and_equal() {
+    let (w, h) = (32, 24);
+    let mut cfg = RenderConfig::new(w, h);
+    cfg.max_batch = 3;
+    let Some(mut r) = renderer(cfg) else {
+        return;
+    };
+    assert_eq!(r.batch_capacity(), 3);
+    let inst: Vec<Instance> = (0..8)
+        .map(|i| {
+            r.ball(
+                Pose::from_parts(Vec3::new(0.03 * i as f32 - 0.1, 0.0, 0.0), Quat::IDENTITY),
+                0.02,
+                [0.1 * i as f32, 0.5, 0.5],
+            )
+        })
+        .collect();
+    let specs: Vec<FrameSpec> = (0..8)
+        .map(|i| FrameSpec {
+            camera: Camera {
+                intrinsics: intrinsics(w, h),
+                world_from_camera: look_at(Vec3::new(0.0, -0.4, 0.05 * i as f32), Vec3::ZERO),
+            },
+            instances: &inst[..=i],
+            ghosts: &[],
+        })
+        .collect();
+    let batch = r.render_batch(&specs).unwrap();
+    for (i, s) in specs.iter().enumerate() {
+        let single = r.render(s).unwrap();
+        assert_batch_matches(&single, &batch[i], i);
+    }
+}
+
+#[test]
+fn ghosts_blend_over_colour_and_leave_depth_alone() {
+    let (w, h) = (64, 64);
+    let mut cfg = RenderConfig::new(w, h);
+    cfg.light_dir_camera = [0.0, 0.0, -1.0];
+    cfg.ghost_alpha = 0.4;
+    let Some(mut r) = renderer(cfg.clone()) else {
+        return;
+    };
+    let cam = Camera {
+        intrinsics: intrinsics(w, h),
+        world_from_camera: look_at(Vec3::new(0.0, -0.5, 0.0), Vec3::ZERO),
+    };
+    let back = [r.cuboid(
+        Pose::from_parts(Vec3::new(0.0, 0.1, 0.0), Quat::IDENTITY),
+        [0.2, 0.01, 0.2],
+        [0.8, 0.2, 0.2],
+    )];
+    let ghost = [r.cuboid(Pose::IDENTITY, [0.03; 3], [0.1, 0.2, 1.0])];
+    let plain = r
+        .render(&FrameSpec {
+            camera: cam,
+            instances: &back,
+            ghosts: &[],
+        })
+        .unwrap();
+    let with = r
+        .render(&FrameSpec {
+            camera: cam,
+            instances: &back,
+            ghosts: &ghost,
+        })
+        .unwrap();
+    assert_eq!(plain.depth_m, with.depth_m);
+    let (u, v) = (32, 32);
+    let under = plain.rgb_at(u, v).map(f32::from);
+    // The ghost's front face looks straight at the camera and the light: full shading.
+    let shade = cfg.ambient + cfg.diffuse;
+    let got = with.rgb_at(u, v).map(f32::from);
+    for c in 0..3 {
+        let g = (ghost[0].colour[c] * shade).min(1.0) * 255.0;
+        let want = 0.4 * g + 0.6 * under[c];
+        assert!((got[c] - want).abs() <= 1.5, "{got:?} vs {want}");
+    }
+    // Outside the ghost nothing changed.
+    assert_eq!(plain.rgb_at(2, 2), with.rgb_at(2, 2));
+}
+
+#[test]
+fn compounds_and_triangle_meshes_draw_like_their_primitives() {
+    let (w, h) = (64, 48);
+    let Some(mut r) = renderer(RenderConfig::new(w, h)) else {
+        return;
+    };
+    let a = Pose::from_parts(Vec3::new(-0.05, 0.0, 0.0), Quat::from_rotation_z(0.3));
+    let b = Pose::from_parts(Vec3::new(0.06, 0.02, 0.01), Quat::from_rotation_x(0.7));
+    let he = Vec3::new(0.03, 0.02, 0.04);
+    let at = Pose::from_parts(Vec3::new(0.0, 0.0, 0.02), Quat::from_rotation_z(-0.2));
+    // Two separate cuboid colliders...
+    let mut plain = ColliderSet::new();
+    plain.insert(
+        ColliderBuilder::cuboid(he.x, he.y, he.z)
+            .position(at * a)
+            .build(),
+    );
+    plain.insert(
+        ColliderBuilder::cuboid(he.x, he.y, he.z)
+            .position(at * b)
+            .build(),
+    );
+    // ...one compound of both, and a triangle mesh of the second plus a cuboid.
+    let mut compound = ColliderSet::new();
+    compound.insert(
+        ColliderBuilder::compound(vec![
+            (a, SharedShape::cuboid(he.x, he.y, he.z)),
+            (b, SharedShape::cuboid(he.x, he.y, he.z)),
+        ])
+        .position(at)
+        .build(),
+    );
+    let cube = rapier3d::parry::shape::Cuboid::new(he);
+    let (verts, tris) = cube.to_trimesh();
+    let mut mesh = ColliderSet::new();
+    mesh.insert(
+        ColliderBuilder::cuboid(he.x, he.y, he.z)
+            .position(at * a)
+            .build(),
+    );
+    mesh.insert(
+        ColliderBuilder::trimesh(verts, tris)
+            .unwrap()
+            .position(at * b)
+            .build(),
+    );
+    let cam = Camera {
+        intrinsics: intrinsics(w, h),
+        world_from_camera: look_at(Vec3::new(0.1, -0.35, 0.2), Vec3::ZERO),
+    };
+    let mut drawer = ColliderDrawer::new();
+    let mut frames = Vec::new();
+    for set in [&plain, &compound, &mesh] {
+        let mut inst = Vec::new();
+        drawer
+            .instances(&mut r, set, |_, _| Some([0.6, 0.6, 0.9]), &mut inst)
+            .unwrap();
+        assert_eq!(inst.len(), 2);
+        frames.push(
+            r.render(&FrameSpec {
+                camera: cam,
+                instances: &inst,
+                ghosts: &[],
+            })
+            .unwrap(),
+        );
+    }
+    assert!(
+        frames[0] == frames[1],
+        "{} pixels differ",
+        differing_pixels(&frames[0], &frames[1], 0, 0.0)
+    );
+    // The mesh's flat normals are the box's face normals: same colours; depth to rounding.
+    let seen = frames[0].depth_m.iter().filter(|z| **z > 0.0).count();
+    assert!(seen > 150, "{seen}");
+    let mut differ = 0;
+    for i in 0..(w * h) as usize {
+        let (p, q) = (frames[0].depth_m[i], frames[2].depth_m[i]);
+        if (p > 0.0) != (q > 0.0) {
+            differ += 1;
+        } else {
+            assert!((p - q).abs() < 1e-5, "{p} vs {q}");
+        }
+    }
+    // Silhouette pixels may flip where an edge passes through a pixel centre.
+    assert!(differ <= 4, "{differ}");
+    assert_eq!(drawer.num_cached_meshes(), 1);
+    // A hidden collider is not drawn.
+    let mut none = Vec::new();
+    drawer
+        .instances(&mut r, &mesh, |_, _| None, &mut none)
+        .unwrap();
+    assert!(none.is_empty());
+}
+
+fn frame(camera: Camera, instances: &[Instance]) -> FrameSpec<'_> {
+    FrameSpec {
+        camera,
+        instances,
+        ghosts: &[],
+    }
+}
+
+#[test]
+fn bad_inputs_are_typed_errors() {
+    let zero = Renderer::new(RenderConfig::new(0, 64));
+    assert!(matches!(zero, Err(OrigamiError::InvalidInput(_))));
+    let mut cfg = RenderConfig::new(16, 16);
+    cfg.near_m = f32::NAN;
+    assert!(matches!(
+        Renderer::new(cfg),
+        Err(OrigamiError::InvalidInput(_))
+    ));
+    let Some(mut r) = renderer(RenderConfig::new(16, 16)) else {
+        return;
+    };
+    let good = Camera {
+        intrinsics: intrinsics(16, 16),
+        world_from_camera: look_at(Vec3::new(0.0, -0.5, 0.0), Vec3::ZERO),
+    };
+    let inst = [r.ball(Pose::IDENTITY, 0.05, [1.0, 0.0, 0.0])];
+    let mut nan_pose = good;
+    nan_pose.world_from_camera.translation.x = f32::NAN;
+    let mut wrong_size = good;
+    wrong_size.intrinsics = intrinsics(32, 16);
+    let mut bad_k = good;
+    bad_k.intrinsics.fx = -1.0;
+    let mut not_unit = good;
+    not_unit.world_from_camera.rotation = Quat::from_xyzw(0.0, 0.0, 0.0, 2.0);
+    for cam in [nan_pose, wrong_size, bad_k, not_unit] {
+        let e = r.render(&frame(cam, &inst)).unwrap_err();
+        assert!(matches!(e, OrigamiError::InvalidInput(_)), "{e}");
+    }
+    let mut zero_scale = inst;
+    zero_scale[0].scale = [0.0, 1.0, 1.0];
+    let mut nan_instance = inst;
+    nan_instance[0].world_from_mesh.rotation.x = f32::NAN;
+    for bad in [zero_scale, nan_instance] {
+        let e = r.render(&frame(good, &bad)).unwrap_err();
+        assert!(matches!(e, OrigamiError::InvalidInput(_)), "{e}");
+    }
+    assert!(
+        r.add_mesh(&MeshData {
+            positions: vec![[0.0; 3]],
+            normals: vec![[0.0, 0.0, 1.0]],
+            indices: vec![0, 0, 1],
+            two_sided: true,
+        })
+        .is_err()
+    );
+    // The renderer still works after rejected input.
+    let ok = r.render(&frame(good, &inst)).unwrap();
+    assert!(ok.depth_at(8, 8) > 0.0);
+}
+
+#[test]
+fn rgbd_pngs_read_back_as_written() {
+    let Some(mut r) = renderer(RenderConfig::new(40, 30)) else {
+        return;
+    };
+    let inst = [r.cylinder(Pose::IDENTITY, 0.04, 0.05, [0.3, 0.7, 0.9])];
+    let f: RgbdFrame = r
+        .render(&FrameSpec {
+            camera: Camera {
+                intrinsics: intrinsics(40, 30),
+                world_from_camera: look_at(Vec3::new(0.0, -0.3, 0.2), Vec3::ZERO),
+            },
+            instances: &inst,
+            ghosts: &[],
+        })
+        .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (rgb, depth) = save_rgbd_pngs(&f, &dir.path().join("frames"), "000").unwrap();
+    assert_eq!(RgbImage::read_png(&rgb).unwrap().data, f.rgb);
+    assert_eq!(DepthImage::read(&depth).unwrap().data, f.depth_mm);
+    assert!(f.depth_mm.iter().any(|&d| d > 0) && f.depth_mm.contains(&0));
+}
