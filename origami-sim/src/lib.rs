@@ -7,6 +7,7 @@
 //!   observation extension point and the thread-pool vector env.
 //! - [`config`]: physics, table, camera and domain-randomisation settings.
 //! - [`urdf`]: PartNet-Mobility style `mobility.urdf` files with OBJ meshes as objects.
+//! - [`render`]: the headless wgpu RGB-D renderer of scenes (offscreen, batched).
 //! - [`convert`]: the one place where nalgebra (origami) meets glam (Rapier).
 
 pub mod config;
@@ -15,6 +16,7 @@ pub mod env;
 pub mod object;
 pub mod objects;
 pub mod randomise;
+pub mod render;
 pub mod scene;
 pub mod scripted;
 pub mod urdf;

@@ -7,6 +7,7 @@ mod core;
 mod machine;
 mod rl;
 mod sim;
+mod render;
 
 use serde_json::{Map, Value};
 
@@ -81,6 +82,7 @@ pub fn sections() -> Vec<Box<dyn Section>> {
         Box::new(arm::ArmIk),
         Box::new(rl::SacUpdates),
         Box::new(sim::SimEnvSteps),
+        Box::new(render::Render),
     ]
 }
 
