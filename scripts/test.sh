@@ -20,6 +20,10 @@ echo "== cargo test (release)"
 cargo test --release --workspace --all-targets "$@"
 
 # The GPU backends of origami-rl only compile here (no GPU in CI); their own target directory
-# keeps burn's wgpu feature set from rebuilding the main tree (STACK.md).
+# keeps burn's wgpu feature set from rebuilding the main tree (STACK.md). CUDA is loaded at run
+# time (cudarc's dynamic loading: no toolkit needed), but cubecl-cuda 0.11 pulls cubecl-llvm,
+# whose build script (tracel-llvm-bundler) downloads a prebuilt LLVM from outside the package
+# registries; DOCS_RS=1 is that script's documented switch to skip it, harmless for a check
+# (nothing is linked). A real CUDA build needs that download once.
 echo "== cargo check origami-rl --features wgpu,cuda"
-CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-target}/gpu-check" cargo check -p origami-rl --features wgpu,cuda
+DOCS_RS=1 CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-target}/gpu-check" cargo check -p origami-rl --features wgpu,cuda
