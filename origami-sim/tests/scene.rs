@@ -152,6 +152,15 @@ fn posing_the_object_right_after_building_keeps_queries_and_physics_sound() {
     scene.set_object_state(&root, &[0.02]).unwrap();
     let q = scene.object_configuration();
     assert!((q[0] - 0.02).abs() < 1e-6, "{q:?}");
+    scene.set_object_configuration(&[0.03]).unwrap();
+    assert!((scene.object_configuration()[0] - 0.03).abs() < 1e-6);
+    assert!(
+        scene
+            .set_object_configuration(&[0.0, 1.0])
+            .unwrap_err()
+            .is_bad_input()
+    );
+    scene.set_object_configuration(&[0.02]).unwrap();
     assert!(scene.settle(5).unwrap().is_none());
     let got = scene.object_link_pose(0);
     assert!((got.translation.vector - root.translation.vector).norm() < 1e-3);

@@ -8,7 +8,8 @@
 //!   [`Scene::object_link_poses`], centres of mass [`Scene::object_link_com`], the true joint
 //!   positions [`Scene::object_configuration`], the joint axes in the world
 //!   [`Scene::joint_axes_world`], and [`Scene::set_object_state`] to pose the links directly
-//!   (the demo recorder; velocities are zeroed and scene queries refreshed).
+//!   (the demo recorder; velocities are zeroed and scene queries refreshed), or
+//!   [`Scene::set_object_configuration`] to change q only.
 //! - Arm: [`Scene::arm_link_bodies`], [`Scene::arm_q`], [`Scene::arm_qvel`],
 //!   [`Scene::tool_pose`], [`Scene::set_arm_q`] (teleport, e.g. to park it out of view), and
 //!   [`Scene::step`], which drives the arm to a new q over one control step of physics.
@@ -492,6 +493,13 @@ impl Scene {
             .query_pipeline_with_filter(filter)
             .cast_shape(&pose, Vector::new(0.0, 0.0, -1.0), &ball, opts)
             .map(|(_, hit)| (start - hit.time_of_impact) as f64)
+    }
+
+    /// Puts the joints at `q` with the root where it is now, at rest (see
+    /// [`set_object_state`](Self::set_object_state)).
+    pub fn set_object_configuration(&mut self, q: &[f64]) -> Result<()> {
+        let root = self.object_link_pose(self.object.root);
+        self.set_object_state(&root, q)
     }
 
     /// Arm joint angles, rad.
