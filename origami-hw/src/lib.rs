@@ -10,7 +10,9 @@ pub mod bus;
 pub mod calibrate;
 pub mod emulator;
 pub mod error;
+pub mod hand_eye;
 pub mod protocol;
+pub mod safety;
 pub mod signal;
 pub mod transport;
 

@@ -64,6 +64,7 @@ pub struct Servo {
     accel: f64,
     temp_c: f64,
     overload_s: f64,
+    latched: u8,
     /// The world around the servo.
     pub surroundings: Surroundings,
     /// Where a hand moves the shaft while torque is off.
@@ -107,6 +108,7 @@ impl Servo {
             accel: 0.0,
             temp_c: 25.0,
             overload_s: 0.0,
+            latched: 0,
             surroundings: Surroundings::default(),
             hand: None,
         };
@@ -231,6 +233,7 @@ impl Servo {
             let p = self.pos.round() as i32;
             write_word(&mut self.regs, &reg::GOAL_POSITION, p);
             self.hand = None;
+            self.latched = 0;
         }
         self.refresh_present();
     }
@@ -384,11 +387,13 @@ impl Servo {
         if self.overload_s > f64::from(self.get(&reg::PROTECTION_TIME)) * 0.01 {
             bits |= ErrorBits::OVERLOAD;
         }
-        self.regs[usize::from(reg::STATUS.address)] = bits;
         let unload = self.get(&reg::UNLOADING_CONDITION) as u8;
         if bits & unload != 0 && self.torque_on() {
             self.regs[usize::from(reg::TORQUE_ENABLE.address)] = 0;
+            // The fault that unloaded the motor stays reported until torque is switched on again.
+            self.latched |= bits & unload;
         }
+        self.regs[usize::from(reg::STATUS.address)] = bits | self.latched;
     }
 
     fn refresh_present(&mut self) {

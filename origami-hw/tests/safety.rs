@@ -1,0 +1,295 @@
+//! The safety layer against the emulator (in memory: emulated time advances 1 ms per exchange,
+//! the watchdog's clock is driven by hand): each check, each watch, each safe stop.
+
+use origami_core::arm::{ArmCalibration, NUM_JOINTS, RawMapping, So101};
+use origami_hw::arm::{So101Arm, motor_ids};
+use origami_hw::emulator::{MemoryTransport, SharedBus, VirtualBus, lock};
+use origami_hw::protocol::{ErrorBits, registers as reg};
+use origami_hw::safety::{
+    ClampKind, Clock, SafeArm, SafetyConfig, SafetyState, StopAction, WorkspaceBox,
+};
+use origami_hw::{Bus, BusConfig, HwError};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+
+#[derive(Clone, Default)]
+struct HandClock(Arc<AtomicU64>);
+
+impl HandClock {
+    fn set(&self, t: f64) {
+        self.0.store(t.to_bits(), Ordering::SeqCst);
+    }
+}
+
+impl Clock for HandClock {
+    fn now_s(&self) -> f64 {
+        f64::from_bits(self.0.load(Ordering::SeqCst))
+    }
+}
+
+fn setup(cfg: SafetyConfig) -> (SharedBus, HandClock, SafeArm<MemoryTransport>) {
+    let bus: SharedBus = Arc::new(Mutex::new(VirtualBus::new(&motor_ids()).unwrap()));
+    let t = MemoryTransport::new(bus.clone());
+    let arm =
+        So101Arm::connect(Bus::new(t, BusConfig::default()), ArmCalibration::nominal()).unwrap();
+    let clock = HandClock::default();
+    let safe = SafeArm::start(arm, cfg, Box::new(clock.clone())).unwrap();
+    (bus, clock, safe)
+}
+
+fn goals(bus: &SharedBus) -> [i32; NUM_JOINTS] {
+    let b = lock(bus);
+    motor_ids().map(|id| b.servo(id).unwrap().get(&reg::GOAL_POSITION))
+}
+
+fn wide() -> SafetyConfig {
+    SafetyConfig {
+        max_step_rad: 10.0,
+        ..SafetyConfig::default()
+    }
+}
+
+#[test]
+fn start_writes_the_torque_limit_and_holds() {
+    let (bus, _c, safe) = setup(SafetyConfig {
+        torque_limit_permille: 420,
+        ..SafetyConfig::default()
+    });
+    let b = lock(&bus);
+    for id in motor_ids() {
+        assert_eq!(b.servo(id).unwrap().get(&reg::TORQUE_LIMIT), 420);
+        assert_eq!(b.servo(id).unwrap().get(&reg::TORQUE_ENABLE), 1);
+        assert_eq!(b.servo(id).unwrap().get(&reg::GOAL_POSITION), 2048);
+    }
+    assert_eq!(*safe.state(), SafetyState::Running);
+}
+
+#[test]
+fn goal_outside_the_joint_limits_is_clamped_and_reported_never_written() {
+    let everywhere = WorkspaceBox {
+        min_m: [-9.0; 3],
+        max_m: [9.0; 3],
+    };
+    let (bus, _c, mut safe) = setup(SafetyConfig {
+        workspace: everywhere,
+        ..wide()
+    });
+    let (lo, hi) = safe.limits_rad()[1];
+    let mut q = safe.last_goal_rad();
+    q[1] = hi + 0.7;
+    q[3] = -5.0;
+    let r = safe.command(&q).unwrap();
+    assert!(
+        r.clamps
+            .iter()
+            .any(|c| c.joint == 1 && c.kind == ClampKind::JointLimit && c.written_rad == hi)
+    );
+    assert!(
+        r.clamps
+            .iter()
+            .any(|c| c.joint == 3 && c.kind == ClampKind::JointLimit)
+    );
+    assert_eq!(r.written_rad[1], hi);
+    // What reached the servo is the range's end, the same count origami-core maps hi to.
+    let map = RawMapping::new(&ArmCalibration::nominal()).unwrap();
+    let g = goals(&bus);
+    assert_eq!(g[1], i32::from(map.joints[1].raw_from_rad(hi).unwrap()));
+    let c = ArmCalibration::nominal().motors;
+    for k in 0..NUM_JOINTS {
+        assert!((i32::from(c[k].range_min)..=i32::from(c[k].range_max)).contains(&g[k]));
+    }
+    assert!(lo < hi);
+}
+
+#[test]
+fn each_step_is_bounded() {
+    let (bus, _c, mut safe) = setup(SafetyConfig {
+        max_step_rad: 0.05,
+        ..SafetyConfig::default()
+    });
+    let mut q = safe.last_goal_rad();
+    let start = q[0];
+    q[0] += 1.0;
+    let r = safe.command(&q).unwrap();
+    assert!((r.written_rad[0] - (start + 0.05)).abs() < 1e-12);
+    assert!(
+        r.clamps
+            .iter()
+            .any(|c| c.kind == ClampKind::StepBound && c.joint == 0)
+    );
+    let r2 = safe.command(&q).unwrap();
+    assert!((r2.written_rad[0] - (start + 0.10)).abs() < 1e-12);
+    let map = RawMapping::new(&ArmCalibration::nominal()).unwrap();
+    assert_eq!(
+        goals(&bus)[0],
+        i32::from(map.joints[0].raw_from_rad(start + 0.10).unwrap())
+    );
+}
+
+#[test]
+fn tool_point_stays_in_the_workspace_box() {
+    // At q = 0 the tool is at z = 0.2265 m; a ceiling at 0.25 m.
+    let ws = WorkspaceBox {
+        min_m: [-0.5, -0.5, 0.0],
+        max_m: [0.5, 0.5, 0.25],
+    };
+    let (_bus, _c, mut safe) = setup(SafetyConfig {
+        workspace: ws,
+        ..wide()
+    });
+    let mut q = safe.last_goal_rad();
+    q[2] = -1.2; // elbow up: the tool rises well above 0.25 m
+    let arm = So101::new();
+    assert!(arm.tool_pose(&q).unwrap().translation.z > 0.3);
+    let r = safe.command(&q).unwrap();
+    assert!(r.clamps.iter().any(|c| c.kind == ClampKind::Workspace));
+    let z = arm.tool_pose(&r.written_rad).unwrap().translation.z;
+    assert!(z <= 0.25 && z > 0.249, "{z}");
+    // A move that stays inside passes untouched.
+    let mut q2 = safe.last_goal_rad();
+    q2[0] += 0.1;
+    assert!(safe.command(&q2).unwrap().clamps.is_empty());
+}
+
+#[test]
+fn bad_goals_are_refused_and_nothing_is_written() {
+    let (bus, _c, mut safe) = setup(wide());
+    let before = goals(&bus);
+    let mut q = safe.last_goal_rad();
+    q[4] = f64::NAN;
+    let e = safe.command(&q).unwrap_err();
+    assert!(
+        e.is_bad_input() && e.to_string().contains("wrist_roll"),
+        "{e}"
+    );
+    assert!(safe.command(&q[..5]).unwrap_err().is_bad_input());
+    assert_eq!(goals(&bus), before);
+    assert_eq!(*safe.state(), SafetyState::Running);
+}
+
+#[test]
+fn watchdog_holds_the_present_position_until_the_next_command() {
+    let (bus, clock, mut safe) = setup(SafetyConfig {
+        watchdog_s: 0.2,
+        ..wide()
+    });
+    let mut q = safe.last_goal_rad();
+    q[0] += 0.8;
+    safe.command(&q).unwrap();
+    // The shaft is on its way (a few ms of emulated time): not at the goal yet.
+    clock.set(0.1);
+    safe.tick().unwrap();
+    assert_eq!(*safe.state(), SafetyState::Running);
+    clock.set(0.5);
+    let t = safe.tick().unwrap();
+    assert_eq!(*safe.state(), SafetyState::Holding);
+    let g = goals(&bus);
+    assert_eq!(g[0], t.position_raw[0]);
+    assert!(g[0] < 2048 + 500, "held short of the old goal: {}", g[0]);
+    safe.command(&q).unwrap();
+    assert_eq!(*safe.state(), SafetyState::Running);
+}
+
+#[test]
+fn overheat_stops_with_torque_off() {
+    let (bus, _c, mut safe) = setup(SafetyConfig {
+        max_temperature_c: 55.0,
+        ..wide()
+    });
+    lock(&bus).servo_mut(3).unwrap().set_temperature_c(58.0);
+    let e = safe.tick().unwrap_err();
+    assert!(e.to_string().contains("elbow_flex at 58 C"), "{e}");
+    assert!(
+        motor_ids()
+            .iter()
+            .all(|&id| lock(&bus).servo(id).unwrap().get(&reg::TORQUE_ENABLE) == 0)
+    );
+    assert!(matches!(safe.state(), SafetyState::Stopped(_)));
+    assert!(matches!(
+        safe.command(&safe.last_goal_rad()).unwrap_err(),
+        HwError::SafetyStop(_)
+    ));
+}
+
+#[test]
+fn low_voltage_stops_holding_when_so_configured() {
+    let (bus, _c, mut safe) = setup(SafetyConfig {
+        on_fault: StopAction::Hold,
+        ..wide()
+    });
+    let mut q = safe.last_goal_rad();
+    q[1] += 0.5;
+    safe.command(&q).unwrap();
+    for id in motor_ids() {
+        lock(&bus).servo_mut(id).unwrap().surroundings.supply_v = 5.5;
+    }
+    let e = safe.tick().unwrap_err();
+    assert!(e.to_string().contains("supply 5.5 V"), "{e}");
+    let b = lock(&bus);
+    let s = b.servo(2).unwrap();
+    assert_eq!(s.get(&reg::TORQUE_ENABLE), 1);
+    assert_eq!(s.get(&reg::GOAL_POSITION), s.get(&reg::PRESENT_POSITION));
+}
+
+#[test]
+fn servo_fault_bits_stop_the_arm() {
+    // Overload: a push the motor must resist for longer than Protection_Time (2 s).
+    let (bus, _c, mut safe) = setup(SafetyConfig {
+        max_temperature_c: 200.0,
+        ..wide()
+    });
+    {
+        let mut b = lock(&bus);
+        b.servo_mut(6).unwrap().surroundings.external_load_permille = 900.0;
+        b.advance(2.5);
+        assert!(b.servo(6).unwrap().status().has(ErrorBits::OVERLOAD));
+    }
+    let e = safe.tick().unwrap_err();
+    assert!(
+        e.to_string().contains("gripper (id 6) reports overload"),
+        "{e}"
+    );
+}
+
+#[test]
+fn port_vanishing_mid_run_is_a_clear_error() {
+    let (bus, _c, mut safe) = setup(wide());
+    lock(&bus).faults.vanished = true;
+    let e = safe.command(&safe.last_goal_rad()).unwrap_err();
+    let s = e.to_string();
+    assert!(
+        s.contains("vanished") && s.contains("safe stop failed"),
+        "{s}"
+    );
+    assert!(matches!(safe.state(), SafetyState::Stopped(_)));
+}
+
+#[test]
+fn silent_servo_mid_run_stops_the_arm_naming_it() {
+    let (bus, _c, mut safe) = setup(wide());
+    lock(&bus).faults.silent.insert(4);
+    let e = safe.tick().unwrap_err();
+    assert!(e.to_string().contains("servo 4 does not answer"), "{e}");
+    // The broadcast torque-off still reached every servo.
+    assert_eq!(lock(&bus).servo(1).unwrap().get(&reg::TORQUE_ENABLE), 0);
+}
+
+#[test]
+fn bad_settings_are_refused() {
+    let bus: SharedBus = Arc::new(Mutex::new(VirtualBus::new(&motor_ids()).unwrap()));
+    let arm = So101Arm::connect(
+        Bus::new(MemoryTransport::new(bus), BusConfig::default()),
+        ArmCalibration::nominal(),
+    )
+    .unwrap();
+    let cfg = SafetyConfig {
+        max_step_rad: f64::NAN,
+        ..SafetyConfig::default()
+    };
+    assert!(
+        SafeArm::start(arm, cfg, Box::new(HandClock::default()))
+            .err()
+            .unwrap()
+            .is_bad_input()
+    );
+}
