@@ -4,12 +4,15 @@
 //! - [`camera`]: a pinhole depth camera by Rapier ray casts ([`SimCamera`]).
 //! - [`tracker`]: keypoints on a grid over the object's mask, tracked and lifted per frame
 //!   ([`Tracker`]), the stand-in for SAM + CoTracker3 + depth lifting.
+//! - [`observe`]: the `origami` and `keypoints` observation sources and their model cache.
 //! - [`recorder`]: demonstrations of §IV-A-d with their test set and ground truth ([`record`]).
 
 pub mod camera;
+pub mod observe;
 pub mod recorder;
 pub mod tracker;
 
 pub use camera::{CameraHit, SimCamera};
 pub use recorder::{PARKED_ARM_Q, RawRecording, RecordConfig, Recording, record, write_raw};
 pub use tracker::{Keypoint, SampleConfig, TrackRecorder, Tracker, TrackerConfig, sample_keypoints};
+pub use observe::{CameraObs, CameraSource, PerceptionModel, cache_dir, make_env, model_for};

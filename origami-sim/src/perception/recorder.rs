@@ -50,6 +50,11 @@ pub struct RecordConfig {
     pub scene: SceneConfig,
     /// Also render depth images and keep the 2D tracks.
     pub raw: bool,
+    /// Least depth noise of the demo's camera, m (standard deviation). A real depth camera is
+    /// never exact (about 1 mm at 0.6 m for a RealSense D435); without any noise the static
+    /// root's keypoints repeat bit for bit, the estimator's noise floor comes out zero and a
+    /// small link (a knife's slider) splits over 1 mm quantisation steps.
+    pub min_depth_noise_m: f64,
 }
 
 impl RecordConfig {
@@ -63,6 +68,7 @@ impl RecordConfig {
             sample: SampleConfig::default(),
             scene: SceneConfig::default(),
             raw: false,
+            min_depth_noise_m: 0.001,
         }
     }
 }
@@ -208,7 +214,8 @@ pub fn record(cfg: &RecordConfig) -> Result<Recording> {
     scene.set_object_state(&root_pose, &q_demo[0])?;
     let keypoints = sample_keypoints(&scene, &camera, &cfg.sample)?;
     let n = keypoints.len();
-    let tracker_cfg = TrackerConfig::from_randomisation(&cfg.scene.randomisation);
+    let mut tracker_cfg = TrackerConfig::from_randomisation(&cfg.scene.randomisation);
+    tracker_cfg.depth_noise_m = tracker_cfg.depth_noise_m.max(cfg.min_depth_noise_m);
     let mut tracker = Tracker::new(keypoints.clone(), tracker_cfg)?;
     let mut demo_rec = TrackRecorder::new(n);
     let mut depth = Vec::new();

@@ -1,0 +1,365 @@
+//! The camera-based observation modes of the environment:
+//!
+//! - `origami`: the `gt` vector with Δq̂ = q̂_goal - q̂ from origami-core's online estimator on
+//!   the keypoints the simulated camera sees this step (and, with `root_pose`, the root's planar
+//!   displacement from a Kabsch fit of the root link's keypoints onto their goal positions).
+//! - `keypoints` (an ablation): the raw displacements goal - current of the N keypoints (camera
+//!   frame, m; 0 where a point is invisible now or in the goal view), then N visibility flags
+//!   (1 where both views see the point).
+//!
+//! The model is discovered once per task, scene config and seed from the object's OWN recorded
+//! demonstration ([`super::recorder`]), never from the simulator's truth, and cached on disk
+//! with the keypoints it was discovered on ([`PerceptionModel`], [`cache_dir`]); the task
+//! tracks the same surface points. The goal q̂ is estimated once per episode from the goal
+//! view (the scene posed at the goal, as a goal image would show it). A joint that cannot be
+//! estimated in a frame (its links hidden by the arm) keeps its last estimate.
+
+use super::camera::SimCamera;
+use super::recorder::{RecordConfig, record};
+use super::tracker::{Keypoint, Tracker, TrackerConfig};
+use crate::env::observation::displacement_bounds;
+use crate::env::{EnvConfig, Episode, ObsMode, ObservationSource, SimEnv};
+use crate::object::ObjectSpec;
+use crate::scene::Scene;
+use nalgebra::{Matrix3, Point3, Vector3};
+use origami_core::env::EnvRng;
+use origami_core::estimator::rigid::kabsch;
+use origami_core::estimator::{DiscoveryConfig, OnlineEstimator, discover};
+use origami_core::{KinematicModel, OrigamiError, Result, fsutil};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex, OnceLock};
+
+/// Format tag of cached models.
+pub const CACHE_FORMAT: &str = "origami-sim-perception/1";
+
+/// A discovered model with the keypoints it was discovered on, as cached.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct PerceptionModel {
+    /// [`CACHE_FORMAT`].
+    pub format: String,
+    /// Task name.
+    pub task: String,
+    /// Hash of everything the recording depends on (hex).
+    pub key: String,
+    /// Demo seed.
+    pub seed: u64,
+    /// The keypoints, in the model's keypoint order.
+    pub keypoints: Vec<Keypoint>,
+    /// The model discovered from the recorded demonstration.
+    pub model: KinematicModel,
+}
+
+/// Where models are cached: `$ORIGAMI_CACHE` if set, else `<repo>/.cache/origami-models`.
+pub fn cache_dir() -> PathBuf {
+    match std::env::var_os("ORIGAMI_CACHE") {
+        Some(d) if !d.is_empty() => PathBuf::from(d),
+        _ => PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../.cache/origami-models")),
+    }
+}
+
+/// FNV-1a, 64 bits: a hash that is the same in every build and on every machine.
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(*b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+/// The recording a model for `cfg`'s task and scene comes from.
+fn record_config(cfg: &EnvConfig, seed: u64) -> RecordConfig {
+    let mut rc = RecordConfig::new(cfg.task, seed);
+    rc.scene = cfg.scene;
+    rc
+}
+
+fn cache_key(rc: &RecordConfig) -> String {
+    let text = format!(
+        "{CACHE_FORMAT}|{:?}|{:?}|{:?}|{:?}|{}|{}|{}|{}",
+        rc.task.object(),
+        rc.scene.camera,
+        TrackerConfig::from_randomisation(&rc.scene.randomisation),
+        rc.sample,
+        rc.num_frames,
+        rc.num_test,
+        rc.seed,
+        rc.min_depth_noise_m
+    );
+    format!("{:016x}", fnv1a(text.as_bytes()))
+}
+
+fn memory() -> &'static Mutex<BTreeMap<PathBuf, Arc<PerceptionModel>>> {
+    static M: OnceLock<Mutex<BTreeMap<PathBuf, Arc<PerceptionModel>>>> = OnceLock::new();
+    M.get_or_init(|| Mutex::new(BTreeMap::new()))
+}
+
+/// The model of `cfg`'s task and scene from its demo of `seed`: from memory, from the disk
+/// cache, or recorded, discovered and cached (written atomically). Errors when discovery
+/// does not find as many joints as the object has.
+pub fn model_for(cfg: &EnvConfig, seed: u64) -> Result<Arc<PerceptionModel>> {
+    let rc = record_config(cfg, seed);
+    let key = cache_key(&rc);
+    let path = cache_dir().join(format!("{}-{key}.json", cfg.task.name()));
+    let mut mem = memory().lock().map_err(|_| OrigamiError::Env("model cache poisoned".into()))?;
+    if let Some(m) = mem.get(&path) {
+        return Ok(m.clone());
+    }
+    let cached: Option<PerceptionModel> = fsutil::read_json(&path)
+        .ok()
+        .filter(|m: &PerceptionModel| m.format == CACHE_FORMAT && m.key == key);
+    let m = match cached {
+        Some(m) => m,
+        None => {
+            let rec = record(&rc)?;
+            let d = discover(&rec.demo, &DiscoveryConfig::default())?;
+            let dof = cfg.task.object().dof();
+            if d.model.joints.len() != dof {
+                return Err(OrigamiError::Numerical(format!(
+                    "{}: discovery on the demo of seed {seed} found {} joints, the object has {dof}",
+                    cfg.task.name(),
+                    d.model.joints.len()
+                )));
+            }
+            let m = PerceptionModel {
+                format: CACHE_FORMAT.into(),
+                task: cfg.task.name().into(),
+                key,
+                seed,
+                keypoints: rec.keypoints,
+                model: d.model,
+            };
+            std::fs::create_dir_all(cache_dir()).map_err(|e| OrigamiError::io(&cache_dir(), e))?;
+            fsutil::write_json_atomic(&path, &m)?;
+            m
+        }
+    };
+    let m = Arc::new(m);
+    mem.insert(path, m.clone());
+    Ok(m)
+}
+
+/// Which camera-based observation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CameraObs {
+    /// Δq̂ from the estimator (`origami`).
+    Origami,
+    /// Raw keypoint displacements and visibility (`keypoints`).
+    Keypoints,
+}
+
+/// Bound on a keypoint displacement component, m.
+pub const KEYPOINT_DISPLACEMENT_BOUND_M: f32 = 1.0;
+
+/// The `origami` and `keypoints` observation sources.
+pub struct CameraSource {
+    kind: CameraObs,
+    root_pose: bool,
+    model: Arc<PerceptionModel>,
+    estimator: OnlineEstimator,
+    tracker: Tracker,
+    camera: Option<SimCamera>,
+    goal_q: Vec<f64>,
+    goal_valid: Vec<bool>,
+    q: Vec<f64>,
+    valid: Vec<bool>,
+    held_q: Vec<f64>,
+    goal_points: Vec<[f64; 3]>,
+    goal_visible: Vec<bool>,
+    root_members: Vec<usize>,
+    xs: Vec<Vector3<f64>>,
+    ys: Vec<Vector3<f64>>,
+    invalid_joint_frames: usize,
+}
+
+impl std::fmt::Debug for CameraSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CameraSource")
+            .field("kind", &self.kind)
+            .field("task", &self.model.task)
+            .finish_non_exhaustive()
+    }
+}
+
+impl CameraSource {
+    /// A source on `model` (see [`model_for`]); `root_pose` appends the root's planar
+    /// displacement (`origami` only).
+    pub fn new(kind: CameraObs, model: Arc<PerceptionModel>, root_pose: bool) -> Result<Self> {
+        let estimator = OnlineEstimator::new(&model.model)?;
+        if model.keypoints.len() != model.model.num_keypoints {
+            return Err(OrigamiError::invalid(format!(
+                "cached model of {}: {} keypoints but the model has {}",
+                model.task,
+                model.keypoints.len(),
+                model.model.num_keypoints
+            )));
+        }
+        let tracker = Tracker::new(model.keypoints.clone(), TrackerConfig::default())?;
+        let j = estimator.num_joints();
+        let n = model.keypoints.len();
+        let root = model.model.root as i64;
+        let root_members: Vec<usize> = (0..n).filter(|&i| model.model.labels[i] == root).collect();
+        Ok(Self {
+            kind,
+            root_pose,
+            estimator,
+            tracker,
+            camera: None,
+            goal_q: vec![0.0; j],
+            goal_valid: vec![false; j],
+            q: vec![0.0; j],
+            valid: vec![false; j],
+            held_q: vec![0.0; j],
+            goal_points: vec![[f64::NAN; 3]; n],
+            goal_visible: vec![false; n],
+            xs: Vec::with_capacity(root_members.len()),
+            ys: Vec::with_capacity(root_members.len()),
+            root_members,
+            model,
+            invalid_joint_frames: 0,
+        })
+    }
+
+    /// Joint estimates that could not be made (and were held) since construction.
+    pub fn invalid_joint_frames(&self) -> usize {
+        self.invalid_joint_frames
+    }
+
+    /// The root's planar displacement (dx, dy, dyaw) toward the goal, world frame, from a Kabsch
+    /// fit of the root keypoints seen now onto their goal positions; zeros with fewer than 3.
+    fn root_displacement(&mut self, camera: &SimCamera) -> [f64; 3] {
+        self.xs.clear();
+        self.ys.clear();
+        let (pts, vis) = (self.tracker.points(), self.tracker.visible());
+        for &i in &self.root_members {
+            if vis[i] && self.goal_visible[i] {
+                self.xs.push(Vector3::from(pts[i]));
+                self.ys.push(Vector3::from(self.goal_points[i]));
+            }
+        }
+        let Some(p) = (self.xs.len() >= 3).then(|| kabsch(&self.xs, &self.ys)).flatten() else {
+            return [0.0; 3];
+        };
+        let w = camera.world_from_camera();
+        let wr: Matrix3<f64> = *w.rotation.to_rotation_matrix().matrix();
+        // The motion current -> goal in the world: W P W^-1.
+        let r = wr * p.r * wr.transpose();
+        let centroid = self.xs.iter().sum::<Vector3<f64>>() / self.xs.len() as f64;
+        let c_world = w * Point3::from(centroid);
+        let moved = w * Point3::from(p.apply(&centroid));
+        let d = moved - c_world;
+        [d.x, d.y, r[(1, 0)].atan2(r[(0, 0)])]
+    }
+}
+
+impl ObservationSource for CameraSource {
+    fn name(&self) -> &str {
+        match self.kind {
+            CameraObs::Origami => "origami",
+            CameraObs::Keypoints => "keypoints",
+        }
+    }
+
+    fn bounds(&self, object: &ObjectSpec) -> (Vec<f32>, Vec<f32>) {
+        match self.kind {
+            CameraObs::Origami => displacement_bounds(object, self.root_pose),
+            CameraObs::Keypoints => {
+                let n = self.model.keypoints.len();
+                let b = KEYPOINT_DISPLACEMENT_BOUND_M;
+                let mut lo = vec![-b; 3 * n];
+                let mut hi = vec![b; 3 * n];
+                lo.extend(std::iter::repeat_n(0.0, n));
+                hi.extend(std::iter::repeat_n(1.0, n));
+                (lo, hi)
+            }
+        }
+    }
+
+    fn reset(&mut self, scene: &mut Scene, _episode: &Episode, rng: &mut EnvRng) -> Result<()> {
+        let camera = SimCamera::of_scene(scene)?;
+        self.tracker
+            .set_config(TrackerConfig::from_randomisation(&scene.config().randomisation))?;
+        // The goal image: its own tracker start, then the episode's video starts afresh.
+        self.tracker.reset();
+        self.tracker.observe(scene, &camera, rng)?;
+        self.goal_points.copy_from_slice(self.tracker.points());
+        self.goal_visible.copy_from_slice(self.tracker.visible());
+        self.estimator.estimate(
+            &self.goal_points,
+            &self.goal_visible,
+            &mut self.goal_q,
+            &mut self.goal_valid,
+        )?;
+        for k in 0..self.goal_q.len() {
+            if !self.goal_valid[k] {
+                self.goal_q[k] = 0.0;
+            }
+        }
+        self.held_q.copy_from_slice(&self.goal_q);
+        self.tracker.reset();
+        self.camera = Some(camera);
+        Ok(())
+    }
+
+    fn observe(
+        &mut self,
+        scene: &Scene,
+        _episode: &Episode,
+        rng: &mut EnvRng,
+        out: &mut Vec<f32>,
+    ) -> Result<()> {
+        let camera = self
+            .camera
+            .ok_or_else(|| OrigamiError::Env("camera observation before reset".into()))?;
+        self.tracker.observe(scene, &camera, rng)?;
+        match self.kind {
+            CameraObs::Origami => {
+                self.estimator.estimate(
+                    self.tracker.points(),
+                    self.tracker.visible(),
+                    &mut self.q,
+                    &mut self.valid,
+                )?;
+                for k in 0..self.q.len() {
+                    if self.valid[k] && self.goal_valid[k] {
+                        self.held_q[k] = self.q[k];
+                    } else {
+                        self.invalid_joint_frames += 1;
+                    }
+                    out.push((self.goal_q[k] - self.held_q[k]) as f32);
+                }
+                if self.root_pose {
+                    let d = self.root_displacement(&camera);
+                    out.extend(d.map(|v| v as f32));
+                }
+            }
+            CameraObs::Keypoints => {
+                let (pts, vis) = (self.tracker.points(), self.tracker.visible());
+                let b = f64::from(KEYPOINT_DISPLACEMENT_BOUND_M);
+                for i in 0..pts.len() {
+                    let both = vis[i] && self.goal_visible[i];
+                    for a in 0..3 {
+                        let d = if both { self.goal_points[i][a] - pts[i][a] } else { 0.0 };
+                        out.push(d.clamp(-b, b) as f32);
+                    }
+                }
+                for i in 0..pts.len() {
+                    out.push(if vis[i] && self.goal_visible[i] { 1.0 } else { 0.0 });
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// An environment with the observation mode called `obs`: `gt`, `origami` or `keypoints`; the
+/// camera modes use the model of `cfg`'s task from its demo of `demo_seed` ([`model_for`]).
+pub fn make_env(cfg: EnvConfig, obs: &str, demo_seed: u64) -> Result<SimEnv> {
+    let kind = match obs {
+        "origami" => CameraObs::Origami,
+        "keypoints" => CameraObs::Keypoints,
+        other => return SimEnv::new(cfg, ObsMode::parse(other)?),
+    };
+    let model = model_for(&cfg, demo_seed)?;
+    let root_pose = cfg.root_pose_obs && kind == CameraObs::Origami;
+    SimEnv::with_source(cfg, Box::new(CameraSource::new(kind, model, root_pose)?))
+}
