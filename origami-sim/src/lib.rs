@@ -3,19 +3,28 @@
 //!
 //! - [`scene`]: the world (table, arm, object), its queries and its physics step.
 //! - [`object`]: articulated objects as data; [`objects`]: the ruler and the knives.
+//! - [`env`]: the Gymnasium-style [`SimEnv`] (origami-core's `Env`), its tasks and rewards, the
+//!   observation extension point and the thread-pool vector env.
 //! - [`perception`]: the simulated depth camera and point tracker, the demonstration
 //!   recorder and the camera-based observation modes.
 //! - [`config`]: physics, table, camera and domain-randomisation settings.
+//! - [`urdf`]: PartNet-Mobility style `mobility.urdf` files with OBJ meshes as objects.
 //! - [`convert`]: the one place where nalgebra (origami) meets glam (Rapier).
 
 pub mod config;
 pub mod convert;
+pub mod env;
 pub mod object;
 pub mod objects;
 pub mod perception;
+pub mod randomise;
 pub mod scene;
+pub mod scripted;
+pub mod urdf;
 
 pub use config::{CONTROL_DT_S, CameraConfig, PhysicsConfig, Randomisation, SceneConfig};
+pub use env::{EnvConfig, ObsMode, ObservationSource, ParVecEnv, SimEnv};
 pub use object::{JointKind, JointSpec, LinkSpec, ObjectSpec, ShapeSpec};
 pub use objects::Task;
 pub use scene::{BlowUp, Scene, SceneBody};
+pub use scripted::ScriptedPolicy;

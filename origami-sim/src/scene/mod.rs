@@ -8,7 +8,8 @@
 //!   [`Scene::object_link_poses`], centres of mass [`Scene::object_link_com`], the true joint
 //!   positions [`Scene::object_configuration`], the joint axes in the world
 //!   [`Scene::joint_axes_world`], and [`Scene::set_object_state`] to pose the links directly
-//!   (the demo recorder; velocities are zeroed and scene queries refreshed).
+//!   (the demo recorder; velocities are zeroed and scene queries refreshed), or
+//!   [`Scene::set_object_configuration`] to change q only.
 //! - Arm: [`Scene::arm_link_bodies`], [`Scene::arm_q`], [`Scene::arm_qvel`],
 //!   [`Scene::tool_pose`], [`Scene::set_arm_q`] (teleport, e.g. to park it out of view), and
 //!   [`Scene::step`], which drives the arm to a new q over one control step of physics.
@@ -478,6 +479,29 @@ impl Scene {
         b.apply_torque_impulse(convert::vec_to_rapier(impulse_n_m_s), true);
     }
 
+    /// The lowest height the fingertip's centre can take at (x, y) without entering an object
+    /// from above: where a ball of the fingertip's radius dropped from 30 cm first touches an
+    /// object link; None when nothing is below. (The env keeps the arm from pressing an object
+    /// into the table: the real servos stall there, a kinematic arm would not.)
+    pub fn fingertip_floor_m(&self, x: f64, y: f64) -> Option<f64> {
+        let start = 0.3f32;
+        let ball = Ball::new(arm::fingertip_radius_m() as f32);
+        let pose = Pose::from_translation(Vector::new(x as f32, y as f32, start));
+        let filter = QueryFilter::new().groups(groups(GROUP_ARM, GROUP_OBJECT));
+        let opts = rapier3d::parry::query::ShapeCastOptions::with_max_time_of_impact(start);
+        self.world
+            .query_pipeline_with_filter(filter)
+            .cast_shape(&pose, Vector::new(0.0, 0.0, -1.0), &ball, opts)
+            .map(|(_, hit)| (start - hit.time_of_impact) as f64)
+    }
+
+    /// Puts the joints at `q` with the root where it is now, at rest (see
+    /// [`set_object_state`](Self::set_object_state)).
+    pub fn set_object_configuration(&mut self, q: &[f64]) -> Result<()> {
+        let root = self.object_link_pose(self.object.root);
+        self.set_object_state(&root, q)
+    }
+
     /// Arm joint angles, rad.
     pub fn arm_q(&self) -> &[f64; NUM_JOINTS] {
         &self.arm_q
@@ -503,14 +527,7 @@ impl Scene {
 
     /// Moves the arm to `q` at once (no sweep through the objects), at rest.
     pub fn set_arm_q(&mut self, q: &[f64; NUM_JOINTS]) -> Result<()> {
-        let frames = self.arm_model.forward(q)?;
-        for (h, pose) in self
-            .arm_bodies
-            .iter()
-            .zip(arm::link_poses(&Isometry3::identity(), &frames))
-        {
-            self.world.bodies[*h].set_position(convert::pose_to_rapier(&pose), true);
-        }
+        self.place_arm(q)?;
         self.arm_q = *q;
         self.arm_qvel = [0.0; NUM_JOINTS];
         self.refresh_queries();
@@ -519,26 +536,46 @@ impl Scene {
 
     /// One control step ([`CONTROL_DT_S`]) of physics: the arm moves from its q to `q_target`
     /// along the straight joint-space line, the kinematic links following it substep by
-    /// substep. Returns the first blow-up seen, if any (the state is then not to be trusted).
+    /// substep; a quiet step (see [`PhysicsConfig::quiet_substeps`](crate::PhysicsConfig))
+    /// takes fewer substeps or none. Returns the first blow-up seen, if any (the state is
+    /// then not to be trusted).
     pub fn step(&mut self, q_target: &[f64; NUM_JOINTS]) -> Result<Option<BlowUp>> {
-        self.arm_model.forward(q_target)?;
-        let n = self.cfg.physics.substeps;
+        let end = self.arm_model.tool_pose(q_target)?;
         let q0 = self.arm_q;
-        let mut q = [0.0; NUM_JOINTS];
-        for s in 1..=n {
-            let f = s as f64 / n as f64;
-            for k in 0..NUM_JOINTS {
-                q[k] = q0[k] + (q_target[k] - q0[k]) * f;
+        let quiet = self.is_quiet(&Point3::from(end.translation.vector));
+        let n = if quiet {
+            self.cfg.physics.quiet_substeps
+        } else {
+            self.cfg.physics.substeps
+        };
+        if n == 0 {
+            // Nothing can touch the resting object: hold it and move the arm.
+            for h in &self.object_bodies {
+                let b = &mut self.world.bodies[*h];
+                b.set_linvel(Vector::ZERO, false);
+                b.set_angvel(Vector::ZERO, false);
             }
-            let frames = self.arm_model.forward(&q)?;
-            for (h, pose) in self
-                .arm_bodies
-                .iter()
-                .zip(arm::link_poses(&Isometry3::identity(), &frames))
-            {
-                self.world.bodies[*h].set_next_kinematic_position(convert::pose_to_rapier(&pose));
+            self.place_arm(q_target)?;
+            self.refresh_queries();
+        } else {
+            self.world.integration_parameters.dt = (CONTROL_DT_S / n as f64) as f32;
+            let mut q = [0.0; NUM_JOINTS];
+            for s in 1..=n {
+                let f = s as f64 / n as f64;
+                for k in 0..NUM_JOINTS {
+                    q[k] = q0[k] + (q_target[k] - q0[k]) * f;
+                }
+                let frames = self.arm_model.forward(&q)?;
+                for (h, pose) in self
+                    .arm_bodies
+                    .iter()
+                    .zip(arm::link_poses(&Isometry3::identity(), &frames))
+                {
+                    self.world.bodies[*h]
+                        .set_next_kinematic_position(convert::pose_to_rapier(&pose));
+                }
+                self.world.step();
             }
-            self.world.step();
         }
         for k in 0..NUM_JOINTS {
             self.arm_qvel[k] = (q_target[k] - q0[k]) / CONTROL_DT_S;
@@ -546,6 +583,42 @@ impl Scene {
         self.arm_q = *q_target;
         self.time_s += CONTROL_DT_S;
         Ok(self.blow_up())
+    }
+
+    /// Puts the arm's link bodies at `q` at once.
+    fn place_arm(&mut self, q: &[f64; NUM_JOINTS]) -> Result<()> {
+        let frames = self.arm_model.forward(q)?;
+        for (h, pose) in self
+            .arm_bodies
+            .iter()
+            .zip(arm::link_poses(&Isometry3::identity(), &frames))
+        {
+            self.world.bodies[*h].set_position(convert::pose_to_rapier(&pose), false);
+        }
+        Ok(())
+    }
+
+    /// True when neither the tool point now nor at `tool_end` comes within the quiet distance
+    /// of an object link's bounding box and every object link is at rest (below 5 mm/s and
+    /// 0.05 rad/s: resting contact jitters below that): a step that only the resting contacts take part in.
+    fn is_quiet(&self, tool_end: &Point3<f64>) -> bool {
+        let p = &self.cfg.physics;
+        if p.quiet_substeps == p.substeps {
+            return false;
+        }
+        let now = Point3::from(self.tool_pose().translation.vector);
+        let at_rest = self.object_bodies.iter().all(|h| {
+            let b = &self.world.bodies[*h];
+            b.linvel().length() < 5e-3 && b.angvel().length() < 5e-2
+        });
+        at_rest
+            && self.object_colliders.iter().all(|c| {
+                let aabb = self.world.colliders[*c].compute_aabb();
+                [now, *tool_end].iter().all(|t| {
+                    let d = aabb.distance_to_local_point(convert::point_to_rapier(t), true);
+                    d as f64 > p.quiet_distance_m
+                })
+            })
     }
 
     /// Lets the object settle for `steps` control steps with the arm still.
