@@ -5,6 +5,8 @@
 //! - [`object`]: articulated objects as data; [`objects`]: the ruler and the knives.
 //! - [`env`]: the Gymnasium-style [`SimEnv`] (origami-core's `Env`), its tasks and rewards, the
 //!   observation extension point and the thread-pool vector env.
+//! - [`perception`]: the simulated depth camera and point tracker, the demonstration
+//!   recorder and the camera-based observation modes.
 //! - [`config`]: physics, table, camera and domain-randomisation settings.
 //! - [`urdf`]: PartNet-Mobility style `mobility.urdf` files with OBJ meshes as objects.
 //! - [`render`]: the headless wgpu RGB-D renderer of scenes (offscreen, batched).
@@ -15,6 +17,7 @@ pub mod convert;
 pub mod env;
 pub mod object;
 pub mod objects;
+pub mod perception;
 pub mod randomise;
 pub mod render;
 pub mod scene;
