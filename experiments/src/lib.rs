@@ -4,4 +4,5 @@
 pub mod cli;
 pub mod figures;
 pub mod perf;
+pub mod tasks;
 pub mod train_cli;

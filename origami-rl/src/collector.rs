@@ -150,20 +150,19 @@ impl<E: Env> Collector<E> {
         for i in 0..self.envs.len() {
             let act = &actions[i * a..(i + 1) * a];
             let step = self.envs[i].step(act)?;
-            if step.info.blow_up {
-                return Err(OrigamiError::Env(format!(
-                    "environment {i} blew up (physics); the run cannot use that transition"
-                )));
-            }
             self.scratch.clear();
             flat(&step.obs, o, &mut self.scratch)?;
-            replay.push(
-                &self.obs[i * o..(i + 1) * o],
-                act,
-                step.reward as f32,
-                &self.scratch,
-                step.terminated,
-            )?;
+            // A physics blow-up ends the episode as truncated; its transition says nothing
+            // about the task, so it is left out of the buffer rather than ending the run.
+            if !step.info.blow_up {
+                replay.push(
+                    &self.obs[i * o..(i + 1) * o],
+                    act,
+                    step.reward as f32,
+                    &self.scratch,
+                    step.terminated,
+                )?;
+            }
             let st = &mut self.state;
             st.returns[i] += step.reward;
             st.successes[i] |= step.info.success;

@@ -62,16 +62,24 @@ pub fn cell(v: Option<f64>) -> String {
     v.map(|x| format!("{x}")).unwrap_or_default()
 }
 
-/// The revision of the checkout the program runs in (`git rev-parse HEAD`), or "unknown".
+/// The revision (`git rev-parse HEAD`) of the checkout the program runs in, else of the source
+/// tree it was built from, or "unknown".
 pub fn git_revision() -> String {
-    std::process::Command::new("git")
-        .args(["rev-parse", "HEAD"])
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .and_then(|o| String::from_utf8(o.stdout).ok())
-        .map(|s| s.trim().to_owned())
-        .filter(|s| !s.is_empty())
+    // The working directory's repository first; else the one this crate was built from, so a
+    // run started from elsewhere (a scratch folder) still names the code that made it.
+    let source = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    [".", source]
+        .iter()
+        .find_map(|dir| {
+            std::process::Command::new("git")
+                .args(["-C", dir, "rev-parse", "HEAD"])
+                .output()
+                .ok()
+                .filter(|o| o.status.success())
+                .and_then(|o| String::from_utf8(o.stdout).ok())
+                .map(|s| s.trim().to_owned())
+                .filter(|s| !s.is_empty())
+        })
         .unwrap_or_else(|| "unknown".into())
 }
 

@@ -263,3 +263,33 @@ fn episodes_respect_the_minimum_displacement_and_placement() {
         }
     }
 }
+
+/// `reset(Some(seed))` names one episode whatever ran before it in the same environment: what
+/// a resumed training run relies on when it rebuilds environments and replays an episode.
+#[test]
+fn a_seeded_episode_does_not_depend_on_the_episodes_before_it() {
+    for task in [Task::Ruler, Task::KnifeA] {
+        let trace = |e: &mut SimEnv| {
+            let (obs, _) = e.reset(Some(7)).unwrap();
+            let mut t = vec![vector(&obs)];
+            for a in actions(3, 40) {
+                let s = e.step(&a).unwrap();
+                t.push(vector(&s.obs));
+                if s.done() {
+                    break;
+                }
+            }
+            t
+        };
+        let mut fresh = env(task);
+        let want = trace(&mut fresh);
+        let mut used = env(task);
+        used.reset(Some(1)).unwrap();
+        for a in actions(9, 25) {
+            if used.step(&a).unwrap().done() {
+                break;
+            }
+        }
+        assert_eq!(trace(&mut used), want, "{}", task.name());
+    }
+}

@@ -5,9 +5,9 @@
 mod arm;
 mod core;
 mod machine;
+mod render;
 mod rl;
 mod sim;
-mod render;
 
 use serde_json::{Map, Value};
 

@@ -37,9 +37,9 @@ impl ObsMode {
 /// which overrides the binary's defaults.
 #[derive(Args, Clone, Debug)]
 pub struct TrainArgs {
-    /// Observation mode.
-    #[arg(long, value_enum, default_value_t = ObsMode::Origami)]
-    pub obs: ObsMode,
+    /// Observation mode [default: origami; with --resume, the run's own].
+    #[arg(long, value_enum)]
+    pub obs: Option<ObsMode>,
     /// Environment steps to train for.
     #[arg(long)]
     pub steps: Option<u64>,
@@ -104,12 +104,46 @@ impl TrainArgs {
         Ok(cfg)
     }
 
+    /// The observation mode of the run: `--obs`, else (with `--resume`) the mode the run was
+    /// started with, else `origami`. A resumed run must keep its mode: the checkpoint's
+    /// networks and replay buffer were made for it.
+    pub fn obs_mode(&self) -> Result<ObsMode> {
+        let Some(dir) = &self.resume else {
+            return Ok(self.obs.unwrap_or(ObsMode::Origami));
+        };
+        let path = dir.join("run.json");
+        let run: serde_json::Value = origami_core::fsutil::read_json(&path)?;
+        let saved = run["extra"]["obs"].as_str().ok_or_else(|| {
+            OrigamiError::bad_file(
+                &path,
+                Some("extra.obs"),
+                "the run does not name its observation mode",
+            )
+        })?;
+        let saved = <ObsMode as ValueEnum>::from_str(saved, false).map_err(|e| {
+            OrigamiError::bad_file(
+                &path,
+                Some("extra.obs"),
+                format!("unknown mode {saved:?}: {e}"),
+            )
+        })?;
+        match self.obs {
+            Some(given) if given != saved => Err(OrigamiError::invalid(format!(
+                "--obs {} cannot resume {}: that run observes {}",
+                given.name(),
+                dir.display(),
+                saved.name()
+            ))),
+            _ => Ok(saved),
+        }
+    }
+
     /// The run directory: `--resume DIR`, else `--out`, else `runs/TASK-OBS-sSEED`.
-    pub fn run_dir(&self, task: &str, seed: u64) -> PathBuf {
+    pub fn run_dir(&self, task: &str, obs: ObsMode, seed: u64) -> PathBuf {
         self.resume
             .clone()
             .or_else(|| self.out.clone())
-            .unwrap_or_else(|| PathBuf::from(format!("runs/{task}-{}-s{seed}", self.obs.name())))
+            .unwrap_or_else(|| PathBuf::from(format!("runs/{task}-{}-s{seed}", obs.name())))
     }
 }
 
@@ -122,10 +156,11 @@ pub fn train_main<E: Env, F: Fn(u64) -> Result<E>>(
     make_env: F,
 ) -> Result<Summary> {
     let cfg = args.resolve_config(defaults)?;
-    let dir = args.run_dir(task, cfg.seed);
+    let obs = args.obs_mode()?;
+    let dir = args.run_dir(task, obs, cfg.seed);
     let mut extra = BTreeMap::new();
     extra.insert("task".to_owned(), serde_json::json!(task));
-    extra.insert("obs".to_owned(), serde_json::json!(args.obs.name()));
+    extra.insert("obs".to_owned(), serde_json::json!(obs.name()));
     let opts = RunOptions {
         resume: args.resume.is_some(),
         progress_bar: true,
@@ -133,7 +168,7 @@ pub fn train_main<E: Env, F: Fn(u64) -> Result<E>>(
         extra,
     };
     let summary = origami_rl::run(make_env, &cfg, &dir, &opts)?;
-    print!("{}", final_table(task, args.obs.name(), &summary, &dir));
+    print!("{}", final_table(task, obs.name(), &summary, &dir));
     Ok(summary)
 }
 

@@ -51,13 +51,13 @@ fn flags_override_the_config_file_which_overrides_the_defaults() {
         (cfg.q_lr, cfg.seed, cfg.num_envs, cfg.total_steps),
         (5e-4, 9, 3, 777)
     );
-    assert_eq!(a.obs, ObsMode::Gt);
+    assert_eq!(a.obs_mode().unwrap(), ObsMode::Gt);
     assert_eq!(
-        a.run_dir("ruler", cfg.seed),
+        a.run_dir("ruler", ObsMode::Gt, cfg.seed),
         PathBuf::from("runs/ruler-gt-s9")
     );
     let none = parse(&[]);
-    assert_eq!(none.obs, ObsMode::Origami);
+    assert_eq!(none.obs_mode().unwrap(), ObsMode::Origami);
     assert_eq!(none.resolve_config(defaults.clone()).unwrap(), defaults);
     // Bad values are refused at parse time or with the key named.
     assert!(TrainCmd::try_parse_from(["x", "--backend", "tpu"]).is_err());

@@ -1,0 +1,47 @@
+//! `knife_sac --knife a|b|c`: SAC on a utility knife, with the flags of `ruler_sac`
+//! (FORMATS.md §6).
+
+use clap::{Parser, ValueEnum};
+use experiments::tasks::{make_env, sac_defaults};
+use experiments::train_cli::{TrainArgs, exit_code, train_main};
+use origami_sim::Task;
+
+/// The three knives.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Knife {
+    /// knife-a (stands in for PartNet-Mobility 101057).
+    A,
+    /// knife-b (101062).
+    B,
+    /// knife-c (101085).
+    C,
+}
+
+/// SAC on a utility knife of origami-sim.
+#[derive(Parser, Debug)]
+#[command(
+    name = "knife_sac",
+    about = "SAC on a simulated utility knife (ORIGAMI §IV-A)"
+)]
+struct Cli {
+    /// Which knife.
+    #[arg(long, value_enum, default_value_t = Knife::A)]
+    knife: Knife,
+    #[command(flatten)]
+    train: TrainArgs,
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let task = match cli.knife {
+        Knife::A => Task::KnifeA,
+        Knife::B => Task::KnifeB,
+        Knife::C => Task::KnifeC,
+    };
+    let result = cli.train.obs_mode().and_then(|obs| {
+        train_main(&cli.train, task.name(), sac_defaults(), |_seed| {
+            make_env(task, obs.name())
+        })
+    });
+    std::process::exit(exit_code(&result));
+}

@@ -1,0 +1,140 @@
+//! `ruler_sac`, `knife_sac` and `evaluate` run as a user would, on a tiny budget (small
+//! networks, a few thousand steps): the files of the run directory, the summary's keys, a
+//! resumed run that ends where asked, and the evaluation of the saved policy.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+const SMALL: &str = "hidden = [32, 32]\nlearning_starts = 300\nbatch_size = 32\nnum_envs = 2\n\
+eval_interval = 1000\neval_episodes = 2\nfinal_eval_episodes = 3\nlog_interval = 500\n\
+checkpoint_interval = 500\nbuffer_size = 5000\n";
+
+fn run(bin: &str, args: &[&str]) -> Output {
+    let out = Command::new(bin).args(args).output().expect("run binary");
+    assert!(
+        out.status.success(),
+        "{bin} {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn ruler_sac_trains_resumes_and_its_policy_evaluates() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("small.toml");
+    std::fs::write(&cfg, SMALL).unwrap();
+    let run_dir = dir.path().join("run");
+    let (c, r) = (cfg.to_str().unwrap(), run_dir.to_str().unwrap());
+    let bin = env!("CARGO_BIN_EXE_ruler_sac");
+    let out = run(
+        bin,
+        &[
+            "--obs", "gt", "--steps", "1000", "--config", c, "--out", r, "--seed", "3",
+        ],
+    );
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        table.contains("success rate") && table.contains("steps/s"),
+        "{table}"
+    );
+    let s = json(&run_dir.join("summary.json"));
+    for key in [
+        "success_rate",
+        "return",
+        "steps",
+        "wall_s",
+        "steps_per_s",
+        "config",
+    ] {
+        assert!(s.get(key).is_some(), "summary.json lacks {key}: {s}");
+    }
+    assert_eq!(s["steps"], 1000);
+    assert_eq!(s["task"], "ruler");
+    assert_eq!(s["config"]["seed"], 3);
+
+    // Raise the budget and continue the same run from its checkpoint.
+    run(bin, &["--steps", "2000", "--resume", r]);
+    assert_eq!(json(&run_dir.join("summary.json"))["steps"], 2000);
+
+    let out = run(
+        env!("CARGO_BIN_EXE_evaluate"),
+        &[r, "--episodes", "2", "--seed", "7", "--json"],
+    );
+    let e: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(e["episodes"].as_array().unwrap().len(), 2);
+    let rate = e["success_rate"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&rate));
+}
+
+#[test]
+fn knife_sac_runs_and_bad_input_exits_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("small.toml");
+    std::fs::write(&cfg, SMALL).unwrap();
+    let run_dir = dir.path().join("knife");
+    let bin = env!("CARGO_BIN_EXE_knife_sac");
+    let (c, r) = (cfg.to_str().unwrap(), run_dir.to_str().unwrap());
+    run(
+        bin,
+        &[
+            "--knife", "b", "--obs", "gt", "--steps", "600", "--config", c, "--out", r,
+        ],
+    );
+    assert_eq!(json(&run_dir.join("summary.json"))["task"], "knife-b");
+
+    let missing = dir.path().join("nothing-here");
+    let out = Command::new(env!("CARGO_BIN_EXE_evaluate"))
+        .args([missing.to_str().unwrap(), "--episodes", "1"])
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    std::fs::write(&cfg, "no_such_key = 1\n").unwrap();
+    let out = Command::new(bin)
+        .args([
+            "--obs",
+            "gt",
+            "--config",
+            c,
+            "--out",
+            dir.path().join("x").to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("small.toml"));
+}
+
+#[test]
+fn a_resumed_run_keeps_its_observation_mode() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("small.toml");
+    std::fs::write(&cfg, SMALL).unwrap();
+    let run_dir = dir.path().join("run");
+    let (c, r) = (cfg.to_str().unwrap(), run_dir.to_str().unwrap());
+    let bin = env!("CARGO_BIN_EXE_ruler_sac");
+    run(
+        bin,
+        &["--obs", "gt", "--steps", "600", "--config", c, "--out", r],
+    );
+    let out = Command::new(bin)
+        .args(["--obs", "keypoints", "--steps", "1200", "--resume", r])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("observes gt"), "{err}");
+    let run_json = json(&run_dir.join("run.json"));
+    assert_eq!(run_json["extra"]["obs"], "gt");
+    assert_ne!(run_json["git_revision"], "unknown");
+}
