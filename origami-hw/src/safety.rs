@@ -336,8 +336,8 @@ impl<T: Transport> SafeArm<T> {
             Ok(t) => t,
             Err(e) => return Err(self.fault(e)),
         };
-        for k in 0..NUM_JOINTS {
-            let name = JOINTS[k].name;
+        for (k, joint) in JOINTS.iter().enumerate() {
+            let name = joint.name;
             let problem = if t.temperature_c[k] > self.config.max_temperature_c {
                 Some(format!(
                     "{name} at {} C (limit {} C)",
@@ -353,7 +353,7 @@ impl<T: Transport> SafeArm<T> {
             } else if !t.status[k].is_ok() {
                 Some(format!(
                     "{name} (id {}) reports {}",
-                    JOINTS[k].motor_id, t.status[k]
+                    joint.motor_id, t.status[k]
                 ))
             } else {
                 None
