@@ -140,7 +140,8 @@ impl MeshData {
         positive_finite("radius", radius)?;
         let segments = check_segments(segments)?;
         // An even number of stacks puts a ring on the equator, where a capsule's halves meet.
-        let stacks = (segments / 2).max(2) & !1;
+        let half = segments.div_ceil(2);
+        let stacks = half + (half & 1);
         let mut profile = Vec::with_capacity(stacks as usize + 2);
         for i in 0..=stacks {
             let theta = std::f32::consts::PI * i as f32 / stacks as f32;

@@ -72,9 +72,12 @@ pub struct RenderConfig {
     pub near_m: f32,
     /// Most frames drawn in one submission (also bounded by the adapter's texture size).
     pub max_batch: u32,
-    /// Facets around the circumference of round primitives (32: a 5 cm sphere's facets lie
-    /// within 0.25 mm of the true surface).
+    /// Most facets around the circumference of round primitives.
     pub segments: u32,
+    /// Largest distance allowed between a round primitive's facets and its true surface,
+    /// metres: sets the facets per radius (fewer triangles for small radii), from 8 up to
+    /// `segments`.
+    pub max_chord_error_m: f32,
     /// Opacity of ghost instances.
     pub ghost_alpha: f32,
 }
@@ -92,6 +95,7 @@ impl RenderConfig {
             near_m: 0.01,
             max_batch: 64,
             segments: 32,
+            max_chord_error_m: 5e-4,
             ghost_alpha: 0.35,
         }
     }
@@ -109,9 +113,15 @@ impl RenderConfig {
             .iter()
             .chain(l.iter())
             .all(|v| v.is_finite())
-            && [self.ambient, self.diffuse, self.near_m, self.ghost_alpha]
-                .iter()
-                .all(|v| v.is_finite());
+            && [
+                self.ambient,
+                self.diffuse,
+                self.near_m,
+                self.ghost_alpha,
+                self.max_chord_error_m,
+            ]
+            .iter()
+            .all(|v| v.is_finite());
         if !finite {
             return Err(OrigamiError::invalid(format!(
                 "render config has a non-finite value: {self:?}"
@@ -124,6 +134,12 @@ impl RenderConfig {
             return Err(OrigamiError::invalid(format!(
                 "near_m must be positive, got {}",
                 self.near_m
+            )));
+        }
+        if !(MIN_SEGMENTS..=1024).contains(&self.segments) || self.max_chord_error_m <= 0.0 {
+            return Err(OrigamiError::invalid(format!(
+                "segments must be in {MIN_SEGMENTS}..=1024 and max_chord_error_m positive, got {} and {}",
+                self.segments, self.max_chord_error_m
             )));
         }
         if self.max_batch == 0 {
@@ -210,13 +226,15 @@ impl RgbdFrame {
     }
 }
 
-/// The built-in unit primitives, scaled per instance.
-#[derive(Clone, Copy, Debug)]
+/// Fewest facets around a round primitive.
+const MIN_SEGMENTS: u32 = 8;
+
+/// The built-in unit primitives, scaled per instance; round ones for every facet count.
+#[derive(Clone, Debug)]
 struct UnitMeshes {
     cuboid: MeshId,
-    ball: MeshId,
-    cylinder: MeshId,
-    cone: MeshId,
+    /// [ball, cylinder, cone] for `MIN_SEGMENTS + i` facets.
+    round: Vec<[MeshId; 3]>,
 }
 
 /// An offscreen renderer on one wgpu device, with its meshes and reusable targets.
@@ -233,12 +251,17 @@ impl Renderer {
     pub fn new(cfg: RenderConfig) -> Result<Self> {
         cfg.validate()?;
         let mut gpu = Gpu::new(&cfg)?;
-        let s = cfg.segments;
+        let mut round = Vec::new();
+        for s in MIN_SEGMENTS..=cfg.segments {
+            round.push([
+                gpu.add_mesh(&MeshData::ball(1.0, s)?)?,
+                gpu.add_mesh(&MeshData::cylinder(1.0, 1.0, s)?)?,
+                gpu.add_mesh(&MeshData::cone(1.0, 1.0, s)?)?,
+            ]);
+        }
         let unit = UnitMeshes {
             cuboid: gpu.add_mesh(&MeshData::cuboid([1.0; 3])?)?,
-            ball: gpu.add_mesh(&MeshData::ball(1.0, s)?)?,
-            cylinder: gpu.add_mesh(&MeshData::cylinder(1.0, 1.0, s)?)?,
-            cone: gpu.add_mesh(&MeshData::cone(1.0, 1.0, s)?)?,
+            round,
         };
         Ok(Self {
             cfg,
@@ -261,6 +284,26 @@ impl Renderer {
     /// Most frames one submission draws on this adapter (larger batches are split).
     pub fn batch_capacity(&self) -> u32 {
         self.gpu.capacity
+    }
+
+    /// Facets around a round primitive of this radius: enough for the chord error bound,
+    /// within 8..=segments. A sphere's facet spans pi / n in both directions, so its centre
+    /// lies r (1 - cos^2(pi / n)) inside the sphere.
+    pub fn segments_for_radius(&self, radius_m: f32) -> u32 {
+        let c = (1.0 - self.cfg.max_chord_error_m / radius_m)
+            .clamp(0.0, 1.0)
+            .sqrt();
+        let n = (std::f32::consts::PI / c.acos()).ceil();
+        if n.is_finite() {
+            (n as u32).clamp(MIN_SEGMENTS, self.cfg.segments)
+        } else {
+            self.cfg.segments
+        }
+    }
+
+    fn round_mesh(&self, radius_m: f32, kind: usize) -> MeshId {
+        let n = self.segments_for_radius(radius_m);
+        self.unit.round[(n - MIN_SEGMENTS) as usize][kind]
     }
 
     /// Uploads a mesh once; instances refer to it by the returned id.
@@ -286,7 +329,7 @@ impl Renderer {
     /// A sphere at a pose.
     pub fn ball(&self, world_from_mesh: Pose, radius: f32, colour: [f32; 3]) -> Instance {
         Instance {
-            mesh: self.unit.ball,
+            mesh: self.round_mesh(radius, 0),
             world_from_mesh,
             scale: [radius; 3],
             colour,
@@ -302,7 +345,7 @@ impl Renderer {
         colour: [f32; 3],
     ) -> Instance {
         Instance {
-            mesh: self.unit.cylinder,
+            mesh: self.round_mesh(radius, 1),
             world_from_mesh,
             scale: [radius, half_height, radius],
             colour,
@@ -318,7 +361,7 @@ impl Renderer {
         colour: [f32; 3],
     ) -> Instance {
         Instance {
-            mesh: self.unit.cone,
+            mesh: self.round_mesh(radius, 2),
             world_from_mesh,
             scale: [radius, half_height, radius],
             colour,
@@ -341,7 +384,7 @@ impl Renderer {
                 let m = self.gpu.add_mesh(&MeshData::capsule(
                     radius,
                     half_height,
-                    self.cfg.segments,
+                    self.segments_for_radius(radius),
                 )?)?;
                 self.capsules.insert(key, m);
                 m
