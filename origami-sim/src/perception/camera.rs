@@ -109,7 +109,9 @@ impl SimCamera {
     /// `depth_scale` (millimetres by default), rounded; 0 where a ray meets nothing.
     pub fn depth_image(&self, scene: &Scene) -> Result<DepthImage> {
         let k = &self.intrinsics;
-        let qp = scene.world().query_pipeline_with_filter(QueryFilter::default());
+        let qp = scene
+            .world()
+            .query_pipeline_with_filter(QueryFilter::default());
         let mut data = Vec::with_capacity((k.width * k.height) as usize);
         for v in 0..k.height {
             for u in 0..k.width {

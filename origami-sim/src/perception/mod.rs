@@ -13,6 +13,8 @@ pub mod recorder;
 pub mod tracker;
 
 pub use camera::{CameraHit, SimCamera};
-pub use recorder::{PARKED_ARM_Q, RawRecording, RecordConfig, Recording, record, write_raw};
-pub use tracker::{Keypoint, SampleConfig, TrackRecorder, Tracker, TrackerConfig, sample_keypoints};
 pub use observe::{CameraObs, CameraSource, PerceptionModel, cache_dir, make_env, model_for};
+pub use recorder::{PARKED_ARM_Q, RawRecording, RecordConfig, Recording, record, write_raw};
+pub use tracker::{
+    Keypoint, SampleConfig, TrackRecorder, Tracker, TrackerConfig, sample_keypoints,
+};

@@ -55,7 +55,10 @@ pub struct PerceptionModel {
 pub fn cache_dir() -> PathBuf {
     match std::env::var_os("ORIGAMI_CACHE") {
         Some(d) if !d.is_empty() => PathBuf::from(d),
-        _ => PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../.cache/origami-models")),
+        _ => PathBuf::from(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../.cache/origami-models"
+        )),
     }
 }
 
@@ -100,7 +103,9 @@ pub fn model_for(cfg: &EnvConfig, seed: u64) -> Result<Arc<PerceptionModel>> {
     let rc = record_config(cfg, seed);
     let key = cache_key(&rc);
     let path = cache_dir().join(format!("{}-{key}.json", cfg.task.name()));
-    let mut mem = memory().lock().map_err(|_| OrigamiError::Env("model cache poisoned".into()))?;
+    let mut mem = memory()
+        .lock()
+        .map_err(|_| OrigamiError::Env("model cache poisoned".into()))?;
     if let Some(m) = mem.get(&path) {
         return Ok(m.clone());
     }
@@ -236,7 +241,10 @@ impl CameraSource {
                 self.ys.push(Vector3::from(self.goal_points[i]));
             }
         }
-        let Some(p) = (self.xs.len() >= 3).then(|| kabsch(&self.xs, &self.ys)).flatten() else {
+        let Some(p) = (self.xs.len() >= 3)
+            .then(|| kabsch(&self.xs, &self.ys))
+            .flatten()
+        else {
             return [0.0; 3];
         };
         let w = camera.world_from_camera();
@@ -276,8 +284,9 @@ impl ObservationSource for CameraSource {
 
     fn reset(&mut self, scene: &mut Scene, _episode: &Episode, rng: &mut EnvRng) -> Result<()> {
         let camera = SimCamera::of_scene(scene)?;
-        self.tracker
-            .set_config(TrackerConfig::from_randomisation(&scene.config().randomisation))?;
+        self.tracker.set_config(TrackerConfig::from_randomisation(
+            &scene.config().randomisation,
+        ))?;
         // The goal image: its own tracker start, then the episode's video starts afresh.
         self.tracker.reset();
         self.tracker.observe(scene, &camera, rng)?;
@@ -338,12 +347,20 @@ impl ObservationSource for CameraSource {
                 for i in 0..pts.len() {
                     let both = vis[i] && self.goal_visible[i];
                     for a in 0..3 {
-                        let d = if both { self.goal_points[i][a] - pts[i][a] } else { 0.0 };
+                        let d = if both {
+                            self.goal_points[i][a] - pts[i][a]
+                        } else {
+                            0.0
+                        };
                         out.push(d.clamp(-b, b) as f32);
                     }
                 }
                 for i in 0..pts.len() {
-                    out.push(if vis[i] && self.goal_visible[i] { 1.0 } else { 0.0 });
+                    out.push(if vis[i] && self.goal_visible[i] {
+                        1.0
+                    } else {
+                        0.0
+                    });
                 }
             }
         }

@@ -10,7 +10,9 @@
 //! millimetres) and keeps the 2D tracks, so that `origami lift` can redo the lifting.
 
 use super::camera::SimCamera;
-use super::tracker::{Keypoint, SampleConfig, TrackRecorder, Tracker, TrackerConfig, sample_keypoints};
+use super::tracker::{
+    Keypoint, SampleConfig, TrackRecorder, Tracker, TrackerConfig, sample_keypoints,
+};
 use crate::config::SceneConfig;
 use crate::object::{JointKind, ObjectSpec};
 use crate::objects::Task;
@@ -103,7 +105,9 @@ pub struct Recording {
 
 /// A random-number stream of the recording, independent of the others for one seed.
 fn stream(seed: u64, id: u64) -> ChaCha8Rng {
-    ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ id.wrapping_mul(0xD1B5_4A32_D192_ED03))
+    ChaCha8Rng::seed_from_u64(
+        seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ id.wrapping_mul(0xD1B5_4A32_D192_ED03),
+    )
 }
 
 /// The object's joints as origami-core's synthetic mechanism, for its demo motion generator
@@ -123,20 +127,30 @@ fn motion_mechanism(obj: &ObjectSpec) -> Result<Mechanism> {
             let origin: [f64; 3] = j.origin.translation.vector.into();
             let axis: [f64; 3] = (j.origin.rotation * j.axis.into_inner()).into();
             match j.kind {
-                JointKind::Prismatic => MotionJoint::prismatic(j.parent, j.child, origin, axis, limits),
+                JointKind::Prismatic => {
+                    MotionJoint::prismatic(j.parent, j.child, origin, axis, limits)
+                }
                 _ => MotionJoint::revolute(j.parent, j.child, origin, axis, limits),
             }
         })
         .collect();
     Ok(Mechanism {
-        links: obj.links.iter().map(|l| LinkGeometry::new(&l.name, Vec::new())).collect(),
+        links: obj
+            .links
+            .iter()
+            .map(|l| LinkGeometry::new(&l.name, Vec::new()))
+            .collect(),
         joints,
         root: obj.root,
     })
 }
 
 /// The root pose of a recording: a random yaw, the object's middle near the camera's target.
-fn demo_root_pose(obj: &ObjectSpec, cfg: &SceneConfig, rng: &mut ChaCha8Rng) -> Result<Isometry3<f64>> {
+fn demo_root_pose(
+    obj: &ObjectSpec,
+    cfg: &SceneConfig,
+    rng: &mut ChaCha8Rng,
+) -> Result<Isometry3<f64>> {
     let mid: Vec<f64> = obj.q_limits().iter().map(|[a, b]| 0.5 * (a + b)).collect();
     let poses = obj.link_poses(&Isometry3::identity(), &mid)?;
     let centre = poses
@@ -146,7 +160,11 @@ fn demo_root_pose(obj: &ObjectSpec, cfg: &SceneConfig, rng: &mut ChaCha8Rng) -> 
         / poses.len() as f64;
     let yaw = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
     let rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
-    let offset = Vector3::new(rng.random_range(-0.02..0.02), rng.random_range(-0.02..0.02), 0.0);
+    let offset = Vector3::new(
+        rng.random_range(-0.02..0.02),
+        rng.random_range(-0.02..0.02),
+        0.0,
+    );
     let target = Vector3::new(cfg.camera.target_m[0], cfg.camera.target_m[1], 0.0);
     let mut c = rot * centre;
     c.z = 0.0;
@@ -191,7 +209,13 @@ pub fn record(cfg: &RecordConfig) -> Result<Recording> {
         q.into_iter()
             .zip(obj.moving_joints())
             .zip(&limits)
-            .map(|((v, j), [lo, _])| if obj.joints[j].kind == JointKind::Prismatic { *lo } else { v })
+            .map(|((v, j), [lo, _])| {
+                if obj.joints[j].kind == JointKind::Prismatic {
+                    *lo
+                } else {
+                    v
+                }
+            })
             .collect()
     };
     let mut rest = closed(mid.clone());
@@ -200,7 +224,12 @@ pub fn record(cfg: &RecordConfig) -> Result<Recording> {
         let q: Vec<f64> = if c == 0 {
             closed(mid.clone())
         } else {
-            closed(limits.iter().map(|[a, b]| place_rng.random_range(*a..=*b)).collect())
+            closed(
+                limits
+                    .iter()
+                    .map(|[a, b]| place_rng.random_range(*a..=*b))
+                    .collect(),
+            )
         };
         scene.set_object_state(&root_pose, &q)?;
         let px = smallest_link_pixels(&scene, &camera);

@@ -119,12 +119,22 @@ pub fn sample_keypoints(
     let k = camera.intrinsics();
     let mask = camera.object_mask(scene);
     let mut per_link = vec![0usize; num_links];
-    let mut bbox = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+    let mut bbox = [
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+    ];
     for (i, m) in mask.iter().enumerate() {
         if let Some(l) = m {
             per_link[*l] += 1;
             let (u, v) = ((i as u32 % k.width) as f64, (i as u32 / k.width) as f64);
-            bbox = [bbox[0].min(u), bbox[1].min(v), bbox[2].max(u), bbox[3].max(v)];
+            bbox = [
+                bbox[0].min(u),
+                bbox[1].min(v),
+                bbox[2].max(u),
+                bbox[3].max(v),
+            ];
         }
     }
     if let Some(l) = per_link.iter().position(|&c| c == 0) {

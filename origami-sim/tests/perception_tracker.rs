@@ -1,0 +1,157 @@
+//! The simulated camera and tracker against independent expectations: noise-free lifted points
+//! are the keypoints' true camera-frame positions (up to the 1 mm depth step), hidden points
+//! are invisible, the depth image agrees with the tracker, runs repeat per seed.
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use origami_sim::perception::{
+    PARKED_ARM_Q, RecordConfig, SampleConfig, SimCamera, Tracker, TrackerConfig, record,
+    sample_keypoints,
+};
+use origami_sim::{Scene, SceneConfig, Task};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn knife_scene(q: f64) -> Scene {
+    let root = Isometry3::from_parts(
+        Translation3::new(0.16, 0.0, 0.0),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.4),
+    );
+    Scene::new(
+        &Task::KnifeA.object(),
+        &SceneConfig::default(),
+        &root,
+        &[q],
+        &PARKED_ARM_Q,
+    )
+    .unwrap()
+}
+
+#[test]
+fn noise_free_points_are_the_true_points_within_the_depth_step() {
+    let mut scene = knife_scene(0.04);
+    let cam = SimCamera::of_scene(&scene).unwrap();
+    let kps = sample_keypoints(&scene, &cam, &SampleConfig::default()).unwrap();
+    assert_eq!(kps.len(), 256);
+    assert!(kps.iter().filter(|k| k.link == 1).count() >= 24);
+    let mut tr = Tracker::new(kps.clone(), TrackerConfig::default()).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let before: u64 = rng.clone().random();
+    let root = scene.object_link_pose(0);
+    for q in [0.04, 0.03, 0.01] {
+        scene.set_object_state(&root, &[q]).unwrap();
+        tr.observe(&scene, &cam, &mut rng).unwrap();
+        let mut seen = 0;
+        for (i, kp) in kps.iter().enumerate() {
+            let world = scene.object_link_pose(kp.link) * Point3::from(kp.local_m);
+            let truth = cam.camera_from_world() * world;
+            if tr.visible()[i] {
+                seen += 1;
+                let p = Point3::from(tr.points()[i]);
+                // z rounded to 1 mm; x, y scale with it along the pixel's ray.
+                assert!(
+                    (p.z - truth.z).abs() <= 0.0005 + 1e-9,
+                    "{i}: {p} vs {truth}"
+                );
+                assert!((p - truth).norm() <= 0.0006, "{i}: {p} vs {truth}");
+            }
+        }
+        assert!(seen > 200, "q {q}: {seen} visible");
+    }
+    // The blade's tip sampled when out is hidden inside the handle when pulled in.
+    let out_pts: Vec<usize> = (0..kps.len())
+        .filter(|&i| {
+            let p = kps[i].local_m;
+            // Out of the handle's front (x = 0.15) at q = 0.04, inside it at q = 0.01.
+            kps[i].link == 1 && p[0] > 0.115 && p[0] < 0.135 && p[2] < 0.0136
+        })
+        .collect();
+    assert!(!out_pts.is_empty());
+    assert!(out_pts.iter().all(|&i| !tr.visible()[i]));
+    // Noise off: the caller's generator is untouched.
+    assert_eq!(rng.random::<u64>(), before);
+}
+
+#[test]
+fn the_arm_hides_what_is_under_it_and_depth_images_agree() {
+    let mut scene = knife_scene(0.02);
+    let cam = SimCamera::of_scene(&scene).unwrap();
+    let kps = sample_keypoints(&scene, &cam, &SampleConfig::default()).unwrap();
+    let mut tr = Tracker::new(kps.clone(), TrackerConfig::default()).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    tr.observe(&scene, &cam, &mut rng).unwrap();
+    let free: Vec<bool> = tr.visible().to_vec();
+    // Depth image pixel of a visible point: its z within the depth step and pixel rounding.
+    let img = cam.depth_image(&scene).unwrap();
+    let (mut agree, mut total) = (0, 0);
+    for i in (0..kps.len()).filter(|&i| free[i]) {
+        let [u, v] = tr.uv()[i];
+        let d = img.get(u.round() as u32, v.round() as u32) as f64 * 0.001;
+        total += 1;
+        // The rounded pixel may fall off an edge onto the table: most agree, not all.
+        if (d - tr.points()[i][2]).abs() < 0.003 {
+            agree += 1;
+        }
+    }
+    assert!(agree as f64 >= 0.8 * total as f64, "{agree} of {total}");
+    // The arm's gripper brought down over the handle hides some points, never shows new ones.
+    let home = origami_sim::env::home_q();
+    scene.set_arm_q(&home).unwrap();
+    tr.observe(&scene, &cam, &mut rng).unwrap();
+    let hidden = (0..kps.len())
+        .filter(|&i| free[i] && !tr.visible()[i])
+        .count();
+    assert!((0..kps.len()).all(|i| free[i] || !tr.visible()[i]));
+    let qp = scene.world().query_pipeline();
+    let by_arm = (0..kps.len())
+        .filter(|&i| {
+            let w = scene.object_link_pose(kps[i].link) * Point3::from(kps[i].local_m);
+            let uv = cam.project_world(&w).unwrap();
+            matches!(
+                cam.cast(&scene, &qp, uv).map(|h| h.body),
+                Some(origami_sim::SceneBody::Arm(_))
+            )
+        })
+        .count();
+    assert_eq!(hidden, by_arm);
+    assert!(hidden > 0, "the arm at home hides nothing of the knife");
+}
+
+#[test]
+fn noise_follows_the_config_and_repeats_per_seed() {
+    let mut cfg = RecordConfig::new(Task::Ruler, 5);
+    cfg.num_frames = 20;
+    cfg.num_test = 5;
+    cfg.scene.randomisation.pixel_noise_px = 0.5;
+    cfg.scene.randomisation.depth_noise_m = 0.002;
+    cfg.scene.randomisation.tracker_dropout = 0.1;
+    let a = record(&cfg).unwrap();
+    let b = record(&cfg).unwrap();
+    // Bit for bit (NaN != NaN, so compare bits).
+    let bits = |t: &origami_core::Tracks| -> Vec<u64> {
+        t.points().iter().flatten().map(|v| v.to_bits()).collect()
+    };
+    assert_eq!(a.demo.visible(), b.demo.visible());
+    assert_eq!(bits(&a.demo), bits(&b.demo));
+    assert_eq!(bits(&a.test), bits(&b.test));
+    let clean = {
+        let mut c = cfg.clone();
+        c.scene.randomisation = Default::default();
+        record(&c).unwrap()
+    };
+    // Dropout: about 10% fewer visible points.
+    let count = |t: &origami_core::Tracks| t.visible().iter().filter(|v| **v).count() as f64;
+    let ratio = count(&a.demo) / count(&clean.demo);
+    assert!((0.8..0.95).contains(&ratio), "visible ratio {ratio}");
+    // Depth noise of 2 mm: the z error of points visible in both has about that spread.
+    let mut sq = 0.0;
+    let mut n = 0.0;
+    for k in 0..a.demo.visible().len() {
+        if a.demo.visible()[k] && clean.demo.visible()[k] {
+            let dz = a.demo.points()[k][2] - clean.demo.points()[k][2];
+            sq += dz * dz;
+            n += 1.0;
+        }
+    }
+    let rms = (sq / n).sqrt();
+    assert!((0.0015..0.004).contains(&rms), "z rms {rms}");
+}
