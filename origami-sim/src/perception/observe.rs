@@ -133,7 +133,7 @@ pub fn model_for(cfg: &EnvConfig, seed: u64) -> Result<Arc<PerceptionModel>> {
                 keypoints: rec.keypoints,
                 model: d.model,
             };
-            std::fs::create_dir_all(cache_dir()).map_err(|e| OrigamiError::io(&cache_dir(), e))?;
+            std::fs::create_dir_all(cache_dir()).map_err(|e| OrigamiError::io(cache_dir(), e))?;
             fsutil::write_json_atomic(&path, &m)?;
             m
         }
@@ -344,23 +344,18 @@ impl ObservationSource for CameraSource {
             CameraObs::Keypoints => {
                 let (pts, vis) = (self.tracker.points(), self.tracker.visible());
                 let b = f64::from(KEYPOINT_DISPLACEMENT_BOUND_M);
-                for i in 0..pts.len() {
-                    let both = vis[i] && self.goal_visible[i];
-                    for a in 0..3 {
-                        let d = if both {
-                            self.goal_points[i][a] - pts[i][a]
-                        } else {
-                            0.0
-                        };
+                for ((p, g), (&v, &gv)) in pts
+                    .iter()
+                    .zip(&self.goal_points)
+                    .zip(vis.iter().zip(&self.goal_visible))
+                {
+                    for (pa, ga) in p.iter().zip(g) {
+                        let d = if v && gv { ga - pa } else { 0.0 };
                         out.push(d.clamp(-b, b) as f32);
                     }
                 }
-                for i in 0..pts.len() {
-                    out.push(if vis[i] && self.goal_visible[i] {
-                        1.0
-                    } else {
-                        0.0
-                    });
+                for (&v, &gv) in vis.iter().zip(&self.goal_visible) {
+                    out.push(if v && gv { 1.0 } else { 0.0 });
                 }
             }
         }
