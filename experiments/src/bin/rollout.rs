@@ -6,7 +6,7 @@
 use clap::Parser;
 use origami_core::OrigamiError;
 use origami_core::env::Env;
-use origami_sim::{EnvConfig, ObsMode, ScriptedPolicy, SimEnv, Task};
+use origami_sim::{EnvConfig, ScriptedPolicy, Task};
 use rand::{RngExt, SeedableRng};
 use serde_json::json;
 use std::process::ExitCode;
@@ -19,7 +19,7 @@ struct Args {
     /// Task: ruler, knife-a, knife-b, knife-c.
     #[arg(long)]
     task: String,
-    /// Observation mode (gt).
+    /// Observation mode: gt, origami or keypoints.
     #[arg(long, default_value = "gt")]
     obs: String,
     /// Policy: random or scripted.
@@ -46,7 +46,6 @@ enum Policy {
 
 fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
     let task = Task::parse(&args.task)?;
-    let mode = ObsMode::parse(&args.obs)?;
     let mut policy = match args.policy.as_str() {
         "random" => Policy::Random(Box::new(rand_chacha::ChaCha8Rng::seed_from_u64(args.seed))),
         "scripted" => Policy::Scripted(ScriptedPolicy::new()),
@@ -61,7 +60,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
     }
     let mut cfg = EnvConfig::new(task);
     cfg.root_pose_obs = args.root_pose;
-    let mut env = SimEnv::new(cfg, mode)?;
+    let mut env = origami_sim::perception::make_env(cfg, &args.obs, experiments::tasks::DEMO_SEED)?;
     let mut episodes = Vec::with_capacity(args.episodes);
     let (mut total_steps, mut successes, mut blow_ups) = (0usize, 0usize, 0usize);
     let t0 = Instant::now();

@@ -1,10 +1,10 @@
-//! origami-sim figures: control steps per second of the simulated tasks with `gt`
-//! observations and random actions (resets included), on one thread (`env_steps_per_s`) and as
+//! origami-sim figures: control steps per second of the simulated tasks with `gt` and
+//! `origami` observations and random actions (resets included), on one thread (`env_steps_per_s`) and as
 //! a vector env with one copy per core on a pool of all cores (`env_steps_per_s_all`).
 
 use super::{PerfOptions, Report, Section};
 use origami_core::env::{Env, VecEnv};
-use origami_sim::{EnvConfig, ObsMode, ParVecEnv, SimEnv, Task};
+use origami_sim::{ParVecEnv, SimEnv, Task};
 use rand::{RngExt, SeedableRng};
 use serde_json::{Map, Value, json};
 use std::time::Instant;
@@ -12,13 +12,13 @@ use std::time::Instant;
 /// Simulator throughput.
 pub struct SimEnvSteps;
 
-fn env(task: Task) -> Result<SimEnv, String> {
-    SimEnv::new(EnvConfig::new(task), ObsMode::Gt).map_err(|e| e.to_string())
+fn env(task: Task, obs: &str) -> Result<SimEnv, String> {
+    crate::tasks::make_env(task, obs).map_err(|e| e.to_string())
 }
 
 /// Control steps per second of one env on the calling thread.
-fn single(task: Task, steps: usize) -> Result<f64, String> {
-    let mut e = env(task)?;
+fn single(task: Task, obs: &str, steps: usize) -> Result<f64, String> {
+    let mut e = env(task, obs)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     e.reset(Some(0)).map_err(|e| e.to_string())?;
     let t0 = Instant::now();
@@ -32,10 +32,10 @@ fn single(task: Task, steps: usize) -> Result<f64, String> {
 }
 
 /// Control steps per second (all copies together) of a vector env of one copy per core.
-fn vectorised(task: Task, steps_per_env: usize) -> Result<(f64, usize), String> {
+fn vectorised(task: Task, obs: &str, steps_per_env: usize) -> Result<(f64, usize), String> {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let envs = (0..cores)
-        .map(|_| env(task))
+        .map(|_| env(task, obs))
         .collect::<Result<Vec<_>, _>>()?;
     let mut v = ParVecEnv::new(envs, cores).map_err(|e| e.to_string())?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
@@ -61,15 +61,21 @@ impl Section for SimEnvSteps {
     fn run(&self, opts: &PerfOptions, report: &mut Report) -> Result<(), String> {
         let steps = if opts.quick { 300 } else { 6000 };
         let (mut one, mut all) = (Map::new(), Map::new());
-        for (key, task) in [("ruler_gt", Task::Ruler), ("knife_gt", Task::KnifeA)] {
-            let s = single(task, steps)?;
+        // The origami env's model is recorded and discovered once (or read from the cache)
+        // when it is built, outside the timed loop.
+        for (key, task, obs) in [
+            ("ruler_gt", Task::Ruler, "gt"),
+            ("ruler_origami", Task::Ruler, "origami"),
+            ("knife_gt", Task::KnifeA, "gt"),
+        ] {
+            let s = single(task, obs, steps)?;
             report.row(
                 "sim",
                 format!("{key} control steps, 1 thread"),
                 format!("{s:.0} /s"),
             );
             one.insert(key.into(), json!(s));
-            let (s, cores) = vectorised(task, steps / 2)?;
+            let (s, cores) = vectorised(task, obs, steps / 2)?;
             report.row(
                 "sim",
                 format!("{key} control steps, {cores} envs on {cores} threads"),
