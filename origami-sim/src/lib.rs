@@ -15,6 +15,7 @@ pub mod convert;
 pub mod env;
 pub mod object;
 pub mod objects;
+pub mod pixels;
 pub mod randomise;
 pub mod render;
 pub mod scene;

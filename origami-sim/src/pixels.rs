@@ -1,0 +1,448 @@
+//! The `pixels` observation mode: the scene's colliders rendered from the scene camera as u8
+//! RGB-D images, the current view stacked over the last frames and the goal view taken once per
+//! episode, for pixel baselines (DrQ-v2 style encoders), plus the drawing of whole episodes
+//! with the target configuration as a ghost.
+//!
+//! Observation of [`PixelEnv`] (a [`Space::Dict`], parts in name order):
+//! - `goal`: one RGB-D frame of the scene posed at the goal configuration with the arm at home
+//!   (taken at reset, constant over the episode), 4 x size x size;
+//! - `pixels`: the last `frame_stack` frames of the current scene, oldest first, each 4 channels
+//!   (R, G, B, D), `4 * frame_stack` x size x size;
+//! - `proprio`: arm joint positions (6, rad), velocities (6, rad/s), tool point (3, m): the
+//!   proprioception of `gt` without the privileged Δq.
+//!
+//! Depth channel D (u8): 0 where no surface is seen; else
+//! `1 + round(254 * clamp((z - near) / (far - near), 0, 1))` with z the depth along the optical
+//! axis in metres and [`PixelConfig::depth_near_m`], [`PixelConfig::depth_far_m`] the range
+//! (0.3 .. 1.3 m by default: 3.9 mm per level; the default camera sees the table at 0.6..1 m).
+
+use crate::config::CameraConfig;
+use crate::convert::pose_to_rapier;
+use crate::env::{EnvConfig, Episode, ObservationSource, SimEnv};
+use crate::object::ObjectSpec;
+use crate::render::{
+    Camera, ColliderDrawer, FrameSpec, Instance, RenderConfig, Renderer, RgbdFrame, tint,
+};
+use crate::scene::{Scene, SceneBody};
+use nalgebra::Isometry3;
+use origami_core::camera::Intrinsics;
+use origami_core::env::{
+    BoxSpace, Env, EnvRng, FrameStacker, ImageObs, ImageSpace, Info, Observation, Space, Step,
+};
+use origami_core::{OrigamiError, Result};
+use std::sync::{Arc, Mutex};
+
+/// Channels of one frame: R, G, B, D.
+pub const FRAME_CHANNELS: usize = 4;
+
+/// Colour of the table, linear RGB.
+pub const TABLE_COLOUR: [f32; 3] = [0.55, 0.45, 0.35];
+/// Colour of the arm's links.
+pub const ARM_COLOUR: [f32; 3] = [0.9, 0.9, 0.92];
+/// Colours of the object's links, by link index modulo their count (alternating so that
+/// neighbouring ruler segments are told apart).
+pub const LINK_COLOURS: [[f32; 3]; 2] = [[0.95, 0.75, 0.1], [0.15, 0.45, 0.9]];
+/// Colour the goal ghost is tinted towards.
+pub const GHOST_COLOUR: [f32; 3] = [0.1, 0.95, 0.2];
+
+/// Settings of the pixel observations.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PixelConfig {
+    /// Image width and height, pixels (84 by default; 256 for the camera's native size).
+    pub size: u32,
+    /// Frames stacked in `pixels` (3 by default, as DrQ-v2).
+    pub frame_stack: usize,
+    /// Depth mapped to D = 1, m.
+    pub depth_near_m: f32,
+    /// Depth mapped to D = 255 (and beyond, saturated), m.
+    pub depth_far_m: f32,
+}
+
+impl Default for PixelConfig {
+    fn default() -> Self {
+        Self {
+            size: 84,
+            frame_stack: 3,
+            depth_near_m: 0.3,
+            depth_far_m: 1.3,
+        }
+    }
+}
+
+impl PixelConfig {
+    fn validate(&self) -> Result<()> {
+        if !(8..=1024).contains(&self.size) {
+            return Err(OrigamiError::invalid(format!(
+                "pixels: image size must be 8..=1024 pixels, got {}",
+                self.size
+            )));
+        }
+        if self.frame_stack == 0 {
+            return Err(OrigamiError::invalid(
+                "pixels: frame_stack must be at least 1",
+            ));
+        }
+        let (n, f) = (self.depth_near_m, self.depth_far_m);
+        if !(n.is_finite() && f.is_finite() && n >= 0.0 && f > n) {
+            return Err(OrigamiError::invalid(format!(
+                "pixels: depth range must satisfy 0 <= near < far, got {n} .. {f} m"
+            )));
+        }
+        Ok(())
+    }
+
+    /// The u8 depth code of a metric depth (0: no surface).
+    pub fn depth_code(&self, depth_m: f32) -> u8 {
+        if depth_m <= 0.0 || !depth_m.is_finite() {
+            return 0;
+        }
+        let t = ((depth_m - self.depth_near_m) / (self.depth_far_m - self.depth_near_m))
+            .clamp(0.0, 1.0);
+        1 + (254.0 * t).round() as u8
+    }
+}
+
+/// `k` resized to `size` x `size` pixels, keeping the field of view and the convention that
+/// pixel centres lie at integer coordinates.
+pub fn scaled_intrinsics(k: &Intrinsics, size: u32) -> Intrinsics {
+    let (sx, sy) = (size as f64 / k.width as f64, size as f64 / k.height as f64);
+    Intrinsics {
+        width: size,
+        height: size,
+        fx: k.fx * sx,
+        fy: k.fy * sy,
+        cx: (k.cx + 0.5) * sx - 0.5,
+        cy: (k.cy + 0.5) * sy - 0.5,
+        depth_scale: k.depth_scale,
+    }
+}
+
+/// Draws scenes through the scene camera: one renderer, its collider meshes cached.
+pub struct SceneRenderer {
+    renderer: Renderer,
+    drawer: ColliderDrawer,
+    size: u32,
+    instances: Vec<Instance>,
+    ghosts: Vec<Instance>,
+    scratch: Vec<Instance>,
+}
+
+impl SceneRenderer {
+    /// A renderer of `size` x `size` frames (fails with the renderer's "no graphics adapter"
+    /// error where there is none; see [`crate::render::is_no_adapter`]).
+    pub fn new(size: u32) -> Result<Self> {
+        Ok(Self {
+            renderer: Renderer::new(RenderConfig::new(size, size))?,
+            drawer: ColliderDrawer::new(),
+            size,
+            instances: Vec::new(),
+            ghosts: Vec::new(),
+            scratch: Vec::new(),
+        })
+    }
+
+    /// The underlying renderer.
+    pub fn renderer(&self) -> &Renderer {
+        &self.renderer
+    }
+
+    /// The scene camera at this renderer's size.
+    pub fn camera(&self, cam: &CameraConfig, world_from_camera: &Isometry3<f64>) -> Camera {
+        Camera {
+            intrinsics: scaled_intrinsics(&cam.intrinsics, self.size),
+            world_from_camera: pose_to_rapier(world_from_camera),
+        }
+    }
+
+    /// Renders `scene` from its camera. `object_link_poses` (one per object link) draws the
+    /// object's links there instead of where they are; `ghost_link_poses` adds the object's
+    /// links there as translucent, green-tinted ghosts (colour only, not depth).
+    pub fn render(
+        &mut self,
+        scene: &Scene,
+        object_link_poses: Option<&[Isometry3<f64>]>,
+        ghost_link_poses: Option<&[Isometry3<f64>]>,
+    ) -> Result<RgbdFrame> {
+        let n_links = scene.object().links.len();
+        for poses in [object_link_poses, ghost_link_poses].into_iter().flatten() {
+            if poses.len() != n_links {
+                return Err(OrigamiError::invalid(format!(
+                    "render: {} link poses for an object of {n_links} links",
+                    poses.len()
+                )));
+            }
+        }
+        self.instances.clear();
+        self.ghosts.clear();
+        let colliders = &scene.world().colliders;
+        // Table and arm in one pass; the object link by link, so its instances can be moved.
+        self.drawer.instances(
+            &mut self.renderer,
+            colliders,
+            |h, _| match scene.body_of_collider(h) {
+                Some(SceneBody::Table) => Some(TABLE_COLOUR),
+                Some(SceneBody::Arm(_)) => Some(ARM_COLOUR),
+                _ => None,
+            },
+            &mut self.instances,
+        )?;
+        for l in 0..n_links {
+            self.scratch.clear();
+            self.drawer.instances(
+                &mut self.renderer,
+                colliders,
+                |h, _| {
+                    (scene.body_of_collider(h) == Some(SceneBody::Object(l)))
+                        .then_some(LINK_COLOURS[l % LINK_COLOURS.len()])
+                },
+                &mut self.scratch,
+            )?;
+            let now = scene.object_link_pose(l);
+            let moved = |target: &Isometry3<f64>, from: &[Instance]| -> Vec<Instance> {
+                let shift = pose_to_rapier(&(target * now.inverse()));
+                from.iter()
+                    .map(|i| Instance {
+                        world_from_mesh: shift * i.world_from_mesh,
+                        ..*i
+                    })
+                    .collect()
+            };
+            if let Some(g) = ghost_link_poses {
+                let g = moved(&g[l], &self.scratch);
+                self.ghosts.extend(tint(&g, GHOST_COLOUR, 0.7));
+            }
+            match object_link_poses {
+                Some(p) => {
+                    let m = moved(&p[l], &self.scratch);
+                    self.instances.extend(m);
+                }
+                None => self.instances.extend_from_slice(&self.scratch),
+            }
+        }
+        let camera = self.camera(scene.camera(), &scene.world_from_camera());
+        self.renderer.render(&FrameSpec {
+            camera,
+            instances: &self.instances,
+            ghosts: &self.ghosts,
+        })
+    }
+}
+
+/// A rendered frame as a 4-channel CHW u8 image (R, G, B, D coded by `cfg`).
+pub fn frame_to_image(frame: &RgbdFrame, cfg: &PixelConfig) -> Result<ImageObs> {
+    let (w, h) = (frame.width as usize, frame.height as usize);
+    let n = w * h;
+    if frame.rgb.len() != 3 * n || frame.depth_m.len() != n {
+        return Err(OrigamiError::invalid(format!(
+            "frame of {w} x {h} has {} RGB bytes and {} depths",
+            frame.rgb.len(),
+            frame.depth_m.len()
+        )));
+    }
+    let mut data = vec![0u8; FRAME_CHANNELS * n];
+    let (rgb, depth) = data.split_at_mut(3 * n);
+    for i in 0..n {
+        for c in 0..3 {
+            rgb[c * n + i] = frame.rgb[3 * i + c];
+        }
+        depth[i] = cfg.depth_code(frame.depth_m[i]);
+    }
+    ImageObs::new(FRAME_CHANNELS, h, w, data)
+}
+
+/// Object link poses of the goal configuration, written at every reset by [`GoalPoseSource`].
+pub type GoalPoses = Arc<Mutex<Vec<Isometry3<f64>>>>;
+
+/// An observation source that writes no values and records the object's link poses when the
+/// environment shows it the goal at reset: how a wrapper learns the goal view.
+pub struct GoalPoseSource {
+    poses: GoalPoses,
+}
+
+impl GoalPoseSource {
+    /// A source and the handle its goal poses are read through.
+    pub fn new() -> (Self, GoalPoses) {
+        let poses = GoalPoses::default();
+        (
+            Self {
+                poses: poses.clone(),
+            },
+            poses,
+        )
+    }
+}
+
+impl ObservationSource for GoalPoseSource {
+    fn name(&self) -> &str {
+        "pixels"
+    }
+
+    fn bounds(&self, _object: &ObjectSpec) -> (Vec<f32>, Vec<f32>) {
+        (Vec::new(), Vec::new())
+    }
+
+    fn reset(&mut self, scene: &mut Scene, _episode: &Episode, _rng: &mut EnvRng) -> Result<()> {
+        let mut p = self
+            .poses
+            .lock()
+            .map_err(|_| OrigamiError::Env("goal poses: lock poisoned".into()))?;
+        *p = scene.object_link_poses();
+        Ok(())
+    }
+
+    fn observe(
+        &mut self,
+        _scene: &Scene,
+        _episode: &Episode,
+        _rng: &mut EnvRng,
+        _out: &mut Vec<f32>,
+    ) -> Result<()> {
+        Ok(())
+    }
+}
+
+/// [`SimEnv`] seen through the scene camera: the `pixels` observation mode (module docs).
+pub struct PixelEnv {
+    inner: SimEnv,
+    cfg: PixelConfig,
+    view: SceneRenderer,
+    goal_poses: GoalPoses,
+    frame_space: ImageSpace,
+    stacker: FrameStacker,
+    space: Space,
+    goal: Option<ImageObs>,
+    last: Option<Observation>,
+}
+
+impl std::fmt::Debug for PixelEnv {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PixelEnv")
+            .field("inner", &self.inner)
+            .field("cfg", &self.cfg)
+            .finish_non_exhaustive()
+    }
+}
+
+impl PixelEnv {
+    /// The environment of `env` with pixel observations of `pixels`.
+    pub fn new(env: EnvConfig, pixels: PixelConfig) -> Result<Self> {
+        pixels.validate()?;
+        let (source, goal_poses) = GoalPoseSource::new();
+        let inner = SimEnv::with_source(env, Box::new(source))?;
+        let view = SceneRenderer::new(pixels.size)?;
+        let s = pixels.size as usize;
+        let frame_space = ImageSpace::new(FRAME_CHANNELS, s, s)?;
+        let stacked = frame_space.with_frame_stack(pixels.frame_stack)?;
+        let proprio = inner
+            .observation_space()
+            .as_box()
+            .cloned()
+            .ok_or_else(|| OrigamiError::Env("SimEnv space is not a box".into()))?;
+        let space = Space::dict([
+            ("goal", Space::Image(frame_space)),
+            ("pixels", Space::Image(stacked)),
+            ("proprio", Space::Box(proprio)),
+        ]);
+        Ok(Self {
+            inner,
+            cfg: pixels,
+            view,
+            goal_poses,
+            frame_space,
+            stacker: FrameStacker::new(stacked),
+            space,
+            goal: None,
+            last: None,
+        })
+    }
+
+    /// The wrapped environment (for the scripted policy, the scene, the episode).
+    pub fn inner(&self) -> &SimEnv {
+        &self.inner
+    }
+
+    /// The pixel settings.
+    pub fn pixel_config(&self) -> &PixelConfig {
+        &self.cfg
+    }
+
+    /// Shape of one unstacked frame.
+    pub fn frame_space(&self) -> ImageSpace {
+        self.frame_space
+    }
+
+    /// Object link poses of the current episode's goal (empty before the first reset).
+    pub fn goal_link_poses(&self) -> Vec<Isometry3<f64>> {
+        self.goal_poses
+            .lock()
+            .map(|p| p.clone())
+            .unwrap_or_default()
+    }
+
+    /// The goal frame of the current episode.
+    pub fn goal_frame(&self) -> Option<&ImageObs> {
+        self.goal.as_ref()
+    }
+
+    /// Renders the current scene (with the object at `object_poses` when given).
+    fn frame(&mut self, object_poses: Option<&[Isometry3<f64>]>) -> Result<ImageObs> {
+        let scene = self
+            .inner
+            .scene()
+            .ok_or_else(|| OrigamiError::Env("render before reset".into()))?;
+        let f = self.view.render(scene, object_poses, None)?;
+        frame_to_image(&f, &self.cfg)
+    }
+
+    fn observation(&self, stacked: ImageObs, proprio: Observation) -> Result<Observation> {
+        let goal = self
+            .goal
+            .clone()
+            .ok_or_else(|| OrigamiError::Env("observation before reset".into()))?;
+        Ok(Observation::dict([
+            ("goal", Observation::Image(goal)),
+            ("pixels", Observation::Image(stacked)),
+            ("proprio", proprio),
+        ]))
+    }
+}
+
+impl Env for PixelEnv {
+    fn observation_space(&self) -> &Space {
+        &self.space
+    }
+
+    fn action_space(&self) -> &BoxSpace {
+        self.inner.action_space()
+    }
+
+    fn reset(&mut self, seed: Option<u64>) -> Result<(Observation, Info)> {
+        let (proprio, info) = self.inner.reset(seed)?;
+        // The arm is at home after reset, as when the source saw the goal: only the object's
+        // links differ from the goal scene.
+        let goal_poses = self.goal_link_poses();
+        self.goal = Some(self.frame(Some(&goal_poses))?);
+        let current = self.frame(None)?;
+        let stacked = self.stacker.reset(current)?;
+        let obs = self.observation(stacked, proprio)?;
+        self.last = Some(obs.clone());
+        Ok((obs, info))
+    }
+
+    fn step(&mut self, action: &[f32]) -> Result<Step> {
+        let mut step = self.inner.step(action)?;
+        step.obs = if step.info.blow_up {
+            // The physics state is not to be trusted: the last good observation, as SimEnv.
+            self.last
+                .clone()
+                .ok_or_else(|| OrigamiError::Env("step before reset".into()))?
+        } else {
+            let current = self.frame(None)?;
+            let stacked = self.stacker.push(current)?;
+            let obs = self.observation(stacked, step.obs)?;
+            self.last = Some(obs.clone());
+            obs
+        };
+        Ok(step)
+    }
+}
