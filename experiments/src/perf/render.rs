@@ -2,75 +2,30 @@
 //! frame per submission ("84", "256") and 16 frames per submission ("84_batch16",
 //! "256_batch16"), on the adapter that `machine.adapter` names.
 //!
-//! The scene stands in for origami-sim's ruler scene until that lands, with the same
-//! complexity: a table, three thin ruler segments, an arm of six capsules and boxes, all
-//! Rapier colliders drawn through `ColliderDrawer`; each frame of a batch has its own camera.
+//! The scene is origami-sim's ruler scene (table, SO-101 arm, folding ruler), every collider
+//! drawn through `ColliderDrawer`; each frame of a batch has its own camera.
 
 use super::{PerfOptions, Report, Section};
 use origami_core::camera::Intrinsics;
+use origami_core::env::Env;
 use origami_sim::render::{
     Camera, ColliderDrawer, FrameSpec, Instance, Pose, RenderConfig, Renderer, RgbdFrame,
 };
+use origami_sim::{EnvConfig, ObsMode, Scene, SimEnv, Task};
 use rapier3d::glamx::{Mat3, Quat, Vec3};
-use rapier3d::prelude::{ColliderBuilder, ColliderSet};
 use serde_json::{Map, json};
 use std::time::Instant;
 
 /// Rendering throughput.
 pub struct Render;
 
-/// Table, ruler and arm, z up, metres.
-fn ruler_scene() -> ColliderSet {
-    let mut set = ColliderSet::new();
-    let at = |x: f32, y: f32, z: f32, yaw: f32| {
-        Pose::from_parts(Vec3::new(x, y, z), Quat::from_rotation_z(yaw))
-    };
-    set.insert(
-        ColliderBuilder::cuboid(0.4, 0.3, 0.01)
-            .position(at(0.0, 0.0, -0.01, 0.0))
-            .build(),
-    );
-    for (i, yaw) in [0.0f32, 0.5, 1.2].iter().enumerate() {
-        let x = -0.1 + 0.1 * i as f32;
-        set.insert(
-            ColliderBuilder::cuboid(0.05, 0.008, 0.002)
-                .position(at(x, 0.03 * i as f32, 0.002, *yaw))
-                .build(),
-        );
-    }
-    // SO-101-sized arm: base box, then capsules up and over, a box wrist and a gripper box.
-    set.insert(
-        ColliderBuilder::cuboid(0.04, 0.04, 0.03)
-            .position(at(0.0, -0.2, 0.03, 0.0))
-            .build(),
-    );
-    let tilt = |p: Vec3, a: f32| Pose::from_parts(p, Quat::from_rotation_x(a));
-    set.insert(
-        ColliderBuilder::capsule_z(0.05, 0.02)
-            .position(tilt(Vec3::new(0.0, -0.2, 0.11), 0.0))
-            .build(),
-    );
-    set.insert(
-        ColliderBuilder::capsule_y(0.055, 0.018)
-            .position(tilt(Vec3::new(0.0, -0.15, 0.2), -0.6))
-            .build(),
-    );
-    set.insert(
-        ColliderBuilder::capsule_y(0.05, 0.016)
-            .position(tilt(Vec3::new(0.0, -0.07, 0.22), 0.9))
-            .build(),
-    );
-    set.insert(
-        ColliderBuilder::cuboid(0.02, 0.02, 0.025)
-            .position(at(0.0, -0.02, 0.17, 0.3))
-            .build(),
-    );
-    set.insert(
-        ColliderBuilder::cuboid(0.012, 0.03, 0.01)
-            .position(at(0.0, 0.0, 0.13, 0.3))
-            .build(),
-    );
-    set
+/// The real ruler scene of origami-sim (table, SO-101 arm at home, the folding ruler at an
+/// episode's start), seed 0.
+fn ruler_scene() -> Result<SimEnv, String> {
+    let mut env =
+        SimEnv::new(EnvConfig::new(Task::Ruler), ObsMode::Gt).map_err(|e| e.to_string())?;
+    env.reset(Some(0)).map_err(|e| e.to_string())?;
+    Ok(env)
 }
 
 fn look_at(eye: Vec3, target: Vec3) -> Pose {
@@ -97,10 +52,16 @@ fn fps(size: u32, batch: usize, frames: usize) -> Result<(f64, String, usize), S
     let mut cfg = RenderConfig::new(size, size);
     cfg.max_batch = batch as u32;
     let mut r = Renderer::new(cfg).map_err(|e| e.to_string())?;
-    let set = ruler_scene();
+    let env = ruler_scene()?;
+    let scene: &Scene = env.scene().ok_or("ruler env has no scene after reset")?;
     let mut inst: Vec<Instance> = Vec::new();
     ColliderDrawer::new()
-        .instances(&mut r, &set, |_, _| Some([0.7, 0.6, 0.4]), &mut inst)
+        .instances(
+            &mut r,
+            &scene.world().colliders,
+            |h, _| scene.body_of_collider(h).map(|_| [0.7, 0.6, 0.4]),
+            &mut inst,
+        )
         .map_err(|e| e.to_string())?;
     let specs: Vec<FrameSpec> = (0..batch)
         .map(|i| {
@@ -109,8 +70,8 @@ fn fps(size: u32, batch: usize, frames: usize) -> Result<(f64, String, usize), S
                 camera: Camera {
                     intrinsics: intrinsics(size),
                     world_from_camera: look_at(
-                        Vec3::new(0.6 * a.cos(), 0.6 * a.sin(), 0.45),
-                        Vec3::new(0.0, -0.05, 0.05),
+                        Vec3::new(0.22 + 0.6 * a.cos(), 0.6 * a.sin(), 0.45),
+                        Vec3::new(0.22, 0.0, 0.02),
                     ),
                 },
                 instances: &inst,

@@ -1,0 +1,193 @@
+//! `render_episode`: one episode of a simulated task drawn from the scene camera, with the
+//! target configuration as a green ghost: `DIR/frame_NNNN.png` (step 0 = after reset),
+//! `DIR/goal.png` (the scene at the goal), `DIR/episode.gif` and `DIR/episode.json`.
+//!
+//! `render_episode --task ruler --policy random|scripted|CHECKPOINT --out DIR [--size 256] [--seed S]`
+
+use clap::Parser;
+use experiments::train_cli::exit_code;
+use origami_core::env::Env;
+use origami_core::image::RgbImage;
+use origami_core::{OrigamiError, Result};
+use origami_sim::env::home_q;
+use origami_sim::pixels::SceneRenderer;
+use origami_sim::render::{RgbdFrame, write_gif};
+use origami_sim::{EnvConfig, ObsMode, Scene, ScriptedPolicy, SimEnv, Task};
+use rand::{RngExt, SeedableRng};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// Draws one episode of a random, the scripted or a trained SAC policy.
+#[derive(Parser)]
+#[command(about = "Render one episode of origami-sim as PNG frames and an animated GIF")]
+struct Args {
+    /// Task: ruler, knife-a, knife-b, knife-c.
+    #[arg(long)]
+    task: String,
+    /// Policy: random, scripted, or a SAC checkpoint (or run) directory.
+    #[arg(long)]
+    policy: String,
+    /// Output directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// Image width and height, pixels.
+    #[arg(long, default_value_t = 256)]
+    size: u32,
+    /// Episode seed (and the random policy's).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Stop after this many steps (default: the task's episode length).
+    #[arg(long)]
+    max_steps: Option<usize>,
+    /// GIF frame rate, frames/s (20: real time at the 20 Hz control rate).
+    #[arg(long, default_value_t = 20.0)]
+    fps: f64,
+}
+
+enum Policy {
+    Random(Box<rand_chacha::ChaCha8Rng>),
+    Scripted(ScriptedPolicy),
+    Sac(Box<origami_rl::Sac>),
+}
+
+fn policy(args: &Args, task: Task) -> Result<Policy> {
+    Ok(match args.policy.as_str() {
+        "random" => Policy::Random(Box::new(rand_chacha::ChaCha8Rng::seed_from_u64(args.seed))),
+        "scripted" => Policy::Scripted(ScriptedPolicy::new()),
+        path => {
+            let p = Path::new(path);
+            if !p.exists() {
+                return Err(OrigamiError::invalid(format!(
+                    "--policy {path:?}: not random, scripted or an existing checkpoint directory"
+                )));
+            }
+            let (sac, meta) = origami_rl::load_policy(p)?;
+            let field = |k: &str| meta.extra.get(k).and_then(|v| v.as_str()).unwrap_or("");
+            if field("task") != task.name() {
+                return Err(OrigamiError::invalid(format!(
+                    "checkpoint {path} was trained on task {:?}, not {:?}",
+                    field("task"),
+                    task.name()
+                )));
+            }
+            if field("obs") != "gt" {
+                return Err(OrigamiError::invalid(format!(
+                    "checkpoint {path} observes {:?}; render_episode runs gt policies",
+                    field("obs")
+                )));
+            }
+            Policy::Sac(Box::new(sac))
+        }
+    })
+}
+
+fn rgb(frame: &RgbdFrame) -> Result<RgbImage> {
+    frame.to_rgb_image()
+}
+
+fn run(args: &Args) -> Result<serde_json::Value> {
+    let task = Task::parse(&args.task)?;
+    if !(16..=1024).contains(&args.size) {
+        return Err(OrigamiError::invalid(format!(
+            "--size must be 16..=1024 pixels, got {}",
+            args.size
+        )));
+    }
+    if args.max_steps == Some(0) {
+        return Err(OrigamiError::invalid("--max-steps must be at least 1"));
+    }
+    if !(args.fps.is_finite() && args.fps > 0.0 && args.fps <= 100.0) {
+        return Err(OrigamiError::invalid(format!(
+            "--fps must be in (0, 100], got {}",
+            args.fps
+        )));
+    }
+    let mut policy = policy(args, task)?;
+    let mut env = SimEnv::new(EnvConfig::new(task), ObsMode::Gt)?;
+    if let Policy::Sac(sac) = &policy {
+        let dim = env.observation_space().flat_dim().unwrap_or(0);
+        if dim != sac.obs_dim() || sac.act_dim() != env.action_space().dim() {
+            return Err(OrigamiError::invalid(format!(
+                "policy of {} -> {} values cannot act in {} (-> {} values)",
+                sac.obs_dim(),
+                sac.act_dim(),
+                task.name(),
+                env.action_space().dim()
+            )));
+        }
+    }
+    let mut view = SceneRenderer::new(args.size)?;
+    let (mut obs, _) = env.reset(Some(args.seed))?;
+    let scene = env.scene().expect("reset made a scene");
+    let episode = env.episode().expect("reset made an episode").clone();
+    // The goal as the source sees it: the object at its goal configuration, the arm at home.
+    let at_goal = Scene::new(
+        scene.object(),
+        scene.config(),
+        &episode.root_pose,
+        &episode.goal_q,
+        &home_q(),
+    )?;
+    let goal_poses = at_goal.object_link_poses();
+    let goal = rgb(&view.render(&at_goal, None, None)?)?;
+    let mut frames = vec![rgb(&view.render(scene, None, Some(&goal_poses))?)?];
+    let limit = args.max_steps.unwrap_or(usize::MAX);
+    let (mut ret, mut steps, mut success, mut blow_up) = (0.0, 0usize, false, false);
+    while steps < limit {
+        let action: Vec<f32> = match &mut policy {
+            Policy::Random(rng) => (0..3).map(|_| rng.random_range(-1.0f32..=1.0)).collect(),
+            Policy::Scripted(p) => p.act(&env).to_vec(),
+            Policy::Sac(sac) => sac.act(&obs.flatten()?, 1, None)?,
+        };
+        let s = env.step(&action)?;
+        ret += s.reward;
+        steps += 1;
+        success = s.info.success;
+        blow_up = s.info.blow_up;
+        let scene = env.scene().expect("stepping keeps the scene");
+        frames.push(rgb(&view.render(scene, None, Some(&goal_poses))?)?);
+        if s.done() {
+            break;
+        }
+        obs = s.obs;
+    }
+    std::fs::create_dir_all(&args.out).map_err(|e| OrigamiError::io(&args.out, e))?;
+    for (i, f) in frames.iter().enumerate() {
+        f.write_png(&args.out.join(format!("frame_{i:04}.png")))?;
+    }
+    goal.write_png(&args.out.join("goal.png"))?;
+    write_gif(&args.out.join("episode.gif"), &frames, args.fps)?;
+    let report = json!({
+        "task": task.name(),
+        "policy": args.policy,
+        "seed": args.seed,
+        "size": args.size,
+        "steps": steps,
+        "frames": frames.len(),
+        "return": ret,
+        "success": success,
+        "blow_up": blow_up,
+        "adapter": view.renderer().adapter().name,
+    });
+    let text = serde_json::to_string_pretty(&report)
+        .map_err(|e| OrigamiError::Numerical(format!("cannot write JSON: {e}")))?;
+    origami_core::fsutil::write_atomic(&args.out.join("episode.json"), text.as_bytes())?;
+    Ok(report)
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    let result = run(&args);
+    if let Ok(r) = &result {
+        println!(
+            "{}: {} steps, return {:.2}, success {} -> {}",
+            r["task"],
+            r["steps"],
+            r["return"].as_f64().unwrap_or(f64::NAN),
+            r["success"],
+            args.out.display()
+        );
+    }
+    ExitCode::from(exit_code(&result) as u8)
+}

@@ -1,0 +1,113 @@
+//! `render_episode` run as a user would: a short episode writes its PNG frames, the goal view,
+//! a GIF of one frame per step (plus the reset frame) and a summary; bad input exits 2.
+//!
+//! Without any graphics adapter the episode test prints why and returns, unless
+//! ORIGAMI_REQUIRE_GPU is set (scripts/test.sh sets it where lavapipe is installed).
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn render_episode(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_render_episode"))
+        .args(args)
+        .output()
+        .expect("render_episode runs")
+}
+
+fn gif_frames(path: &Path) -> (u16, u16, usize) {
+    let mut opts = gif::DecodeOptions::new();
+    opts.set_color_output(gif::ColorOutput::RGBA);
+    let mut dec = opts.read_info(std::fs::File::open(path).unwrap()).unwrap();
+    let (w, h) = (dec.width(), dec.height());
+    let mut n = 0;
+    while dec.read_next_frame().unwrap().is_some() {
+        n += 1;
+    }
+    (w, h, n)
+}
+
+#[test]
+fn a_short_episode_writes_frames_goal_and_gif() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("ep");
+    let o = out.to_str().unwrap();
+    let r = render_episode(&[
+        "--task",
+        "ruler",
+        "--policy",
+        "scripted",
+        "--out",
+        o,
+        "--size",
+        "64",
+        "--max-steps",
+        "5",
+        "--seed",
+        "2",
+    ]);
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    if !r.status.success()
+        && stderr.contains("no graphics adapter")
+        && std::env::var_os("ORIGAMI_REQUIRE_GPU").is_none()
+    {
+        eprintln!("skipping: {stderr}");
+        return;
+    }
+    assert!(r.status.success(), "{stderr}");
+    for i in 0..6 {
+        let p = out.join(format!("frame_{i:04}.png"));
+        let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&p).unwrap()));
+        let info = dec.read_info().unwrap().info().clone();
+        assert_eq!((info.width, info.height), (64, 64), "{}", p.display());
+    }
+    assert!(!out.join("frame_0006.png").exists());
+    assert!(out.join("goal.png").is_file());
+    assert_eq!(gif_frames(&out.join("episode.gif")), (64, 64, 6));
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("episode.json")).unwrap()).unwrap();
+    assert_eq!(summary["steps"], 5);
+    assert_eq!(summary["frames"], 6);
+    assert_eq!(summary["task"], "ruler");
+    // The scripted policy moves the arm: the last frame is not the first.
+    let a = std::fs::read(out.join("frame_0000.png")).unwrap();
+    let b = std::fs::read(out.join("frame_0005.png")).unwrap();
+    assert_ne!(a, b);
+}
+
+#[test]
+fn bad_input_exits_2_with_one_line_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("ep");
+    let o = out.to_str().unwrap();
+    let missing = dir.path().join("no-such-checkpoint");
+    for args in [
+        vec!["--task", "spoon", "--policy", "random", "--out", o],
+        vec![
+            "--task",
+            "ruler",
+            "--policy",
+            missing.to_str().unwrap(),
+            "--out",
+            o,
+        ],
+        vec![
+            "--task", "ruler", "--policy", "random", "--out", o, "--size", "0",
+        ],
+        vec![
+            "--task",
+            "ruler",
+            "--policy",
+            "random",
+            "--out",
+            o,
+            "--max-steps",
+            "0",
+        ],
+    ] {
+        let r = render_episode(&args);
+        let stderr = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(2), "{args:?}: {stderr}");
+        assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+        assert!(!out.exists());
+    }
+}
