@@ -111,3 +111,79 @@ fn bad_input_exits_2_with_one_line_and_writes_nothing() {
         assert!(!out.exists());
     }
 }
+
+#[test]
+fn a_sac_checkpoint_drives_the_episode_and_must_match_the_task() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    // A tiny SAC run on knife-a (gt): enough for a checkpoint, not for skill.
+    let cfg = origami_rl::SacConfig {
+        seed: 3,
+        total_steps: 200,
+        num_envs: 1,
+        hidden: vec![16, 16],
+        batch_size: 16,
+        buffer_size: 1000,
+        learning_starts: 100,
+        env_steps_per_update: 4,
+        eval_interval: 200,
+        eval_episodes: 1,
+        final_eval_episodes: 1,
+        log_interval: 100,
+        checkpoint_interval: 200,
+        ..origami_rl::SacConfig::default()
+    };
+    let mut extra = std::collections::BTreeMap::new();
+    extra.insert("task".to_owned(), serde_json::json!("knife-a"));
+    extra.insert("obs".to_owned(), serde_json::json!("gt"));
+    let opts = origami_rl::RunOptions {
+        resume: false,
+        progress_bar: false,
+        stop_after_steps: None,
+        extra,
+    };
+    let make = |_| {
+        origami_sim::SimEnv::new(
+            origami_sim::EnvConfig::new(origami_sim::Task::KnifeA),
+            origami_sim::ObsMode::Gt,
+        )
+    };
+    origami_rl::run(make, &cfg, &run, &opts).unwrap();
+    let out = dir.path().join("ep");
+    let (r, o) = (run.to_str().unwrap(), out.to_str().unwrap());
+    let res = render_episode(&[
+        "--task",
+        "knife-a",
+        "--policy",
+        r,
+        "--out",
+        o,
+        "--size",
+        "32",
+        "--max-steps",
+        "3",
+    ]);
+    let stderr = String::from_utf8_lossy(&res.stderr);
+    if !res.status.success()
+        && stderr.contains("no graphics adapter")
+        && std::env::var_os("ORIGAMI_REQUIRE_GPU").is_none()
+    {
+        eprintln!("skipping: {stderr}");
+        return;
+    }
+    assert!(res.status.success(), "{stderr}");
+    assert_eq!(gif_frames(&out.join("episode.gif")), (32, 32, 4));
+    // The checkpoint says knife-a: another task is bad input.
+    let other = dir.path().join("other");
+    let res = render_episode(&[
+        "--task",
+        "ruler",
+        "--policy",
+        r,
+        "--out",
+        other.to_str().unwrap(),
+    ]);
+    assert_eq!(res.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&res.stderr).contains("knife-a"));
+    assert!(!other.exists());
+}
