@@ -18,6 +18,7 @@ pub mod env;
 pub mod object;
 pub mod objects;
 pub mod perception;
+pub mod pixels;
 pub mod randomise;
 pub mod render;
 pub mod scene;
