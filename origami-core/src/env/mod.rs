@@ -27,7 +27,9 @@ pub use info::Info;
 pub use observation::{FrameStacker, ImageObs, Observation};
 pub use space::{BoxSpace, DictSpace, ImageSpace, Space};
 pub use time_limit::TimeLimit;
-pub use vector::{EnvStep, EpisodeStats, SyncVecEnv, VecEnv, VecReset, VecStep};
+pub use vector::{
+    EnvStep, EpisodeStats, SyncVecEnv, VecEnv, VecReset, VecStep, check_batch_actions,
+};
 
 use crate::error::OrigamiError;
 

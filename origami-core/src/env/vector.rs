@@ -114,6 +114,26 @@ pub trait VecEnv {
     fn step(&mut self, actions: &[f32]) -> Result<VecStep>;
 }
 
+/// Checks a `n x action_dim` batch of actions against `space` before any environment steps,
+/// so a bad action leaves every environment untouched and the batch usable: the shared check
+/// of every [`VecEnv`].
+pub fn check_batch_actions(space: &BoxSpace, n: usize, actions: &[f32]) -> Result<()> {
+    let dim = space.dim();
+    if actions.len() != n * dim {
+        return Err(OrigamiError::invalid(format!(
+            "vector env: expected {n} x {dim} = {} action values, got {}",
+            n * dim,
+            actions.len()
+        )));
+    }
+    for (i, row) in actions.chunks(dim.max(1)).enumerate().take(n) {
+        space.check_action(row).map_err(|e| {
+            OrigamiError::invalid(format!("vector env: env {i}: {}", strip_invalid(&e)))
+        })?;
+    }
+    Ok(())
+}
+
 /// A [`VecEnv`] that steps its environments one after another on the calling thread.
 #[derive(Clone, Debug)]
 pub struct SyncVecEnv<E> {
@@ -240,19 +260,7 @@ impl<E: Env> VecEnv for SyncVecEnv<E> {
         }
         let dim = self.action_space().dim();
         let n = self.envs.len();
-        if actions.len() != n * dim {
-            return Err(OrigamiError::invalid(format!(
-                "vector env: expected {n} x {dim} = {} action values, got {}",
-                n * dim,
-                actions.len()
-            )));
-        }
-        // Checked up front so a bad action leaves every env untouched and the batch usable.
-        for (i, row) in actions.chunks(dim.max(1)).enumerate().take(n) {
-            self.action_space().check_action(row).map_err(|e| {
-                OrigamiError::invalid(format!("vector env: env {i}: {}", strip_invalid(&e)))
-            })?;
-        }
+        check_batch_actions(self.action_space(), n, actions)?;
         let mut envs = Vec::with_capacity(n);
         for i in 0..n {
             match self.step_one(i, &actions[i * dim..(i + 1) * dim]) {

@@ -2,7 +2,9 @@
 //! episode statistics of origami-core's [`SyncVecEnv`] (each copy is a one-env `SyncVecEnv`,
 //! so the semantics are that type's, not a second implementation of them).
 
-use origami_core::env::{BoxSpace, Env, Space, SyncVecEnv, VecEnv, VecReset, VecStep};
+use origami_core::env::{
+    BoxSpace, Env, Space, SyncVecEnv, VecEnv, VecReset, VecStep, check_batch_actions,
+};
 use origami_core::{OrigamiError, Result};
 use rayon::prelude::*;
 
@@ -100,18 +102,7 @@ impl<E: Env + Send> VecEnv for ParVecEnv<E> {
         }
         let dim = self.action_space().dim();
         let n = self.envs.len();
-        if actions.len() != n * dim {
-            return Err(OrigamiError::invalid(format!(
-                "vector env: expected {n} x {dim} = {} action values, got {}",
-                n * dim,
-                actions.len()
-            )));
-        }
-        for (i, row) in actions.chunks(dim.max(1)).enumerate().take(n) {
-            self.action_space()
-                .check_action(row)
-                .map_err(|e| OrigamiError::invalid(format!("vector env: env {i}: {e}")))?;
-        }
+        check_batch_actions(self.action_space(), n, actions)?;
         let results: Vec<Result<VecStep>> = self.pool.install(|| {
             self.envs
                 .par_iter_mut()
