@@ -19,15 +19,21 @@ fn run(bin: &str, args: &[&str]) -> Output {
     out
 }
 
+/// A scratch folder holding the tiny config as `small.toml`.
+fn small_config() -> (tempfile::TempDir, std::path::PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("small.toml");
+    std::fs::write(&cfg, SMALL).unwrap();
+    (dir, cfg)
+}
+
 fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
 #[test]
 fn ruler_sac_trains_resumes_and_its_policy_evaluates() {
-    let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join("small.toml");
-    std::fs::write(&cfg, SMALL).unwrap();
+    let (dir, cfg) = small_config();
     let run_dir = dir.path().join("run");
     let (c, r) = (cfg.to_str().unwrap(), run_dir.to_str().unwrap());
     let bin = env!("CARGO_BIN_EXE_ruler_sac");
@@ -73,9 +79,7 @@ fn ruler_sac_trains_resumes_and_its_policy_evaluates() {
 
 #[test]
 fn knife_sac_runs_and_bad_input_exits_2() {
-    let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join("small.toml");
-    std::fs::write(&cfg, SMALL).unwrap();
+    let (dir, cfg) = small_config();
     let run_dir = dir.path().join("knife");
     let bin = env!("CARGO_BIN_EXE_knife_sac");
     let (c, r) = (cfg.to_str().unwrap(), run_dir.to_str().unwrap());
@@ -117,9 +121,7 @@ fn knife_sac_runs_and_bad_input_exits_2() {
 
 #[test]
 fn a_resumed_run_keeps_its_observation_mode() {
-    let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join("small.toml");
-    std::fs::write(&cfg, SMALL).unwrap();
+    let (dir, cfg) = small_config();
     let run_dir = dir.path().join("run");
     let (c, r) = (cfg.to_str().unwrap(), run_dir.to_str().unwrap());
     let bin = env!("CARGO_BIN_EXE_ruler_sac");

@@ -196,6 +196,15 @@ impl<T: Transport> Bus<T> {
         Ok(self.exchange(&req, &[id], Some(len))?.remove(0).data)
     }
 
+    /// Sends a request that a servo acknowledges with an empty status packet; to the broadcast
+    /// id nobody answers, so it is only sent.
+    fn send_acknowledged(&mut self, id: u8, req: &Request) -> Result<()> {
+        if id == crate::protocol::BROADCAST_ID {
+            return self.send_only(req);
+        }
+        self.exchange(req, &[id], Some(0)).map(drop)
+    }
+
     /// WRITE `data` at `addr`; a broadcast id gets no reply.
     pub fn write(&mut self, id: u8, addr: u8, data: &[u8]) -> Result<()> {
         let req = Request::Write {
@@ -203,10 +212,7 @@ impl<T: Transport> Bus<T> {
             addr,
             data: data.to_vec(),
         };
-        if id == crate::protocol::BROADCAST_ID {
-            return self.send_only(&req);
-        }
-        self.exchange(&req, &[id], Some(0)).map(drop)
+        self.send_acknowledged(id, &req)
     }
 
     /// REG_WRITE `data` at `addr` (applied by [`Bus::action`]).
@@ -216,10 +222,7 @@ impl<T: Transport> Bus<T> {
             addr,
             data: data.to_vec(),
         };
-        if id == crate::protocol::BROADCAST_ID {
-            return self.send_only(&req);
-        }
-        self.exchange(&req, &[id], Some(0)).map(drop)
+        self.send_acknowledged(id, &req)
     }
 
     /// ACTION: applies pending REG_WRITEs (broadcast: no reply).
