@@ -88,6 +88,7 @@ impl Operator for Terminal {
 }
 
 fn main() {
+    experiments::restore_sigpipe();
     let args = Args::parse();
     std::process::exit(match run(&args) {
         Ok(()) => 0,

@@ -16,6 +16,7 @@ struct Cli {
 }
 
 fn main() {
+    experiments::restore_sigpipe();
     let cli = Cli::parse();
     let result = evaluate_main(&cli.eval, |extra| {
         let field = |k: &str| {

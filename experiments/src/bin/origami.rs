@@ -3,6 +3,7 @@
 use clap::Parser;
 
 fn main() {
+    experiments::restore_sigpipe();
     let cli = experiments::cli::Cli::parse();
     std::process::exit(experiments::cli::main_with(cli));
 }

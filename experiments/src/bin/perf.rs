@@ -17,6 +17,7 @@ struct Args {
 }
 
 fn main() {
+    experiments::restore_sigpipe();
     let args = Args::parse();
     let report = run_all(&PerfOptions { quick: args.quick });
     if args.json {

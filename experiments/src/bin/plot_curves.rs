@@ -24,6 +24,7 @@ struct Args {
 }
 
 fn main() {
+    experiments::restore_sigpipe();
     let args = Args::parse();
     let result = plot::load_curves(&args.runs)
         .and_then(|c| plot::plot(&c, &args.out, (args.width, args.height)));

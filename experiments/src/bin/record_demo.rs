@@ -73,6 +73,7 @@ fn run(args: &Args) -> Result<(), OrigamiError> {
 }
 
 fn main() -> ExitCode {
+    experiments::restore_sigpipe();
     let args = match Args::try_parse() {
         Ok(a) => a,
         Err(e) => {

@@ -24,6 +24,7 @@ struct Args {
 }
 
 fn main() {
+    experiments::restore_sigpipe();
     let args = Args::parse();
     std::process::exit(match run(&args) {
         Ok(()) => 0,
