@@ -10,9 +10,18 @@ use origami_sim::{EnvConfig, SimEnv, Task};
 /// one demonstration of an object and reuse it.
 pub const DEMO_SEED: u64 = 0;
 
-/// The environment of `task` observed through `obs` (`gt`, `origami`, `keypoints`).
+/// The environment of `task` observed through `obs` (`gt`, `origami`, `keypoints`), with the
+/// paper's reward.
 pub fn make_env(task: Task, obs: &str) -> Result<SimEnv> {
-    origami_sim::perception::make_env(EnvConfig::new(task), obs, DEMO_SEED)
+    make_env_shaped(task, obs, 0.0)
+}
+
+/// [`make_env`] with the approach shaping of weight `shaping` per metre
+/// (`EnvConfig::approach_shaping`; 0 is the paper's reward).
+pub fn make_env_shaped(task: Task, obs: &str, shaping: f64) -> Result<SimEnv> {
+    let mut cfg = EnvConfig::new(task);
+    cfg.approach_shaping = shaping;
+    origami_sim::perception::make_env(cfg, obs, DEMO_SEED)
 }
 
 /// The SAC defaults of `ruler_sac` and `knife_sac`: a budget that ends within 30 minutes on

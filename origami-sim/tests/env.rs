@@ -161,7 +161,8 @@ fn rewards_at_the_goal_are_the_closed_form_maxima_and_succeed() {
 fn observations_lie_in_the_space_and_root_pose_is_switchable() {
     let mut e = env(Task::Ruler);
     let space = e.observation_space().clone();
-    assert_eq!(space.flat_dim(), Some(15 + 2));
+    // Proprioception 15, Δq 2, where the object is 4.
+    assert_eq!(space.flat_dim(), Some(15 + 2 + 4));
     let (obs, info) = e.reset(Some(3)).unwrap();
     assert!(space.contains(&obs));
     let q = info.true_q.clone().unwrap();
@@ -170,21 +171,43 @@ fn observations_lie_in_the_space_and_root_pose_is_switchable() {
     for j in 0..2 {
         assert!((v[15 + j] as f64 - (goal[j] - q[j])).abs() < 1e-5);
     }
+    let check_pose = |e: &SimEnv, v: &[f32]| {
+        let scene = e.scene().unwrap();
+        let root = scene.object().root;
+        let com = scene.object_link_com(root);
+        let x_axis = scene.object_link_pose(root).rotation * nalgebra::Vector3::x();
+        let heading = nalgebra::Vector2::new(x_axis.x, x_axis.y).normalize();
+        let want = [com.x, com.y, heading.x, heading.y];
+        for (k, w) in want.iter().enumerate() {
+            assert!(
+                (v[17 + k] as f64 - w).abs() < 1e-5,
+                "{k}: {} vs {w}",
+                v[17 + k]
+            );
+        }
+    };
+    check_pose(&e, &v);
     for a in actions(5, 40) {
         let s = e.step(&a).unwrap();
         assert!(space.contains(&s.obs));
+        check_pose(&e, &vector(&s.obs));
         if s.done() {
             break;
         }
     }
     let mut cfg = EnvConfig::new(Task::Ruler);
     cfg.root_pose_obs = true;
-    let mut e = SimEnv::new(cfg, ObsMode::Gt).unwrap();
+    cfg.object_pose_obs = false;
+    let mut e = SimEnv::new(cfg.clone(), ObsMode::Gt).unwrap();
     assert_eq!(e.observation_space().flat_dim(), Some(15 + 2 + 3));
     let (obs, _) = e.reset(Some(3)).unwrap();
     // At the start the root is at its target: zero planar displacement.
     let v = vector(&obs);
     assert!(v[17..].iter().all(|d| d.abs() < 1e-4), "{:?}", &v[17..]);
+    // Both off: the paper's observation.
+    cfg.root_pose_obs = false;
+    let e = SimEnv::new(cfg, ObsMode::Gt).unwrap();
+    assert_eq!(e.observation_space().flat_dim(), Some(15 + 2));
     assert!(ObsMode::parse("origami").unwrap_err().is_bad_input());
 }
 
@@ -292,4 +315,56 @@ fn a_seeded_episode_does_not_depend_on_the_episodes_before_it() {
         }
         assert_eq!(trace(&mut used), want, "{}", task.name());
     }
+}
+
+#[test]
+fn approach_shaping_is_the_potential_difference_of_the_tool_to_the_worst_link() {
+    let w = 2.0;
+    let mut cfg = EnvConfig::new(Task::KnifeA);
+    cfg.approach_shaping = w;
+    let mut shaped = SimEnv::new(cfg.clone(), ObsMode::Gt).unwrap();
+    let mut plain = env(Task::KnifeA);
+    let potential = |e: &SimEnv| {
+        let scene = e.scene().unwrap();
+        let goal = &e.episode().unwrap().goal_link_coms;
+        let coms = scene.object_link_coms();
+        let (mut worst, mut err) = (0, -1.0);
+        for (i, (c, g)) in coms.iter().zip(goal).enumerate() {
+            if (c - g).norm() > err {
+                (worst, err) = (i, (c - g).norm());
+            }
+        }
+        -w * (scene.tool_pose().translation.vector - coms[worst].coords).norm()
+    };
+    shaped.reset(Some(11)).unwrap();
+    plain.reset(Some(11)).unwrap();
+    let mut before = potential(&shaped);
+    assert!(
+        before < -0.01,
+        "the tool starts away from the knife: {before}"
+    );
+    for a in actions(12, 30) {
+        let (s, p) = (shaped.step(&a).unwrap(), plain.step(&a).unwrap());
+        // Shaping changes the reward only: the same physics, the same observations.
+        assert_eq!(s.obs, p.obs);
+        let task = s.info.extra("task_reward").unwrap();
+        assert!((task - p.reward).abs() < 1e-12);
+        let after = if s.terminated {
+            0.0
+        } else {
+            potential(&shaped)
+        };
+        let want = origami_sim::env::SHAPING_GAMMA * after - before;
+        assert!(
+            (s.reward - p.reward - want).abs() < 1e-9,
+            "{} vs {want}",
+            s.reward - p.reward
+        );
+        before = after;
+        if s.done() {
+            break;
+        }
+    }
+    cfg.approach_shaping = f64::NAN;
+    assert!(SimEnv::new(cfg, ObsMode::Gt).unwrap_err().is_bad_input());
 }

@@ -2,7 +2,7 @@
 //! (FORMATS.md §6).
 
 use clap::{Parser, ValueEnum};
-use experiments::tasks::{make_env, sac_defaults};
+use experiments::tasks::{make_env_shaped, sac_defaults};
 use experiments::train_cli::{TrainArgs, exit_code, train_main};
 use origami_sim::Task;
 
@@ -32,15 +32,20 @@ struct Cli {
 }
 
 fn main() {
+    experiments::restore_sigpipe();
     let cli = Cli::parse();
     let task = match cli.knife {
         Knife::A => Task::KnifeA,
         Knife::B => Task::KnifeB,
         Knife::C => Task::KnifeC,
     };
-    let result = cli.train.obs_mode().and_then(|obs| {
+    let settings = cli
+        .train
+        .obs_mode()
+        .and_then(|o| Ok((o, cli.train.shaping()?)));
+    let result = settings.and_then(|(obs, shaping)| {
         train_main(&cli.train, task.name(), sac_defaults(), |_seed| {
-            make_env(task, obs.name())
+            make_env_shaped(task, obs.name(), shaping)
         })
     });
     std::process::exit(exit_code(&result));

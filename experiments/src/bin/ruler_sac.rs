@@ -2,7 +2,7 @@
 //! job; FORMATS.md §6). Prints the final table and writes `summary.json` in the run directory.
 
 use clap::Parser;
-use experiments::tasks::{make_env, sac_defaults};
+use experiments::tasks::{make_env_shaped, sac_defaults};
 use experiments::train_cli::{TrainArgs, exit_code, train_main};
 use origami_sim::Task;
 
@@ -18,10 +18,15 @@ struct Cli {
 }
 
 fn main() {
+    experiments::restore_sigpipe();
     let cli = Cli::parse();
-    let result = cli.train.obs_mode().and_then(|obs| {
+    let settings = cli
+        .train
+        .obs_mode()
+        .and_then(|o| Ok((o, cli.train.shaping()?)));
+    let result = settings.and_then(|(obs, shaping)| {
         train_main(&cli.train, Task::Ruler.name(), sac_defaults(), |_seed| {
-            make_env(Task::Ruler, obs.name())
+            make_env_shaped(Task::Ruler, obs.name(), shaping)
         })
     });
     std::process::exit(exit_code(&result));

@@ -61,6 +61,11 @@ pub struct TrainArgs {
     /// Burn backend.
     #[arg(long, value_parser = parse_backend)]
     pub backend: Option<Backend>,
+    /// Weight of the approach shaping of the training reward, per metre (origami-sim's
+    /// `EnvConfig::approach_shaping`) [default: 0, the paper's reward; with --resume, the
+    /// run's own]. `evaluate` always scores with the paper's reward.
+    #[arg(long, value_name = "W")]
+    pub shaping: Option<f64>,
 }
 
 fn parse_backend(s: &str) -> std::result::Result<Backend, String> {
@@ -138,6 +143,36 @@ impl TrainArgs {
         }
     }
 
+    /// The approach-shaping weight of the run: `--shaping`, else (with `--resume`) the run's
+    /// own, else 0. A resumed run must keep it: its replay buffer holds shaped rewards.
+    pub fn shaping(&self) -> Result<f64> {
+        if let Some(w) = self.shaping
+            && !(w.is_finite() && w >= 0.0)
+        {
+            return Err(OrigamiError::invalid(format!(
+                "--shaping {w}: a weight >= 0 per metre"
+            )));
+        }
+        let Some(dir) = &self.resume else {
+            return Ok(self.shaping.unwrap_or(0.0));
+        };
+        let path = dir.join("run.json");
+        let run: serde_json::Value = origami_core::fsutil::read_json(&path)?;
+        let saved = match &run["extra"]["approach_shaping"] {
+            serde_json::Value::Null => 0.0,
+            v => v.as_f64().ok_or_else(|| {
+                OrigamiError::bad_file(&path, Some("extra.approach_shaping"), "not a number")
+            })?,
+        };
+        match self.shaping {
+            Some(given) if given != saved => Err(OrigamiError::invalid(format!(
+                "--shaping {given} cannot resume {}: that run was shaped with {saved}",
+                dir.display()
+            ))),
+            _ => Ok(saved),
+        }
+    }
+
     /// The run directory: `--resume DIR`, else `--out`, else `runs/TASK-OBS-sSEED`.
     pub fn run_dir(&self, task: &str, obs: ObsMode, seed: u64) -> PathBuf {
         self.resume
@@ -161,6 +196,10 @@ pub fn train_main<E: Env, F: Fn(u64) -> Result<E>>(
     let mut extra = BTreeMap::new();
     extra.insert("task".to_owned(), serde_json::json!(task));
     extra.insert("obs".to_owned(), serde_json::json!(obs.name()));
+    extra.insert(
+        "approach_shaping".to_owned(),
+        serde_json::json!(args.shaping()?),
+    );
     let opts = RunOptions {
         resume: args.resume.is_some(),
         progress_bar: true,

@@ -157,3 +157,43 @@ fn train_main_writes_a_run_that_evaluate_and_plot_curves_read() {
     assert!(plot::load_curves(&[dir.path().join("missing")]).is_err());
     assert!(plot::load_curves(&[]).is_err());
 }
+
+#[test]
+fn a_resumed_run_keeps_its_shaping_and_bad_weights_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    std::fs::create_dir(&run).unwrap();
+    let r = run.to_str().unwrap();
+    std::fs::write(
+        run.join("run.json"),
+        r#"{"extra": {"obs": "gt", "approach_shaping": 1.5}}"#,
+    )
+    .unwrap();
+    assert_eq!(parse(&["--resume", r]).shaping().unwrap(), 1.5);
+    assert_eq!(
+        parse(&["--resume", r, "--shaping", "1.5"])
+            .shaping()
+            .unwrap(),
+        1.5
+    );
+    let e = parse(&["--resume", r, "--shaping", "2"])
+        .shaping()
+        .unwrap_err();
+    assert!(e.is_bad_input() && e.to_string().contains("1.5"), "{e}");
+    // Runs from before the flag existed were not shaped.
+    std::fs::write(run.join("run.json"), r#"{"extra": {"obs": "gt"}}"#).unwrap();
+    assert_eq!(parse(&["--resume", r]).shaping().unwrap(), 0.0);
+    assert_eq!(parse(&[]).shaping().unwrap(), 0.0);
+    assert!(
+        parse(&["--shaping=-1"])
+            .shaping()
+            .unwrap_err()
+            .is_bad_input()
+    );
+    assert!(
+        parse(&["--shaping", "NaN"])
+            .shaping()
+            .unwrap_err()
+            .is_bad_input()
+    );
+}

@@ -58,6 +58,11 @@ pub struct EnvConfig {
     pub scene: SceneConfig,
     /// Append the root's planar displacement to the observation (off: the paper's).
     pub root_pose_obs: bool,
+    /// Append where the object is: its root's planar pose in the arm base frame, `[x, y,
+    /// cos yaw, sin yaw]` (on by default). The paper's observation (off) has no object
+    /// location at all, which a policy can only do without when the object always lies in
+    /// the same place; here its root is placed at random on every reset.
+    pub object_pose_obs: bool,
     /// Control steps after which an episode is truncated.
     pub max_episode_steps: usize,
     /// End the episode (terminated) when the task is solved.
@@ -75,6 +80,13 @@ pub struct EnvConfig {
     pub min_tool_radius_m: f64,
     /// Where objects are placed and how far goals are.
     pub placement: Placement,
+    /// Weight of the approach shaping, per metre (0: off, the paper's reward): a potential
+    /// Φ = -w |tool - c| with c the centre of mass of the link farthest from its target, added
+    /// as γΦ(s') - Φ(s) with γ = [`SHAPING_GAMMA`] (Ng, Harada and Russell 1999: a potential
+    /// difference leaves the optimal policies unchanged). It tells an exploring policy where
+    /// the part to be moved is, which the paper's reward only says once something moves.
+    /// The unshaped reward stays in `info` as `task_reward`.
+    pub approach_shaping: f64,
     /// QP solves per IK step (origami-core's `IkConfig::iterations`): 2 by default, not the
     /// core's 3; the second solve already brings a 1 cm step within 0.05 mm of its command.
     pub ik_iterations: usize,
@@ -88,6 +100,7 @@ impl EnvConfig {
             task,
             scene: SceneConfig::default(),
             root_pose_obs: false,
+            object_pose_obs: true,
             max_episode_steps: if task.is_knife() { 100 } else { 300 },
             terminate_on_success: true,
             max_step_m: 0.01,
@@ -96,6 +109,7 @@ impl EnvConfig {
             min_tool_radius_m: 0.09,
             placement: Placement::for_task(task),
             ik_iterations: 2,
+            approach_shaping: 0.0,
         }
     }
 }
@@ -116,6 +130,10 @@ pub fn home_q() -> [f64; NUM_JOINTS] {
     })
 }
 
+/// Discount of the approach shaping's potential difference: SAC's default γ, which the
+/// policy-invariance argument needs the learner to share.
+pub const SHAPING_GAMMA: f64 = 0.99;
+
 /// The tool point at [`home_q`], m.
 pub const HOME_TOOL_M: [f64; 3] = [0.2, 0.0, 0.08];
 
@@ -134,6 +152,7 @@ pub struct SimEnv {
     episode: Option<Episode>,
     last_obs: Vec<f32>,
     steps: usize,
+    potential: f64,
 }
 
 impl std::fmt::Debug for SimEnv {
@@ -152,6 +171,7 @@ impl SimEnv {
         let source: Box<dyn ObservationSource> = match mode {
             ObsMode::Gt => Box::new(GtSource {
                 root_pose: cfg.root_pose_obs,
+                object_pose: cfg.object_pose_obs,
             }),
         };
         Self::with_source(cfg, source)
@@ -170,6 +190,12 @@ impl SimEnv {
             return Err(OrigamiError::invalid(format!(
                 "env: max_step_m = {}",
                 cfg.max_step_m
+            )));
+        }
+        if !(cfg.approach_shaping.is_finite() && cfg.approach_shaping >= 0.0) {
+            return Err(OrigamiError::invalid(format!(
+                "env: approach_shaping = {} (a weight >= 0 per metre)",
+                cfg.approach_shaping
             )));
         }
         let object = cfg.task.object();
@@ -206,6 +232,7 @@ impl SimEnv {
             episode: None,
             last_obs: Vec::new(),
             steps: 0,
+            potential: 0.0,
             source,
             cfg,
         })
@@ -261,6 +288,29 @@ impl SimEnv {
             *v = if v.is_nan() { 0.0 } else { v.clamp(*lo, *hi) };
         }
         Ok(out)
+    }
+
+    /// The approach shaping's potential of the current state (0 when shaping is off).
+    fn potential_of(&self) -> f64 {
+        let (Some(scene), Some(episode)) = (&self.scene, &self.episode) else {
+            return 0.0;
+        };
+        if self.cfg.approach_shaping <= 0.0 {
+            return 0.0;
+        }
+        let coms = scene.object_link_coms();
+        let worst = coms
+            .iter()
+            .zip(&episode.goal_link_coms)
+            .map(|(a, b)| (a - b).norm())
+            .enumerate()
+            .fold(
+                (0, f64::MIN),
+                |best, (i, e)| if e > best.1 { (i, e) } else { best },
+            )
+            .0;
+        let tool = scene.tool_pose().translation.vector;
+        -self.cfg.approach_shaping * (tool - coms[worst].coords).norm()
     }
 
     fn info(&self, score: &Score, scene: &Scene) -> Info {
@@ -361,6 +411,7 @@ impl Env for SimEnv {
         self.scene = Some(scene);
         self.episode = Some(episode);
         self.steps = 0;
+        self.potential = self.potential_of();
         let obs = self.observe()?;
         self.last_obs = obs.clone();
         self.guard.start();
@@ -399,13 +450,22 @@ impl Env for SimEnv {
             }
         } else {
             let score = task::score(scene, episode);
-            let info = self.info(&score, scene);
+            let mut info = self.info(&score, scene);
+            let terminated = score.success && self.cfg.terminate_on_success;
+            let mut reward = score.reward;
+            if self.cfg.approach_shaping > 0.0 {
+                // A terminal state's potential is zero, so success is not taxed.
+                let next = if terminated { 0.0 } else { self.potential_of() };
+                reward += SHAPING_GAMMA * next - self.potential;
+                self.potential = next;
+                info.set_extra("task_reward", score.reward);
+            }
             let obs = self.observe()?;
             self.last_obs.clone_from(&obs);
             Step {
                 obs: Observation::Vector(obs),
-                reward: score.reward,
-                terminated: score.success && self.cfg.terminate_on_success,
+                reward,
+                terminated,
                 truncated: truncated_by_time,
                 info,
             }

@@ -17,7 +17,9 @@
 use super::camera::SimCamera;
 use super::recorder::{RecordConfig, record};
 use super::tracker::{Keypoint, Tracker, TrackerConfig};
-use crate::env::observation::displacement_bounds;
+use crate::env::observation::{
+    OBJECT_POSE_DIM, displacement_bounds, object_pose_bounds, planar_pose_features, yaw_of,
+};
 use crate::env::{EnvConfig, Episode, ObsMode, ObservationSource, SimEnv};
 use crate::object::ObjectSpec;
 use crate::scene::Scene;
@@ -159,6 +161,7 @@ pub const KEYPOINT_DISPLACEMENT_BOUND_M: f32 = 1.0;
 pub struct CameraSource {
     kind: CameraObs,
     root_pose: bool,
+    object_pose: bool,
     model: Arc<PerceptionModel>,
     estimator: OnlineEstimator,
     tracker: Tracker,
@@ -171,6 +174,8 @@ pub struct CameraSource {
     goal_points: Vec<[f64; 3]>,
     goal_visible: Vec<bool>,
     root_members: Vec<usize>,
+    ref_root_centroid: Vector3<f64>,
+    held_pose: [f32; OBJECT_POSE_DIM],
     xs: Vec<Vector3<f64>>,
     ys: Vec<Vector3<f64>>,
     invalid_joint_frames: usize,
@@ -187,8 +192,14 @@ impl std::fmt::Debug for CameraSource {
 
 impl CameraSource {
     /// A source on `model` (see [`model_for`]); `root_pose` appends the root's planar
-    /// displacement (`origami` only).
-    pub fn new(kind: CameraObs, model: Arc<PerceptionModel>, root_pose: bool) -> Result<Self> {
+    /// displacement (`origami` only), `object_pose` the root's planar pose in the world
+    /// (both modes; see [`CameraSource::object_pose`]).
+    pub fn new(
+        kind: CameraObs,
+        model: Arc<PerceptionModel>,
+        root_pose: bool,
+        object_pose: bool,
+    ) -> Result<Self> {
         let estimator = OnlineEstimator::new(&model.model)?;
         if model.keypoints.len() != model.model.num_keypoints {
             return Err(OrigamiError::invalid(format!(
@@ -203,9 +214,23 @@ impl CameraSource {
         let n = model.keypoints.len();
         let root = model.model.root as i64;
         let root_members: Vec<usize> = (0..n).filter(|&i| model.model.labels[i] == root).collect();
+        let refs: Vec<Vector3<f64>> = root_members
+            .iter()
+            .filter_map(|&i| model.model.reference_points[i].map(Vector3::from))
+            .collect();
+        if object_pose && refs.len() < 3 {
+            return Err(OrigamiError::invalid(format!(
+                "cached model of {}: {} root keypoints with a reference position, 3 needed to \
+                 locate the object",
+                model.task,
+                refs.len()
+            )));
+        }
+        let ref_root_centroid = refs.iter().sum::<Vector3<f64>>() / refs.len().max(1) as f64;
         Ok(Self {
             kind,
             root_pose,
+            object_pose,
             estimator,
             tracker,
             camera: None,
@@ -219,6 +244,8 @@ impl CameraSource {
             xs: Vec::with_capacity(root_members.len()),
             ys: Vec::with_capacity(root_members.len()),
             root_members,
+            ref_root_centroid,
+            held_pose: [0.0; OBJECT_POSE_DIM],
             model,
             invalid_joint_frames: 0,
         })
@@ -259,6 +286,36 @@ impl CameraSource {
     }
 }
 
+impl CameraSource {
+    /// Where the object is, as [`planar_pose_features`]: the world motion that carries the
+    /// root's keypoints from the model's reference frame to where they are seen now (a Kabsch
+    /// fit over the root keypoints visible in both), applied to their reference centroid, and
+    /// that motion's yaw. The heading is relative to the demonstration's, a constant per
+    /// object. With fewer than 3 usable keypoints the last pose is held (zeros before any).
+    fn object_pose(&mut self, camera: &SimCamera) -> [f32; OBJECT_POSE_DIM] {
+        self.xs.clear();
+        self.ys.clear();
+        let (pts, vis) = (self.tracker.points(), self.tracker.visible());
+        for &i in &self.root_members {
+            if let (true, Some(r)) = (vis[i], self.model.model.reference_points[i]) {
+                self.xs.push(Vector3::from(r));
+                self.ys.push(Vector3::from(pts[i]));
+            }
+        }
+        if let Some(p) = (self.xs.len() >= 3)
+            .then(|| kabsch(&self.xs, &self.ys))
+            .flatten()
+        {
+            let w = camera.world_from_camera();
+            let wr: Matrix3<f64> = *w.rotation.to_rotation_matrix().matrix();
+            let r = wr * p.r * wr.transpose();
+            let c = w * Point3::from(p.apply(&self.ref_root_centroid));
+            self.held_pose = planar_pose_features(c.x, c.y, yaw_of(&r));
+        }
+        self.held_pose
+    }
+}
+
 impl ObservationSource for CameraSource {
     fn name(&self) -> &str {
         match self.kind {
@@ -269,7 +326,7 @@ impl ObservationSource for CameraSource {
 
     fn bounds(&self, object: &ObjectSpec) -> (Vec<f32>, Vec<f32>) {
         match self.kind {
-            CameraObs::Origami => displacement_bounds(object, self.root_pose),
+            CameraObs::Origami => displacement_bounds(object, self.root_pose, self.object_pose),
             CameraObs::Keypoints => {
                 let n = self.model.keypoints.len();
                 let b = KEYPOINT_DISPLACEMENT_BOUND_M;
@@ -277,6 +334,11 @@ impl ObservationSource for CameraSource {
                 let mut hi = vec![b; 3 * n];
                 lo.extend(std::iter::repeat_n(0.0, n));
                 hi.extend(std::iter::repeat_n(1.0, n));
+                if self.object_pose {
+                    let (l, h) = object_pose_bounds();
+                    lo.extend(l);
+                    hi.extend(h);
+                }
                 (lo, hi)
             }
         }
@@ -304,6 +366,11 @@ impl ObservationSource for CameraSource {
             }
         }
         self.held_q.copy_from_slice(&self.goal_q);
+        // The goal view shows the root where the episode starts it (its target is its start).
+        self.held_pose = [0.0; OBJECT_POSE_DIM];
+        if self.object_pose {
+            self.object_pose(&camera);
+        }
         self.tracker.reset();
         self.camera = Some(camera);
         Ok(())
@@ -359,6 +426,10 @@ impl ObservationSource for CameraSource {
                 }
             }
         }
+        if self.object_pose {
+            let pose = self.object_pose(&camera);
+            out.extend(pose);
+        }
         Ok(())
     }
 }
@@ -373,5 +444,9 @@ pub fn make_env(cfg: EnvConfig, obs: &str, demo_seed: u64) -> Result<SimEnv> {
     };
     let model = model_for(&cfg, demo_seed)?;
     let root_pose = cfg.root_pose_obs && kind == CameraObs::Origami;
-    SimEnv::with_source(cfg, Box::new(CameraSource::new(kind, model, root_pose)?))
+    let object_pose = cfg.object_pose_obs;
+    SimEnv::with_source(
+        cfg,
+        Box::new(CameraSource::new(kind, model, root_pose, object_pose)?),
+    )
 }
