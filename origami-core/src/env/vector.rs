@@ -115,9 +115,20 @@ pub trait VecEnv {
 }
 
 /// Checks a `n x action_dim` batch of actions against `space` before any environment steps,
-/// so a bad action leaves every environment untouched and the batch usable: the shared check
-/// of every [`VecEnv`].
-pub fn check_batch_actions(space: &BoxSpace, n: usize, actions: &[f32]) -> Result<()> {
+/// so a bad action leaves every environment untouched and the batch usable; `running` is
+/// false before the first reset and after a failed step, which a vector env refuses to step
+/// on from. The shared check of every [`VecEnv`].
+pub fn check_batch_actions(
+    running: bool,
+    space: &BoxSpace,
+    n: usize,
+    actions: &[f32],
+) -> Result<()> {
+    if !running {
+        return Err(OrigamiError::Env(
+            "vector env: step called before reset (or after a failed step)".into(),
+        ));
+    }
     let dim = space.dim();
     if actions.len() != n * dim {
         return Err(OrigamiError::invalid(format!(
@@ -253,14 +264,9 @@ impl<E: Env> VecEnv for SyncVecEnv<E> {
     /// every env as it was), or when a sub-environment fails; after that, some envs may have
     /// stepped and others not, so the vector env refuses to step again until `reset`.
     fn step(&mut self, actions: &[f32]) -> Result<VecStep> {
-        if !self.running {
-            return Err(OrigamiError::Env(
-                "vector env: step called before reset (or after a failed step)".into(),
-            ));
-        }
         let dim = self.action_space().dim();
         let n = self.envs.len();
-        check_batch_actions(self.action_space(), n, actions)?;
+        check_batch_actions(self.running, self.action_space(), n, actions)?;
         let mut envs = Vec::with_capacity(n);
         for i in 0..n {
             match self.step_one(i, &actions[i * dim..(i + 1) * dim]) {

@@ -95,14 +95,9 @@ impl<E: Env + Send> VecEnv for ParVecEnv<E> {
     /// non-finite action (every env left as it was), or when a sub-environment fails, after
     /// which it refuses to step until `reset`.
     fn step(&mut self, actions: &[f32]) -> Result<VecStep> {
-        if !self.running {
-            return Err(OrigamiError::Env(
-                "vector env: step called before reset (or after a failed step)".into(),
-            ));
-        }
         let dim = self.action_space().dim();
         let n = self.envs.len();
-        check_batch_actions(self.action_space(), n, actions)?;
+        check_batch_actions(self.running, self.action_space(), n, actions)?;
         let results: Vec<Result<VecStep>> = self.pool.install(|| {
             self.envs
                 .par_iter_mut()
