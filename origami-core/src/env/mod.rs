@@ -9,12 +9,15 @@
 //! - [`api`]: the [`Env`] trait, its [`Step`], [`EpisodeGuard`] and the seeded [`EnvRng`].
 //! - [`time_limit`]: [`TimeLimit`], which truncates episodes after a number of steps.
 //! - [`vector`]: the [`VecEnv`] trait with auto-reset and [`SyncVecEnv`].
+//! - [`so101`]: the SO-101 tasks' observation layout and tool control, shared by the
+//!   simulator and the real arm.
 
 #![warn(missing_docs)]
 
 pub mod api;
 pub mod info;
 pub mod observation;
+pub mod so101;
 pub mod space;
 pub mod time_limit;
 pub mod vector;

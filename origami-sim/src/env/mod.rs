@@ -22,9 +22,9 @@ use crate::objects::Task;
 use crate::randomise::randomise;
 use crate::scene::Scene;
 use nalgebra::{Point3, Vector3};
-use origami_core::arm::{IkConfig, IkSolver, JOINTS, NUM_JOINTS, So101};
+use origami_core::arm::{IkConfig, IkSolver, NUM_JOINTS, So101};
 use origami_core::env::{
-    BoxSpace, Env, EnvRng, EpisodeGuard, Info, Observation, Space, Step, env_rng,
+    BoxSpace, Env, EnvRng, EpisodeGuard, Info, Observation, Space, Step, env_rng, so101,
 };
 use origami_core::{OrigamiError, Result};
 use std::sync::OnceLock;
@@ -81,6 +81,16 @@ pub struct EnvConfig {
 }
 
 impl EnvConfig {
+    /// The end-effector control of these settings (origami-core's, shared with `deploy`).
+    pub fn tool_control(&self) -> so101::ToolControl {
+        so101::ToolControl {
+            max_step_m: self.max_step_m,
+            tool_z_min_m: self.tool_z_min_m,
+            workspace_m: self.workspace_m,
+            min_tool_radius_m: self.min_tool_radius_m,
+        }
+    }
+
     /// The defaults for `task`: 20 Hz, 10 physics substeps, episodes of 300 control steps
     /// (15 s) for the ruler and 100 (5 s) for the knives.
     pub fn new(task: Task) -> Self {
@@ -174,17 +184,7 @@ impl SimEnv {
         }
         let object = cfg.task.object();
         let arm = So101::new();
-        let mut low: Vec<f32> = JOINTS.iter().map(|j| j.lower_rad as f32).collect();
-        let mut high: Vec<f32> = JOINTS.iter().map(|j| j.upper_rad as f32).collect();
-        let vmax: Vec<f32> = JOINTS
-            .iter()
-            .map(|j| j.max_velocity_rad_s as f32 * 1.05)
-            .collect();
-        low.extend(vmax.iter().map(|v| -v));
-        high.extend(&vmax);
-        let ws = cfg.workspace_m;
-        low.extend(ws[0].iter().map(|v| *v as f32 - 0.01));
-        high.extend(ws[1].iter().map(|v| *v as f32 + 0.01));
+        let (mut low, mut high) = so101::arm_bounds(&cfg.workspace_m);
         let (slo, shi) = source.bounds(&object);
         low.extend(slo);
         high.extend(shi);
@@ -236,30 +236,20 @@ impl SimEnv {
             return Err(OrigamiError::Env("observe before reset".into()));
         };
         let mut out = Vec::with_capacity(self.obs_low.len());
-        out.extend(scene.arm_q().iter().map(|v| *v as f32));
-        out.extend(scene.arm_qvel().iter().map(|v| *v as f32));
-        out.extend(
-            scene
-                .tool_pose()
-                .translation
-                .vector
-                .iter()
-                .map(|v| *v as f32),
-        );
+        let tool = scene.tool_pose().translation.vector;
+        so101::push_arm(scene.arm_q(), scene.arm_qvel(), &tool, &mut out);
         self.source
             .observe(scene, episode, &mut self.rng, &mut out)?;
         if out.len() != self.obs_low.len() {
             return Err(OrigamiError::Env(format!(
                 "observation source {} wrote {} values, its bounds say {}",
                 self.source.name(),
-                out.len() - 15,
-                self.obs_low.len() - 15
+                out.len() - so101::ARM_OBS_LEN,
+                self.obs_low.len() - so101::ARM_OBS_LEN
             )));
         }
         // Bounds are a contract: a value outside (a link pushed off the table) is clipped.
-        for ((v, lo), hi) in out.iter_mut().zip(&self.obs_low).zip(&self.obs_high) {
-            *v = if v.is_nan() { 0.0 } else { v.clamp(*lo, *hi) };
-        }
+        so101::clip_observation(&mut out, &self.obs_low, &self.obs_high);
         Ok(out)
     }
 
@@ -284,24 +274,7 @@ impl SimEnv {
     /// The tool displacement for a clipped action, kept inside the workspace box.
     fn command(&self, scene: &Scene, action: &[f32]) -> Vector3<f64> {
         let p = scene.tool_pose().translation.vector;
-        let mut lo = Vector3::from(self.cfg.workspace_m[0]);
-        let hi = Vector3::from(self.cfg.workspace_m[1]);
-        lo.z = lo.z.max(self.cfg.tool_z_min_m);
-        let mut want = Vector3::zeros();
-        for k in 0..3 {
-            want[k] =
-                (p[k] + action[k] as f64 * self.cfg.max_step_m).clamp(lo[k], hi[k].max(lo[k]));
-        }
-        let r = want.x.hypot(want.y);
-        if r < self.cfg.min_tool_radius_m {
-            let (ux, uy) = if r > 1e-9 {
-                (want.x / r, want.y / r)
-            } else {
-                (1.0, 0.0)
-            };
-            want.x = ux * self.cfg.min_tool_radius_m;
-            want.y = uy * self.cfg.min_tool_radius_m;
-        }
+        let mut want = self.cfg.tool_control().target(&p, action);
         // Over an object the fingertip may press on it (1 mm) but not through it: a kinematic
         // arm would crush the object into the table, a real one stalls.
         if let Some(floor) = scene.fingertip_floor_m(want.x, want.y) {

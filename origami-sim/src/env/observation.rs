@@ -45,26 +45,14 @@ pub struct GtSource {
     pub root_pose: bool,
 }
 
-/// Bound on the root's planar displacement, m (it stays on a table of this size).
-pub const ROOT_DISPLACEMENT_BOUND_M: f32 = 1.0;
+pub use origami_core::env::so101::ROOT_DISPLACEMENT_BOUND_M;
 
 /// Bounds of Δq for `object` (the widest difference its limits allow) and, when `root_pose`,
-/// of the root displacement: what every source writes in these two parts.
+/// of the root displacement: what every source writes in these two parts (origami-core's
+/// [`so101::displacement_bounds`](origami_core::env::so101::displacement_bounds), shared with
+/// the real arm's deploy loop).
 pub fn displacement_bounds(object: &ObjectSpec, root_pose: bool) -> (Vec<f32>, Vec<f32>) {
-    let mut lo = Vec::new();
-    let mut hi = Vec::new();
-    for [a, b] in object.q_limits() {
-        let w = (b - a) as f32;
-        lo.push(-w);
-        hi.push(w);
-    }
-    if root_pose {
-        let pi = std::f32::consts::PI;
-        let r = ROOT_DISPLACEMENT_BOUND_M;
-        lo.extend([-r, -r, -pi]);
-        hi.extend([r, r, pi]);
-    }
-    (lo, hi)
+    origami_core::env::so101::displacement_bounds(&object.q_limits(), root_pose)
 }
 
 impl ObservationSource for GtSource {

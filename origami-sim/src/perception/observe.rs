@@ -21,10 +21,9 @@ use crate::env::observation::displacement_bounds;
 use crate::env::{EnvConfig, Episode, ObsMode, ObservationSource, SimEnv};
 use crate::object::ObjectSpec;
 use crate::scene::Scene;
-use nalgebra::{Matrix3, Point3, Vector3};
 use origami_core::env::EnvRng;
-use origami_core::estimator::rigid::kabsch;
-use origami_core::estimator::{DiscoveryConfig, OnlineEstimator, discover};
+use origami_core::env::so101::{DeltaQ, RootDisplacement};
+use origami_core::estimator::{DiscoveryConfig, discover};
 use origami_core::{KinematicModel, OrigamiError, Result, fsutil};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -160,20 +159,12 @@ pub struct CameraSource {
     kind: CameraObs,
     root_pose: bool,
     model: Arc<PerceptionModel>,
-    estimator: OnlineEstimator,
+    delta_q: DeltaQ,
+    root: RootDisplacement,
     tracker: Tracker,
     camera: Option<SimCamera>,
-    goal_q: Vec<f64>,
-    goal_valid: Vec<bool>,
-    q: Vec<f64>,
-    valid: Vec<bool>,
-    held_q: Vec<f64>,
     goal_points: Vec<[f64; 3]>,
     goal_visible: Vec<bool>,
-    root_members: Vec<usize>,
-    xs: Vec<Vector3<f64>>,
-    ys: Vec<Vector3<f64>>,
-    invalid_joint_frames: usize,
 }
 
 impl std::fmt::Debug for CameraSource {
@@ -189,7 +180,7 @@ impl CameraSource {
     /// A source on `model` (see [`model_for`]); `root_pose` appends the root's planar
     /// displacement (`origami` only).
     pub fn new(kind: CameraObs, model: Arc<PerceptionModel>, root_pose: bool) -> Result<Self> {
-        let estimator = OnlineEstimator::new(&model.model)?;
+        let delta_q = DeltaQ::new(&model.model)?;
         if model.keypoints.len() != model.model.num_keypoints {
             return Err(OrigamiError::invalid(format!(
                 "cached model of {}: {} keypoints but the model has {}",
@@ -199,63 +190,23 @@ impl CameraSource {
             )));
         }
         let tracker = Tracker::new(model.keypoints.clone(), TrackerConfig::default())?;
-        let j = estimator.num_joints();
         let n = model.keypoints.len();
-        let root = model.model.root as i64;
-        let root_members: Vec<usize> = (0..n).filter(|&i| model.model.labels[i] == root).collect();
         Ok(Self {
             kind,
             root_pose,
-            estimator,
+            delta_q,
+            root: RootDisplacement::new(&model.model),
             tracker,
             camera: None,
-            goal_q: vec![0.0; j],
-            goal_valid: vec![false; j],
-            q: vec![0.0; j],
-            valid: vec![false; j],
-            held_q: vec![0.0; j],
             goal_points: vec![[f64::NAN; 3]; n],
             goal_visible: vec![false; n],
-            xs: Vec::with_capacity(root_members.len()),
-            ys: Vec::with_capacity(root_members.len()),
-            root_members,
             model,
-            invalid_joint_frames: 0,
         })
     }
 
     /// Joint estimates that could not be made (and were held) since construction.
     pub fn invalid_joint_frames(&self) -> usize {
-        self.invalid_joint_frames
-    }
-
-    /// The root's planar displacement (dx, dy, dyaw) toward the goal, world frame, from a Kabsch
-    /// fit of the root keypoints seen now onto their goal positions; zeros with fewer than 3.
-    fn root_displacement(&mut self, camera: &SimCamera) -> [f64; 3] {
-        self.xs.clear();
-        self.ys.clear();
-        let (pts, vis) = (self.tracker.points(), self.tracker.visible());
-        for &i in &self.root_members {
-            if vis[i] && self.goal_visible[i] {
-                self.xs.push(Vector3::from(pts[i]));
-                self.ys.push(Vector3::from(self.goal_points[i]));
-            }
-        }
-        let Some(p) = (self.xs.len() >= 3)
-            .then(|| kabsch(&self.xs, &self.ys))
-            .flatten()
-        else {
-            return [0.0; 3];
-        };
-        let w = camera.world_from_camera();
-        let wr: Matrix3<f64> = *w.rotation.to_rotation_matrix().matrix();
-        // The motion current -> goal in the world: W P W^-1.
-        let r = wr * p.r * wr.transpose();
-        let centroid = self.xs.iter().sum::<Vector3<f64>>() / self.xs.len() as f64;
-        let c_world = w * Point3::from(centroid);
-        let moved = w * Point3::from(p.apply(&centroid));
-        let d = moved - c_world;
-        [d.x, d.y, r[(1, 0)].atan2(r[(0, 0)])]
+        self.delta_q.invalid_joint_frames()
     }
 }
 
@@ -292,18 +243,8 @@ impl ObservationSource for CameraSource {
         self.tracker.observe(scene, &camera, rng)?;
         self.goal_points.copy_from_slice(self.tracker.points());
         self.goal_visible.copy_from_slice(self.tracker.visible());
-        self.estimator.estimate(
-            &self.goal_points,
-            &self.goal_visible,
-            &mut self.goal_q,
-            &mut self.goal_valid,
-        )?;
-        for k in 0..self.goal_q.len() {
-            if !self.goal_valid[k] {
-                self.goal_q[k] = 0.0;
-            }
-        }
-        self.held_q.copy_from_slice(&self.goal_q);
+        self.delta_q
+            .set_goal(&self.goal_points, &self.goal_visible)?;
         self.tracker.reset();
         self.camera = Some(camera);
         Ok(())
@@ -322,22 +263,16 @@ impl ObservationSource for CameraSource {
         self.tracker.observe(scene, &camera, rng)?;
         match self.kind {
             CameraObs::Origami => {
-                self.estimator.estimate(
-                    self.tracker.points(),
-                    self.tracker.visible(),
-                    &mut self.q,
-                    &mut self.valid,
-                )?;
-                for k in 0..self.q.len() {
-                    if self.valid[k] && self.goal_valid[k] {
-                        self.held_q[k] = self.q[k];
-                    } else {
-                        self.invalid_joint_frames += 1;
-                    }
-                    out.push((self.goal_q[k] - self.held_q[k]) as f32);
-                }
+                self.delta_q
+                    .push(self.tracker.points(), self.tracker.visible(), out)?;
                 if self.root_pose {
-                    let d = self.root_displacement(&camera);
+                    let d = self.root.compute(
+                        self.tracker.points(),
+                        self.tracker.visible(),
+                        &self.goal_points,
+                        &self.goal_visible,
+                        camera.world_from_camera(),
+                    );
                     out.extend(d.map(|v| v as f32));
                 }
             }
