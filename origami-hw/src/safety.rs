@@ -133,6 +133,8 @@ pub struct Clamp {
 pub struct CommandReport {
     /// The goal written, radians.
     pub written_rad: [f64; NUM_JOINTS],
+    /// The goal written, raw Goal_Position counts (what went on the bus).
+    pub written_raw: [u16; NUM_JOINTS],
     /// Every clamp applied (empty: the goal went out as asked).
     pub clamps: Vec<Clamp>,
 }
@@ -307,8 +309,11 @@ impl<T: Transport> SafeArm<T> {
             }
             q = moved;
         }
+        let mut written_raw = [0u16; NUM_JOINTS];
+        self.arm.mapping().raw_from_q(&q, &mut written_raw)?;
         Ok(CommandReport {
             written_rad: q,
+            written_raw,
             clamps,
         })
     }
@@ -319,7 +324,7 @@ impl<T: Transport> SafeArm<T> {
     pub fn command(&mut self, q_rad: &[f64]) -> Result<CommandReport> {
         self.check_running()?;
         let report = self.clamp(q_rad)?;
-        if let Err(e) = self.arm.write_goals_rad(&report.written_rad) {
+        if let Err(e) = self.arm.write_goals_raw(&report.written_raw) {
             return Err(self.fault(e));
         }
         self.last_goal_rad = report.written_rad;

@@ -1,0 +1,16 @@
+//! `deploy -- --port PORT --calibration FILE --model MODEL.json --policy CHECKPOINT --goal GOAL.npz
+//! [--goal-q v1,v2..] [--hand-eye FILE] [--keypoints-socket PATH] [--dry-run] [--log FILE.jsonl]
+//! [--rate-hz 20] [--steps N]`: a trained ORIGAMI policy on the SO-101 (FORMATS.md §6), or a dry
+//! run of the same loop in simulation. Exit status: 0 done, 2 bad input, 1 other failure (one
+//! line on stderr); the arm is left in its safe state and the log keeps every step.
+
+use clap::Parser;
+use experiments::deploy::{Args, main_with};
+
+fn main() {
+    let args = Args::parse();
+    if let Err(e) = main_with(&args) {
+        eprintln!("error: {e}");
+        std::process::exit(e.exit_code());
+    }
+}
