@@ -591,7 +591,7 @@ fn log_error(log: &mut log::StepLog, e: &DeployError) -> Result<(), DeployError>
 
 /// Connects, configures, starts the safety layer and runs the loop on one transport.
 #[allow(clippy::too_many_arguments)]
-fn run_on<T: Transport, F: KeypointFeed + ?Sized>(
+pub fn run_on<T: Transport, F: KeypointFeed + ?Sized>(
     transport: T,
     safety_clock: Box<dyn Clock>,
     clock: &dyn Clock,

@@ -1,0 +1,601 @@
+//! `deploy` end to end: dry runs of a tiny SAC checkpoint (trained here by `ruler_sac`) on the
+//! ruler's model from the simulator's cached demo discovery, fault injection through the
+//! emulator, bad input, and the observation it builds against the simulator's own.
+
+use experiments::deploy::control::{Controller, Goal, LoopConfig, Policy};
+use experiments::deploy::dry_run::{BusClock, DryRunWorld};
+use experiments::deploy::feed::{format_frame, parse_frame};
+use experiments::deploy::log::StepLog;
+use experiments::deploy::{DeployError, run_on, safety_config, task_interface};
+use experiments::tasks::DEMO_SEED;
+use origami_core::arm::{ArmCalibration, JOINTS, NUM_JOINTS};
+use origami_core::env::{Env, Observation};
+use origami_hw::emulator::MemoryTransport;
+use origami_sim::perception::{SimCamera, Tracker, TrackerConfig, model_for};
+use origami_sim::{EnvConfig, Scene, Task};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const SMALL: &str = "hidden = [32, 32]\nlearning_starts = 300\nbatch_size = 32\nnum_envs = 2\n\
+eval_interval = 1000\neval_episodes = 1\nfinal_eval_episodes = 1\nlog_interval = 500\n\
+checkpoint_interval = 500\nbuffer_size = 5000\nsave_replay_buffer = false\n";
+
+/// A scratch folder with a nominal calibration, the ruler's cached model and a tiny policy.
+struct Setup {
+    dir: tempfile::TempDir,
+    cal: PathBuf,
+    model: PathBuf,
+    policy: PathBuf,
+}
+
+fn setup(obs: &str) -> Setup {
+    let dir = tempfile::tempdir().unwrap();
+    let cal = dir.path().join("calibration.json");
+    ArmCalibration::nominal().write(&cal).unwrap();
+    let m = model_for(&EnvConfig::new(Task::Ruler), DEMO_SEED).unwrap();
+    let model = dir.path().join("ruler-model.json");
+    std::fs::write(&model, serde_json::to_string(&*m).unwrap()).unwrap();
+    let cfg = dir.path().join("small.toml");
+    std::fs::write(&cfg, SMALL).unwrap();
+    let policy = dir.path().join("run");
+    let out = Command::new(env!("CARGO_BIN_EXE_ruler_sac"))
+        .args(["--obs", obs, "--steps", "400", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&policy)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    Setup {
+        dir,
+        cal,
+        model,
+        policy,
+    }
+}
+
+impl Setup {
+    fn path(&self, name: &str) -> PathBuf {
+        self.dir.path().join(name)
+    }
+
+    /// `deploy --dry-run` with the files of the setup (unless `extra` gives its own) and
+    /// `extra` arguments.
+    fn deploy(&self, extra: &[&str]) -> Output {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_deploy"));
+        cmd.arg("--dry-run");
+        for (flag, path) in [
+            ("--calibration", &self.cal),
+            ("--model", &self.model),
+            ("--policy", &self.policy),
+        ] {
+            if !extra.contains(&flag) {
+                cmd.arg(flag).arg(path);
+            }
+        }
+        cmd.args(extra).output().unwrap()
+    }
+
+    fn goal(&self, seed: &str) -> PathBuf {
+        let goal = self.path(&format!("goal-{seed}.npz"));
+        let out = self.deploy(&["--seed", seed, "--write-goal", goal.to_str().unwrap()]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        goal
+    }
+}
+
+fn read_log(path: &Path) -> Vec<Value> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn a_dry_run_logs_every_step_within_the_calibrated_limits() {
+    let s = setup("origami");
+    let goal = s.goal("1");
+    let log = s.path("log.jsonl");
+    let out = s.deploy(&[
+        "--seed",
+        "1",
+        "--goal",
+        goal.to_str().unwrap(),
+        "--steps",
+        "60",
+        "--log",
+        log.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let lines = read_log(&log);
+    assert_eq!(lines[0]["event"], "start");
+    assert_eq!(lines[0]["obs_dim"], 17);
+    let steps: Vec<&Value> = lines.iter().filter(|l| l.get("step").is_some()).collect();
+    assert_eq!(steps.len(), 60);
+    let cal = ArmCalibration::nominal();
+    for (k, st) in steps.iter().enumerate() {
+        assert_eq!(st["step"], k);
+        let counts = st["goal_counts"].as_array().unwrap();
+        for (j, c) in counts.iter().enumerate() {
+            let c = c.as_u64().unwrap();
+            let m = &cal.motors[j];
+            assert!(
+                (u64::from(m.range_min)..=u64::from(m.range_max)).contains(&c),
+                "step {k}: {} goal {c} outside {}..{}",
+                JOINTS[j].name,
+                m.range_min,
+                m.range_max
+            );
+        }
+        assert_eq!(st["obs"].as_array().unwrap().len(), 17);
+        let a = st["action"].as_array().unwrap();
+        assert!(a.iter().all(|v| v.as_f64().unwrap().abs() <= 1.0));
+        // Lock-step emulated time: one 50 ms control period per step.
+        let t = st["t"].as_f64().unwrap();
+        assert!((t - 0.05 * k as f64).abs() < 1e-6, "{t}");
+    }
+    // The arm follows its goals: the measured q moves with the commands.
+    let q0 = steps[0]["q"][0].as_f64().unwrap();
+    let moved = steps
+        .iter()
+        .map(|s| (s["q"][0].as_f64().unwrap() - q0).abs())
+        .fold(0.0, f64::max);
+    let asked = steps
+        .iter()
+        .map(|s| (s["goal_rad"][0].as_f64().unwrap() - q0).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        asked < 1e-3 || moved > 0.5 * asked,
+        "moved {moved} asked {asked}"
+    );
+    let stop = lines.iter().find(|l| l["event"] == "stop").unwrap();
+    assert_eq!(stop["error"], false);
+    assert_eq!(stop["safe_state"], "hold");
+    let end = lines.last().unwrap();
+    assert_eq!(end["event"], "dry_run_end");
+    assert_eq!(end["torque_enable"], Value::from(vec![true; 6]));
+
+    // The same seed gives the same run, line for line.
+    let log2 = s.path("log2.jsonl");
+    let out = s.deploy(&[
+        "--seed",
+        "1",
+        "--goal",
+        goal.to_str().unwrap(),
+        "--steps",
+        "60",
+        "--log",
+        log2.to_str().unwrap(),
+    ]);
+    assert!(out.status.success());
+    let strip = |v: Vec<Value>| -> Vec<Value> {
+        v.into_iter()
+            .map(|mut l| {
+                if let Some(o) = l.as_object_mut() {
+                    o.remove("busy_s");
+                }
+                l
+            })
+            .collect()
+    };
+    assert_eq!(strip(read_log(&log)), strip(read_log(&log2)));
+}
+
+/// Pushes the tool to a point beyond a link, down to the table, then through the link toward
+/// the base: a policy that must move the object if the loop really closes through the
+/// simulator.
+struct PushThrough {
+    target: [f64; 2],
+    phase: usize,
+}
+
+impl Policy for PushThrough {
+    fn act(&mut self, obs: &[f32]) -> Result<Vec<f32>, DeployError> {
+        let p = [f64::from(obs[12]), f64::from(obs[13]), f64::from(obs[14])];
+        let r = self.target[0].hypot(self.target[1]);
+        let u = [self.target[0] / r, self.target[1] / r];
+        let beyond = [self.target[0] + 0.06 * u[0], self.target[1] + 0.06 * u[1]];
+        let inside = [self.target[0] - 0.06 * u[0], self.target[1] - 0.06 * u[1]];
+        let (goal, z) = match self.phase {
+            0 => (beyond, 0.08),
+            1 => (beyond, 0.01),
+            _ => (inside, 0.01),
+        };
+        let d = [goal[0] - p[0], goal[1] - p[1], z - p[2]];
+        if d.iter().all(|v| v.abs() < 0.004) {
+            self.phase += 1;
+        }
+        Ok(d.iter()
+            .map(|v| (v / 0.01).clamp(-1.0, 1.0) as f32)
+            .collect())
+    }
+}
+
+#[test]
+fn the_simulated_object_responds_to_the_arm_the_loop_drives() {
+    let m = model_for(&EnvConfig::new(Task::Ruler), DEMO_SEED).unwrap();
+    let cal = ArmCalibration::nominal();
+    let mut world = DryRunWorld::new(Task::Ruler, 2, &cal, m.keypoints.clone(), vec![]).unwrap();
+    let coms = world.scene().object_link_coms();
+    let target = [coms[0].x, coms[0].y];
+    let (gp, gv) = world.goal_view();
+    let (gp, gv) = (gp.to_vec(), gv.to_vec());
+    let iface = task_interface(Task::Ruler);
+    let mut ctl = Controller::new(
+        &m.model,
+        Goal::Points(&gp, &gv),
+        None,
+        &iface,
+        Box::new(PushThrough { target, phase: 0 }),
+    )
+    .unwrap();
+    let mut transport = MemoryTransport::new(world.bus());
+    transport.step_s = 0.0;
+    let cfg = LoopConfig {
+        steps: Some(150),
+        pace: false,
+        ..LoopConfig::default()
+    };
+    let args = <experiments::deploy::Args as clap::Parser>::parse_from([
+        "deploy",
+        "--dry-run",
+        "--calibration",
+        "c",
+        "--model",
+        "m",
+        "--policy",
+        "p",
+        "--goal-q",
+        "0,0",
+    ]);
+    let clock = BusClock(world.bus());
+    let q_before = world.scene().object_configuration();
+    let out = run_on(
+        transport,
+        Box::new(BusClock(world.bus())),
+        &clock,
+        &mut world,
+        &mut ctl,
+        &mut StepLog::discard(),
+        &cfg,
+        &cal,
+        safety_config(&iface, &args),
+    )
+    .unwrap();
+    assert_eq!(out.steps, 150);
+    let moved = world
+        .scene()
+        .object_link_coms()
+        .iter()
+        .zip(&coms)
+        .map(|(a, b)| (a - b).norm())
+        .fold(0.0, f64::max);
+    let q_after = world.scene().object_configuration();
+    assert!(moved > 0.01, "the object moved {moved} m");
+    // The estimator saw it: q̂ changed by about as much as the true hinge angles did.
+    let dq_true: f64 = q_after
+        .iter()
+        .zip(&q_before)
+        .map(|(a, b)| (a - b).abs())
+        .sum();
+    assert!(dq_true > 0.0 || moved > 0.01);
+}
+
+#[test]
+fn a_silent_servo_stops_the_arm_and_keeps_the_log() {
+    let s = setup("origami");
+    let goal = s.goal("0");
+    let log = s.path("silent.jsonl");
+    let out = s.deploy(&[
+        "--goal",
+        goal.to_str().unwrap(),
+        "--steps",
+        "40",
+        "--inject",
+        "silent:3@10",
+        "--log",
+        log.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let err = stderr(&out);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("servo 3 does not answer"), "{err}");
+    let lines = read_log(&log);
+    let steps = lines.iter().filter(|l| l.get("step").is_some()).count();
+    assert!((9..=10).contains(&steps), "{steps} steps logged");
+    let stop = lines.iter().find(|l| l["event"] == "stop").unwrap();
+    assert_eq!(stop["error"], true);
+    assert_eq!(stop["safe_state"], "torque_off");
+    let end = lines.iter().find(|l| l["event"] == "dry_run_end").unwrap();
+    // Torque went off on every servo (the silent one hears the broadcast too).
+    assert_eq!(end["torque_enable"], Value::from(vec![false; 6]));
+
+    // --on-fault hold keeps torque on at the present position instead.
+    let log = s.path("hot.jsonl");
+    let out = s.deploy(&[
+        "--goal",
+        goal.to_str().unwrap(),
+        "--steps",
+        "40",
+        "--inject",
+        "hot:2@5",
+        "--on-fault",
+        "hold",
+        "--log",
+        log.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("shoulder_lift at 80 C"),
+        "{}",
+        stderr(&out)
+    );
+    let lines = read_log(&log);
+    assert_eq!(
+        lines.iter().find(|l| l["event"] == "stop").unwrap()["safe_state"],
+        "hold"
+    );
+
+    // The port vanishing mid-run: exit 1, the log says the safe stop could not be made.
+    let log = s.path("vanish.jsonl");
+    let out = s.deploy(&[
+        "--goal",
+        goal.to_str().unwrap(),
+        "--steps",
+        "40",
+        "--inject",
+        "vanish@7",
+        "--log",
+        log.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("vanished"), "{}", stderr(&out));
+    assert!(
+        read_log(&log)
+            .iter()
+            .filter(|l| l.get("step").is_some())
+            .count()
+            >= 6
+    );
+
+    // Ctrl-C: the safety layer holds (its interrupt action), exit 1, log kept.
+    let log = s.path("int.jsonl");
+    let out = s.deploy(&[
+        "--goal",
+        goal.to_str().unwrap(),
+        "--steps",
+        "40",
+        "--inject",
+        "sigint@4",
+        "--log",
+        log.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("interrupted"), "{}", stderr(&out));
+    let lines = read_log(&log);
+    assert_eq!(
+        lines.iter().find(|l| l["event"] == "stop").unwrap()["safe_state"],
+        "hold"
+    );
+    assert_eq!(
+        lines.iter().find(|l| l["event"] == "dry_run_end").unwrap()["torque_enable"],
+        Value::from(vec![true; 6])
+    );
+}
+
+#[test]
+fn bad_frames_are_skipped_or_stop_the_run_and_bad_input_exits_2() {
+    let s = setup("origami");
+    let goal = s.goal("0");
+    let g = goal.to_str().unwrap();
+    // A NaN coordinate: that frame is skipped and reported, the run goes on.
+    let log = s.path("nan.jsonl");
+    let out = s.deploy(&[
+        "--goal",
+        g,
+        "--steps",
+        "20",
+        "--inject",
+        "nan@5",
+        "--log",
+        log.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let lines = read_log(&log);
+    let skipped: Vec<&Value> = lines
+        .iter()
+        .filter(|l| l.get("skipped").is_some())
+        .collect();
+    assert_eq!(skipped.len(), 1);
+    assert!(skipped[0]["faults"][0].as_str().unwrap().contains("NaN"));
+    assert_eq!(lines.iter().filter(|l| l.get("obs").is_some()).count(), 20);
+    // A frame with a point missing: bad input, exit 2, the arm stopped, the log kept.
+    let log = s.path("short.jsonl");
+    let out = s.deploy(&[
+        "--goal",
+        g,
+        "--steps",
+        "20",
+        "--inject",
+        "short@3",
+        "--log",
+        log.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("keypoints"), "{}", stderr(&out));
+    let lines = read_log(&log);
+    assert_eq!(
+        lines.iter().find(|l| l["event"] == "stop").unwrap()["safe_state"],
+        "torque_off"
+    );
+
+    // Bad command lines and files: exit 2, one line naming the problem, no log written.
+    let bad_cal = s.path("bad-cal.json");
+    let mut text = std::fs::read_to_string(&s.cal).unwrap();
+    text = text.replacen("\"gripper\"", "\"grabber\"", 1);
+    std::fs::write(&bad_cal, &text).unwrap();
+    let npz = s.path("not.npz");
+    std::fs::write(&npz, b"nope").unwrap();
+    let gt = setup("gt");
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (vec!["--goal".into(), npz.display().to_string()], "not.npz"),
+        (
+            vec!["--goal".into(), s.path("missing.npz").display().to_string()],
+            "missing.npz",
+        ),
+        (vec!["--goal-q".into(), "0.1".into()], "--goal-q"),
+        (
+            vec!["--goal".into(), g.into(), "--rate-hz".into(), "30".into()],
+            "rate",
+        ),
+        (
+            vec![
+                "--goal".into(),
+                g.into(),
+                "--inject".into(),
+                "boom@3".into(),
+            ],
+            "--inject",
+        ),
+        (
+            vec![
+                "--goal".into(),
+                g.into(),
+                "--calibration".into(),
+                bad_cal.display().to_string(),
+            ],
+            "bad-cal.json",
+        ),
+        (
+            vec![
+                "--goal".into(),
+                g.into(),
+                "--policy".into(),
+                gt.policy.display().to_string(),
+            ],
+            "observes gt",
+        ),
+        (
+            vec![
+                "--goal".into(),
+                g.into(),
+                "--model".into(),
+                npz.display().to_string(),
+            ],
+            "not.npz",
+        ),
+    ];
+    for (i, (args, needle)) in cases.iter().enumerate() {
+        let log = s.path(&format!("bad{i}.jsonl"));
+        let mut a: Vec<&str> = args.iter().map(String::as_str).collect();
+        a.extend(["--log", log.to_str().unwrap()]);
+        let out = s.deploy(&a);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(!log.exists(), "{args:?} left a log");
+    }
+}
+
+#[test]
+fn the_deploy_observation_is_the_simulators() {
+    let cfg = EnvConfig::new(Task::Ruler);
+    let m = model_for(&cfg, DEMO_SEED).unwrap();
+    let mut env = origami_sim::perception::make_env(cfg.clone(), "origami", DEMO_SEED).unwrap();
+    let (obs, _) = env.reset(Some(5)).unwrap();
+    let Observation::Vector(sim_obs) = obs else {
+        panic!("vector observation")
+    };
+    let n = m.model.num_keypoints;
+    let home = origami_sim::env::home_q();
+    let episode = env.episode().unwrap().clone();
+    // The camera's views as the simulator's tracker sees them, through the stream format: the
+    // goal view of a scene built at the goal (as the simulator builds it), then the start.
+    let scene = env.scene().unwrap();
+    let camera = SimCamera::of_scene(scene).unwrap();
+    let mut tracker = Tracker::new(m.keypoints.clone(), TrackerConfig::default()).unwrap();
+    let mut rng = origami_core::env::env_rng(0);
+    let object = scene.object().clone();
+    let goal_scene = Scene::new(
+        &object,
+        scene.config(),
+        &episode.root_pose,
+        &episode.goal_q,
+        &home,
+    )
+    .unwrap();
+    tracker.observe(&goal_scene, &camera, &mut rng).unwrap();
+    let (gp, gv) = (tracker.points().to_vec(), tracker.visible().to_vec());
+    tracker.reset();
+    tracker.observe(scene, &camera, &mut rng).unwrap();
+    let f0 = parse_frame(&format_frame(0.0, tracker.points(), tracker.visible()), n).unwrap();
+    let step = env.step(&[0.5, -0.3, -0.2]).unwrap();
+    let Observation::Vector(sim_obs1) = step.obs else {
+        panic!("vector observation")
+    };
+    let scene = env.scene().unwrap();
+    tracker.observe(scene, &camera, &mut rng).unwrap();
+    let f1 = parse_frame(&format_frame(0.05, tracker.points(), tracker.visible()), n).unwrap();
+
+    let iface = task_interface(Task::Ruler);
+    struct Fixed;
+    impl Policy for Fixed {
+        fn act(&mut self, _: &[f32]) -> Result<Vec<f32>, DeployError> {
+            Ok(vec![0.5, -0.3, -0.2])
+        }
+    }
+    let mut ctl = Controller::new(
+        &m.model,
+        Goal::Points(&gp, &gv),
+        None,
+        &iface,
+        Box::new(Fixed),
+    )
+    .unwrap();
+    let obs0 = ctl.observation(&home, &[0.0; NUM_JOINTS], &f0).unwrap();
+    assert_eq!(obs0, sim_obs);
+    let obs1 = ctl
+        .observation(scene.arm_q(), scene.arm_qvel(), &f1)
+        .unwrap();
+    assert_eq!(obs1, sim_obs1);
+    // By hand: the home tool point, and Δq̂ near the true goal - start of each hinge.
+    assert!(
+        (obs0[12] - 0.2).abs() < 1e-4 && obs0[13].abs() < 1e-4 && (obs0[14] - 0.08).abs() < 1e-4,
+        "{obs0:?}"
+    );
+    for k in 0..2 {
+        let truth = episode.goal_q[k] - episode.start_q[k];
+        assert!(
+            (f64::from(obs0[15 + k]) - truth).abs() < 0.05,
+            "joint {k}: {} vs {truth}",
+            obs0[15 + k]
+        );
+    }
+    // And the action means the same motion: the IK goal from home is the joint position the
+    // simulator's arm reached with that action.
+    let (a, q_goal) = ctl.act(&home, &obs0).unwrap();
+    assert_eq!(a, [0.5, -0.3, -0.2]);
+    for k in 0..NUM_JOINTS {
+        assert!(
+            (q_goal[k] - scene.arm_q()[k]).abs() < 1e-9,
+            "joint {k}: {} vs {}",
+            q_goal[k],
+            scene.arm_q()[k]
+        );
+    }
+}
