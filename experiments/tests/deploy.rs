@@ -81,6 +81,23 @@ impl Setup {
         cmd.args(extra).output().unwrap()
     }
 
+    /// `deploy` without `--dry-run`, stdin closed.
+    fn deploy_real(&self, extra: &[&str]) -> Output {
+        Command::new(env!("CARGO_BIN_EXE_deploy"))
+            .arg("--calibration")
+            .arg(&self.cal)
+            .arg("--model")
+            .arg(&self.model)
+            .arg("--policy")
+            .arg(&self.policy)
+            .arg("--log")
+            .arg(self.path("real.jsonl"))
+            .args(extra)
+            .stdin(std::process::Stdio::null())
+            .output()
+            .unwrap()
+    }
+
     fn goal(&self, seed: &str) -> PathBuf {
         let goal = self.path(&format!("goal-{seed}.npz"));
         let out = self.deploy(&["--seed", seed, "--write-goal", goal.to_str().unwrap()]);
@@ -590,12 +607,163 @@ fn the_deploy_observation_is_the_simulators() {
     // simulator's arm reached with that action.
     let (a, q_goal) = ctl.act(&home, &obs0).unwrap();
     assert_eq!(a, [0.5, -0.3, -0.2]);
-    for k in 0..NUM_JOINTS {
+    for (k, (g, q)) in q_goal.iter().zip(scene.arm_q()).enumerate() {
+        assert!((g - q).abs() < 1e-9, "joint {k}: {g} vs {q}");
+    }
+}
+
+/// The real arm's path: the serial port (the emulator on a pty), the keypoint stream from a
+/// Unix socket and from stdin, wall-clock pacing; the stream's end ends the run (exit 0).
+#[test]
+fn the_arm_path_runs_over_a_pty_with_keypoints_from_a_socket_and_stdin() {
+    use origami_hw::emulator::{PtyServer, VirtualBus, lock};
+    use origami_hw::protocol::registers as reg;
+    use std::io::Write;
+    let s = setup("origami");
+    let goal = s.goal("0");
+    let m = model_for(&EnvConfig::new(Task::Ruler), DEMO_SEED).unwrap();
+    let cal = ArmCalibration::nominal();
+    // The goal view itself as the live stream: Δq̂ = 0 every frame.
+    let world = DryRunWorld::new(Task::Ruler, 0, &cal, m.keypoints.clone(), vec![]).unwrap();
+    let (gp, gv) = world.goal_view();
+    let frames: Vec<String> = (0..30)
+        .map(|k| format_frame(0.05 * f64::from(k), gp, gv))
+        .collect();
+    // An arm at home, as the dry run's world builds it.
+    let bus = world.bus();
+    let vb: VirtualBus = lock(&bus).clone();
+    let shared = std::sync::Arc::new(std::sync::Mutex::new(vb));
+    let server = PtyServer::start(shared.clone(), None).unwrap();
+    let port = server.path().to_str().unwrap().to_owned();
+
+    let sock = s.path("kp.sock");
+    let listener = std::os::unix::net::UnixListener::bind(&sock).unwrap();
+    let lines = frames.clone();
+    let feeder = std::thread::spawn(move || {
+        let (mut conn, _) = listener.accept().unwrap();
+        for l in &lines {
+            writeln!(conn, "{l}").unwrap();
+            std::thread::sleep(std::time::Duration::from_millis(40));
+        }
+    });
+    let log = s.path("socket.jsonl");
+    let out = Command::new(env!("CARGO_BIN_EXE_deploy"))
+        .args([
+            "--port",
+            &port,
+            "--goal",
+            goal.to_str().unwrap(),
+            "--keypoints-socket",
+        ])
+        .arg(&sock)
+        .arg("--calibration")
+        .arg(&s.cal)
+        .arg("--model")
+        .arg(&s.model)
+        .arg("--policy")
+        .arg(&s.policy)
+        .arg("--log")
+        .arg(&log)
+        .output()
+        .unwrap();
+    feeder.join().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("keypoint stream ended"),
+        "{}",
+        stderr(&out)
+    );
+    let lines = read_log(&log);
+    let steps: Vec<&Value> = lines.iter().filter(|l| l.get("step").is_some()).collect();
+    let dropped: u64 = steps
+        .iter()
+        .map(|l| l["dropped_frames"].as_u64().unwrap())
+        .sum();
+    assert_eq!(
+        steps.len() as u64 + dropped,
+        30,
+        "every frame used or counted as dropped"
+    );
+    for st in &steps {
+        // The goal view as the frame: the estimate equals its goal.
+        let dq = &st["obs"].as_array().unwrap()[15..17];
         assert!(
-            (q_goal[k] - scene.arm_q()[k]).abs() < 1e-9,
-            "joint {k}: {} vs {}",
-            q_goal[k],
-            scene.arm_q()[k]
+            dq.iter().all(|v| v.as_f64().unwrap().abs() < 1e-6),
+            "{dq:?}"
         );
     }
+    // What the log says went out is what the servos hold as their goals.
+    let last = steps.last().unwrap()["goal_counts"]
+        .as_array()
+        .unwrap()
+        .clone();
+    let b = lock(&shared);
+    for (k, j) in JOINTS.iter().enumerate() {
+        let g = b.servo(j.motor_id).unwrap().get(&reg::GOAL_POSITION);
+        // The end of the run holds the present position; it is within the last step's motion.
+        assert!(
+            (i64::from(g) - last[k].as_i64().unwrap()).abs() < 40,
+            "{}: {g} vs {}",
+            j.name,
+            last[k]
+        );
+    }
+    drop(b);
+
+    // stdin: the same frames piped in.
+    let log = s.path("stdin.jsonl");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_deploy"))
+        .args([
+            "--port",
+            &port,
+            "--goal",
+            goal.to_str().unwrap(),
+            "--steps",
+            "5",
+        ])
+        .arg("--calibration")
+        .arg(&s.cal)
+        .arg("--model")
+        .arg(&s.model)
+        .arg("--policy")
+        .arg(&s.policy)
+        .arg("--log")
+        .arg(&log)
+        .stdin(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    // The arm first goes back home from where the last run left it (one frame per step), then
+    // takes 5 policy steps; the pipe breaks when it exits.
+    for l in frames.iter().cycle().take(400) {
+        if writeln!(stdin, "{l}").is_err() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(30));
+    }
+    drop(stdin);
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(
+        read_log(&log)
+            .iter()
+            .filter(|l| l.get("step").is_some())
+            .count(),
+        5
+    );
+
+    // A port with no arm behind it: exit 1 (not bad input), one line, naming the port.
+    let out = s.deploy_real(&[
+        "--port",
+        "/nonexistent/ttyACM9",
+        "--goal",
+        goal.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("/nonexistent/ttyACM9"),
+        "{}",
+        stderr(&out)
+    );
 }

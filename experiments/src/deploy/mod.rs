@@ -603,7 +603,7 @@ pub fn run_on<T: Transport, F: KeypointFeed + ?Sized>(
     safety: SafetyConfig,
 ) -> Result<control::Outcome, DeployError> {
     let bus = Bus::new(transport, BusConfig::default());
-    let mut arm = So101Arm::connect(bus, calibration.clone())?;
+    let mut arm = So101Arm::connect(bus, *calibration)?;
     arm.configure()?;
     let mut safe = SafeArm::start(arm, safety, safety_clock)?;
     let out = run_loop(&mut safe, feed, ctl, log, cfg, clock)?;
