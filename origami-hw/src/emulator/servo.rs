@@ -10,7 +10,7 @@
 //! response to current squared. Faults set Status bits and, where Unloading_Condition says so,
 //! switch the torque off, as the real servo protects itself.
 
-use crate::protocol::registers::{self as reg, Access, Encoding, Register, TABLE};
+use crate::protocol::registers::{self as reg, Access, Area, Encoding, Register, TABLE};
 use crate::protocol::{ErrorBits, registers::decode_raw};
 
 /// No-load speed at 12 V: about 45 rpm (ROBOT.md), in steps per second.
@@ -65,6 +65,8 @@ pub struct Servo {
     temp_c: f64,
     overload_s: f64,
     latched: u8,
+    /// Speed of the current move when it was given a Goal_Time, steps/s.
+    timed_speed: Option<f64>,
     /// The world around the servo.
     pub surroundings: Surroundings,
     /// Where a hand moves the shaft while torque is off.
@@ -109,6 +111,7 @@ impl Servo {
             temp_c: 25.0,
             overload_s: 0.0,
             latched: 0,
+            timed_speed: None,
             surroundings: Surroundings::default(),
             hand: None,
         };
@@ -206,15 +209,31 @@ impl Servo {
     fn write_bytes(&mut self, addr: u8, data: &[u8], force: bool) {
         let old_offset = self.get(&reg::HOMING_OFFSET);
         let old_torque = self.regs[usize::from(reg::TORQUE_ENABLE.address)];
+        // Lock = 1 guards the EEPROM area: the servo acknowledges and keeps the old values.
+        let locked = self.regs[usize::from(reg::LOCK.address)] == 1;
         for (k, &b) in data.iter().enumerate() {
             let a = usize::from(addr) + k;
             let writable = TABLE
                 .iter()
                 .find(|r| (usize::from(r.address)..usize::from(r.address + r.size)).contains(&a))
-                .is_none_or(|r| r.access == Access::ReadWrite);
+                .is_none_or(|r| {
+                    r.access == Access::ReadWrite && !(locked && r.area == Area::Eeprom)
+                });
             if force || writable {
                 self.regs[a] = b;
             }
+        }
+        let goal_addr = usize::from(reg::GOAL_POSITION.address);
+        let touched = |r: usize, n: usize| {
+            let (a, e) = (usize::from(addr), usize::from(addr) + data.len());
+            a < r + n && r < e
+        };
+        if touched(goal_addr, 2) || touched(usize::from(reg::GOAL_TIME.address), 2) {
+            // Goal_Time (ms, with Goal_Velocity 0) sets the speed so that the move from here
+            // takes that long; a goal without it runs at Goal_Velocity.
+            let t_ms = self.get(&reg::GOAL_TIME);
+            self.timed_speed =
+                (t_ms > 0).then(|| (self.goal_steps() - self.pos).abs() / (f64::from(t_ms) * 1e-3));
         }
         let encoder = self.pos + f64::from(old_offset);
         let te = usize::from(reg::TORQUE_ENABLE.address);
@@ -316,10 +335,10 @@ impl Servo {
         let target_v = if self.get(&reg::OPERATING_MODE) == 1 {
             cmd_v.clamp(-vmax, vmax)
         } else {
-            let v_lim = if cmd_v == 0.0 {
-                vmax
-            } else {
-                cmd_v.abs().min(vmax)
+            let v_lim = match (cmd_v, self.timed_speed) {
+                (0.0, Some(v)) => v.min(vmax),
+                (0.0, None) => vmax,
+                (v, _) => v.abs().min(vmax),
             };
             let d = self.goal_steps() - self.pos;
             // Fastest speed from which the shaft can still stop at the goal.
@@ -488,6 +507,43 @@ mod tests {
         s.surroundings.supply_v = 3.0;
         s.advance(0.001);
         assert!(s.status().has(ErrorBits::VOLTAGE));
+    }
+
+    #[test]
+    fn goal_time_sets_the_speed_of_a_move() {
+        let mut s = Servo::new(1, 1000);
+        s.set(&reg::TORQUE_ENABLE, 1);
+        // 1000 steps in 2 s: 500 steps/s (the full speed would take 0.33 s).
+        assert!(s.write(reg::GOAL_TIME.address, &[0xD0, 0x07]));
+        assert!(s.write(reg::GOAL_POSITION.address, &[0xD0, 0x07]));
+        s.advance(1.0);
+        let p = s.get(&reg::PRESENT_POSITION);
+        assert!((1480..=1520).contains(&p), "{p}");
+        s.advance(1.2);
+        assert_eq!(s.get(&reg::PRESENT_POSITION), 2000);
+        // Goal_Velocity, when set, wins over Goal_Time.
+        s.set(&reg::GOAL_VELOCITY, 2000);
+        assert!(s.write(reg::GOAL_POSITION.address, &[0xE8, 0x03]));
+        s.advance(0.8);
+        assert_eq!(s.get(&reg::PRESENT_POSITION), 1000);
+    }
+
+    #[test]
+    fn lock_guards_the_eeprom_area_only() {
+        let mut s = Servo::new(1, 2048);
+        assert!(s.write(reg::MAX_POSITION_LIMIT.address, &[0x00, 0x0C]));
+        assert_eq!(s.get(&reg::MAX_POSITION_LIMIT), 3072);
+        assert!(s.write(reg::LOCK.address, &[1]));
+        // EEPROM (below 40): ignored while locked; RAM (from 40): written.
+        assert!(s.write(reg::MAX_POSITION_LIMIT.address, &[0x00, 0x08]));
+        assert!(s.write(reg::HOMING_OFFSET.address, &[100, 0]));
+        assert!(s.write(reg::ACCELERATION.address, &[7]));
+        assert_eq!(s.get(&reg::MAX_POSITION_LIMIT), 3072);
+        assert_eq!(s.get(&reg::HOMING_OFFSET), 0);
+        assert_eq!(s.get(&reg::ACCELERATION), 7);
+        assert!(s.write(reg::LOCK.address, &[0]));
+        assert!(s.write(reg::MAX_POSITION_LIMIT.address, &[0x00, 0x08]));
+        assert_eq!(s.get(&reg::MAX_POSITION_LIMIT), 2048);
     }
 
     #[test]
