@@ -1,0 +1,112 @@
+//! The `calibrate` binary against the emulator on a pseudo-terminal, operated as a person would:
+//! Enter after placing the arm mid-range, the joints swept by hand, Enter again; and stdin
+//! closing before the confirmation (exit 2, nothing written).
+
+use origami_core::arm::{ArmCalibration, JOINTS, NUM_JOINTS};
+use origami_hw::emulator::{PtyServer, SharedBus, VirtualBus, lock};
+use std::io::{BufRead, Write};
+use std::process::{Command, Stdio};
+use std::sync::{Arc, Mutex, mpsc};
+use std::time::Duration;
+
+const MID_ENCODER: [f64; NUM_JOINTS] = [1000.0, 3000.0, 2500.0, 700.0, 2048.0, 3500.0];
+const SWEEP: [(f64, f64); NUM_JOINTS] = [
+    (1300.0, 1250.0),
+    (1100.0, 1200.0),
+    (1000.0, 1050.0),
+    (950.0, 900.0),
+    (300.0, 300.0),
+    (150.0, 1500.0),
+];
+
+fn place(bus: &SharedBus, offset: impl Fn(usize) -> f64) {
+    let mut b = lock(bus);
+    for (k, j) in JOINTS.iter().enumerate() {
+        b.servo_mut(j.motor_id)
+            .unwrap()
+            .place_encoder(MID_ENCODER[k] + offset(k));
+    }
+}
+
+/// Waits for a stderr line containing `needle`.
+fn wait_for(rx: &mpsc::Receiver<String>, needle: &str) {
+    loop {
+        match rx.recv_timeout(Duration::from_secs(20)) {
+            Ok(l) if l.contains(needle) => return,
+            Ok(_) => {}
+            Err(e) => panic!("no {needle:?} from calibrate: {e}"),
+        }
+    }
+}
+
+#[test]
+fn calibrate_runs_lerobots_procedure_with_an_operator_at_the_keyboard() {
+    let ids: Vec<u8> = JOINTS.iter().map(|j| j.motor_id).collect();
+    let bus: SharedBus = Arc::new(Mutex::new(VirtualBus::new(&ids).unwrap()));
+    let server = PtyServer::start(bus.clone(), None).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("cal.json");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_calibrate"))
+        .args(["--port", server.path().to_str().unwrap(), "--out"])
+        .arg(&out)
+        .stdin(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (tx, rx) = mpsc::channel();
+    let err = child.stderr.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        let mut all = String::new();
+        for l in std::io::BufReader::new(err).lines().map_while(Result::ok) {
+            all.push_str(&l);
+            all.push('\n');
+            let _ = tx.send(l);
+        }
+        all
+    });
+    let mut stdin = child.stdin.take().unwrap();
+    wait_for(&rx, "middle of every joint");
+    place(&bus, |_| 0.0);
+    writeln!(stdin).unwrap();
+    wait_for(&rx, "whole range");
+    // Down, hold, up, hold, back: each extreme held long enough for several reads.
+    for s in [-1.0, 1.0, 0.0] {
+        place(&bus, |k| if s < 0.0 { -SWEEP[k].0 } else { s * SWEEP[k].1 });
+        std::thread::sleep(Duration::from_millis(300));
+    }
+    writeln!(stdin).unwrap();
+    let status = child.wait().unwrap();
+    let log = reader.join().unwrap();
+    assert!(status.success(), "{log}");
+    let cal = ArmCalibration::read(&out).unwrap();
+    for (k, m) in cal.motors.iter().enumerate() {
+        let name = JOINTS[k].name;
+        assert_eq!(m.homing_offset, MID_ENCODER[k] as i32 - 2047, "{name}");
+        if name == "wrist_roll" {
+            assert_eq!((m.range_min, m.range_max), (0, 4095));
+        } else {
+            assert_eq!(f64::from(m.range_min), 2047.0 - SWEEP[k].0, "{name}");
+            assert_eq!(f64::from(m.range_max), 2047.0 + SWEEP[k].1, "{name}");
+        }
+    }
+    drop(server);
+
+    // The operator walks away: stdin closes before the arm was placed. Exit 2, no file.
+    let bus: SharedBus = Arc::new(Mutex::new(VirtualBus::new(&ids).unwrap()));
+    let server = PtyServer::start(bus, None).unwrap();
+    let out2 = dir.path().join("cal2.json");
+    let o = Command::new(env!("CARGO_BIN_EXE_calibrate"))
+        .args(["--port", server.path().to_str().unwrap(), "--out"])
+        .arg(&out2)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(String::from_utf8_lossy(&o.stderr).contains("standard input closed"));
+    assert!(!out2.exists());
+}
