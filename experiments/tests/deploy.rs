@@ -465,6 +465,11 @@ fn bad_frames_are_skipped_or_stop_the_run_and_bad_input_exits_2() {
     let mut text = std::fs::read_to_string(&s.cal).unwrap();
     text = text.replacen("\"gripper\"", "\"grabber\"", 1);
     std::fs::write(&bad_cal, &text).unwrap();
+    // An impossible range: the elbow's maximum past the encoder's 4095.
+    let bad_range = s.path("bad-range.json");
+    let mut cal: Value = serde_json::from_str(&std::fs::read_to_string(&s.cal).unwrap()).unwrap();
+    cal["elbow_flex"]["range_max"] = Value::from(5000);
+    std::fs::write(&bad_range, cal.to_string()).unwrap();
     let npz = s.path("not.npz");
     std::fs::write(&npz, b"nope").unwrap();
     let gt = setup("gt");
@@ -505,6 +510,15 @@ fn bad_frames_are_skipped_or_stop_the_run_and_bad_input_exits_2() {
                 gt.policy.display().to_string(),
             ],
             "observes gt",
+        ),
+        (
+            vec![
+                "--goal".into(),
+                g.into(),
+                "--calibration".into(),
+                bad_range.display().to_string(),
+            ],
+            "5000",
         ),
         (
             vec![

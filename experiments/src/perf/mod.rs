@@ -4,6 +4,7 @@
 
 mod arm;
 mod core;
+mod deploy;
 mod machine;
 mod render;
 mod rl;
@@ -83,6 +84,7 @@ pub fn sections() -> Vec<Box<dyn Section>> {
         Box::new(rl::SacUpdates),
         Box::new(sim::SimEnvSteps),
         Box::new(render::Render),
+        Box::new(deploy::DeployDryRun),
     ]
 }
 
