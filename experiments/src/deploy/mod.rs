@@ -613,3 +613,107 @@ pub fn run_on<T: Transport, F: KeypointFeed + ?Sized>(
     );
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+    use origami_core::estimator::rigid::{Pose, axis_angle};
+
+    #[test]
+    fn the_hand_eye_file_maps_camera_points_as_its_own_inverse_does() {
+        let he = HandEye {
+            camera_from_base: Pose {
+                r: axis_angle(&Vector3::new(0.3, -1.0, 0.4).normalize(), 2.1),
+                t: Vector3::new(0.1, -0.2, 0.7),
+            },
+            rms_m: 0.0,
+            max_m: 0.0,
+            num_poses: 3,
+        };
+        let w = isometry_of(&he);
+        let p = [0.05, -0.1, 0.6];
+        let want = he.base_from_camera_point(&p);
+        let got = w * nalgebra::Point3::from(p);
+        for k in 0..3 {
+            assert!((got[k] - want[k]).abs() < 1e-12, "{got} vs {want:?}");
+        }
+    }
+
+    #[test]
+    fn the_goal_view_is_the_per_point_median_of_the_visible_frames() {
+        let nan = [f64::NAN; 3];
+        let points = vec![
+            [0.0, 0.0, 1.0],
+            nan,
+            [0.2, 0.0, 1.0],
+            [9.0, 9.0, 9.0],
+            [0.1, 0.3, 1.2],
+            nan,
+        ];
+        let visible = vec![true, false, true, false, true, false];
+        let tracks = Tracks::new(3, 2, points, visible).unwrap();
+        let (p, v) = goal_view(&tracks);
+        assert_eq!(v, vec![true, false]);
+        assert_eq!(p[0], [0.1, 0.0, 1.0]);
+        assert!(p[1][0].is_nan());
+    }
+
+    struct Still;
+
+    impl control::Policy for Still {
+        fn act(&mut self, _obs: &[f32]) -> Result<Vec<f32>, DeployError> {
+            Ok(vec![0.0; 3])
+        }
+    }
+
+    #[test]
+    fn with_the_root_pose_the_observation_ends_with_the_roots_displacement() {
+        let m = model_for(&EnvConfig::new(Task::Ruler), crate::tasks::DEMO_SEED).unwrap();
+        let cal = ArmCalibration::nominal();
+        let world = DryRunWorld::new(Task::Ruler, 0, &cal, m.keypoints.clone(), vec![]).unwrap();
+        let (gp, gv) = world.goal_view();
+        let w = world.base_from_camera();
+        let iface = task_interface(Task::Ruler);
+        let mut ctl = Controller::new(
+            &m.model,
+            Goal::Points(gp, gv),
+            Some(w),
+            &iface,
+            Box::new(Still),
+        )
+        .unwrap();
+        assert_eq!(ctl.obs_dim(), 20);
+        // The whole object slid 2 cm along x and -1 cm along y of the base frame: the root's
+        // displacement toward its goal is the opposite, with no turn; Δq̂ stays 0.
+        let d = Vector3::new(0.02, -0.01, 0.0);
+        let moved: Vec<[f64; 3]> = gp
+            .iter()
+            .map(|p| {
+                let q = w.inverse() * (w * nalgebra::Point3::from(*p) + d);
+                [q.x, q.y, q.z]
+            })
+            .collect();
+        let frame = feed::Frame {
+            t_s: 0.0,
+            points: moved,
+            visible: gv.to_vec(),
+        };
+        let home = origami_sim::env::home_q();
+        let obs = ctl.observation(&home, &[0.0; 6], &frame).unwrap();
+        assert_eq!(obs.len(), 20);
+        assert!(obs[15].abs() < 1e-4 && obs[16].abs() < 1e-4, "{obs:?}");
+        assert!((obs[17] + 0.02).abs() < 1e-6, "{obs:?}");
+        assert!((obs[18] - 0.01).abs() < 1e-6, "{obs:?}");
+        assert!(obs[19].abs() < 1e-6, "{obs:?}");
+        // A goal given as joint values has no root keypoints to aim at.
+        let e = Controller::new(
+            &m.model,
+            Goal::Q(&[0.0, 0.0]),
+            Some(w),
+            &iface,
+            Box::new(Still),
+        );
+        assert!(e.is_err_and(|e| e.bad_input && e.msg.contains("--goal-q")));
+    }
+}
