@@ -2,7 +2,8 @@
 //!
 //! - `origami`: the `gt` vector with Δq̂ = q̂_goal - q̂ from origami-core's online estimator on
 //!   the keypoints the simulated camera sees this step (and, with `root_pose`, the root's planar
-//!   displacement from a Kabsch fit of the root link's keypoints onto their goal positions).
+//!   displacement from a Kabsch fit of the root link's keypoints onto their goal positions;
+//!   with `object_pose`, in every camera mode, the root's planar pose in the world).
 //! - `keypoints` (an ablation): the raw displacements goal - current of the N keypoints (camera
 //!   frame, m; 0 where a point is invisible now or in the goal view), then N visibility flags
 //!   (1 where both views see the point).
@@ -17,16 +18,13 @@
 use super::camera::SimCamera;
 use super::recorder::{RecordConfig, record};
 use super::tracker::{Keypoint, Tracker, TrackerConfig};
-use crate::env::observation::{
-    OBJECT_POSE_DIM, displacement_bounds, object_pose_bounds, planar_pose_features, yaw_of,
-};
+use crate::env::observation::displacement_bounds;
 use crate::env::{EnvConfig, Episode, ObsMode, ObservationSource, SimEnv};
 use crate::object::ObjectSpec;
 use crate::scene::Scene;
-use nalgebra::{Matrix3, Point3, Vector3};
 use origami_core::env::EnvRng;
-use origami_core::estimator::rigid::kabsch;
-use origami_core::estimator::{DiscoveryConfig, OnlineEstimator, discover};
+use origami_core::env::so101::{DeltaQ, ObjectPose, RootDisplacement, object_pose_bounds};
+use origami_core::estimator::{DiscoveryConfig, discover};
 use origami_core::{KinematicModel, OrigamiError, Result, fsutil};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -161,24 +159,14 @@ pub const KEYPOINT_DISPLACEMENT_BOUND_M: f32 = 1.0;
 pub struct CameraSource {
     kind: CameraObs,
     root_pose: bool,
-    object_pose: bool,
     model: Arc<PerceptionModel>,
-    estimator: OnlineEstimator,
+    delta_q: DeltaQ,
+    root: RootDisplacement,
+    object_pose: Option<ObjectPose>,
     tracker: Tracker,
     camera: Option<SimCamera>,
-    goal_q: Vec<f64>,
-    goal_valid: Vec<bool>,
-    q: Vec<f64>,
-    valid: Vec<bool>,
-    held_q: Vec<f64>,
     goal_points: Vec<[f64; 3]>,
     goal_visible: Vec<bool>,
-    root_members: Vec<usize>,
-    ref_root_centroid: Vector3<f64>,
-    held_pose: [f32; OBJECT_POSE_DIM],
-    xs: Vec<Vector3<f64>>,
-    ys: Vec<Vector3<f64>>,
-    invalid_joint_frames: usize,
 }
 
 impl std::fmt::Debug for CameraSource {
@@ -192,15 +180,16 @@ impl std::fmt::Debug for CameraSource {
 
 impl CameraSource {
     /// A source on `model` (see [`model_for`]); `root_pose` appends the root's planar
-    /// displacement (`origami` only), `object_pose` the root's planar pose in the world
-    /// (both modes; see [`CameraSource::object_pose`]).
+    /// displacement (`origami` only), `object_pose` where the object is (both modes: the root's
+    /// planar pose in the world from its keypoints, origami-core's
+    /// [`ObjectPose`]).
     pub fn new(
         kind: CameraObs,
         model: Arc<PerceptionModel>,
         root_pose: bool,
         object_pose: bool,
     ) -> Result<Self> {
-        let estimator = OnlineEstimator::new(&model.model)?;
+        let delta_q = DeltaQ::new(&model.model)?;
         if model.keypoints.len() != model.model.num_keypoints {
             return Err(OrigamiError::invalid(format!(
                 "cached model of {}: {} keypoints but the model has {}",
@@ -210,109 +199,26 @@ impl CameraSource {
             )));
         }
         let tracker = Tracker::new(model.keypoints.clone(), TrackerConfig::default())?;
-        let j = estimator.num_joints();
         let n = model.keypoints.len();
-        let root = model.model.root as i64;
-        let root_members: Vec<usize> = (0..n).filter(|&i| model.model.labels[i] == root).collect();
-        let refs: Vec<Vector3<f64>> = root_members
-            .iter()
-            .filter_map(|&i| model.model.reference_points[i].map(Vector3::from))
-            .collect();
-        if object_pose && refs.len() < 3 {
-            return Err(OrigamiError::invalid(format!(
-                "cached model of {}: {} root keypoints with a reference position, 3 needed to \
-                 locate the object",
-                model.task,
-                refs.len()
-            )));
-        }
-        let ref_root_centroid = refs.iter().sum::<Vector3<f64>>() / refs.len().max(1) as f64;
         Ok(Self {
             kind,
             root_pose,
-            object_pose,
-            estimator,
+            delta_q,
+            root: RootDisplacement::new(&model.model),
+            object_pose: object_pose
+                .then(|| ObjectPose::new(&model.model))
+                .transpose()?,
             tracker,
             camera: None,
-            goal_q: vec![0.0; j],
-            goal_valid: vec![false; j],
-            q: vec![0.0; j],
-            valid: vec![false; j],
-            held_q: vec![0.0; j],
             goal_points: vec![[f64::NAN; 3]; n],
             goal_visible: vec![false; n],
-            xs: Vec::with_capacity(root_members.len()),
-            ys: Vec::with_capacity(root_members.len()),
-            root_members,
-            ref_root_centroid,
-            held_pose: [0.0; OBJECT_POSE_DIM],
             model,
-            invalid_joint_frames: 0,
         })
     }
 
     /// Joint estimates that could not be made (and were held) since construction.
     pub fn invalid_joint_frames(&self) -> usize {
-        self.invalid_joint_frames
-    }
-
-    /// The root's planar displacement (dx, dy, dyaw) toward the goal, world frame, from a Kabsch
-    /// fit of the root keypoints seen now onto their goal positions; zeros with fewer than 3.
-    fn root_displacement(&mut self, camera: &SimCamera) -> [f64; 3] {
-        self.xs.clear();
-        self.ys.clear();
-        let (pts, vis) = (self.tracker.points(), self.tracker.visible());
-        for &i in &self.root_members {
-            if vis[i] && self.goal_visible[i] {
-                self.xs.push(Vector3::from(pts[i]));
-                self.ys.push(Vector3::from(self.goal_points[i]));
-            }
-        }
-        let Some(p) = (self.xs.len() >= 3)
-            .then(|| kabsch(&self.xs, &self.ys))
-            .flatten()
-        else {
-            return [0.0; 3];
-        };
-        let w = camera.world_from_camera();
-        let wr: Matrix3<f64> = *w.rotation.to_rotation_matrix().matrix();
-        // The motion current -> goal in the world: W P W^-1.
-        let r = wr * p.r * wr.transpose();
-        let centroid = self.xs.iter().sum::<Vector3<f64>>() / self.xs.len() as f64;
-        let c_world = w * Point3::from(centroid);
-        let moved = w * Point3::from(p.apply(&centroid));
-        let d = moved - c_world;
-        [d.x, d.y, r[(1, 0)].atan2(r[(0, 0)])]
-    }
-}
-
-impl CameraSource {
-    /// Where the object is, as [`planar_pose_features`]: the world motion that carries the
-    /// root's keypoints from the model's reference frame to where they are seen now (a Kabsch
-    /// fit over the root keypoints visible in both), applied to their reference centroid, and
-    /// that motion's yaw. The heading is relative to the demonstration's, a constant per
-    /// object. With fewer than 3 usable keypoints the last pose is held (zeros before any).
-    fn object_pose(&mut self, camera: &SimCamera) -> [f32; OBJECT_POSE_DIM] {
-        self.xs.clear();
-        self.ys.clear();
-        let (pts, vis) = (self.tracker.points(), self.tracker.visible());
-        for &i in &self.root_members {
-            if let (true, Some(r)) = (vis[i], self.model.model.reference_points[i]) {
-                self.xs.push(Vector3::from(r));
-                self.ys.push(Vector3::from(pts[i]));
-            }
-        }
-        if let Some(p) = (self.xs.len() >= 3)
-            .then(|| kabsch(&self.xs, &self.ys))
-            .flatten()
-        {
-            let w = camera.world_from_camera();
-            let wr: Matrix3<f64> = *w.rotation.to_rotation_matrix().matrix();
-            let r = wr * p.r * wr.transpose();
-            let c = w * Point3::from(p.apply(&self.ref_root_centroid));
-            self.held_pose = planar_pose_features(c.x, c.y, yaw_of(&r));
-        }
-        self.held_pose
+        self.delta_q.invalid_joint_frames()
     }
 }
 
@@ -326,7 +232,9 @@ impl ObservationSource for CameraSource {
 
     fn bounds(&self, object: &ObjectSpec) -> (Vec<f32>, Vec<f32>) {
         match self.kind {
-            CameraObs::Origami => displacement_bounds(object, self.root_pose, self.object_pose),
+            CameraObs::Origami => {
+                displacement_bounds(object, self.root_pose, self.object_pose.is_some())
+            }
             CameraObs::Keypoints => {
                 let n = self.model.keypoints.len();
                 let b = KEYPOINT_DISPLACEMENT_BOUND_M;
@@ -334,7 +242,7 @@ impl ObservationSource for CameraSource {
                 let mut hi = vec![b; 3 * n];
                 lo.extend(std::iter::repeat_n(0.0, n));
                 hi.extend(std::iter::repeat_n(1.0, n));
-                if self.object_pose {
+                if self.object_pose.is_some() {
                     let (l, h) = object_pose_bounds();
                     lo.extend(l);
                     hi.extend(h);
@@ -354,22 +262,17 @@ impl ObservationSource for CameraSource {
         self.tracker.observe(scene, &camera, rng)?;
         self.goal_points.copy_from_slice(self.tracker.points());
         self.goal_visible.copy_from_slice(self.tracker.visible());
-        self.estimator.estimate(
-            &self.goal_points,
-            &self.goal_visible,
-            &mut self.goal_q,
-            &mut self.goal_valid,
-        )?;
-        for k in 0..self.goal_q.len() {
-            if !self.goal_valid[k] {
-                self.goal_q[k] = 0.0;
-            }
-        }
-        self.held_q.copy_from_slice(&self.goal_q);
-        // The goal view shows the root where the episode starts it (its target is its start).
-        self.held_pose = [0.0; OBJECT_POSE_DIM];
-        if self.object_pose {
-            self.object_pose(&camera);
+        self.delta_q
+            .set_goal(&self.goal_points, &self.goal_visible)?;
+        // The goal view shows the root where the episode starts it (its target is its start):
+        // the pose to hold until the first frame locates it.
+        if let Some(p) = &mut self.object_pose {
+            p.reset();
+            p.compute(
+                &self.goal_points,
+                &self.goal_visible,
+                camera.world_from_camera(),
+            );
         }
         self.tracker.reset();
         self.camera = Some(camera);
@@ -389,22 +292,16 @@ impl ObservationSource for CameraSource {
         self.tracker.observe(scene, &camera, rng)?;
         match self.kind {
             CameraObs::Origami => {
-                self.estimator.estimate(
-                    self.tracker.points(),
-                    self.tracker.visible(),
-                    &mut self.q,
-                    &mut self.valid,
-                )?;
-                for k in 0..self.q.len() {
-                    if self.valid[k] && self.goal_valid[k] {
-                        self.held_q[k] = self.q[k];
-                    } else {
-                        self.invalid_joint_frames += 1;
-                    }
-                    out.push((self.goal_q[k] - self.held_q[k]) as f32);
-                }
+                self.delta_q
+                    .push(self.tracker.points(), self.tracker.visible(), out)?;
                 if self.root_pose {
-                    let d = self.root_displacement(&camera);
+                    let d = self.root.compute(
+                        self.tracker.points(),
+                        self.tracker.visible(),
+                        &self.goal_points,
+                        &self.goal_visible,
+                        camera.world_from_camera(),
+                    );
                     out.extend(d.map(|v| v as f32));
                 }
             }
@@ -426,9 +323,12 @@ impl ObservationSource for CameraSource {
                 }
             }
         }
-        if self.object_pose {
-            let pose = self.object_pose(&camera);
-            out.extend(pose);
+        if let Some(p) = &mut self.object_pose {
+            out.extend(p.compute(
+                self.tracker.points(),
+                self.tracker.visible(),
+                camera.world_from_camera(),
+            ));
         }
         Ok(())
     }
