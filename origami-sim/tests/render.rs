@@ -123,17 +123,14 @@ fn differing_pixels(a: &RgbdFrame, b: &RgbdFrame, colour_tol: u8, depth_tol_m: f
         .count()
 }
 
-/// A frame of a batch sits lower in the atlas than a single render, so window coordinates
-/// round differently in the last float bits: depth may differ by float rounding and a
-/// silhouette pixel may flip where an edge passes through a pixel centre; nothing else.
+/// Every frame of a batch is drawn into its own layer through the same viewport as a single
+/// render: bit for bit the same colour, metric and millimetre depth.
 fn assert_batch_matches(single: &RgbdFrame, batched: &RgbdFrame, i: usize) {
-    let flips = differing_pixels(single, batched, 1, 1e-6);
-    let n = single.depth_m.len();
-    assert!(flips * 200 <= n, "frame {i}: {flips} of {n} pixels differ");
-    if i == 0 {
-        // The first frame of a batch is drawn where a single frame is: bit for bit equal.
-        assert!(single == batched, "frame 0 differs from its single render");
-    }
+    let differ = differing_pixels(single, batched, 0, 0.0);
+    assert!(
+        differ == 0 && single == batched,
+        "frame {i}: {differ} pixels differ from its single render"
+    );
 }
 
 fn draw(r: &mut Renderer, set: &ColliderSet) -> Vec<Instance> {

@@ -1,9 +1,10 @@
 //! The wgpu side: adapter choice, pipelines, the frame atlas and its readback.
 //!
-//! A batch of K frames is drawn into one tall atlas (K images stacked vertically) in one
-//! render pass, each frame through its own viewport and dynamically offset uniform; the
-//! colour and depth atlases are copied into one reused staging buffer, and the CPU waits once
-//! per submission.
+//! A batch of K frames is drawn into K layers of array textures, one render pass per layer
+//! with the same full-image viewport as a single frame (so a frame of a batch is bit for bit
+//! its single render) and its own dynamically offset uniform; the colour and depth arrays are
+//! each copied into one reused staging buffer by one copy, and the CPU waits once per
+//! submission.
 
 use super::{AdapterSummary, FrameSpec, MeshData, MeshId, NO_ADAPTER, RenderConfig, RgbdFrame};
 use origami_core::camera::Intrinsics;
@@ -138,13 +139,15 @@ struct Draw {
     count: u32,
 }
 
-/// The atlases and staging buffer for up to `frames` frames.
+/// The layered targets and staging buffer for up to `frames` frames.
 struct Targets {
     frames: u32,
     colour: wgpu::Texture,
-    colour_view: wgpu::TextureView,
+    /// One view per layer (frame).
+    colour_layers: Vec<wgpu::TextureView>,
     depth_bits: wgpu::Texture,
-    depth_bits_view: wgpu::TextureView,
+    depth_bits_layers: Vec<wgpu::TextureView>,
+    /// One z-buffer, cleared by each frame's pass.
     zbuffer_view: wgpu::TextureView,
     readback: wgpu::Buffer,
     /// Bytes per padded row (both targets have 4 bytes per texel).
@@ -217,7 +220,20 @@ impl Gpu {
                 cfg.width, cfg.height
             )));
         }
-        let capacity = cfg.max_batch.min(max_dim / cfg.height).max(1);
+        // Colour and depth of every frame share one staging buffer.
+        let frame_bytes = 2
+            * (4 * cfg.width as u64).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT as u64)
+            * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT as u64
+            * cfg.height as u64;
+        let by_buffer = (limits.max_buffer_size / frame_bytes).min(u32::MAX as u64) as u32;
+        let capacity = cfg
+            .max_batch
+            .min(limits.max_texture_array_layers)
+            .min(by_buffer)
+            .max(1);
+        if info.device_type == wgpu::DeviceType::Cpu {
+            keep_freed_memory();
+        }
 
         let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("origami-render shader"),
@@ -364,10 +380,10 @@ impl Gpu {
         let frames = self.capacity.max(frames);
         let size = wgpu::Extent3d {
             width: cfg.width,
-            height: cfg.height * frames,
-            depth_or_array_layers: 1,
+            height: cfg.height,
+            depth_or_array_layers: frames,
         };
-        let texture = |label, format, usage| {
+        let texture = |label, format, usage, size| {
             self.device.create_texture(&wgpu::TextureDescriptor {
                 label: Some(label),
                 size,
@@ -380,16 +396,32 @@ impl Gpu {
             })
         };
         let attach_copy = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
-        let colour = texture("colour atlas", COLOUR_FORMAT, attach_copy);
-        let depth_bits = texture("depth atlas", DEPTH_BITS_FORMAT, attach_copy);
+        let colour = texture("colour layers", COLOUR_FORMAT, attach_copy, size);
+        let depth_bits = texture("depth layers", DEPTH_BITS_FORMAT, attach_copy, size);
         let zbuffer = texture(
-            "z-buffer atlas",
+            "z-buffer",
             ZBUFFER_FORMAT,
             wgpu::TextureUsages::RENDER_ATTACHMENT,
+            wgpu::Extent3d {
+                depth_or_array_layers: 1,
+                ..size
+            },
         );
+        let layers = |t: &wgpu::Texture| -> Vec<wgpu::TextureView> {
+            (0..frames)
+                .map(|k| {
+                    t.create_view(&wgpu::TextureViewDescriptor {
+                        dimension: Some(wgpu::TextureViewDimension::D2),
+                        base_array_layer: k,
+                        array_layer_count: Some(1),
+                        ..Default::default()
+                    })
+                })
+                .collect()
+        };
         let align = wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
         let row_bytes = (4 * cfg.width).div_ceil(align) * align;
-        let part = row_bytes as u64 * size.height as u64;
+        let part = row_bytes as u64 * cfg.height as u64 * frames as u64;
         let readback = self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("readback"),
             size: 2 * part,
@@ -398,9 +430,9 @@ impl Gpu {
         });
         self.targets = Some(Targets {
             frames,
-            colour_view: colour.create_view(&Default::default()),
+            colour_layers: layers(&colour),
             colour,
-            depth_bits_view: depth_bits.create_view(&Default::default()),
+            depth_bits_layers: layers(&depth_bits),
             depth_bits,
             zbuffer_view: zbuffer.create_view(&Default::default()),
             readback,
@@ -504,27 +536,28 @@ impl Gpu {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("origami-render batch"),
             });
-        {
-            let bg = cfg.background;
+        let bg = cfg.background;
+        let clear = wgpu::Color {
+            r: bg[0] as f64,
+            g: bg[1] as f64,
+            b: bg[2] as f64,
+            a: 1.0,
+        };
+        for (k, &(start, ghost_start, end)) in self.frame_draws.iter().enumerate() {
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("frames"),
+                label: Some("frame"),
                 color_attachments: &[
                     Some(wgpu::RenderPassColorAttachment {
-                        view: &t.colour_view,
+                        view: &t.colour_layers[k],
                         depth_slice: None,
                         resolve_target: None,
                         ops: wgpu::Operations {
-                            load: wgpu::LoadOp::Clear(wgpu::Color {
-                                r: bg[0] as f64,
-                                g: bg[1] as f64,
-                                b: bg[2] as f64,
-                                a: 1.0,
-                            }),
+                            load: wgpu::LoadOp::Clear(clear),
                             store: wgpu::StoreOp::Store,
                         },
                     }),
                     Some(wgpu::RenderPassColorAttachment {
-                        view: &t.depth_bits_view,
+                        view: &t.depth_bits_layers[k],
                         depth_slice: None,
                         resolve_target: None,
                         ops: wgpu::Operations {
@@ -545,36 +578,30 @@ impl Gpu {
                 ..Default::default()
             });
             pass.set_vertex_buffer(1, self.instances.slice(..));
-            let (w, h) = (cfg.width, cfg.height);
-            for (k, &(start, ghost_start, end)) in self.frame_draws.iter().enumerate() {
-                let y = k as u32 * h;
-                pass.set_viewport(0.0, y as f32, w as f32, h as f32, 0.0, 1.0);
-                pass.set_scissor_rect(0, y, w, h);
-                pass.set_bind_group(
-                    0,
-                    &self.bind_group,
-                    &[(k as u64 * self.uniform_stride) as u32],
-                );
-                let mut current: Option<(bool, bool)> = None;
-                for (di, d) in self.draws[start..end].iter().enumerate() {
-                    let mesh = &self.meshes[d.mesh as usize];
-                    let ghost = start + di >= ghost_start;
-                    let key = (mesh.two_sided, ghost);
-                    if current != Some(key) {
-                        pass.set_pipeline(&self.pipelines[mesh.two_sided as usize][ghost as usize]);
-                        current = Some(key);
-                    }
-                    pass.set_vertex_buffer(0, mesh.vertices.slice(..));
-                    pass.set_index_buffer(mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
-                    pass.draw_indexed(0..mesh.num_indices, 0, d.first..d.first + d.count);
+            pass.set_bind_group(
+                0,
+                &self.bind_group,
+                &[(k as u64 * self.uniform_stride) as u32],
+            );
+            let mut current: Option<(bool, bool)> = None;
+            for (di, d) in self.draws[start..end].iter().enumerate() {
+                let mesh = &self.meshes[d.mesh as usize];
+                let ghost = start + di >= ghost_start;
+                let key = (mesh.two_sided, ghost);
+                if current != Some(key) {
+                    pass.set_pipeline(&self.pipelines[mesh.two_sided as usize][ghost as usize]);
+                    current = Some(key);
                 }
+                pass.set_vertex_buffer(0, mesh.vertices.slice(..));
+                pass.set_index_buffer(mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
+                pass.draw_indexed(0..mesh.num_indices, 0, d.first..d.first + d.count);
             }
         }
         let rows = cfg.height * n;
         let extent = wgpu::Extent3d {
             width: cfg.width,
-            height: rows,
-            depth_or_array_layers: 1,
+            height: cfg.height,
+            depth_or_array_layers: n,
         };
         for (texture, offset) in [(&t.colour, 0), (&t.depth_bits, t.depth_offset)] {
             encoder.copy_texture_to_buffer(
@@ -589,7 +616,7 @@ impl Gpu {
                     layout: wgpu::TexelCopyBufferLayout {
                         offset,
                         bytes_per_row: Some(t.row_bytes),
-                        rows_per_image: Some(rows),
+                        rows_per_image: Some(cfg.height),
                     },
                 },
                 extent,
@@ -651,13 +678,35 @@ impl Gpu {
     }
 }
 
-/// RealSense-style 16-bit millimetres: rounded, saturating, 0 for no surface.
+/// RealSense-style 16-bit millimetres: rounded (half away from zero), saturating, 0 for no
+/// surface. `floor(x + 0.5)` in f64 equals `x.round()` for every non-negative f32 x (the sum
+/// is exact there) and, unlike `f32::round` on x86-64's baseline, compiles to no libm call.
 #[inline]
 fn depth_to_mm(z_m: f32) -> u16 {
     if z_m > 0.0 {
-        (z_m * 1000.0).round().min(65535.0) as u16
+        ((z_m * 1000.0) as f64 + 0.5).min(65535.0) as u16
     } else {
         0
+    }
+}
+
+/// lavapipe's command thread allocates and frees a few MB of vertex and bin memory per
+/// submission in a malloc arena of its own, and glibc gave the arena's top back to the kernel
+/// at each free and took the page faults again: a quarter of the CPU time at 84 x 84. A trim
+/// threshold of 256 MiB (and a fixed mmap threshold, which setting it would otherwise reset
+/// to 128 KiB) keeps that memory in the process. Process-wide, set once, only for software
+/// adapters.
+fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        ONCE.call_once(|| {
+            // SAFETY: mallopt only changes allocator parameters; it is thread-safe in glibc.
+            unsafe {
+                libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+                libc::mallopt(libc::M_TRIM_THRESHOLD, 256 << 20);
+            }
+        });
     }
 }
 
