@@ -1,6 +1,7 @@
 //! Render throughput on the ruler scene (table, SO-101 at home, folding ruler), as `perf`'s
 //! render section measures it, for comparing renderer builds side by side on a busy machine:
 //! `cargo run --release -p origami-sim --example render_bench -- [ROUNDS_SCALE]`.
+//! `RENDER_BENCH_PNG=DIR` also saves each configuration's first frame there.
 //! Prints one JSON line: [frames/s, CPU microseconds per frame (all threads)] for "84", "256", "84_batch16", "256_batch16".
 
 use origami_core::camera::Intrinsics;
@@ -75,6 +76,12 @@ fn fps(size: u32, batch: usize, frames: usize) -> (f64, f64) {
     let mut out: Vec<RgbdFrame> = Vec::new();
     for _ in 0..3 {
         r.render_batch_into(&specs, &mut out).expect("render");
+    }
+    if let Some(dir) = std::env::var_os("RENDER_BENCH_PNG") {
+        let dir = std::path::PathBuf::from(dir);
+        std::fs::create_dir_all(&dir).expect("png dir");
+        origami_sim::render::save_rgbd_pngs(&out[0], &dir, &format!("{size}_{batch}"))
+            .expect("png");
     }
     let rounds = frames.div_ceil(batch).max(1);
     let t0 = Instant::now();

@@ -1,4 +1,4 @@
-//! The wgpu side: adapter choice, pipelines, the frame atlas and its readback.
+//! The wgpu side: adapter choice, pipelines, the layered targets and their readback.
 //!
 //! A batch of K frames is drawn into K layers of array textures, one render pass per layer
 //! with the same full-image viewport as a single frame (so a frame of a batch is bit for bit
@@ -122,19 +122,58 @@ struct InstanceRaw {
     camera_from_mesh: [[f32; 4]; 4],
     colour: [f32; 4],
     normal_scale: [f32; 4],
+    /// Analytic shapes: kind and the capsule's half-height over radius (shader.wgsl).
+    shape: [f32; 4],
+}
+
+/// How a mesh's instances are drawn: the pipeline class.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub(crate) enum Class {
+    /// Closed triangle mesh, back faces culled.
+    Solid = 0,
+    /// Triangle soup, both sides lit.
+    TwoSided = 1,
+    /// A shape intersected per pixel inside its bounding box.
+    Analytic = 2,
+}
+
+/// The analytic shapes of shader.wgsl's `fs_shape`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum Analytic {
+    /// The unit sphere (an ellipsoid once scaled).
+    Sphere,
+    /// The cylinder of unit radius about y, |y| <= 1.
+    Cylinder,
+    /// The capsule of unit radius about y with this half-height (over its radius).
+    Capsule(f32),
+}
+
+impl Analytic {
+    fn shape(self) -> [f32; 4] {
+        match self {
+            Analytic::Sphere => [0.0; 4],
+            Analytic::Cylinder => [1.0, 0.0, 0.0, 0.0],
+            Analytic::Capsule(h) => [2.0, h, 0.0, 0.0],
+        }
+    }
 }
 
 struct GpuMesh {
     vertices: wgpu::Buffer,
     indices: wgpu::Buffer,
     num_indices: u32,
-    two_sided: bool,
+    class: Class,
+    /// Index of the mesh whose buffers are drawn (itself, or the unit cube of a shape).
+    geometry: u32,
+    shape: [f32; 4],
 }
 
 /// A run of instances of one mesh in one frame.
 #[derive(Clone, Copy)]
 struct Draw {
-    mesh: u32,
+    class: Class,
+    /// Mesh whose buffers are drawn.
+    geometry: u32,
     first: u32,
     count: u32,
 }
@@ -162,8 +201,8 @@ pub(crate) struct Gpu {
     queue: wgpu::Queue,
     pub(crate) summary: AdapterSummary,
     pub(crate) capacity: u32,
-    /// [solid, two-sided] x [opaque, ghost].
-    pipelines: [[wgpu::RenderPipeline; 2]; 2],
+    /// [solid, two-sided, analytic] x [opaque, ghost].
+    pipelines: [[wgpu::RenderPipeline; 2]; 3],
     uniforms: wgpu::Buffer,
     uniform_stride: u64,
     bind_group: wgpu::BindGroup,
@@ -177,7 +216,7 @@ pub(crate) struct Gpu {
     draws: Vec<Draw>,
     /// Per frame: (start, ghost start, end) in `draws`.
     frame_draws: Vec<(usize, usize, usize)>,
-    order: Vec<(u32, u32)>,
+    order: Vec<(Class, u32, u32)>,
 }
 
 fn device_error(what: &str, e: impl std::fmt::Display) -> OrigamiError {
@@ -278,13 +317,10 @@ impl Gpu {
             bind_group_layouts: &[Some(&bgl)],
             immediate_size: 0,
         });
-        let make = |two_sided: bool, ghost: bool| {
-            make_pipeline(&device, &layout, &shader, two_sided, ghost)
-        };
-        let pipelines = [
-            [make(false, false), make(false, true)],
-            [make(true, false), make(true, true)],
-        ];
+        let make =
+            |class: Class, ghost: bool| make_pipeline(&device, &layout, &shader, class, ghost);
+        let pipelines = [Class::Solid, Class::TwoSided, Class::Analytic]
+            .map(|c| [make(c, false), make(c, true)]);
         let instances = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("instances"),
             size: 64 * std::mem::size_of::<InstanceRaw>() as u64,
@@ -366,9 +402,33 @@ impl Gpu {
             vertices: vb,
             indices: ib,
             num_indices: mesh.indices.len() as u32,
-            two_sided: mesh.two_sided,
+            class: if mesh.two_sided {
+                Class::TwoSided
+            } else {
+                Class::Solid
+            },
+            geometry: id,
+            shape: [0.0; 4],
         });
         self.check_errors("uploading a mesh")?;
+        Ok(MeshId(id))
+    }
+
+    /// An analytic shape drawn through the bounding box `unit_cube` (a mesh of the cube
+    /// [-1, 1]^3).
+    pub(crate) fn add_shape(&mut self, unit_cube: MeshId, shape: Analytic) -> Result<MeshId> {
+        let id = u32::try_from(self.meshes.len())
+            .map_err(|_| OrigamiError::invalid("too many meshes"))?;
+        let cube = &self.meshes[unit_cube.0 as usize];
+        let m = GpuMesh {
+            vertices: cube.vertices.clone(),
+            indices: cube.indices.clone(),
+            num_indices: cube.num_indices,
+            class: Class::Analytic,
+            geometry: unit_cube.0,
+            shape: shape.shape(),
+        };
+        self.meshes.push(m);
         Ok(MeshId(id))
     }
 
@@ -454,7 +514,7 @@ impl Gpu {
             let u = FrameUniform {
                 proj: projection(&spec.camera.intrinsics, cfg.near_m).to_cols_array_2d(),
                 light: [l.x, l.y, l.z, 0.0],
-                params: [cfg.ambient, cfg.diffuse, 0.0, 0.0],
+                params: [cfg.ambient, cfg.diffuse, cfg.near_m, 0.0],
             };
             let at = k * self.uniform_stride as usize;
             self.uniform_bytes[at..at + std::mem::size_of::<FrameUniform>()]
@@ -467,16 +527,17 @@ impl Gpu {
                     ghost_start = self.draws.len();
                 }
                 let alpha = if ghost { cfg.ghost_alpha } else { 1.0 };
-                // Sorted by mesh (then input order) so that each mesh is one instanced draw.
+                // Sorted by pipeline and drawn buffers (then input order) so that each mesh,
+                // and all analytic shapes together, are one instanced draw.
                 self.order.clear();
-                self.order.extend(
-                    list.iter()
-                        .enumerate()
-                        .map(|(i, inst)| (inst.mesh.0, i as u32)),
-                );
+                self.order.extend(list.iter().enumerate().map(|(i, inst)| {
+                    let m = &self.meshes[inst.mesh.0 as usize];
+                    (m.class, m.geometry, i as u32)
+                }));
                 self.order.sort_unstable();
-                for &(mesh, i) in &self.order {
+                for &(class, geometry, i) in &self.order {
                     let inst = &list[i as usize];
+                    let shape = self.meshes[inst.mesh.0 as usize].shape;
                     let s = Vec3::from(inst.scale);
                     let m =
                         (camera_from_world * inst.world_from_mesh).to_mat4() * Mat4::from_scale(s);
@@ -487,15 +548,21 @@ impl Gpu {
                         camera_from_mesh: m.to_cols_array_2d(),
                         colour: [c[0], c[1], c[2], alpha],
                         normal_scale: [ns.x, ns.y, ns.z, 0.0],
+                        shape,
                     });
                     // Only a draw of this frame's current section (opaque or ghost) can grow.
                     let section_open = self.draws.len() > ghost_start;
                     match self.draws.last_mut() {
-                        Some(d) if section_open && d.mesh == mesh && d.first + d.count == first => {
+                        Some(d)
+                            if section_open
+                                && (d.class, d.geometry) == (class, geometry)
+                                && d.first + d.count == first =>
+                        {
                             d.count += 1
                         }
                         _ => self.draws.push(Draw {
-                            mesh,
+                            class,
+                            geometry,
                             first,
                             count: 1,
                         }),
@@ -583,13 +650,13 @@ impl Gpu {
                 &self.bind_group,
                 &[(k as u64 * self.uniform_stride) as u32],
             );
-            let mut current: Option<(bool, bool)> = None;
+            let mut current: Option<(Class, bool)> = None;
             for (di, d) in self.draws[start..end].iter().enumerate() {
-                let mesh = &self.meshes[d.mesh as usize];
+                let mesh = &self.meshes[d.geometry as usize];
                 let ghost = start + di >= ghost_start;
-                let key = (mesh.two_sided, ghost);
+                let key = (d.class, ghost);
                 if current != Some(key) {
-                    pass.set_pipeline(&self.pipelines[mesh.two_sided as usize][ghost as usize]);
+                    pass.set_pipeline(&self.pipelines[d.class as usize][ghost as usize]);
                     current = Some(key);
                 }
                 pass.set_vertex_buffer(0, mesh.vertices.slice(..));
@@ -647,34 +714,53 @@ impl Gpu {
                 .readback
                 .get_mapped_range(depth_range)
                 .map_err(|e| device_error("mapping depth", e))?;
-            let (w, h) = (cfg.width as usize, cfg.height as usize);
-            let row = t.row_bytes as usize;
-            for (k, f) in out.iter_mut().enumerate() {
-                f.width = cfg.width;
-                f.height = cfg.height;
-                f.rgb.resize(3 * w * h, 0);
-                f.depth_m.resize(w * h, 0.0);
-                f.depth_mm.resize(w * h, 0);
-                for y in 0..h {
-                    let src = (k * h + y) * row;
-                    let c = &colour[src..src + 4 * w];
-                    let rgb = &mut f.rgb[3 * w * y..3 * w * (y + 1)];
-                    for (d, s) in rgb.chunks_exact_mut(3).zip(c.chunks_exact(4)) {
-                        d.copy_from_slice(&s[..3]);
-                    }
-                    let z = &depth[src..src + 4 * w];
-                    let zm = &mut f.depth_m[w * y..w * (y + 1)];
-                    let zmm = &mut f.depth_mm[w * y..w * (y + 1)];
-                    for ((m, mm), s) in zm.iter_mut().zip(zmm.iter_mut()).zip(z.chunks_exact(4)) {
-                        let v = f32::from_bits(u32::from_le_bytes([s[0], s[1], s[2], s[3]]));
-                        *m = v;
-                        *mm = depth_to_mm(v);
-                    }
-                }
+            let (colour, depth): (&[u8], &[u8]) = (&colour, &depth);
+            let part = t.row_bytes as usize * cfg.height as usize;
+            let unpack = |(k, f): (usize, &mut RgbdFrame)| {
+                let at = k * part..(k + 1) * part;
+                unpack_frame(
+                    cfg,
+                    t.row_bytes as usize,
+                    &colour[at.clone()],
+                    &depth[at],
+                    f,
+                )
+            };
+            // Frames unpack independently; the driver's threads are idle meanwhile.
+            if out.len() > 1 {
+                use rayon::prelude::*;
+                out.par_iter_mut().enumerate().for_each(unpack);
+            } else {
+                out.iter_mut().enumerate().for_each(unpack);
             }
         }
         t.readback.unmap();
         Ok(())
+    }
+}
+
+/// One frame out of its padded rows of RGBA8 and f32-bit texels.
+fn unpack_frame(cfg: &RenderConfig, row: usize, colour: &[u8], depth: &[u8], f: &mut RgbdFrame) {
+    let (w, h) = (cfg.width as usize, cfg.height as usize);
+    f.width = cfg.width;
+    f.height = cfg.height;
+    f.rgb.resize(3 * w * h, 0);
+    f.depth_m.resize(w * h, 0.0);
+    f.depth_mm.resize(w * h, 0);
+    for y in 0..h {
+        let c = &colour[y * row..y * row + 4 * w];
+        let rgb = &mut f.rgb[3 * w * y..3 * w * (y + 1)];
+        for (d, s) in rgb.chunks_exact_mut(3).zip(c.chunks_exact(4)) {
+            d.copy_from_slice(&s[..3]);
+        }
+        let z = &depth[y * row..y * row + 4 * w];
+        let zm = &mut f.depth_m[w * y..w * (y + 1)];
+        for (m, s) in zm.iter_mut().zip(z.chunks_exact(4)) {
+            *m = f32::from_bits(u32::from_le_bytes([s[0], s[1], s[2], s[3]]));
+        }
+    }
+    for (mm, m) in f.depth_mm.iter_mut().zip(&f.depth_m) {
+        *mm = depth_to_mm(*m);
     }
 }
 
@@ -732,13 +818,13 @@ fn make_pipeline(
     device: &wgpu::Device,
     layout: &wgpu::PipelineLayout,
     shader: &wgpu::ShaderModule,
-    two_sided: bool,
+    class: Class,
     ghost: bool,
 ) -> wgpu::RenderPipeline {
     let vertex_attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3];
     let instance_attrs = wgpu::vertex_attr_array![
         2 => Float32x4, 3 => Float32x4, 4 => Float32x4, 5 => Float32x4,
-        6 => Float32x4, 7 => Float32x4
+        6 => Float32x4, 7 => Float32x4, 8 => Float32x4
     ];
     let buffers = [
         Some(wgpu::VertexBufferLayout {
@@ -774,14 +860,23 @@ fn make_pipeline(
         layout: Some(layout),
         vertex: wgpu::VertexState {
             module: shader,
-            entry_point: Some("vs_main"),
+            entry_point: Some(if class == Class::Analytic {
+                "vs_shape"
+            } else {
+                "vs_main"
+            }),
             compilation_options: Default::default(),
             buffers: &buffers,
         },
         primitive: wgpu::PrimitiveState {
             topology: wgpu::PrimitiveTopology::TriangleList,
             front_face: wgpu::FrontFace::Ccw,
-            cull_mode: (!two_sided).then_some(wgpu::Face::Back),
+            cull_mode: match class {
+                Class::Solid => Some(wgpu::Face::Back),
+                Class::TwoSided => None,
+                // The box's far faces: they cover the shape even with the camera inside the box.
+                Class::Analytic => Some(wgpu::Face::Front),
+            },
             ..Default::default()
         },
         depth_stencil: Some(wgpu::DepthStencilState {
@@ -794,7 +889,11 @@ fn make_pipeline(
         multisample: Default::default(),
         fragment: Some(wgpu::FragmentState {
             module: shader,
-            entry_point: Some("fs_main"),
+            entry_point: Some(if class == Class::Analytic {
+                "fs_shape"
+            } else {
+                "fs_main"
+            }),
             compilation_options: Default::default(),
             targets: &targets,
         }),

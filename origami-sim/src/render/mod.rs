@@ -17,7 +17,7 @@ pub use mesh::MeshData;
 pub use output::{save_rgbd_pngs, write_gif};
 pub use rapier::{ColliderDrawer, tint};
 
-use gpu::Gpu;
+use gpu::{Analytic, Gpu};
 use origami_core::camera::Intrinsics;
 use origami_core::depth::DepthImage;
 use origami_core::error::{OrigamiError, Result};
@@ -229,12 +229,15 @@ impl RgbdFrame {
 /// Fewest facets around a round primitive.
 const MIN_SEGMENTS: u32 = 8;
 
-/// The built-in unit primitives, scaled per instance; round ones for every facet count.
+/// The built-in unit primitives, scaled per instance: the cube, the analytic sphere and
+/// cylinder, and cones for every facet count.
 #[derive(Clone, Debug)]
 struct UnitMeshes {
     cuboid: MeshId,
-    /// [ball, cylinder, cone] for `MIN_SEGMENTS + i` facets.
-    round: Vec<[MeshId; 3]>,
+    sphere: MeshId,
+    cylinder: MeshId,
+    /// Cones of `MIN_SEGMENTS + i` facets.
+    cones: Vec<MeshId>,
 }
 
 /// An offscreen renderer on one wgpu device, with its meshes and reusable targets.
@@ -242,7 +245,8 @@ pub struct Renderer {
     cfg: RenderConfig,
     gpu: Gpu,
     unit: UnitMeshes,
-    capsules: HashMap<(u32, u32), MeshId>,
+    /// Analytic capsules by the bits of their half-height over radius.
+    capsules: HashMap<u32, MeshId>,
 }
 
 impl Renderer {
@@ -251,17 +255,16 @@ impl Renderer {
     pub fn new(cfg: RenderConfig) -> Result<Self> {
         cfg.validate()?;
         let mut gpu = Gpu::new(&cfg)?;
-        let mut round = Vec::new();
+        let mut cones = Vec::new();
         for s in MIN_SEGMENTS..=cfg.segments {
-            round.push([
-                gpu.add_mesh(&MeshData::ball(1.0, s)?)?,
-                gpu.add_mesh(&MeshData::cylinder(1.0, 1.0, s)?)?,
-                gpu.add_mesh(&MeshData::cone(1.0, 1.0, s)?)?,
-            ]);
+            cones.push(gpu.add_mesh(&MeshData::cone(1.0, 1.0, s)?)?);
         }
+        let cuboid = gpu.add_mesh(&MeshData::cuboid([1.0; 3])?)?;
         let unit = UnitMeshes {
-            cuboid: gpu.add_mesh(&MeshData::cuboid([1.0; 3])?)?,
-            round,
+            cuboid,
+            sphere: gpu.add_shape(cuboid, Analytic::Sphere)?,
+            cylinder: gpu.add_shape(cuboid, Analytic::Cylinder)?,
+            cones,
         };
         Ok(Self {
             cfg,
@@ -301,9 +304,9 @@ impl Renderer {
         }
     }
 
-    fn round_mesh(&self, radius_m: f32, kind: usize) -> MeshId {
+    fn cone_mesh(&self, radius_m: f32) -> MeshId {
         let n = self.segments_for_radius(radius_m);
-        self.unit.round[(n - MIN_SEGMENTS) as usize][kind]
+        self.unit.cones[(n - MIN_SEGMENTS) as usize]
     }
 
     /// Uploads a mesh once; instances refer to it by the returned id.
@@ -326,17 +329,17 @@ impl Renderer {
         }
     }
 
-    /// A sphere at a pose.
+    /// A sphere at a pose (exact: intersected per pixel, not tessellated).
     pub fn ball(&self, world_from_mesh: Pose, radius: f32, colour: [f32; 3]) -> Instance {
         Instance {
-            mesh: self.round_mesh(radius, 0),
+            mesh: self.unit.sphere,
             world_from_mesh,
             scale: [radius; 3],
             colour,
         }
     }
 
-    /// A cylinder along the pose's y axis (Rapier's convention).
+    /// A cylinder along the pose's y axis (Rapier's convention; exact, intersected per pixel).
     pub fn cylinder(
         &self,
         world_from_mesh: Pose,
@@ -345,7 +348,7 @@ impl Renderer {
         colour: [f32; 3],
     ) -> Instance {
         Instance {
-            mesh: self.round_mesh(radius, 1),
+            mesh: self.unit.cylinder,
             world_from_mesh,
             scale: [radius, half_height, radius],
             colour,
@@ -361,15 +364,16 @@ impl Renderer {
         colour: [f32; 3],
     ) -> Instance {
         Instance {
-            mesh: self.round_mesh(radius, 2),
+            mesh: self.cone_mesh(radius),
             world_from_mesh,
             scale: [radius, half_height, radius],
             colour,
         }
     }
 
-    /// A capsule along the pose's y axis; its mesh (hemispheres must not stretch) is made
-    /// once per (radius, half-height) and cached.
+    /// A capsule along the pose's y axis (exact, intersected per pixel): the unit-radius
+    /// capsule of its half-height-to-radius ratio (one shape per ratio, cached) scaled by the
+    /// radius, so its hemispheres stay round.
     pub fn capsule(
         &mut self,
         world_from_mesh: Pose,
@@ -377,23 +381,28 @@ impl Renderer {
         half_height: f32,
         colour: [f32; 3],
     ) -> Result<Instance> {
-        let key = (radius.to_bits(), half_height.to_bits());
-        let mesh = match self.capsules.get(&key) {
+        for (what, v) in [("radius", radius), ("half-height", half_height)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(OrigamiError::invalid(format!(
+                    "capsule {what} must be positive and finite, got {v}"
+                )));
+            }
+        }
+        let ratio = half_height / radius;
+        let mesh = match self.capsules.get(&ratio.to_bits()) {
             Some(&m) => m,
             None => {
-                let m = self.gpu.add_mesh(&MeshData::capsule(
-                    radius,
-                    half_height,
-                    self.segments_for_radius(radius),
-                )?)?;
-                self.capsules.insert(key, m);
+                let m = self
+                    .gpu
+                    .add_shape(self.unit.cuboid, Analytic::Capsule(ratio))?;
+                self.capsules.insert(ratio.to_bits(), m);
                 m
             }
         };
         Ok(Instance {
             mesh,
             world_from_mesh,
-            scale: [1.0; 3],
+            scale: [radius; 3],
             colour,
         })
     }
