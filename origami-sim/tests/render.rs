@@ -223,6 +223,146 @@ fn depth_agrees_with_rapier_ray_casts_away_from_edges() {
     assert!(compared > 3000 && misses > 300, "{compared} {misses}");
 }
 
+/// Ray-cylinder entry (time along `dir`, outward normal) in f64: side |(x - c) x a| = r
+/// within |(x - c) . a| <= hh, or a cap disc.
+fn cast_cylinder(c: Vec3, a: Vec3, r: f64, hh: f64, o: Vec3, dir: Vec3) -> Option<(f64, Vec3)> {
+    let v = |p: Vec3| [p.x as f64, p.y as f64, p.z as f64];
+    let dot = |p: [f64; 3], q: [f64; 3]| p[0] * q[0] + p[1] * q[1] + p[2] * q[2];
+    let (c, a, o, d) = (v(c), v(a), v(o), v(dir));
+    let oc = [o[0] - c[0], o[1] - c[1], o[2] - c[2]];
+    let (oa, da) = (dot(oc, a), dot(d, a));
+    let perp = |p: [f64; 3], pa: f64| [p[0] - pa * a[0], p[1] - pa * a[1], p[2] - pa * a[2]];
+    let (op, dp) = (perp(oc, oa), perp(d, da));
+    let mut best: Option<(f64, Vec3)> = None;
+    let mut consider = |t: f64, n: [f64; 3]| {
+        if t > 0.0 && best.is_none_or(|b| t < b.0) {
+            best = Some((
+                t,
+                Vec3::new(n[0] as f32, n[1] as f32, n[2] as f32).normalize(),
+            ));
+        }
+    };
+    let (qa, qb, qc) = (dot(dp, dp), dot(op, dp), dot(op, op) - r * r);
+    let disc = qb * qb - qa * qc;
+    if qa > 0.0 && disc >= 0.0 {
+        let t = (-qb - disc.sqrt()) / qa;
+        if (oa + t * da).abs() <= hh {
+            let n = [op[0] + t * dp[0], op[1] + t * dp[1], op[2] + t * dp[2]];
+            consider(t, n);
+        }
+    }
+    for sign in [1.0, -1.0] {
+        if da != 0.0 {
+            let t = (sign * hh - oa) / da;
+            let q = [op[0] + t * dp[0], op[1] + t * dp[1], op[2] + t * dp[2]];
+            if dot(q, q) <= r * r {
+                consider(t, [sign * a[0], sign * a[1], sign * a[2]]);
+            }
+        }
+    }
+    best
+}
+
+#[test]
+fn spheres_capsules_and_cylinders_are_exact_at_every_pixel() {
+    let (w, h) = (96, 96);
+    let mut cfg = RenderConfig::new(w, h);
+    cfg.light_dir_camera = [0.2, -0.3, -1.0];
+    let Some(mut r) = renderer(cfg.clone()) else {
+        return;
+    };
+    let albedo = [0.8, 0.6, 0.4];
+    let tilt = Quat::from_rotation_z(0.7) * Quat::from_rotation_x(1.1);
+    let mut set = ColliderSet::new();
+    set.insert(
+        ColliderBuilder::ball(0.04)
+            .position(Pose::from_parts(
+                Vec3::new(-0.08, 0.0, 0.03),
+                Quat::IDENTITY,
+            ))
+            .build(),
+    );
+    set.insert(
+        ColliderBuilder::capsule_y(0.05, 0.02)
+            .position(Pose::from_parts(Vec3::new(0.0, 0.05, -0.02), tilt))
+            .build(),
+    );
+    let inst = draw(&mut r, &set);
+    let (cyl_c, cyl_rot, cyl_r, cyl_hh) =
+        (Vec3::new(0.09, -0.02, 0.0), tilt.inverse(), 0.035, 0.05);
+    let mut inst: Vec<Instance> = inst
+        .iter()
+        .map(|i| Instance {
+            colour: albedo,
+            ..*i
+        })
+        .collect();
+    inst.push(r.cylinder(Pose::from_parts(cyl_c, cyl_rot), cyl_r, cyl_hh, albedo));
+    let cam = Camera {
+        intrinsics: intrinsics(w, h),
+        world_from_camera: look_at(Vec3::new(0.05, -0.28, 0.14), Vec3::ZERO),
+    };
+    let f = r
+        .render(&FrameSpec {
+            camera: cam,
+            instances: &inst,
+            ghosts: &[],
+        })
+        .unwrap();
+    let k = cam.intrinsics;
+    let light_cam = Vec3::from(cfg.light_dir_camera).normalize();
+    let (mut hits, mut silhouette_flips, mut worst) = (0, 0, 0.0f64);
+    for v in 0..h {
+        for u in 0..w {
+            let d_cam = Vec3::new(
+                ((u as f64 - k.cx) / k.fx) as f32,
+                ((v as f64 - k.cy) / k.fy) as f32,
+                1.0,
+            );
+            let dir = cam.world_from_camera.rotation * d_cam;
+            let o = cam.world_from_camera.translation;
+            // Unit camera z along the ray: the time of impact is the depth.
+            let mut truth = cast(&set, &cam, u as f64, v as f64).map(|(t, n, _)| (t as f64, n));
+            let axis = cyl_rot * Vec3::Y;
+            if let Some(c) = cast_cylinder(cyl_c, axis, cyl_r as f64, cyl_hh as f64, o, dir)
+                && truth.is_none_or(|t| c.0 < t.0)
+            {
+                truth = Some(c);
+            }
+            let got = f.depth_at(u, v) as f64;
+            match truth {
+                Some((z, n)) if got > 0.0 => {
+                    let err = (got - z).abs();
+                    worst = worst.max(err);
+                    assert!(err < 5e-5, "({u}, {v}): rendered {got} m, exact {z} m");
+                    let n_cam = cam.world_from_camera.rotation.inverse() * n;
+                    let shade = cfg.ambient + cfg.diffuse * n_cam.dot(light_cam).max(0.0);
+                    let want = albedo.map(|a| (a * shade * 255.0).round() as i32);
+                    let rgb = f.rgb_at(u, v).map(i32::from);
+                    for c in 0..3 {
+                        assert!(
+                            (rgb[c] - want[c]).abs() <= 1,
+                            "({u}, {v}): {rgb:?} vs {want:?}"
+                        );
+                    }
+                    hits += 1;
+                }
+                None if got == 0.0 => {}
+                // Only a ray grazing a silhouette may disagree, by float rounding.
+                _ => silhouette_flips += 1,
+            }
+        }
+    }
+    eprintln!(
+        "exact shapes: {hits} pixels, worst depth error {worst:.1e} m, {silhouette_flips} flips"
+    );
+    assert!(hits > 1000, "{hits}");
+    assert!(
+        silhouette_flips <= 3,
+        "{silhouette_flips} pixels disagree on hit or miss"
+    );
+}
+
 /// Monotone-chain convex hull, counter-clockwise.
 fn hull(mut p: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
     p.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
