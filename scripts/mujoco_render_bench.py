@@ -1,12 +1,16 @@
 #!/usr/bin/env python3
 """MuJoCo's offscreen renderer on this machine, for comparison with origami-sim's renderer.
 
-Renders a plane with three primitives (box, sphere, capsule; no shadows, no reflections) at
-256 x 256, RGB + depth read back every frame, and prints frames per second as JSON.
+Renders, at 256 x 256 with RGB + depth read back every frame, either a plane with three
+primitives (box, sphere, capsule; no shadows, no reflections; `--scene primitives`) or
+Gymnasium-Robotics' FetchPush scene as its model file sets it up (`--scene fetchpush`: the Fetch
+robot's meshes, table, block; its own lights and materials), from a fixed camera, and prints
+frames per second as JSON.
 
 Setup (outside the tests):
-    python3 -m venv /tmp/mjvenv && /tmp/mjvenv/bin/pip install mujoco==3.5.0
+    python3 -m venv /tmp/mjvenv && /tmp/mjvenv/bin/pip install mujoco==3.5.0 gymnasium-robotics
     MUJOCO_GL=egl /tmp/mjvenv/bin/python scripts/mujoco_render_bench.py      # Mesa llvmpipe via EGL
+    MUJOCO_GL=egl /tmp/mjvenv/bin/python scripts/mujoco_render_bench.py --scene fetchpush
     MUJOCO_GL=osmesa /tmp/mjvenv/bin/python scripts/mujoco_render_bench.py   # needs libosmesa6
 Pass --ours FPS (e.g. perf's render_fps["256"] or ["256_batch16"]) to print the ratio.
 """
@@ -48,16 +52,36 @@ def main():
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--size", type=int, default=256)
     ap.add_argument("--ours", type=float, default=None, help="origami-sim frames/s to compare")
+    ap.add_argument("--scene", choices=["primitives", "fetchpush"], default="primitives")
     args = ap.parse_args()
-    model = mujoco.MjModel.from_xml_string(SCENE)
+    if args.scene == "fetchpush":
+        import gymnasium_robotics
+
+        xml = os.path.join(
+            os.path.dirname(gymnasium_robotics.__file__), "envs", "assets", "fetch", "push.xml"
+        )
+        model = mujoco.MjModel.from_xml_path(xml)
+    else:
+        model = mujoco.MjModel.from_xml_string(SCENE)
+    # The offscreen buffer must hold the image.
+    model.vis.global_.offwidth = max(model.vis.global_.offwidth, args.size)
+    model.vis.global_.offheight = max(model.vis.global_.offheight, args.size)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     gl = mujoco.GLContext(args.size, args.size)
     gl.make_current()
     scene = mujoco.MjvScene(model, maxgeom=100)
     cam = mujoco.MjvCamera()
-    cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
-    cam.fixedcamid = model.camera("cam").id
+    if args.scene == "fetchpush":
+        # A free camera looking at the table and the robot, as Gymnasium-Robotics' default view.
+        cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+        cam.lookat[:] = [1.3, 0.75, 0.55]
+        cam.distance = 2.5
+        cam.azimuth = 132.0
+        cam.elevation = -14.0
+    else:
+        cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        cam.fixedcamid = model.camera("cam").id
     opt = mujoco.MjvOption()
     ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
     mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, ctx)
@@ -81,6 +105,7 @@ def main():
     out = {
         "mujoco": mujoco.__version__,
         "MUJOCO_GL": os.environ["MUJOCO_GL"],
+        "scene": args.scene,
         "size": args.size,
         "frames": args.frames,
         "rgbd_fps": fps,

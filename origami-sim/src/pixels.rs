@@ -122,8 +122,9 @@ pub struct SceneRenderer {
     renderer: Renderer,
     drawer: ColliderDrawer,
     size: u32,
-    instances: Vec<Instance>,
-    ghosts: Vec<Instance>,
+    /// Per frame of a batch.
+    instances: Vec<Vec<Instance>>,
+    ghosts: Vec<Vec<Instance>>,
     scratch: Vec<Instance>,
 }
 
@@ -163,6 +164,49 @@ impl SceneRenderer {
         object_link_poses: Option<&[Isometry3<f64>]>,
         ghost_link_poses: Option<&[Isometry3<f64>]>,
     ) -> Result<RgbdFrame> {
+        let mut out = self.render_batch(&[SceneView {
+            scene,
+            object_link_poses,
+            ghost_link_poses,
+        }])?;
+        Ok(out.pop().expect("one frame was rendered"))
+    }
+
+    /// Renders several scenes (e.g. one per environment of a vector env), each from its own
+    /// camera, in one submission of the renderer; frame `i` equals `render` of view `i` bit
+    /// for bit.
+    pub fn render_batch(&mut self, views: &[SceneView<'_>]) -> Result<Vec<RgbdFrame>> {
+        self.instances.resize_with(views.len(), Vec::new);
+        self.ghosts.resize_with(views.len(), Vec::new);
+        let mut cameras = Vec::with_capacity(views.len());
+        for (i, v) in views.iter().enumerate() {
+            self.collect(i, v).map_err(|e| match e {
+                OrigamiError::InvalidInput(m) if views.len() > 1 => {
+                    OrigamiError::invalid(format!("view {i}: {m}"))
+                }
+                other => other,
+            })?;
+            cameras.push(self.camera(v.scene.camera(), &v.scene.world_from_camera()));
+        }
+        let specs: Vec<FrameSpec> = cameras
+            .into_iter()
+            .enumerate()
+            .map(|(i, camera)| FrameSpec {
+                camera,
+                instances: &self.instances[i],
+                ghosts: &self.ghosts[i],
+            })
+            .collect();
+        self.renderer.render_batch(&specs)
+    }
+
+    /// Fills the instances and ghosts of frame `i` from a view.
+    fn collect(&mut self, i: usize, view: &SceneView<'_>) -> Result<()> {
+        let SceneView {
+            scene,
+            object_link_poses,
+            ghost_link_poses,
+        } = *view;
         let n_links = scene.object().links.len();
         for poses in [object_link_poses, ghost_link_poses].into_iter().flatten() {
             if poses.len() != n_links {
@@ -172,8 +216,9 @@ impl SceneRenderer {
                 )));
             }
         }
-        self.instances.clear();
-        self.ghosts.clear();
+        let (instances, ghosts) = (&mut self.instances[i], &mut self.ghosts[i]);
+        instances.clear();
+        ghosts.clear();
         let colliders = &scene.world().colliders;
         // Table and arm in one pass; the object link by link, so its instances can be moved.
         self.drawer.instances(
@@ -184,7 +229,7 @@ impl SceneRenderer {
                 Some(SceneBody::Arm(_)) => Some(ARM_COLOUR),
                 _ => None,
             },
-            &mut self.instances,
+            instances,
         )?;
         for l in 0..n_links {
             self.scratch.clear();
@@ -209,23 +254,30 @@ impl SceneRenderer {
             };
             if let Some(g) = ghost_link_poses {
                 let g = moved(&g[l], &self.scratch);
-                self.ghosts.extend(tint(&g, GHOST_COLOUR, 0.7));
+                ghosts.extend(tint(&g, GHOST_COLOUR, 0.7));
             }
             match object_link_poses {
                 Some(p) => {
                     let m = moved(&p[l], &self.scratch);
-                    self.instances.extend(m);
+                    instances.extend(m);
                 }
-                None => self.instances.extend_from_slice(&self.scratch),
+                None => instances.extend_from_slice(&self.scratch),
             }
         }
-        let camera = self.camera(scene.camera(), &scene.world_from_camera());
-        self.renderer.render(&FrameSpec {
-            camera,
-            instances: &self.instances,
-            ghosts: &self.ghosts,
-        })
+        Ok(())
     }
+}
+
+/// One scene to draw with [`SceneRenderer::render_batch`] (the arguments of
+/// [`SceneRenderer::render`]).
+#[derive(Clone, Copy)]
+pub struct SceneView<'a> {
+    /// The scene, seen from its camera.
+    pub scene: &'a Scene,
+    /// Poses of the object's links to draw instead of theirs (one per link).
+    pub object_link_poses: Option<&'a [Isometry3<f64>]>,
+    /// Poses of the object's links to add as green-tinted ghosts.
+    pub ghost_link_poses: Option<&'a [Isometry3<f64>]>,
 }
 
 /// A rendered frame as a 4-channel CHW u8 image (R, G, B, D coded by `cfg`).

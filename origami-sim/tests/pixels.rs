@@ -6,7 +6,9 @@
 
 use origami_core::env::{Env, ImageObs, Observation};
 use origami_sim::env::home_q;
-use origami_sim::pixels::{FRAME_CHANNELS, PixelConfig, PixelEnv, SceneRenderer, frame_to_image};
+use origami_sim::pixels::{
+    FRAME_CHANNELS, PixelConfig, PixelEnv, SceneRenderer, SceneView, frame_to_image,
+};
 use origami_sim::render::is_no_adapter;
 use origami_sim::{EnvConfig, Scene, ScriptedPolicy, Task};
 
@@ -185,4 +187,54 @@ fn depth_codes_follow_their_closed_form() {
     assert_eq!(c.depth_code(0.8), 128);
     assert_eq!(c.depth_code(1.3), 255);
     assert_eq!(c.depth_code(7.0), 255);
+}
+
+#[test]
+fn scenes_of_several_envs_render_in_one_batch_as_alone() {
+    let cfg = PixelConfig::default();
+    let mut envs = Vec::new();
+    for seed in 0..3 {
+        let Some(mut e) = env(Task::Ruler, cfg) else {
+            return;
+        };
+        e.reset(Some(seed)).unwrap();
+        let st = e.step(&[0.3 * seed as f32 - 0.3, 0.2, 0.0]).unwrap();
+        envs.push((e, st.obs));
+    }
+    let ghosts: Vec<_> = envs.iter().map(|(e, _)| e.goal_link_poses()).collect();
+    let views: Vec<SceneView> = envs
+        .iter()
+        .enumerate()
+        .map(|(i, (e, _))| SceneView {
+            scene: e.inner().scene().unwrap(),
+            object_link_poses: None,
+            ghost_link_poses: (i == 1).then_some(ghosts[i].as_slice()),
+        })
+        .collect();
+    let mut view = SceneRenderer::new(cfg.size).unwrap();
+    let batch = view.render_batch(&views).unwrap();
+    assert_eq!(batch.len(), 3);
+    for (i, v) in views.iter().enumerate() {
+        let alone = view
+            .render(v.scene, v.object_link_poses, v.ghost_link_poses)
+            .unwrap();
+        assert!(alone == batch[i], "view {i} differs from its single render");
+        if i != 1 {
+            // Without ghosts it is the env's own newest observed frame.
+            let img = frame_to_image(&batch[i], &cfg).unwrap();
+            let newest = frame_of(image(&envs[i].1, "pixels"), cfg.frame_stack - 1);
+            assert_eq!(img.data(), newest, "view {i} is not env {i}'s frame");
+        }
+    }
+    assert_ne!(batch[0].rgb, batch[2].rgb);
+    // A wrong number of link poses names the view.
+    let bad = [
+        views[0],
+        SceneView {
+            ghost_link_poses: Some(&ghosts[0][..1]),
+            ..views[2]
+        },
+    ];
+    let e = view.render_batch(&bad).unwrap_err().to_string();
+    assert!(e.contains("view 1") && e.contains("link poses"), "{e}");
 }
