@@ -72,9 +72,9 @@ pub struct RenderConfig {
     pub near_m: f32,
     /// Most frames drawn in one submission (also bounded by the adapter's texture size).
     pub max_batch: u32,
-    /// Most facets around the circumference of round primitives.
+    /// Most facets around the circumference of cones (balls, cylinders and capsules are exact).
     pub segments: u32,
-    /// Largest distance allowed between a round primitive's facets and its true surface,
+    /// Largest distance allowed between a cone's facets and its true surface,
     /// metres: sets the facets per radius (fewer triangles for small radii), from 8 up to
     /// `segments`.
     pub max_chord_error_m: f32,
