@@ -750,9 +750,12 @@ fn unpack_frame(cfg: &RenderConfig, row: usize, colour: &[u8], depth: &[u8], f: 
     for y in 0..h {
         let c = &colour[y * row..y * row + 4 * w];
         let rgb = &mut f.rgb[3 * w * y..3 * w * (y + 1)];
-        for (d, s) in rgb.chunks_exact_mut(3).zip(c.chunks_exact(4)) {
-            d.copy_from_slice(&s[..3]);
+        // Four bytes per pixel written 3 apart, each overwriting the previous pixel's alpha
+        // byte: one load and one store per pixel; the row's last pixel gets its 3 bytes.
+        for x in 0..w - 1 {
+            rgb[3 * x..3 * x + 4].copy_from_slice(&c[4 * x..4 * x + 4]);
         }
+        rgb[3 * (w - 1)..].copy_from_slice(&c[4 * (w - 1)..4 * (w - 1) + 3]);
         let z = &depth[y * row..y * row + 4 * w];
         let zm = &mut f.depth_m[w * y..w * (y + 1)];
         for (m, s) in zm.iter_mut().zip(z.chunks_exact(4)) {
@@ -765,15 +768,13 @@ fn unpack_frame(cfg: &RenderConfig, row: usize, colour: &[u8], depth: &[u8], f: 
 }
 
 /// RealSense-style 16-bit millimetres: rounded (half away from zero), saturating, 0 for no
-/// surface. `floor(x + 0.5)` in f64 equals `x.round()` for every non-negative f32 x (the sum
-/// is exact there) and, unlike `f32::round` on x86-64's baseline, compiles to no libm call.
+/// surface (and NaN). For x >= 0.5, truncating x + 0.5 equals `x.round()` in f32 (the sum
+/// rounds only where no integer lies within half an ulp), and below 0.5 both are 0; unlike
+/// `f32::round` on x86-64's baseline it needs no libm call, so the loop vectorises.
 #[inline]
 fn depth_to_mm(z_m: f32) -> u16 {
-    if z_m > 0.0 {
-        ((z_m * 1000.0) as f64 + 0.5).min(65535.0) as u16
-    } else {
-        0
-    }
+    let x = z_m * 1000.0;
+    if x >= 0.5 { (x + 0.5) as u16 } else { 0 }
 }
 
 /// lavapipe's command thread allocates and frees a few MB of vertex and bin memory per
@@ -935,6 +936,29 @@ mod tests {
 
     #[test]
     fn millimetres_round_saturate_and_keep_zero_for_no_surface() {
+        // Against f32::round on ties, near-ties either side of every binade, and a sweep.
+        let mut xs: Vec<f32> = vec![0.49999997, 0.5, 0.50000006, 1.5, 2.5, 1023.5, 65534.5];
+        for k in -2..17 {
+            let p = 2f32.powi(k);
+            for x in [p - 0.5, p + 0.5, p] {
+                xs.extend([x.next_down(), x, x.next_up()]);
+            }
+        }
+        xs.extend((0..200_000).map(|i| i as f32 * 0.3377));
+        // As metres whose millimetre value lands on and beside each of those.
+        for x in xs {
+            let z0 = x / 1000.0;
+            for z in [z0.next_down(), z0, z0.next_up()] {
+                let want = if z > 0.0 {
+                    (z * 1000.0).round().min(65535.0) as u16
+                } else {
+                    0
+                };
+                assert_eq!(depth_to_mm(z), want, "z = {z}");
+            }
+        }
+        assert_eq!(depth_to_mm(f32::NAN), 0);
+        assert_eq!(depth_to_mm(-0.2), 0);
         assert_eq!(depth_to_mm(0.0), 0);
         assert_eq!(depth_to_mm(0.6004), 600);
         assert_eq!(depth_to_mm(0.6006), 601);
