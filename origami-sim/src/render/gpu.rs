@@ -1,9 +1,10 @@
-//! The wgpu side: adapter choice, pipelines, the frame atlas and its readback.
+//! The wgpu side: adapter choice, pipelines, the layered targets and their readback.
 //!
-//! A batch of K frames is drawn into one tall atlas (K images stacked vertically) in one
-//! render pass, each frame through its own viewport and dynamically offset uniform; the
-//! colour and depth atlases are copied into one reused staging buffer, and the CPU waits once
-//! per submission.
+//! A batch of K frames is drawn into K layers of array textures, one render pass per layer
+//! with the same full-image viewport as a single frame (so a frame of a batch is bit for bit
+//! its single render) and its own dynamically offset uniform; the colour and depth arrays are
+//! each copied into one reused staging buffer by one copy, and the CPU waits once per
+//! submission.
 
 use super::{AdapterSummary, FrameSpec, MeshData, MeshId, NO_ADAPTER, RenderConfig, RgbdFrame};
 use origami_core::camera::Intrinsics;
@@ -121,30 +122,71 @@ struct InstanceRaw {
     camera_from_mesh: [[f32; 4]; 4],
     colour: [f32; 4],
     normal_scale: [f32; 4],
+    /// Analytic shapes: kind and the capsule's half-height over radius (shader.wgsl).
+    shape: [f32; 4],
+}
+
+/// How a mesh's instances are drawn: the pipeline class.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub(crate) enum Class {
+    /// Closed triangle mesh, back faces culled.
+    Solid = 0,
+    /// Triangle soup, both sides lit.
+    TwoSided = 1,
+    /// A shape intersected per pixel inside its bounding box.
+    Analytic = 2,
+}
+
+/// The analytic shapes of shader.wgsl's `fs_shape`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum Analytic {
+    /// The unit sphere (an ellipsoid once scaled).
+    Sphere,
+    /// The cylinder of unit radius about y, |y| <= 1.
+    Cylinder,
+    /// The capsule of unit radius about y with this half-height (over its radius).
+    Capsule(f32),
+}
+
+impl Analytic {
+    fn shape(self) -> [f32; 4] {
+        match self {
+            Analytic::Sphere => [0.0; 4],
+            Analytic::Cylinder => [1.0, 0.0, 0.0, 0.0],
+            Analytic::Capsule(h) => [2.0, h, 0.0, 0.0],
+        }
+    }
 }
 
 struct GpuMesh {
     vertices: wgpu::Buffer,
     indices: wgpu::Buffer,
     num_indices: u32,
-    two_sided: bool,
+    class: Class,
+    /// Index of the mesh whose buffers are drawn (itself, or the unit cube of a shape).
+    geometry: u32,
+    shape: [f32; 4],
 }
 
 /// A run of instances of one mesh in one frame.
 #[derive(Clone, Copy)]
 struct Draw {
-    mesh: u32,
+    class: Class,
+    /// Mesh whose buffers are drawn.
+    geometry: u32,
     first: u32,
     count: u32,
 }
 
-/// The atlases and staging buffer for up to `frames` frames.
+/// The layered targets and staging buffer for up to `frames` frames.
 struct Targets {
     frames: u32,
     colour: wgpu::Texture,
-    colour_view: wgpu::TextureView,
+    /// One view per layer (frame).
+    colour_layers: Vec<wgpu::TextureView>,
     depth_bits: wgpu::Texture,
-    depth_bits_view: wgpu::TextureView,
+    depth_bits_layers: Vec<wgpu::TextureView>,
+    /// One z-buffer, cleared by each frame's pass.
     zbuffer_view: wgpu::TextureView,
     readback: wgpu::Buffer,
     /// Bytes per padded row (both targets have 4 bytes per texel).
@@ -159,8 +201,8 @@ pub(crate) struct Gpu {
     queue: wgpu::Queue,
     pub(crate) summary: AdapterSummary,
     pub(crate) capacity: u32,
-    /// [solid, two-sided] x [opaque, ghost].
-    pipelines: [[wgpu::RenderPipeline; 2]; 2],
+    /// [solid, two-sided, analytic] x [opaque, ghost].
+    pipelines: [[wgpu::RenderPipeline; 2]; 3],
     uniforms: wgpu::Buffer,
     uniform_stride: u64,
     bind_group: wgpu::BindGroup,
@@ -174,7 +216,7 @@ pub(crate) struct Gpu {
     draws: Vec<Draw>,
     /// Per frame: (start, ghost start, end) in `draws`.
     frame_draws: Vec<(usize, usize, usize)>,
-    order: Vec<(u32, u32)>,
+    order: Vec<(Class, u32, u32)>,
 }
 
 fn device_error(what: &str, e: impl std::fmt::Display) -> OrigamiError {
@@ -217,7 +259,20 @@ impl Gpu {
                 cfg.width, cfg.height
             )));
         }
-        let capacity = cfg.max_batch.min(max_dim / cfg.height).max(1);
+        // Colour and depth of every frame share one staging buffer.
+        let frame_bytes = 2
+            * (4 * cfg.width as u64).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT as u64)
+            * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT as u64
+            * cfg.height as u64;
+        let by_buffer = (limits.max_buffer_size / frame_bytes).min(u32::MAX as u64) as u32;
+        let capacity = cfg
+            .max_batch
+            .min(limits.max_texture_array_layers)
+            .min(by_buffer)
+            .max(1);
+        if info.device_type == wgpu::DeviceType::Cpu {
+            keep_freed_memory();
+        }
 
         let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("origami-render shader"),
@@ -262,13 +317,10 @@ impl Gpu {
             bind_group_layouts: &[Some(&bgl)],
             immediate_size: 0,
         });
-        let make = |two_sided: bool, ghost: bool| {
-            make_pipeline(&device, &layout, &shader, two_sided, ghost)
-        };
-        let pipelines = [
-            [make(false, false), make(false, true)],
-            [make(true, false), make(true, true)],
-        ];
+        let make =
+            |class: Class, ghost: bool| make_pipeline(&device, &layout, &shader, class, ghost);
+        let pipelines = [Class::Solid, Class::TwoSided, Class::Analytic]
+            .map(|c| [make(c, false), make(c, true)]);
         let instances = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("instances"),
             size: 64 * std::mem::size_of::<InstanceRaw>() as u64,
@@ -350,9 +402,33 @@ impl Gpu {
             vertices: vb,
             indices: ib,
             num_indices: mesh.indices.len() as u32,
-            two_sided: mesh.two_sided,
+            class: if mesh.two_sided {
+                Class::TwoSided
+            } else {
+                Class::Solid
+            },
+            geometry: id,
+            shape: [0.0; 4],
         });
         self.check_errors("uploading a mesh")?;
+        Ok(MeshId(id))
+    }
+
+    /// An analytic shape drawn through the bounding box `unit_cube` (a mesh of the cube
+    /// [-1, 1]^3).
+    pub(crate) fn add_shape(&mut self, unit_cube: MeshId, shape: Analytic) -> Result<MeshId> {
+        let id = u32::try_from(self.meshes.len())
+            .map_err(|_| OrigamiError::invalid("too many meshes"))?;
+        let cube = &self.meshes[unit_cube.0 as usize];
+        let m = GpuMesh {
+            vertices: cube.vertices.clone(),
+            indices: cube.indices.clone(),
+            num_indices: cube.num_indices,
+            class: Class::Analytic,
+            geometry: unit_cube.0,
+            shape: shape.shape(),
+        };
+        self.meshes.push(m);
         Ok(MeshId(id))
     }
 
@@ -364,10 +440,10 @@ impl Gpu {
         let frames = self.capacity.max(frames);
         let size = wgpu::Extent3d {
             width: cfg.width,
-            height: cfg.height * frames,
-            depth_or_array_layers: 1,
+            height: cfg.height,
+            depth_or_array_layers: frames,
         };
-        let texture = |label, format, usage| {
+        let texture = |label, format, usage, size| {
             self.device.create_texture(&wgpu::TextureDescriptor {
                 label: Some(label),
                 size,
@@ -380,16 +456,32 @@ impl Gpu {
             })
         };
         let attach_copy = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
-        let colour = texture("colour atlas", COLOUR_FORMAT, attach_copy);
-        let depth_bits = texture("depth atlas", DEPTH_BITS_FORMAT, attach_copy);
+        let colour = texture("colour layers", COLOUR_FORMAT, attach_copy, size);
+        let depth_bits = texture("depth layers", DEPTH_BITS_FORMAT, attach_copy, size);
         let zbuffer = texture(
-            "z-buffer atlas",
+            "z-buffer",
             ZBUFFER_FORMAT,
             wgpu::TextureUsages::RENDER_ATTACHMENT,
+            wgpu::Extent3d {
+                depth_or_array_layers: 1,
+                ..size
+            },
         );
+        let layers = |t: &wgpu::Texture| -> Vec<wgpu::TextureView> {
+            (0..frames)
+                .map(|k| {
+                    t.create_view(&wgpu::TextureViewDescriptor {
+                        dimension: Some(wgpu::TextureViewDimension::D2),
+                        base_array_layer: k,
+                        array_layer_count: Some(1),
+                        ..Default::default()
+                    })
+                })
+                .collect()
+        };
         let align = wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
         let row_bytes = (4 * cfg.width).div_ceil(align) * align;
-        let part = row_bytes as u64 * size.height as u64;
+        let part = row_bytes as u64 * cfg.height as u64 * frames as u64;
         let readback = self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("readback"),
             size: 2 * part,
@@ -398,9 +490,9 @@ impl Gpu {
         });
         self.targets = Some(Targets {
             frames,
-            colour_view: colour.create_view(&Default::default()),
+            colour_layers: layers(&colour),
             colour,
-            depth_bits_view: depth_bits.create_view(&Default::default()),
+            depth_bits_layers: layers(&depth_bits),
             depth_bits,
             zbuffer_view: zbuffer.create_view(&Default::default()),
             readback,
@@ -422,7 +514,7 @@ impl Gpu {
             let u = FrameUniform {
                 proj: projection(&spec.camera.intrinsics, cfg.near_m).to_cols_array_2d(),
                 light: [l.x, l.y, l.z, 0.0],
-                params: [cfg.ambient, cfg.diffuse, 0.0, 0.0],
+                params: [cfg.ambient, cfg.diffuse, cfg.near_m, 0.0],
             };
             let at = k * self.uniform_stride as usize;
             self.uniform_bytes[at..at + std::mem::size_of::<FrameUniform>()]
@@ -435,16 +527,17 @@ impl Gpu {
                     ghost_start = self.draws.len();
                 }
                 let alpha = if ghost { cfg.ghost_alpha } else { 1.0 };
-                // Sorted by mesh (then input order) so that each mesh is one instanced draw.
+                // Sorted by pipeline and drawn buffers (then input order) so that each mesh,
+                // and all analytic shapes together, are one instanced draw.
                 self.order.clear();
-                self.order.extend(
-                    list.iter()
-                        .enumerate()
-                        .map(|(i, inst)| (inst.mesh.0, i as u32)),
-                );
+                self.order.extend(list.iter().enumerate().map(|(i, inst)| {
+                    let m = &self.meshes[inst.mesh.0 as usize];
+                    (m.class, m.geometry, i as u32)
+                }));
                 self.order.sort_unstable();
-                for &(mesh, i) in &self.order {
+                for &(class, geometry, i) in &self.order {
                     let inst = &list[i as usize];
+                    let shape = self.meshes[inst.mesh.0 as usize].shape;
                     let s = Vec3::from(inst.scale);
                     let m =
                         (camera_from_world * inst.world_from_mesh).to_mat4() * Mat4::from_scale(s);
@@ -455,15 +548,21 @@ impl Gpu {
                         camera_from_mesh: m.to_cols_array_2d(),
                         colour: [c[0], c[1], c[2], alpha],
                         normal_scale: [ns.x, ns.y, ns.z, 0.0],
+                        shape,
                     });
                     // Only a draw of this frame's current section (opaque or ghost) can grow.
                     let section_open = self.draws.len() > ghost_start;
                     match self.draws.last_mut() {
-                        Some(d) if section_open && d.mesh == mesh && d.first + d.count == first => {
+                        Some(d)
+                            if section_open
+                                && (d.class, d.geometry) == (class, geometry)
+                                && d.first + d.count == first =>
+                        {
                             d.count += 1
                         }
                         _ => self.draws.push(Draw {
-                            mesh,
+                            class,
+                            geometry,
                             first,
                             count: 1,
                         }),
@@ -504,27 +603,28 @@ impl Gpu {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("origami-render batch"),
             });
-        {
-            let bg = cfg.background;
+        let bg = cfg.background;
+        let clear = wgpu::Color {
+            r: bg[0] as f64,
+            g: bg[1] as f64,
+            b: bg[2] as f64,
+            a: 1.0,
+        };
+        for (k, &(start, ghost_start, end)) in self.frame_draws.iter().enumerate() {
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("frames"),
+                label: Some("frame"),
                 color_attachments: &[
                     Some(wgpu::RenderPassColorAttachment {
-                        view: &t.colour_view,
+                        view: &t.colour_layers[k],
                         depth_slice: None,
                         resolve_target: None,
                         ops: wgpu::Operations {
-                            load: wgpu::LoadOp::Clear(wgpu::Color {
-                                r: bg[0] as f64,
-                                g: bg[1] as f64,
-                                b: bg[2] as f64,
-                                a: 1.0,
-                            }),
+                            load: wgpu::LoadOp::Clear(clear),
                             store: wgpu::StoreOp::Store,
                         },
                     }),
                     Some(wgpu::RenderPassColorAttachment {
-                        view: &t.depth_bits_view,
+                        view: &t.depth_bits_layers[k],
                         depth_slice: None,
                         resolve_target: None,
                         ops: wgpu::Operations {
@@ -545,36 +645,30 @@ impl Gpu {
                 ..Default::default()
             });
             pass.set_vertex_buffer(1, self.instances.slice(..));
-            let (w, h) = (cfg.width, cfg.height);
-            for (k, &(start, ghost_start, end)) in self.frame_draws.iter().enumerate() {
-                let y = k as u32 * h;
-                pass.set_viewport(0.0, y as f32, w as f32, h as f32, 0.0, 1.0);
-                pass.set_scissor_rect(0, y, w, h);
-                pass.set_bind_group(
-                    0,
-                    &self.bind_group,
-                    &[(k as u64 * self.uniform_stride) as u32],
-                );
-                let mut current: Option<(bool, bool)> = None;
-                for (di, d) in self.draws[start..end].iter().enumerate() {
-                    let mesh = &self.meshes[d.mesh as usize];
-                    let ghost = start + di >= ghost_start;
-                    let key = (mesh.two_sided, ghost);
-                    if current != Some(key) {
-                        pass.set_pipeline(&self.pipelines[mesh.two_sided as usize][ghost as usize]);
-                        current = Some(key);
-                    }
-                    pass.set_vertex_buffer(0, mesh.vertices.slice(..));
-                    pass.set_index_buffer(mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
-                    pass.draw_indexed(0..mesh.num_indices, 0, d.first..d.first + d.count);
+            pass.set_bind_group(
+                0,
+                &self.bind_group,
+                &[(k as u64 * self.uniform_stride) as u32],
+            );
+            let mut current: Option<(Class, bool)> = None;
+            for (di, d) in self.draws[start..end].iter().enumerate() {
+                let mesh = &self.meshes[d.geometry as usize];
+                let ghost = start + di >= ghost_start;
+                let key = (d.class, ghost);
+                if current != Some(key) {
+                    pass.set_pipeline(&self.pipelines[d.class as usize][ghost as usize]);
+                    current = Some(key);
                 }
+                pass.set_vertex_buffer(0, mesh.vertices.slice(..));
+                pass.set_index_buffer(mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
+                pass.draw_indexed(0..mesh.num_indices, 0, d.first..d.first + d.count);
             }
         }
         let rows = cfg.height * n;
         let extent = wgpu::Extent3d {
             width: cfg.width,
-            height: rows,
-            depth_or_array_layers: 1,
+            height: cfg.height,
+            depth_or_array_layers: n,
         };
         for (texture, offset) in [(&t.colour, 0), (&t.depth_bits, t.depth_offset)] {
             encoder.copy_texture_to_buffer(
@@ -589,7 +683,7 @@ impl Gpu {
                     layout: wgpu::TexelCopyBufferLayout {
                         offset,
                         bytes_per_row: Some(t.row_bytes),
-                        rows_per_image: Some(rows),
+                        rows_per_image: Some(cfg.height),
                     },
                 },
                 extent,
@@ -620,30 +714,24 @@ impl Gpu {
                 .readback
                 .get_mapped_range(depth_range)
                 .map_err(|e| device_error("mapping depth", e))?;
-            let (w, h) = (cfg.width as usize, cfg.height as usize);
-            let row = t.row_bytes as usize;
-            for (k, f) in out.iter_mut().enumerate() {
-                f.width = cfg.width;
-                f.height = cfg.height;
-                f.rgb.resize(3 * w * h, 0);
-                f.depth_m.resize(w * h, 0.0);
-                f.depth_mm.resize(w * h, 0);
-                for y in 0..h {
-                    let src = (k * h + y) * row;
-                    let c = &colour[src..src + 4 * w];
-                    let rgb = &mut f.rgb[3 * w * y..3 * w * (y + 1)];
-                    for (d, s) in rgb.chunks_exact_mut(3).zip(c.chunks_exact(4)) {
-                        d.copy_from_slice(&s[..3]);
-                    }
-                    let z = &depth[src..src + 4 * w];
-                    let zm = &mut f.depth_m[w * y..w * (y + 1)];
-                    let zmm = &mut f.depth_mm[w * y..w * (y + 1)];
-                    for ((m, mm), s) in zm.iter_mut().zip(zmm.iter_mut()).zip(z.chunks_exact(4)) {
-                        let v = f32::from_bits(u32::from_le_bytes([s[0], s[1], s[2], s[3]]));
-                        *m = v;
-                        *mm = depth_to_mm(v);
-                    }
-                }
+            let (colour, depth): (&[u8], &[u8]) = (&colour, &depth);
+            let part = t.row_bytes as usize * cfg.height as usize;
+            let unpack = |(k, f): (usize, &mut RgbdFrame)| {
+                let at = k * part..(k + 1) * part;
+                unpack_frame(
+                    cfg,
+                    t.row_bytes as usize,
+                    &colour[at.clone()],
+                    &depth[at],
+                    f,
+                )
+            };
+            // Frames unpack independently; the driver's threads are idle meanwhile.
+            if out.len() > 1 {
+                use rayon::prelude::*;
+                out.par_iter_mut().enumerate().for_each(unpack);
+            } else {
+                out.iter_mut().enumerate().for_each(unpack);
             }
         }
         t.readback.unmap();
@@ -651,13 +739,61 @@ impl Gpu {
     }
 }
 
-/// RealSense-style 16-bit millimetres: rounded, saturating, 0 for no surface.
+/// One frame out of its padded rows of RGBA8 and f32-bit texels.
+fn unpack_frame(cfg: &RenderConfig, row: usize, colour: &[u8], depth: &[u8], f: &mut RgbdFrame) {
+    let (w, h) = (cfg.width as usize, cfg.height as usize);
+    f.width = cfg.width;
+    f.height = cfg.height;
+    f.rgb.resize(3 * w * h, 0);
+    f.depth_m.resize(w * h, 0.0);
+    f.depth_mm.resize(w * h, 0);
+    for y in 0..h {
+        let c = &colour[y * row..y * row + 4 * w];
+        let rgb = &mut f.rgb[3 * w * y..3 * w * (y + 1)];
+        // Four bytes per pixel written 3 apart, each overwriting the previous pixel's alpha
+        // byte: one load and one store per pixel; the row's last pixel gets its 3 bytes.
+        for x in 0..w - 1 {
+            rgb[3 * x..3 * x + 4].copy_from_slice(&c[4 * x..4 * x + 4]);
+        }
+        rgb[3 * (w - 1)..].copy_from_slice(&c[4 * (w - 1)..4 * (w - 1) + 3]);
+        let z = &depth[y * row..y * row + 4 * w];
+        let zm = &mut f.depth_m[w * y..w * (y + 1)];
+        for (m, s) in zm.iter_mut().zip(z.chunks_exact(4)) {
+            *m = f32::from_bits(u32::from_le_bytes([s[0], s[1], s[2], s[3]]));
+        }
+    }
+    for (mm, m) in f.depth_mm.iter_mut().zip(&f.depth_m) {
+        *mm = depth_to_mm(*m);
+    }
+}
+
+/// RealSense-style 16-bit millimetres: rounded (half away from zero), saturating, 0 for no
+/// surface (and NaN). For x >= 0.5, truncating x + 0.5 equals `x.round()` in f32 (the sum
+/// rounds only where no integer lies within half an ulp), and below 0.5 both are 0; unlike
+/// `f32::round` on x86-64's baseline it needs no libm call, so the loop vectorises.
 #[inline]
 fn depth_to_mm(z_m: f32) -> u16 {
-    if z_m > 0.0 {
-        (z_m * 1000.0).round().min(65535.0) as u16
-    } else {
-        0
+    let x = z_m * 1000.0;
+    if x >= 0.5 { (x + 0.5) as u16 } else { 0 }
+}
+
+/// lavapipe's command thread allocates and frees a few MB of vertex and bin memory per
+/// submission in a malloc arena of its own, and glibc gave the arena's top back to the kernel
+/// at each free and took the page faults again: a quarter of the CPU time at 84 x 84. A trim
+/// threshold of 256 MiB (and a fixed mmap threshold, which setting it would otherwise reset
+/// to 128 KiB) keeps that memory in the process. Process-wide, set once, only for software
+/// adapters.
+fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        ONCE.call_once(|| {
+            // SAFETY: mallopt only changes allocator parameters; it is thread-safe in glibc.
+            unsafe {
+                libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+                libc::mallopt(libc::M_TRIM_THRESHOLD, 256 << 20);
+            }
+        });
     }
 }
 
@@ -683,13 +819,13 @@ fn make_pipeline(
     device: &wgpu::Device,
     layout: &wgpu::PipelineLayout,
     shader: &wgpu::ShaderModule,
-    two_sided: bool,
+    class: Class,
     ghost: bool,
 ) -> wgpu::RenderPipeline {
     let vertex_attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3];
     let instance_attrs = wgpu::vertex_attr_array![
         2 => Float32x4, 3 => Float32x4, 4 => Float32x4, 5 => Float32x4,
-        6 => Float32x4, 7 => Float32x4
+        6 => Float32x4, 7 => Float32x4, 8 => Float32x4
     ];
     let buffers = [
         Some(wgpu::VertexBufferLayout {
@@ -725,14 +861,23 @@ fn make_pipeline(
         layout: Some(layout),
         vertex: wgpu::VertexState {
             module: shader,
-            entry_point: Some("vs_main"),
+            entry_point: Some(if class == Class::Analytic {
+                "vs_shape"
+            } else {
+                "vs_main"
+            }),
             compilation_options: Default::default(),
             buffers: &buffers,
         },
         primitive: wgpu::PrimitiveState {
             topology: wgpu::PrimitiveTopology::TriangleList,
             front_face: wgpu::FrontFace::Ccw,
-            cull_mode: (!two_sided).then_some(wgpu::Face::Back),
+            cull_mode: match class {
+                Class::Solid => Some(wgpu::Face::Back),
+                Class::TwoSided => None,
+                // The box's far faces: they cover the shape even with the camera inside the box.
+                Class::Analytic => Some(wgpu::Face::Front),
+            },
             ..Default::default()
         },
         depth_stencil: Some(wgpu::DepthStencilState {
@@ -745,7 +890,11 @@ fn make_pipeline(
         multisample: Default::default(),
         fragment: Some(wgpu::FragmentState {
             module: shader,
-            entry_point: Some("fs_main"),
+            entry_point: Some(if class == Class::Analytic {
+                "fs_shape"
+            } else {
+                "fs_main"
+            }),
             compilation_options: Default::default(),
             targets: &targets,
         }),
@@ -787,6 +936,29 @@ mod tests {
 
     #[test]
     fn millimetres_round_saturate_and_keep_zero_for_no_surface() {
+        // Against f32::round on ties, near-ties either side of every binade, and a sweep.
+        let mut xs: Vec<f32> = vec![0.49999997, 0.5, 0.50000006, 1.5, 2.5, 1023.5, 65534.5];
+        for k in -2..17 {
+            let p = 2f32.powi(k);
+            for x in [p - 0.5, p + 0.5, p] {
+                xs.extend([x.next_down(), x, x.next_up()]);
+            }
+        }
+        xs.extend((0..200_000).map(|i| i as f32 * 0.3377));
+        // As metres whose millimetre value lands on and beside each of those.
+        for x in xs {
+            let z0 = x / 1000.0;
+            for z in [z0.next_down(), z0, z0.next_up()] {
+                let want = if z > 0.0 {
+                    (z * 1000.0).round().min(65535.0) as u16
+                } else {
+                    0
+                };
+                assert_eq!(depth_to_mm(z), want, "z = {z}");
+            }
+        }
+        assert_eq!(depth_to_mm(f32::NAN), 0);
+        assert_eq!(depth_to_mm(-0.2), 0);
         assert_eq!(depth_to_mm(0.0), 0);
         assert_eq!(depth_to_mm(0.6004), 600);
         assert_eq!(depth_to_mm(0.6006), 601);
