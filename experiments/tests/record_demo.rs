@@ -1,6 +1,11 @@
 //! `record_demo --raw` end to end: the depth PNGs and 2D tracks it writes go through
 //! `origami lift` and `origami discover`, and the recorded demo through `origami discover`;
-//! bad input exits 2 with one line naming the problem and leaves no output.
+//! the models are scored against the simulator's truth.json: the ruler's two hinges and the
+//! knife's slide, ARI >= 0.8 (lifted ruler demos, seeds 0-4: 0.84-1.00; the outline points
+//! that the pixel grid puts on the table in some frames are left unassigned), axes within 2
+//! degrees and pivots within 5 mm (PERCEPTION.md's bounds for a moderate sensor; measured at
+//! most 1.2 degrees and 1.2 mm). Bad input exits 2 with one line naming the problem and leaves
+//! no output.
 
 use std::process::Command;
 
@@ -67,31 +72,114 @@ fn raw_recording_lifts_and_discovers_end_to_end() {
         both > demo.visible().len() / 2 && close as f64 > 0.9 * both as f64,
         "{close} of {both}"
     );
-    // The lifted demo (5 x 5 depth windows on a 4 mm thin ruler) must discover a
-    // model (it over-segments today: 6 joints, see PERCEPTION.md); the recorder's own lifting
-    // must find the true two hinges.
-    for (input, model, joints) in [
-        (&lifted, "m1.json", 1..=10),
-        (&out.join("demo.npz"), "m2.json", 2..=2),
-    ] {
-        let m = out.join(model);
-        let r = run(
-            origami,
-            &[
-                "discover",
-                input.to_str().unwrap(),
-                "--out",
-                m.to_str().unwrap(),
-            ],
-        );
-        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-        let model = origami_core::KinematicModel::load(&m).unwrap();
-        assert!(
-            joints.contains(&model.joints.len()),
-            "{input:?}: {} joints",
-            model.joints.len()
-        );
+    // Both the lifted demo and the recorder's own lifting must find the ruler's two hinges,
+    // scored against truth.json.
+    for (input, model) in [(&lifted, "m1.json"), (&out.join("demo.npz"), "m2.json")] {
+        let s = discover_and_score(origami, &out, input, model);
+        check_scores(&s, "revolute", 2, 0.8, &format!("{input:?}"));
     }
+}
+
+/// `origami discover` on `input`, the model scored against the recording's truth.json with
+/// q estimated on its test.npz (as `origami demo` scores).
+fn discover_and_score(
+    origami: &str,
+    out: &std::path::Path,
+    input: &std::path::Path,
+    model: &str,
+) -> origami_core::metrics::Scores {
+    let m = out.join(model);
+    let r = run(
+        origami,
+        &[
+            "discover",
+            input.to_str().unwrap(),
+            "--out",
+            m.to_str().unwrap(),
+        ],
+    );
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let model = origami_core::KinematicModel::load(&m).unwrap();
+    let truth = origami_core::truth::Truth::load(&out.join("truth.json")).unwrap();
+    let test = origami_core::npz::read_tracks(&out.join("test.npz")).unwrap();
+    let (q, valid) = origami_core::estimator::OnlineEstimator::new(&model)
+        .unwrap()
+        .estimate_tracks(&test)
+        .unwrap();
+    origami_core::metrics::score(&model, &truth, &q, &valid, &Default::default()).unwrap()
+}
+
+/// Right links, topology and joint types, ARI >= `min_ari`, axes within 2 degrees and
+/// pivots within 5 mm (PERCEPTION.md's bounds for a moderate sensor).
+fn check_scores(
+    s: &origami_core::metrics::Scores,
+    kind: &str,
+    joints: usize,
+    min_ari: f64,
+    what: &str,
+) {
+    assert!(
+        s.links_right && s.topology_right && s.joints.len() == joints,
+        "{what}: {} links, topology {}",
+        s.links_est,
+        s.topology_right
+    );
+    assert!(s.ari >= min_ari, "{what}: ARI {}", s.ari);
+    for j in &s.joints {
+        assert!(
+            j.type_correct,
+            "{what}: joint {} is not {kind}",
+            j.true_joint
+        );
+        let dir = j.axis_dir_err_deg.unwrap();
+        assert!(
+            dir <= 2.0,
+            "{what}: joint {} axis off by {dir} deg",
+            j.true_joint
+        );
+        if let Some(mm) = j.axis_pos_err_mm {
+            assert!(
+                mm <= 5.0,
+                "{what}: joint {} pivot off by {mm} mm",
+                j.true_joint
+            );
+        }
+    }
+}
+
+#[test]
+fn raw_knife_recording_lifts_to_one_slide() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("rec");
+    let o = out.to_str().unwrap();
+    let (rec, origami) = (
+        env!("CARGO_BIN_EXE_record_demo"),
+        env!("CARGO_BIN_EXE_origami"),
+    );
+    let r = run(
+        rec,
+        &[
+            "--task", "knife-a", "--seed", "0", "--out", o, "--raw", "--m", "20",
+        ],
+    );
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let lifted = out.join("lifted.npz");
+    let r = run(
+        origami,
+        &[
+            "lift",
+            out.join("tracks2d.npz").to_str().unwrap(),
+            "--depth",
+            out.join("depth").to_str().unwrap(),
+            "--intrinsics",
+            out.join("intrinsics.json").to_str().unwrap(),
+            "--out",
+            lifted.to_str().unwrap(),
+        ],
+    );
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let s = discover_and_score(origami, &out, &lifted, "m.json");
+    check_scores(&s, "prismatic", 1, 0.8, "lifted knife-a");
 }
 
 #[test]

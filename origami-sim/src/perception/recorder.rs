@@ -7,7 +7,8 @@
 //! ground truth follows `truth.json` (FORMATS.md §4).
 //!
 //! With `raw`, the recorder also renders one depth image per demo frame (a ray per pixel,
-//! millimetres) and keeps the 2D tracks, so that `origami lift` can redo the lifting.
+//! millimetres, with the demo camera's depth noise on every pixel) and keeps the 2D tracks,
+//! so that `origami lift` can redo the lifting.
 
 use super::camera::SimCamera;
 use super::tracker::{
@@ -26,6 +27,7 @@ use origami_core::truth::{Truth, TruthJoint, TruthLink};
 use origami_core::{Intrinsics, OrigamiError, Result, Tracks};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 use std::path::Path;
 
 /// Where the arm waits during a recording: turned a quarter turn to the side and folded up
@@ -80,7 +82,8 @@ impl RecordConfig {
 pub struct RawRecording {
     /// Tracked pixels and tracker visibility, T x N.
     pub tracks2d: Tracks2d,
-    /// Depth images in the intrinsics' depth unit (mm), T of them.
+    /// Depth images in the intrinsics' depth unit (mm), T of them, with the demo camera's
+    /// depth noise per pixel.
     pub depth: Vec<DepthImage>,
 }
 
@@ -101,6 +104,21 @@ pub struct Recording {
     pub root_pose: Isometry3<f64>,
     /// Depth images and 2D tracks, when asked for.
     pub raw: Option<RawRecording>,
+}
+
+/// Adds the demo camera's depth noise to every pixel with depth (Gaussian, `sigma_m`
+/// standard deviation, rounded to the depth unit, never turned into a hole): the raw images
+/// are as noisy as the depths of the recorded tracks, for the reason given at
+/// [`RecordConfig::min_depth_noise_m`].
+fn add_depth_noise(img: &mut DepthImage, sigma_m: f64, depth_scale: f64, rng: &mut ChaCha8Rng) {
+    if sigma_m <= 0.0 {
+        return;
+    }
+    let sigma = sigma_m / depth_scale;
+    for d in img.data.iter_mut().filter(|d| **d > 0) {
+        let noisy = f64::from(*d) + sigma * rng.sample::<f64, _>(StandardNormal);
+        *d = noisy.round().clamp(1.0, f64::from(u16::MAX)) as u16;
+    }
 }
 
 /// A random-number stream of the recording, independent of the others for one seed.
@@ -198,6 +216,8 @@ pub fn record(cfg: &RecordConfig) -> Result<Recording> {
     let mut place_rng = stream(cfg.seed, 1);
     let mut motion_rng = stream(cfg.seed, 2);
     let mut noise_rng = stream(cfg.seed, 3);
+    // Its own stream, so that asking for the raw images leaves the tracks unchanged.
+    let mut pixel_noise_rng = stream(cfg.seed, 4);
     let root_pose = demo_root_pose(&obj, &cfg.scene, &mut place_rng)?;
     let limits = obj.q_limits();
     let mid: Vec<f64> = limits.iter().map(|[a, b]| 0.5 * (a + b)).collect();
@@ -262,7 +282,14 @@ pub fn record(cfg: &RecordConfig) -> Result<Recording> {
                 .collect::<Vec<_>>(),
         );
         if cfg.raw {
-            depth.push(camera.depth_image(&scene)?);
+            let mut img = camera.depth_image(&scene)?;
+            add_depth_noise(
+                &mut img,
+                tracker_cfg.depth_noise_m,
+                camera.intrinsics().depth_scale,
+                &mut pixel_noise_rng,
+            );
+            depth.push(img);
         }
     }
     check_arm_hides_nothing(&scene, &camera, &tracker)?;
