@@ -259,7 +259,7 @@ fn depth_at(
     // surface at depth z slanted by theta changes depth by about z tan(theta) / f per pixel.
     let too_steep = |p: &Plane| {
         let (gx, gy) = (p.b * k.fx / p.a, p.c * k.fy / p.a);
-        !(p.a > 0.0) || gx * gx + gy * gy > tan_max * tan_max
+        !p.a.is_finite() || p.a <= 0.0 || gx * gx + gy * gy > tan_max * tan_max
     };
     // The plane through the reference pixel with gradient (b, c).
     let through_ref = |b: f64, c: f64| Plane {
