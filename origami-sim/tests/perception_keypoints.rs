@@ -28,10 +28,11 @@ fn ruler_model() -> Arc<PerceptionModel> {
     })
 }
 
+/// The keypoints part alone (no object pose: tests/object_pose.rs covers that part).
 fn keypoints_env(model: &Arc<PerceptionModel>, depth_noise_m: f64) -> SimEnv {
     let mut cfg = EnvConfig::new(Task::Ruler);
     cfg.scene.randomisation.depth_noise_m = depth_noise_m;
-    let src = CameraSource::new(CameraObs::Keypoints, model.clone(), false).unwrap();
+    let src = CameraSource::new(CameraObs::Keypoints, model.clone(), false, false).unwrap();
     SimEnv::with_source(cfg, Box::new(src)).unwrap()
 }
 
