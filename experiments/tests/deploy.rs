@@ -677,7 +677,23 @@ fn the_arm_path_runs_over_a_pty_with_keypoints_from_a_socket_and_stdin() {
     let listener = std::os::unix::net::UnixListener::bind(&sock).unwrap();
     let lines = frames.clone();
     let feeder = std::thread::spawn(move || {
-        let (mut conn, _) = listener.accept().unwrap();
+        // Polled, so that a deploy that exits before connecting fails the test, not hangs it.
+        listener.set_nonblocking(true).unwrap();
+        let start = std::time::Instant::now();
+        let mut conn = loop {
+            match listener.accept() {
+                Ok((c, _)) => break c,
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    assert!(
+                        start.elapsed() < std::time::Duration::from_secs(60),
+                        "deploy never connected to the keypoint socket"
+                    );
+                    std::thread::sleep(std::time::Duration::from_millis(10));
+                }
+                Err(e) => panic!("accept: {e}"),
+            }
+        };
+        conn.set_nonblocking(false).unwrap();
         for l in &lines {
             writeln!(conn, "{l}").unwrap();
             std::thread::sleep(std::time::Duration::from_millis(40));
