@@ -98,6 +98,31 @@ impl Setup {
             .unwrap()
     }
 
+    /// A dry run toward `goal` for `steps` steps with the fault `inject` (and `extra` flags),
+    /// logging to a file of its own: the output and the log's lines.
+    fn injected(
+        &self,
+        goal: &Path,
+        steps: &str,
+        inject: &str,
+        extra: &[&str],
+    ) -> (Output, Vec<Value>) {
+        let log = self.path(&format!("{}.jsonl", inject.replace([':', '@'], "-")));
+        let mut args = vec![
+            "--goal",
+            goal.to_str().unwrap(),
+            "--steps",
+            steps,
+            "--inject",
+            inject,
+            "--log",
+            log.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let out = self.deploy(&args);
+        (out, read_log(&log))
+    }
+
     fn goal(&self, seed: &str) -> PathBuf {
         let goal = self.path(&format!("goal-{seed}.npz"));
         let out = self.deploy(&["--seed", seed, "--write-goal", goal.to_str().unwrap()]);
@@ -317,22 +342,11 @@ fn the_simulated_object_responds_to_the_arm_the_loop_drives() {
 fn a_silent_servo_stops_the_arm_and_keeps_the_log() {
     let s = setup("origami");
     let goal = s.goal("0");
-    let log = s.path("silent.jsonl");
-    let out = s.deploy(&[
-        "--goal",
-        goal.to_str().unwrap(),
-        "--steps",
-        "40",
-        "--inject",
-        "silent:3@10",
-        "--log",
-        log.to_str().unwrap(),
-    ]);
+    let (out, lines) = s.injected(&goal, "40", "silent:3@10", &[]);
     assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
     let err = stderr(&out);
     assert_eq!(err.lines().count(), 1, "{err}");
     assert!(err.contains("servo 3 does not answer"), "{err}");
-    let lines = read_log(&log);
     let steps = lines.iter().filter(|l| l.get("step").is_some()).count();
     assert!((9..=10).contains(&steps), "{steps} steps logged");
     let stop = lines.iter().find(|l| l["event"] == "stop").unwrap();
@@ -343,68 +357,28 @@ fn a_silent_servo_stops_the_arm_and_keeps_the_log() {
     assert_eq!(end["torque_enable"], Value::from(vec![false; 6]));
 
     // --on-fault hold keeps torque on at the present position instead.
-    let log = s.path("hot.jsonl");
-    let out = s.deploy(&[
-        "--goal",
-        goal.to_str().unwrap(),
-        "--steps",
-        "40",
-        "--inject",
-        "hot:2@5",
-        "--on-fault",
-        "hold",
-        "--log",
-        log.to_str().unwrap(),
-    ]);
+    let (out, lines) = s.injected(&goal, "40", "hot:2@5", &["--on-fault", "hold"]);
     assert_eq!(out.status.code(), Some(1));
     assert!(
         stderr(&out).contains("shoulder_lift at 80 C"),
         "{}",
         stderr(&out)
     );
-    let lines = read_log(&log);
     assert_eq!(
         lines.iter().find(|l| l["event"] == "stop").unwrap()["safe_state"],
         "hold"
     );
 
     // The port vanishing mid-run: exit 1, the log says the safe stop could not be made.
-    let log = s.path("vanish.jsonl");
-    let out = s.deploy(&[
-        "--goal",
-        goal.to_str().unwrap(),
-        "--steps",
-        "40",
-        "--inject",
-        "vanish@7",
-        "--log",
-        log.to_str().unwrap(),
-    ]);
+    let (out, lines) = s.injected(&goal, "40", "vanish@7", &[]);
     assert_eq!(out.status.code(), Some(1));
     assert!(stderr(&out).contains("vanished"), "{}", stderr(&out));
-    assert!(
-        read_log(&log)
-            .iter()
-            .filter(|l| l.get("step").is_some())
-            .count()
-            >= 6
-    );
+    assert!(lines.iter().filter(|l| l.get("step").is_some()).count() >= 6);
 
     // Ctrl-C: the safety layer holds (its interrupt action), exit 1, log kept.
-    let log = s.path("int.jsonl");
-    let out = s.deploy(&[
-        "--goal",
-        goal.to_str().unwrap(),
-        "--steps",
-        "40",
-        "--inject",
-        "sigint@4",
-        "--log",
-        log.to_str().unwrap(),
-    ]);
+    let (out, lines) = s.injected(&goal, "40", "sigint@4", &[]);
     assert_eq!(out.status.code(), Some(1));
     assert!(stderr(&out).contains("interrupted"), "{}", stderr(&out));
-    let lines = read_log(&log);
     assert_eq!(
         lines.iter().find(|l| l["event"] == "stop").unwrap()["safe_state"],
         "hold"
@@ -421,19 +395,8 @@ fn bad_frames_are_skipped_or_stop_the_run_and_bad_input_exits_2() {
     let goal = s.goal("0");
     let g = goal.to_str().unwrap();
     // A NaN coordinate: that frame is skipped and reported, the run goes on.
-    let log = s.path("nan.jsonl");
-    let out = s.deploy(&[
-        "--goal",
-        g,
-        "--steps",
-        "20",
-        "--inject",
-        "nan@5",
-        "--log",
-        log.to_str().unwrap(),
-    ]);
+    let (out, lines) = s.injected(&goal, "20", "nan@5", &[]);
     assert!(out.status.success(), "{}", stderr(&out));
-    let lines = read_log(&log);
     let skipped: Vec<&Value> = lines
         .iter()
         .filter(|l| l.get("skipped").is_some())
@@ -442,20 +405,9 @@ fn bad_frames_are_skipped_or_stop_the_run_and_bad_input_exits_2() {
     assert!(skipped[0]["faults"][0].as_str().unwrap().contains("NaN"));
     assert_eq!(lines.iter().filter(|l| l.get("obs").is_some()).count(), 20);
     // A frame with a point missing: bad input, exit 2, the arm stopped, the log kept.
-    let log = s.path("short.jsonl");
-    let out = s.deploy(&[
-        "--goal",
-        g,
-        "--steps",
-        "20",
-        "--inject",
-        "short@3",
-        "--log",
-        log.to_str().unwrap(),
-    ]);
+    let (out, lines) = s.injected(&goal, "20", "short@3", &[]);
     assert_eq!(out.status.code(), Some(2));
     assert!(stderr(&out).contains("keypoints"), "{}", stderr(&out));
-    let lines = read_log(&log);
     assert_eq!(
         lines.iter().find(|l| l["event"] == "stop").unwrap()["safe_state"],
         "torque_off"
