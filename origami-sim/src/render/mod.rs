@@ -8,6 +8,7 @@
 //! depth of the surface hit by the ray through `backproject([i, j], 1)`.
 //! Design notes and measured figures: origami-sim/RENDER.md.
 
+pub mod bench;
 mod gpu;
 mod mesh;
 mod output;
