@@ -151,17 +151,21 @@ fn stderr(out: &Output) -> String {
 fn a_dry_run_logs_every_step_within_the_calibrated_limits() {
     let s = setup("origami");
     let goal = s.goal("1");
+    // Seed 1, 60 steps, logging to `log`.
+    let dry_run = |log: &Path| {
+        s.deploy(&[
+            "--seed",
+            "1",
+            "--goal",
+            goal.to_str().unwrap(),
+            "--steps",
+            "60",
+            "--log",
+            log.to_str().unwrap(),
+        ])
+    };
     let log = s.path("log.jsonl");
-    let out = s.deploy(&[
-        "--seed",
-        "1",
-        "--goal",
-        goal.to_str().unwrap(),
-        "--steps",
-        "60",
-        "--log",
-        log.to_str().unwrap(),
-    ]);
+    let out = dry_run(&log);
     assert!(out.status.success(), "{}", stderr(&out));
     let lines = read_log(&log);
     assert_eq!(lines[0]["event"], "start");
@@ -214,16 +218,7 @@ fn a_dry_run_logs_every_step_within_the_calibrated_limits() {
 
     // The same seed gives the same run, line for line.
     let log2 = s.path("log2.jsonl");
-    let out = s.deploy(&[
-        "--seed",
-        "1",
-        "--goal",
-        goal.to_str().unwrap(),
-        "--steps",
-        "60",
-        "--log",
-        log2.to_str().unwrap(),
-    ]);
+    let out = dry_run(&log2);
     assert!(out.status.success());
     let strip = |v: Vec<Value>| -> Vec<Value> {
         v.into_iter()

@@ -37,21 +37,7 @@ fn raw_recording_lifts_and_discovers_end_to_end() {
         assert!(out.join(f).is_file(), "{f}");
     }
     assert_eq!(std::fs::read_dir(out.join("depth")).unwrap().count(), 250);
-    let lifted = out.join("lifted.npz");
-    let r = run(
-        origami,
-        &[
-            "lift",
-            out.join("tracks2d.npz").to_str().unwrap(),
-            "--depth",
-            out.join("depth").to_str().unwrap(),
-            "--intrinsics",
-            out.join("intrinsics.json").to_str().unwrap(),
-            "--out",
-            lifted.to_str().unwrap(),
-        ],
-    );
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let lifted = lift(origami, &out);
     let lifted_tracks = origami_core::npz::read_tracks(&lifted).unwrap();
     let demo = origami_core::npz::read_tracks(&out.join("demo.npz")).unwrap();
     assert_eq!(lifted_tracks.num_points(), demo.num_points());
@@ -78,6 +64,26 @@ fn raw_recording_lifts_and_discovers_end_to_end() {
         let s = discover_and_score(origami, &out, input, model);
         check_scores(&s, "revolute", 2, 0.8, &format!("{input:?}"));
     }
+}
+
+/// `origami lift` on a `record_demo --raw` directory: the path of the lifted tracks.
+fn lift(origami: &str, out: &std::path::Path) -> std::path::PathBuf {
+    let lifted = out.join("lifted.npz");
+    let r = run(
+        origami,
+        &[
+            "lift",
+            out.join("tracks2d.npz").to_str().unwrap(),
+            "--depth",
+            out.join("depth").to_str().unwrap(),
+            "--intrinsics",
+            out.join("intrinsics.json").to_str().unwrap(),
+            "--out",
+            lifted.to_str().unwrap(),
+        ],
+    );
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    lifted
 }
 
 /// `origami discover` on `input`, the model scored against the recording's truth.json with
@@ -163,21 +169,7 @@ fn raw_knife_recording_lifts_to_one_slide() {
         ],
     );
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let lifted = out.join("lifted.npz");
-    let r = run(
-        origami,
-        &[
-            "lift",
-            out.join("tracks2d.npz").to_str().unwrap(),
-            "--depth",
-            out.join("depth").to_str().unwrap(),
-            "--intrinsics",
-            out.join("intrinsics.json").to_str().unwrap(),
-            "--out",
-            lifted.to_str().unwrap(),
-        ],
-    );
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let lifted = lift(origami, &out);
     let s = discover_and_score(origami, &out, &lifted, "m.json");
     check_scores(&s, "prismatic", 1, 0.8, "lifted knife-a");
 }

@@ -196,8 +196,7 @@ pub fn quaternion_distance(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> 
 /// wrapped to (-pi, pi].
 pub fn planar_displacement(pose: &Isometry3<f64>, target: &Isometry3<f64>) -> [f64; 3] {
     let yaw = |p: &Isometry3<f64>| {
-        let x = p.rotation * Vector3::x();
-        x.y.atan2(x.x)
+        origami_core::env::so101::yaw_of(p.rotation.to_rotation_matrix().matrix())
     };
     let d = target.translation.vector - pose.translation.vector;
     let mut dyaw = yaw(target) - yaw(pose);
