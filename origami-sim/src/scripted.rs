@@ -66,6 +66,8 @@ const SAFE_Z_M: f64 = 0.05;
 
 /// Where the fingertip should be for one push.
 struct Plan {
+    /// Touching the part to push, on the side it must move away from, at push height.
+    contact: Point3<f64>,
     /// Beside the contact, before touching, at push height.
     pre: Point3<f64>,
     /// The point to steer toward while pushing.
@@ -93,145 +95,184 @@ impl ScriptedPolicy {
     }
 
     fn plan(&self, env: &SimEnv) -> Option<Plan> {
-        let scene = env.scene()?;
-        let episode = env.episode()?;
+        plan_for(env, self.joint, self.sign, self.attempts)
+    }
+
+    /// The joint to push next (or [`ROOT`]) and the sign of its error, as a fresh pick would
+    /// choose; None when every joint and the root are within tolerance.
+    fn pick(env: &SimEnv) -> Option<(usize, f64)> {
+        let (scene, episode) = (env.scene()?, env.episode()?);
         let q = scene.object_configuration();
-        let r = fingertip_radius_m();
-        let j = self.joint;
-        let s = self.sign;
-        if j == ROOT {
-            return self.root_plan(env);
+        let (j, e) = q
+            .iter()
+            .zip(&episode.goal_q)
+            .map(|(a, b)| b - a)
+            .enumerate()
+            .map(|(j, e)| (j, e, e.abs() * lever(env, j, false)))
+            .max_by(|a, b| a.2.total_cmp(&b.2))
+            .map(|(j, e, _)| (j, e))
+            .unwrap_or((0, 0.0));
+        let moved_m = e.abs() * lever(env, j, false);
+        let root_err = root_error(env).norm();
+        if !episode.task.is_knife() && root_err > ROOT_TOL_M && root_err >= moved_m {
+            return Some((ROOT, 1.0));
         }
-        let e = episode.goal_q[j] - q[j];
-        match episode.task {
-            Task::Ruler => {
-                let ruler = RulerParams::default();
-                let child = scene.object().joints[j].child;
-                let (pivot, _) = scene.joint_axes_world()[j];
-                let pose = scene.object_link_pose(child);
-                // Where a push leaves the hinge with no force to pass on to the links behind
-                // it: at the mean distance of the links it turns (their table friction is
-                // spread along them), just past the middle for the last link.
-                // Every third try elsewhere along the link, in case the first spot is blocked.
-                let shift = [0.0, 0.03, -0.03, 0.05][self.attempts % 4];
-                let d = (self.lever(env, j, true) + 0.03 + shift).clamp(0.06, 0.19);
-                let side = ruler.width_m / 2.0 + r;
-                let z = env.config().tool_z_min_m;
-                let at = |lead: f64, gap: f64| {
-                    let rot = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), lead);
-                    let u = rot * (pose.rotation * Vector3::x());
-                    let n = Vector3::z().cross(&u);
-                    let p = pivot + u * d - n * s * (side + gap);
-                    Point3::new(p.x, p.y, z)
-                };
-                // The lead shrinks with the error, so the link does not overshoot.
-                let lead = s * (0.3 * e.abs() + 0.005).min(0.15);
-                let u = pose.rotation * Vector3::x();
-                Some(Plan {
-                    pre: at(0.0, 0.012),
-                    push: at(lead, -0.002),
-                    dir: Vector3::z().cross(&u) * s,
-                })
-            }
-            _ => {
-                let knife = match episode.task {
-                    Task::KnifeB => KnifeParams::variant_b(),
-                    Task::KnifeC => KnifeParams::variant_c(),
-                    _ => KnifeParams::variant_a(),
-                };
-                let blade = scene.object_link_pose(1);
-                let axis = blade.rotation * Vector3::x();
-                let knob = blade
-                    * Point3::new(
-                        knife.knob_x_m(),
-                        0.0,
-                        knife.handle_height_m + KnifeParams::KNOB_HEIGHT_M / 2.0,
-                    );
-                let z = knife.handle_height_m + r + 0.0005;
-                let back = KnifeParams::KNOB_LENGTH_M / 2.0 + r;
-                let lead = s * (e.abs() + 0.002).min(0.01);
-                let pre = knob - axis * s * (back + 0.01);
-                let push = knob - axis * s * (back - 0.002) + axis * lead;
-                Some(Plan {
-                    pre: Point3::new(pre.x, pre.y, z),
-                    push: Point3::new(push.x, push.y, z),
-                    dir: axis * s,
-                })
-            }
-        }
+        (moved_m >= TOL_M).then_some((j, e.signum()))
     }
 
-    /// The root's position error (target minus now), m, in the table plane.
-    fn root_error(env: &SimEnv) -> Vector3<f64> {
-        let (Some(scene), Some(episode)) = (env.scene(), env.episode()) else {
-            return Vector3::zeros();
-        };
-        let root = scene.object().root;
-        let d = episode.goal_link_coms[root] - scene.object_link_com(root);
-        Vector3::new(d.x, d.y, 0.0)
+    /// Where the fingertip touches the part a fresh pick would push next (the target of
+    /// `EnvConfig::approach_shaping`); None when nothing is left to push.
+    pub fn contact_point(env: &SimEnv) -> Option<Point3<f64>> {
+        let (j, s) = Self::pick(env)?;
+        plan_for(env, j, s, 0).map(|p| p.contact)
     }
+}
 
-    /// A push of the root toward its target: on its side when the error is mostly across it,
-    /// on an end when along it.
-    fn root_plan(&self, env: &SimEnv) -> Option<Plan> {
-        let scene = env.scene()?;
-        let root = scene.object().root;
-        let pose = scene.object_link_pose(root);
-        let com = scene.object_link_com(root);
-        let u = pose.rotation * Vector3::x();
-        let n = Vector3::z().cross(&u);
-        let err = Self::root_error(env);
-        let r = fingertip_radius_m();
-        let z = env.config().tool_z_min_m;
-        let (half, axis) = if err.dot(&n).abs() >= err.dot(&u).abs() {
-            (
-                RulerParams::default().width_m / 2.0,
-                n * err.dot(&n).signum(),
-            )
-        } else {
-            (
-                RulerParams::default().segment_length_m / 2.0,
-                u * err.dot(&u).signum(),
-            )
-        };
-        let goal = com + err;
-        let pre = com - axis * (half + r + 0.012);
-        let push = goal - axis * (half + r - 0.002);
-        Some(Plan {
-            pre: Point3::new(pre.x, pre.y, z),
-            push: Point3::new(push.x, push.y, z),
-            dir: axis,
-        })
+/// The push of joint `j` (or the root) in direction `s`, the `attempts`-th try.
+fn plan_for(env: &SimEnv, j: usize, s: f64, attempts: usize) -> Option<Plan> {
+    let scene = env.scene()?;
+    let episode = env.episode()?;
+    let q = scene.object_configuration();
+    let r = fingertip_radius_m();
+    if j == ROOT {
+        return root_plan(env);
     }
-
-    /// Distances from joint `j`'s axis to the centres of mass of the links it carries: the
-    /// mean when `mean`, else the largest (m); 1 for a prismatic joint (q is a length).
-    fn lever(&self, env: &SimEnv, j: usize, mean: bool) -> f64 {
-        let Some(scene) = env.scene() else { return 1.0 };
-        let obj = scene.object();
-        if obj.joints[j].kind != crate::JointKind::Revolute {
-            return 1.0;
+    let e = episode.goal_q[j] - q[j];
+    match episode.task {
+        Task::Ruler => {
+            let ruler = RulerParams::default();
+            let child = scene.object().joints[j].child;
+            let (pivot, _) = scene.joint_axes_world()[j];
+            let pose = scene.object_link_pose(child);
+            // Where a push leaves the hinge with no force to pass on to the links behind
+            // it: at the mean distance of the links it turns (their table friction is
+            // spread along them), just past the middle for the last link.
+            // Every third try elsewhere along the link, in case the first spot is blocked.
+            let shift = [0.0, 0.03, -0.03, 0.05][attempts % 4];
+            let d = (lever(env, j, true) + 0.03 + shift).clamp(0.06, 0.19);
+            let side = ruler.width_m / 2.0 + r;
+            let z = env.config().tool_z_min_m;
+            let at = |lead: f64, gap: f64| {
+                let rot = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), lead);
+                let u = rot * (pose.rotation * Vector3::x());
+                let n = Vector3::z().cross(&u);
+                let p = pivot + u * d - n * s * (side + gap);
+                Point3::new(p.x, p.y, z)
+            };
+            // The lead shrinks with the error, so the link does not overshoot.
+            let lead = s * (0.3 * e.abs() + 0.005).min(0.15);
+            let u = pose.rotation * Vector3::x();
+            Some(Plan {
+                contact: at(0.0, 0.0),
+                pre: at(0.0, 0.012),
+                push: at(lead, -0.002),
+                dir: Vector3::z().cross(&u) * s,
+            })
         }
-        let (pivot, _) = scene.joint_axes_world()[j];
-        // Links downstream of the joint: the child and every link whose chain passes it.
-        let mut carried = vec![false; obj.links.len()];
-        carried[obj.joints[j].child] = true;
-        for jj in &obj.joints {
-            if carried[jj.parent] {
-                carried[jj.child] = true;
-            }
-        }
-        let d: Vec<f64> = (0..obj.links.len())
-            .filter(|&l| carried[l])
-            .map(|l| (scene.object_link_com(l) - pivot).xy().norm())
-            .collect();
-        if mean {
-            d.iter().sum::<f64>() / d.len().max(1) as f64
-        } else {
-            d.iter().copied().fold(0.0, f64::max)
+        _ => {
+            let knife = match episode.task {
+                Task::KnifeB => KnifeParams::variant_b(),
+                Task::KnifeC => KnifeParams::variant_c(),
+                _ => KnifeParams::variant_a(),
+            };
+            let blade = scene.object_link_pose(1);
+            let axis = blade.rotation * Vector3::x();
+            let knob = blade
+                * Point3::new(
+                    knife.knob_x_m(),
+                    0.0,
+                    knife.handle_height_m + KnifeParams::KNOB_HEIGHT_M / 2.0,
+                );
+            let z = knife.handle_height_m + r + 0.0005;
+            let back = KnifeParams::KNOB_LENGTH_M / 2.0 + r;
+            let lead = s * (e.abs() + 0.002).min(0.01);
+            let contact = knob - axis * s * back;
+            let pre = knob - axis * s * (back + 0.01);
+            let push = knob - axis * s * (back - 0.002) + axis * lead;
+            Some(Plan {
+                contact: Point3::new(contact.x, contact.y, z),
+                pre: Point3::new(pre.x, pre.y, z),
+                push: Point3::new(push.x, push.y, z),
+                dir: axis * s,
+            })
         }
     }
+}
 
+/// The root's position error (target minus now), m, in the table plane.
+fn root_error(env: &SimEnv) -> Vector3<f64> {
+    let (Some(scene), Some(episode)) = (env.scene(), env.episode()) else {
+        return Vector3::zeros();
+    };
+    let root = scene.object().root;
+    let d = episode.goal_link_coms[root] - scene.object_link_com(root);
+    Vector3::new(d.x, d.y, 0.0)
+}
+
+/// A push of the root toward its target: on its side when the error is mostly across it,
+/// on an end when along it.
+fn root_plan(env: &SimEnv) -> Option<Plan> {
+    let scene = env.scene()?;
+    let root = scene.object().root;
+    let pose = scene.object_link_pose(root);
+    let com = scene.object_link_com(root);
+    let u = pose.rotation * Vector3::x();
+    let n = Vector3::z().cross(&u);
+    let err = root_error(env);
+    let r = fingertip_radius_m();
+    let z = env.config().tool_z_min_m;
+    let (half, axis) = if err.dot(&n).abs() >= err.dot(&u).abs() {
+        (
+            RulerParams::default().width_m / 2.0,
+            n * err.dot(&n).signum(),
+        )
+    } else {
+        (
+            RulerParams::default().segment_length_m / 2.0,
+            u * err.dot(&u).signum(),
+        )
+    };
+    let goal = com + err;
+    let contact = com - axis * (half + r);
+    let pre = com - axis * (half + r + 0.012);
+    let push = goal - axis * (half + r - 0.002);
+    Some(Plan {
+        contact: Point3::new(contact.x, contact.y, z),
+        pre: Point3::new(pre.x, pre.y, z),
+        push: Point3::new(push.x, push.y, z),
+        dir: axis,
+    })
+}
+
+/// Distances from joint `j`'s axis to the centres of mass of the links it carries: the
+/// mean when `mean`, else the largest (m); 1 for a prismatic joint (q is a length).
+fn lever(env: &SimEnv, j: usize, mean: bool) -> f64 {
+    let Some(scene) = env.scene() else { return 1.0 };
+    let obj = scene.object();
+    if obj.joints[j].kind != crate::JointKind::Revolute {
+        return 1.0;
+    }
+    let (pivot, _) = scene.joint_axes_world()[j];
+    // Links downstream of the joint: the child and every link whose chain passes it.
+    let mut carried = vec![false; obj.links.len()];
+    carried[obj.joints[j].child] = true;
+    for jj in &obj.joints {
+        if carried[jj.parent] {
+            carried[jj.child] = true;
+        }
+    }
+    let d: Vec<f64> = (0..obj.links.len())
+        .filter(|&l| carried[l])
+        .map(|l| (scene.object_link_com(l) - pivot).xy().norm())
+        .collect();
+    if mean {
+        d.iter().sum::<f64>() / d.len().max(1) as f64
+    } else {
+        d.iter().copied().fold(0.0, f64::max)
+    }
+}
+
+impl ScriptedPolicy {
     /// The action for the env's current state: a tool displacement in units of 1 cm.
     pub fn act(&mut self, env: &SimEnv) -> [f32; 3] {
         let (Some(scene), Some(episode)) = (env.scene(), env.episode()) else {
@@ -239,7 +280,7 @@ impl ScriptedPolicy {
         };
         let tool = Point3::from(scene.tool_pose().translation.vector);
         let q = scene.object_configuration();
-        let levers: Vec<f64> = (0..q.len()).map(|j| self.lever(env, j, false)).collect();
+        let levers: Vec<f64> = (0..q.len()).map(|j| lever(env, j, false)).collect();
         let step = env.config().max_step_m;
         let toward = |p: Point3<f64>| {
             let d = (p - tool) / step;
@@ -250,28 +291,11 @@ impl ScriptedPolicy {
             match self.phase {
                 Phase::Pick => {
                     // The joint whose error moves its links furthest from their goals.
-                    let (j, e) = q
-                        .iter()
-                        .zip(&episode.goal_q)
-                        .map(|(a, b)| b - a)
-                        .enumerate()
-                        .max_by(|a, b| {
-                            (a.1.abs() * levers[a.0]).total_cmp(&(b.1.abs() * levers[b.0]))
-                        })
-                        .unwrap_or((0, 0.0));
-                    let root_err = Self::root_error(env).norm();
-                    let ruler = !episode.task.is_knife();
-                    if ruler && root_err > ROOT_TOL_M && root_err >= e.abs() * levers[j] {
-                        self.joint = ROOT;
-                        self.sign = 1.0;
-                        self.enter(Phase::Lift);
-                        continue;
-                    }
-                    if e.abs() * levers[j] < TOL_M {
+                    let Some((j, sign)) = Self::pick(env) else {
                         return toward(Point3::new(tool.x, tool.y, SAFE_Z_M));
-                    }
+                    };
                     self.joint = j;
-                    self.sign = e.signum();
+                    self.sign = sign;
                     self.enter(Phase::Lift);
                 }
                 Phase::Lift => {
@@ -313,7 +337,7 @@ impl ScriptedPolicy {
                     let Some(plan) = self.plan(env) else {
                         return [0.0; 3];
                     };
-                    let left = Self::root_error(env).dot(&plan.dir);
+                    let left = root_error(env).dot(&plan.dir);
                     if left < 0.0015 || self.timer > 40 {
                         self.enter(Phase::Retreat);
                         continue;

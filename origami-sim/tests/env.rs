@@ -3,7 +3,10 @@
 
 use origami_core::env::{Env, Observation, SyncVecEnv, VecEnv};
 use origami_sim::env::task::{sample_episode, score};
-use origami_sim::{EnvConfig, ObsMode, ParVecEnv, Scene, SimEnv, Task};
+use origami_sim::objects::knife::KnifeParams;
+use origami_sim::objects::ruler::RulerParams;
+use origami_sim::scene::arm::fingertip_radius_m;
+use origami_sim::{EnvConfig, ObsMode, ParVecEnv, Scene, ScriptedPolicy, SimEnv, Task};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -318,7 +321,7 @@ fn a_seeded_episode_does_not_depend_on_the_episodes_before_it() {
 }
 
 #[test]
-fn approach_shaping_is_the_potential_difference_of_the_tool_to_the_worst_link() {
+fn approach_shaping_is_the_potential_difference_of_the_tool_to_the_contact_point() {
     let w = 2.0;
     let mut cfg = EnvConfig::new(Task::KnifeA);
     cfg.approach_shaping = w;
@@ -326,15 +329,8 @@ fn approach_shaping_is_the_potential_difference_of_the_tool_to_the_worst_link() 
     let mut plain = env(Task::KnifeA);
     let potential = |e: &SimEnv| {
         let scene = e.scene().unwrap();
-        let goal = &e.episode().unwrap().goal_link_coms;
-        let coms = scene.object_link_coms();
-        let (mut worst, mut err) = (0, -1.0);
-        for (i, (c, g)) in coms.iter().zip(goal).enumerate() {
-            if (c - g).norm() > err {
-                (worst, err) = (i, (c - g).norm());
-            }
-        }
-        -w * (scene.tool_pose().translation.vector - coms[worst].coords).norm()
+        let c = ScriptedPolicy::contact_point(e).unwrap();
+        -w * (scene.tool_pose().translation.vector - c.coords).norm()
     };
     shaped.reset(Some(11)).unwrap();
     plain.reset(Some(11)).unwrap();
@@ -367,4 +363,66 @@ fn approach_shaping_is_the_potential_difference_of_the_tool_to_the_worst_link() 
     }
     cfg.approach_shaping = f64::NAN;
     assert!(SimEnv::new(cfg, ObsMode::Gt).unwrap_err().is_bad_input());
+}
+
+#[test]
+fn the_shaping_contact_point_lies_behind_the_knob_and_beside_the_segment_to_turn() {
+    let r = fingertip_radius_m();
+    let knife = KnifeParams::variant_a();
+    let mut e = env(Task::KnifeA);
+    for seed in 0..6 {
+        e.reset(Some(seed)).unwrap();
+        let scene = e.scene().unwrap();
+        let blade = scene.object_link_pose(1);
+        let knob = blade
+            * nalgebra::Point3::new(
+                knife.knob_x_m(),
+                0.0,
+                knife.handle_height_m + KnifeParams::KNOB_HEIGHT_M / 2.0,
+            );
+        let goal = e.episode().unwrap().goal_link_coms[1];
+        let to_goal = (goal - scene.object_link_com(1)).xy().normalize();
+        let c = ScriptedPolicy::contact_point(&e).unwrap();
+        let off = (c - knob).xy();
+        // Touching the knob's back face (half its length plus the fingertip's radius away),
+        // on the side away from where the blade must go, with the fingertip above the handle.
+        assert!(
+            (off.norm() - (KnifeParams::KNOB_LENGTH_M / 2.0 + r)).abs() < 1e-9,
+            "seed {seed}: {off:?}"
+        );
+        assert!(off.normalize().dot(&to_goal) < -0.999, "seed {seed}");
+        assert!(c.z > knife.handle_height_m + r, "seed {seed}: z {}", c.z);
+    }
+    let mut e = env(Task::Ruler);
+    for seed in 0..6 {
+        e.reset(Some(seed)).unwrap();
+        let c = ScriptedPolicy::contact_point(&e).unwrap();
+        let scene = e.scene().unwrap();
+        let ep = e.episode().unwrap();
+        let q = scene.object_configuration();
+        let side = RulerParams::default().width_m / 2.0 + r;
+        // Beside a hinge's child segment (a segment's half width plus the fingertip's radius
+        // from its centre line), on the side away from the way the hinge must turn: a turn by
+        // +e about z moves the segment's points along z x u.
+        let hinge = scene.joint_axes_world().iter().enumerate().find_map(|(j, (pivot, _))| {
+            let u = scene.object_link_pose(scene.object().joints[j].child).rotation
+                * nalgebra::Vector3::x();
+            let across = (c - pivot).dot(&nalgebra::Vector3::z().cross(&u));
+            let along = (c - pivot).dot(&u);
+            ((across.abs() - side).abs() < 1e-6 && (0.0..0.2).contains(&along))
+                .then_some((j, across))
+        });
+        match hinge {
+            Some((j, across)) => {
+                assert!(across * (ep.goal_q[j] - q[j]) < 0.0, "seed {seed}: hinge {j}");
+            }
+            None => {
+                // Else a push of the root, from the side opposite its error.
+                let root = scene.object().root;
+                let com = scene.object_link_com(root);
+                let err = (ep.goal_link_coms[root] - com).xy();
+                assert!((com - c).xy().dot(&err) > 0.0, "seed {seed}: root push");
+            }
+        }
+    }
 }

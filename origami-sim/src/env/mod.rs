@@ -81,10 +81,14 @@ pub struct EnvConfig {
     /// Where objects are placed and how far goals are.
     pub placement: Placement,
     /// Weight of the approach shaping, per metre (0: off, the paper's reward): a potential
-    /// Φ = -w |tool - c| with c the centre of mass of the link farthest from its target, added
-    /// as γΦ(s') - Φ(s) with γ = [`SHAPING_GAMMA`] (Ng, Harada and Russell 1999: a potential
-    /// difference leaves the optimal policies unchanged). It tells an exploring policy where
-    /// the part to be moved is, which the paper's reward only says once something moves.
+    /// Φ = -w |tool - c| with c the point where the fingertip would touch the part to push
+    /// next (the scripted policy's choice, [`crate::ScriptedPolicy::contact_point`]: behind
+    /// the knife's slider knob, beside a ruler segment on the side it must turn away from;
+    /// the centre of mass of the link farthest from its target once nothing is left to push),
+    /// added as γΦ(s') - Φ(s) with γ = [`SHAPING_GAMMA`] (Ng, Harada and Russell 1999: a
+    /// potential difference leaves the optimal policies unchanged). It tells an exploring
+    /// policy where and from which side to push, which the paper's reward only says once
+    /// something moves.
     /// The unshaped reward stays in `info` as `task_reward`.
     pub approach_shaping: f64,
     /// QP solves per IK step (origami-core's `IkConfig::iterations`): 2 by default, not the
@@ -288,19 +292,22 @@ impl SimEnv {
         if self.cfg.approach_shaping <= 0.0 {
             return 0.0;
         }
-        let coms = scene.object_link_coms();
-        let worst = coms
-            .iter()
-            .zip(&episode.goal_link_coms)
-            .map(|(a, b)| (a - b).norm())
-            .enumerate()
-            .fold(
-                (0, f64::MIN),
-                |best, (i, e)| if e > best.1 { (i, e) } else { best },
-            )
-            .0;
+        let target = crate::ScriptedPolicy::contact_point(self).unwrap_or_else(|| {
+            let coms = scene.object_link_coms();
+            let worst = coms
+                .iter()
+                .zip(&episode.goal_link_coms)
+                .map(|(a, b)| (a - b).norm())
+                .enumerate()
+                .fold(
+                    (0, f64::MIN),
+                    |best, (i, e)| if e > best.1 { (i, e) } else { best },
+                )
+                .0;
+            coms[worst]
+        });
         let tool = scene.tool_pose().translation.vector;
-        -self.cfg.approach_shaping * (tool - coms[worst].coords).norm()
+        -self.cfg.approach_shaping * (tool - target.coords).norm()
     }
 
     fn info(&self, score: &Score, scene: &Scene) -> Info {
