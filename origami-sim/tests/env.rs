@@ -404,17 +404,26 @@ fn the_shaping_contact_point_lies_behind_the_knob_and_beside_the_segment_to_turn
         // Beside a hinge's child segment (a segment's half width plus the fingertip's radius
         // from its centre line), on the side away from the way the hinge must turn: a turn by
         // +e about z moves the segment's points along z x u.
-        let hinge = scene.joint_axes_world().iter().enumerate().find_map(|(j, (pivot, _))| {
-            let u = scene.object_link_pose(scene.object().joints[j].child).rotation
-                * nalgebra::Vector3::x();
-            let across = (c - pivot).dot(&nalgebra::Vector3::z().cross(&u));
-            let along = (c - pivot).dot(&u);
-            ((across.abs() - side).abs() < 1e-6 && (0.0..0.2).contains(&along))
-                .then_some((j, across))
-        });
+        let hinge = scene
+            .joint_axes_world()
+            .iter()
+            .enumerate()
+            .find_map(|(j, (pivot, _))| {
+                let u = scene
+                    .object_link_pose(scene.object().joints[j].child)
+                    .rotation
+                    * nalgebra::Vector3::x();
+                let across = (c - pivot).dot(&nalgebra::Vector3::z().cross(&u));
+                let along = (c - pivot).dot(&u);
+                ((across.abs() - side).abs() < 1e-6 && (0.0..0.2).contains(&along))
+                    .then_some((j, across))
+            });
         match hinge {
             Some((j, across)) => {
-                assert!(across * (ep.goal_q[j] - q[j]) < 0.0, "seed {seed}: hinge {j}");
+                assert!(
+                    across * (ep.goal_q[j] - q[j]) < 0.0,
+                    "seed {seed}: hinge {j}"
+                );
             }
             None => {
                 // Else a push of the root, from the side opposite its error.

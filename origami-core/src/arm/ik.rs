@@ -66,7 +66,9 @@ impl Default for IkConfig {
             position_weight: 1e4,
             // Acts in the null space of the position task only, so it competes with damping.
             orientation_weight: 0.1,
-            orientation_min_gain: 0.3,
+            // 0.3 let the pitch go near a stretched arm (1.85 deg drift over 8 steps in
+            // ik_tests, 0.01 with 0.1) and no more chatter was found at 0.1 (README).
+            orientation_min_gain: 0.1,
             max_orientation_step_rad: 0.05,
             damping: 1e-4,
             track_tol_m: 2e-4,

@@ -180,7 +180,7 @@ fn long_commands_are_shortened_and_orientation_is_held_softly_in_plane() {
     assert!((s.commanded_m - Vector3::new(0.01, 0.0, 0.0)).norm() < 1e-15);
     assert_eq!(ik.held_orientation(), Some(r0));
     // Motion in the arm's vertical plane leaves the orientation free: it must stay held.
-    // (Near a stretched arm the pitch turns weakly and is let go; see orientation_min_gain.)
+    // (Near a stretched arm the pitch turns weakly: orientation_min_gain must keep it.)
     q = [0.0, 0.3, -0.4, 0.0, 0.0, 0.0];
     ik.release_orientation();
     for k in 0..8 {
@@ -193,9 +193,12 @@ fn long_commands_are_shortened_and_orientation_is_held_softly_in_plane() {
         q = next;
         assert_eq!(s.status, IkStatus::Tracked, "{s:?}");
         assert!(s.position_error_m < 1e-5, "{s:?}");
-        // Measured: 0.04 deg after the first step, 1.9 deg after 8 (the hold is soft and its
-        // drift not yet understood, see the README); a bound against regressions, not a goal.
-        assert!(s.orientation_error_rad < 3f64.to_radians(), "{s:?}");
+        // Measured: at most 0.16 deg on the way, 0.01 after 8 steps (0.3 rad/rad for
+        // orientation_min_gain let the pitch go here: 1.85 deg after 8).
+        assert!(s.orientation_error_rad < 0.3f64.to_radians(), "{s:?}");
+        if k == 7 {
+            assert!(s.orientation_error_rad < 0.05f64.to_radians(), "{s:?}");
+        }
     }
 }
 
