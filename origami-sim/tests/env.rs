@@ -435,3 +435,75 @@ fn the_shaping_contact_point_lies_behind_the_knob_and_beside_the_segment_to_turn
         }
     }
 }
+
+/// A one-dimensional env that panics on a chosen step (a bug in someone's env).
+struct Fragile {
+    obs: origami_core::env::Space,
+    act: origami_core::env::BoxSpace,
+    t: usize,
+    panic_at: Option<usize>,
+}
+
+impl Env for Fragile {
+    fn observation_space(&self) -> &origami_core::env::Space {
+        &self.obs
+    }
+
+    fn action_space(&self) -> &origami_core::env::BoxSpace {
+        &self.act
+    }
+
+    fn reset(
+        &mut self,
+        _seed: Option<u64>,
+    ) -> origami_core::Result<(Observation, origami_core::env::Info)> {
+        self.t = 0;
+        Ok((Observation::Vector(vec![0.0]), Default::default()))
+    }
+
+    fn step(&mut self, action: &[f32]) -> origami_core::Result<origami_core::env::Step> {
+        self.t += 1;
+        if self.panic_at == Some(self.t) {
+            panic!("fragile env: step {}", self.t);
+        }
+        Ok(origami_core::env::Step {
+            obs: Observation::Vector(vec![action[0] * self.t as f32]),
+            reward: 0.0,
+            terminated: false,
+            truncated: false,
+            info: Default::default(),
+        })
+    }
+}
+
+#[test]
+fn the_vector_env_survives_parked_workers_and_reports_a_panicking_copy() {
+    let make = |panic_at| Fragile {
+        obs: origami_core::env::Space::Box(
+            origami_core::env::BoxSpace::cube(1, -1e3, 1e3).unwrap(),
+        ),
+        act: origami_core::env::BoxSpace::cube(1, -1.0, 1.0).unwrap(),
+        t: 0,
+        panic_at,
+    };
+    let mut v = ParVecEnv::new((0..5).map(|i| make((i == 4).then_some(4))).collect(), 3).unwrap();
+    assert_eq!(v.threads(), 3);
+    v.reset(Some(0)).unwrap();
+    for t in 1..=3 {
+        if t == 2 {
+            // Long enough for the workers to park: the next batch must wake them.
+            std::thread::sleep(origami_sim::env::vector::SPIN * 20);
+        }
+        let a: Vec<f32> = (0..5).map(|i| 0.1 * i as f32).collect();
+        let s = v.step(&a).unwrap();
+        for (i, e) in s.envs.iter().enumerate() {
+            assert_eq!(vector(&e.obs), vec![a[i] * t as f32], "step {t} env {i}");
+        }
+    }
+    // Copy 4 (worker 1's: it steps the copies i % 3 == 1) panics on its 4th step: an error
+    // naming it, not a panic or a hang.
+    let e = v.step(&[0.0; 5]).unwrap_err();
+    assert!(e.to_string().contains("env 4 panicked"), "{e}");
+    assert!(v.step(&[0.0; 5]).is_err(), "a failed batch needs a reset");
+    drop(v); // joins the workers
+}

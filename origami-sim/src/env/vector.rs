@@ -1,23 +1,125 @@
-//! A vector environment that steps its copies on a thread pool, with the auto-reset and
+//! A vector environment that steps its copies on worker threads, with the auto-reset and
 //! episode statistics of origami-core's [`SyncVecEnv`] (each copy is a one-env `SyncVecEnv`,
 //! so the semantics are that type's, not a second implementation of them).
+//!
+//! Why not a rayon pool: a control step takes about 80 us, and handing two of them to a pool
+//! and waiting for it cost about as much again on the project's VMs (thread wake-ups through
+//! the kernel): 2 envs on 2 threads ran at 0.78x one env on one thread, where two independent
+//! threads reach 1.46x (`cargo run --release -p origami-sim --example vec_bench`). Here the
+//! calling thread steps its own share of the copies while persistent workers step theirs;
+//! a worker spins for [`SPIN`] after its share before it parks, so back-to-back steps never
+//! go through the kernel, and a long pause between steps (a learner's update) costs one
+//! wake-up that overlaps the caller's own share.
 
 use origami_core::env::{
     BoxSpace, Env, Space, SyncVecEnv, VecEnv, VecReset, VecStep, check_batch_actions,
 };
 use origami_core::{OrigamiError, Result};
-use rayon::prelude::*;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard, RwLock};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
-/// K environments stepped in parallel on a rayon pool.
-pub struct ParVecEnv<E> {
-    envs: Vec<SyncVecEnv<E>>,
-    pool: rayon::ThreadPool,
+/// How long a worker waits for the next batch by spinning before it parks.
+pub const SPIN: Duration = Duration::from_micros(300);
+
+/// What the copies are asked to do.
+enum Job {
+    Reset(Option<u64>),
+    Step(Vec<f32>),
+}
+
+/// One copy and its answer to the current batch.
+struct Slot<E> {
+    env: SyncVecEnv<E>,
+    reset: Option<Result<VecReset>>,
+    step: Option<Result<VecStep>>,
+}
+
+/// State shared by the caller and the workers.
+struct Shared<E> {
+    slots: Vec<Mutex<Slot<E>>>,
+    job: RwLock<Job>,
+    /// Bumped once per batch; a worker runs its share when it sees a new value.
+    generation: AtomicU64,
+    /// Workers still busy with the current batch.
+    pending: AtomicUsize,
+    shutdown: AtomicBool,
+    threads: usize,
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    // A panic inside an env is caught and reported below, so a poisoned lock only means that
+    // copy's answer is an error already; its data are still there.
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+impl<E: Env> Shared<E> {
+    /// Runs the current job on the copies of share `w` (indices w, w + threads, ...).
+    fn run_share(&self, w: usize) {
+        let job = self.job.read().unwrap_or_else(|e| e.into_inner());
+        for i in (w..self.slots.len()).step_by(self.threads) {
+            let mut slot = lock(&self.slots[i]);
+            let panicked = || OrigamiError::Env(format!("vector env: env {i} panicked"));
+            match &*job {
+                Job::Reset(seed) => {
+                    let seed = seed.map(|s| s.wrapping_add(i as u64));
+                    let r = catch_unwind(AssertUnwindSafe(|| slot.env.reset(seed)));
+                    slot.reset = Some(r.unwrap_or_else(|_| Err(panicked())));
+                }
+                Job::Step(actions) => {
+                    let dim = actions.len() / self.slots.len();
+                    let a = &actions[i * dim..(i + 1) * dim];
+                    let r = catch_unwind(AssertUnwindSafe(|| slot.env.step(a)));
+                    slot.step = Some(r.unwrap_or_else(|_| Err(panicked())));
+                }
+            }
+        }
+    }
+
+    fn worker(&self, w: usize) {
+        let mut seen = 0;
+        loop {
+            let since = Instant::now();
+            let mut spins = 0u32;
+            loop {
+                if self.shutdown.load(Ordering::Acquire) {
+                    return;
+                }
+                let g = self.generation.load(Ordering::Acquire);
+                if g != seen {
+                    seen = g;
+                    break;
+                }
+                spins = spins.wrapping_add(1);
+                if !spins.is_multiple_of(64) || since.elapsed() < SPIN {
+                    std::hint::spin_loop();
+                } else {
+                    // The caller unparks every worker after each new batch, so a wake-up
+                    // is never lost (an unpark before the park makes the park return).
+                    std::thread::park();
+                }
+            }
+            self.run_share(w);
+            self.pending.fetch_sub(1, Ordering::AcqRel);
+        }
+    }
+}
+
+/// K environments stepped in parallel: the calling thread and `threads - 1` workers each
+/// step every `threads`-th copy.
+pub struct ParVecEnv<E: Env + Send + 'static> {
+    shared: Arc<Shared<E>>,
+    workers: Vec<JoinHandle<()>>,
+    observation_space: Space,
+    action_space: BoxSpace,
     running: bool,
 }
 
-impl<E: Env + Send> ParVecEnv<E> {
-    /// Vectorises `envs` on a pool of `threads` threads (0: one per core); fails when there are
-    /// no envs or their spaces differ.
+impl<E: Env + Send + 'static> ParVecEnv<E> {
+    /// Vectorises `envs` on `threads` threads, the caller's included (0: one per core, at
+    /// most one per env); fails when there are no envs or their spaces differ.
     pub fn new(envs: Vec<E>, threads: usize) -> Result<Self> {
         let first = envs
             .first()
@@ -30,59 +132,145 @@ impl<E: Env + Send> ParVecEnv<E> {
                 "vector env: env {i} has other spaces than env 0"
             )));
         }
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .map_err(|e| OrigamiError::Env(format!("vector env thread pool: {e}")))?;
-        let envs = envs
+        let observation_space = first.observation_space().clone();
+        let action_space = first.action_space().clone();
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let threads = if threads == 0 { cores } else { threads }.clamp(1, envs.len());
+        let slots = envs
             .into_iter()
-            .map(|e| SyncVecEnv::new(vec![e]))
+            .map(|e| {
+                Ok(Mutex::new(Slot {
+                    env: SyncVecEnv::new(vec![e])?,
+                    reset: None,
+                    step: None,
+                }))
+            })
             .collect::<Result<Vec<_>>>()?;
+        let shared = Arc::new(Shared {
+            slots,
+            job: RwLock::new(Job::Reset(None)),
+            generation: AtomicU64::new(0),
+            pending: AtomicUsize::new(0),
+            shutdown: AtomicBool::new(false),
+            threads,
+        });
+        let mut workers = Vec::with_capacity(threads - 1);
+        for w in 1..threads {
+            let s = Arc::clone(&shared);
+            let handle = std::thread::Builder::new()
+                .name(format!("vec-env-{w}"))
+                .spawn(move || s.worker(w))
+                .map_err(|e| OrigamiError::Env(format!("vector env worker thread: {e}")));
+            match handle {
+                Ok(h) => workers.push(h),
+                Err(e) => {
+                    stop(&shared, &mut workers);
+                    return Err(e);
+                }
+            }
+        }
         Ok(Self {
-            envs,
-            pool,
+            shared,
+            workers,
+            observation_space,
+            action_space,
             running: false,
         })
     }
 
-    /// Sub-environment `i`.
-    pub fn env(&self, i: usize) -> Option<&E> {
-        self.envs.get(i).map(|v| &v.envs()[0])
+    /// Calls `f` on sub-environment `i` (None when there is no such copy).
+    pub fn with_env<R>(&self, i: usize, f: impl FnOnce(&E) -> R) -> Option<R> {
+        self.shared.slots.get(i).map(|s| f(&lock(s).env.envs()[0]))
     }
 
-    /// Threads of the pool.
+    /// Threads that step the copies, the caller's included.
     pub fn threads(&self) -> usize {
-        self.pool.current_num_threads()
+        self.shared.threads
+    }
+
+    /// Runs `job` on every copy; their answers are left in the slots.
+    fn run(&mut self, job: Job) {
+        let shared = &self.shared;
+        *shared.job.write().unwrap_or_else(|e| e.into_inner()) = job;
+        shared.pending.store(self.workers.len(), Ordering::Release);
+        shared.generation.fetch_add(1, Ordering::AcqRel);
+        for w in &self.workers {
+            w.thread().unpark();
+        }
+        shared.run_share(0);
+        let mut spins = 0u32;
+        while shared.pending.load(Ordering::Acquire) != 0 {
+            spins = spins.wrapping_add(1);
+            if spins < 1 << 16 {
+                std::hint::spin_loop();
+            } else {
+                std::thread::yield_now();
+            }
+        }
+    }
+
+    /// Takes every copy's answer in copy order (`pick` chooses the field of the batch run).
+    fn answers<T>(&self, pick: impl Fn(&mut Slot<E>) -> Option<Result<T>>) -> Vec<Result<T>> {
+        let missing = |i| {
+            Err(OrigamiError::Env(format!(
+                "vector env: env {i} did not answer"
+            )))
+        };
+        (0..self.shared.slots.len())
+            .map(|i| pick(&mut lock(&self.shared.slots[i])).unwrap_or_else(|| missing(i)))
+            .collect()
+    }
+
+    /// Hands the reused action buffer back to the job slot's owner (the next step).
+    fn take_actions_buffer(&self) -> Vec<f32> {
+        match &mut *self.shared.job.write().unwrap_or_else(|e| e.into_inner()) {
+            Job::Step(a) => std::mem::take(a),
+            Job::Reset(_) => Vec::new(),
+        }
     }
 }
 
-impl<E: Env + Send> VecEnv for ParVecEnv<E> {
+/// Stops and joins the workers.
+fn stop<E>(shared: &Shared<E>, workers: &mut Vec<JoinHandle<()>>) {
+    shared.shutdown.store(true, Ordering::Release);
+    for w in workers.iter() {
+        w.thread().unpark();
+    }
+    for w in workers.drain(..) {
+        // A worker catches its envs' panics, so a join error is not expected; there is
+        // nothing left to clean up either way.
+        let _ = w.join();
+    }
+}
+
+impl<E: Env + Send + 'static> Drop for ParVecEnv<E> {
+    fn drop(&mut self) {
+        stop(&self.shared, &mut self.workers);
+    }
+}
+
+impl<E: Env + Send + 'static> VecEnv for ParVecEnv<E> {
     fn num_envs(&self) -> usize {
-        self.envs.len()
+        self.shared.slots.len()
     }
 
     fn observation_space(&self) -> &Space {
-        self.envs[0].observation_space()
+        &self.observation_space
     }
 
     fn action_space(&self) -> &BoxSpace {
-        self.envs[0].action_space()
+        &self.action_space
     }
 
     fn reset(&mut self, seed: Option<u64>) -> Result<VecReset> {
         self.running = false;
-        let results: Vec<Result<VecReset>> = self.pool.install(|| {
-            self.envs
-                .par_iter_mut()
-                .enumerate()
-                .map(|(i, e)| e.reset(seed.map(|s| s.wrapping_add(i as u64))))
-                .collect()
-        });
+        let n = self.num_envs();
         let mut out = VecReset {
-            obs: Vec::with_capacity(self.envs.len()),
-            infos: Vec::with_capacity(self.envs.len()),
+            obs: Vec::with_capacity(n),
+            infos: Vec::with_capacity(n),
         };
-        for r in results {
+        self.run(Job::Reset(seed));
+        for r in self.answers(|s| s.reset.take()) {
             let r = r?;
             out.obs.extend(r.obs);
             out.infos.extend(r.infos);
@@ -91,29 +279,26 @@ impl<E: Env + Send> VecEnv for ParVecEnv<E> {
         Ok(out)
     }
 
-    /// As [`SyncVecEnv::step`]: fails before the first reset, on a wrong `actions` length or a
-    /// non-finite action (every env left as it was), or when a sub-environment fails, after
-    /// which it refuses to step until `reset`.
     fn step(&mut self, actions: &[f32]) -> Result<VecStep> {
-        let dim = self.action_space().dim();
-        let n = self.envs.len();
-        check_batch_actions(self.running, self.action_space(), n, actions)?;
-        let results: Vec<Result<VecStep>> = self.pool.install(|| {
-            self.envs
-                .par_iter_mut()
-                .enumerate()
-                .map(|(i, e)| e.step(&actions[i * dim..(i + 1) * dim]))
-                .collect()
-        });
+        let n = self.num_envs();
+        check_batch_actions(self.running, &self.action_space, n, actions)?;
+        let mut buf = self.take_actions_buffer();
+        buf.clear();
+        buf.extend_from_slice(actions);
         let mut envs = Vec::with_capacity(n);
-        for r in results {
+        let mut failed = None;
+        self.run(Job::Step(buf));
+        for r in self.answers(|s| s.step.take()) {
             match r {
                 Ok(s) => envs.extend(s.envs),
                 Err(e) => {
-                    self.running = false;
-                    return Err(e);
+                    failed.get_or_insert(e);
                 }
             }
+        }
+        if let Some(e) = failed {
+            self.running = false;
+            return Err(e);
         }
         Ok(VecStep { envs })
     }
