@@ -101,7 +101,7 @@ fn the_arm_hides_what_is_under_it_and_depth_images_agree() {
         .filter(|&i| free[i] && !tr.visible()[i])
         .count();
     assert!((0..kps.len()).all(|i| free[i] || !tr.visible()[i]));
-    let qp = scene.world().query_pipeline();
+    let qp = cam.frame_rays(&scene);
     let by_arm = (0..kps.len())
         .filter(|&i| {
             let w = scene.object_link_pose(kps[i].link) * Point3::from(kps[i].local_m);
@@ -154,4 +154,73 @@ fn noise_follows_the_config_and_repeats_per_seed() {
     }
     let rms = (sq / n).sqrt();
     assert!((0.0015..0.004).contains(&rms), "z rms {rms}");
+}
+
+#[test]
+fn frame_rays_answer_what_rapiers_query_pipeline_answers() {
+    // The culled casts against Rapier's own BVH walk, on every second pixel of a knife scene
+    // with the arm parked and with the arm brought down over the object, and of a ruler scene.
+    let ruler_root = Isometry3::from_parts(
+        Translation3::new(0.22, -0.05, 0.0),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -0.7),
+    );
+    let ruler = Scene::new(
+        &Task::Ruler.object(),
+        &SceneConfig::default(),
+        &ruler_root,
+        &[0.6, -0.9],
+        &origami_sim::env::home_q(),
+    )
+    .unwrap();
+    let mut over = knife_scene(0.02);
+    over.set_arm_q(&origami_sim::env::home_q()).unwrap();
+    for (name, scene) in [
+        ("knife", knife_scene(0.03)),
+        ("knife, arm over it", over),
+        ("ruler", ruler),
+    ] {
+        let cam = SimCamera::of_scene(&scene).unwrap();
+        let rays = cam.frame_rays(&scene);
+        let qp = scene.world().query_pipeline();
+        let eye = Point3::from(cam.world_from_camera().translation.vector);
+        let k = *cam.intrinsics();
+        let (mut hits, mut arm) = (0, 0);
+        for v in (0..k.height).step_by(2) {
+            for u in (0..k.width).step_by(2) {
+                let uv = [u as f64, v as f64];
+                let ours = cam.cast(&scene, &rays, uv);
+                let dir = cam.ray_dir_world(uv);
+                let ray = rapier3d::prelude::Ray::new(
+                    origami_sim::convert::point_to_rapier(&eye),
+                    origami_sim::convert::vec_to_rapier(&dir),
+                );
+                let theirs = qp.cast_ray_and_get_normal(&ray, 5.0, true);
+                match (ours, theirs) {
+                    (None, None) => {}
+                    (Some(a), Some((c, h))) => {
+                        hits += 1;
+                        arm += usize::from(matches!(a.body, origami_sim::SceneBody::Arm(_)));
+                        let p = eye + dir * f64::from(h.time_of_impact);
+                        assert!((a.point_world - p).norm() < 1e-6, "{name} {uv:?}");
+                        // Where two overlapping arm shapes meet the ray at one point, either
+                        // may be named first.
+                        let same = Some(a.body) == scene.body_of_collider(c);
+                        let both_arm = matches!(
+                            (Some(a.body), scene.body_of_collider(c)),
+                            (
+                                Some(origami_sim::SceneBody::Arm(_)),
+                                Some(origami_sim::SceneBody::Arm(_))
+                            )
+                        );
+                        assert!(same || both_arm, "{name} {uv:?}: {a:?} vs {c:?}");
+                    }
+                    (a, b) => panic!("{name} {uv:?}: ours {a:?}, Rapier's {b:?}"),
+                }
+            }
+        }
+        assert!(hits > 10_000, "{name}: {hits} hits");
+        if name.contains("over") {
+            assert!(arm > 100, "{name}: the arm is hit by {arm} rays");
+        }
+    }
 }

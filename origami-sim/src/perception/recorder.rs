@@ -330,7 +330,7 @@ pub fn record(cfg: &RecordConfig) -> Result<Recording> {
 /// Errs when a ray toward a keypoint of the last frame meets the arm first: the parked arm
 /// must not hide the object.
 fn check_arm_hides_nothing(scene: &Scene, camera: &SimCamera, tracker: &Tracker) -> Result<()> {
-    let qp = scene.world().query_pipeline();
+    let qp = camera.frame_rays(scene);
     for (i, kp) in tracker.keypoints().iter().enumerate() {
         let p = scene.object_link_pose(kp.link) * Point3::from(kp.local_m);
         if let Some(uv) = camera.project_world(&p)

@@ -72,7 +72,7 @@ fn grid_hits(
     only: Option<usize>,
     grazing_cos: f64,
 ) -> Vec<(usize, Point3<f64>)> {
-    let qp = scene.world().query_pipeline();
+    let qp = camera.frame_rays(scene);
     let cols = ((bbox[2] - bbox[0]) / step).ceil() as usize;
     let rows = ((bbox[3] - bbox[1]) / step).ceil() as usize;
     let mut out = Vec::new();
@@ -403,7 +403,7 @@ impl Tracker {
         self.link_poses.clear();
         self.link_poses
             .extend((0..num_links).map(|l| scene.object_link_pose(l)));
-        let qp = scene.world().query_pipeline();
+        let qp = camera.frame_rays(scene);
         let k = *camera.intrinsics();
         let f = 0.5 * (k.fx + k.fy);
         let c = self.cfg;
