@@ -169,8 +169,8 @@ fn a_dry_run_logs_every_step_within_the_calibrated_limits() {
     assert!(out.status.success(), "{}", stderr(&out));
     let lines = read_log(&log);
     assert_eq!(lines[0]["event"], "start");
-    // Arm 15, Δq̂ 2, where the object is 4 (the simulator's default observation).
-    assert_eq!(lines[0]["obs_dim"], 21);
+    // Arm 15, Δq̂ 2, where the object is: planar pose 4 and q̂ 2 (the simulator's default).
+    assert_eq!(lines[0]["obs_dim"], 23);
     let steps: Vec<&Value> = lines.iter().filter(|l| l.get("step").is_some()).collect();
     assert_eq!(steps.len(), 60);
     let cal = ArmCalibration::nominal();
@@ -188,7 +188,7 @@ fn a_dry_run_logs_every_step_within_the_calibrated_limits() {
                 m.range_max
             );
         }
-        assert_eq!(st["obs"].as_array().unwrap().len(), 21);
+        assert_eq!(st["obs"].as_array().unwrap().len(), 23);
         let a = st["action"].as_array().unwrap();
         assert!(a.iter().all(|v| v.as_f64().unwrap().abs() <= 1.0));
         // Lock-step emulated time: one 50 ms control period per step.

@@ -164,8 +164,8 @@ fn rewards_at_the_goal_are_the_closed_form_maxima_and_succeed() {
 fn observations_lie_in_the_space_and_root_pose_is_switchable() {
     let mut e = env(Task::Ruler);
     let space = e.observation_space().clone();
-    // Proprioception 15, Δq 2, where the object is 4.
-    assert_eq!(space.flat_dim(), Some(15 + 2 + 4));
+    // Proprioception 15, Δq 2, where the object is: planar pose 4 and q 2.
+    assert_eq!(space.flat_dim(), Some(15 + 2 + 4 + 2));
     let (obs, info) = e.reset(Some(3)).unwrap();
     assert!(space.contains(&obs));
     let q = info.true_q.clone().unwrap();
@@ -187,6 +187,11 @@ fn observations_lie_in_the_space_and_root_pose_is_switchable() {
                 "{k}: {} vs {w}",
                 v[17 + k]
             );
+        }
+        // Then the joint positions themselves.
+        let q = scene.object_configuration();
+        for j in 0..2 {
+            assert!((v[21 + j] as f64 - q[j]).abs() < 1e-5, "q{j}");
         }
     };
     check_pose(&e, &v);

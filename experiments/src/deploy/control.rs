@@ -220,6 +220,7 @@ impl Controller {
                 o.pose
                     .compute(&frame.points, &frame.visible, &o.base_from_camera),
             );
+            self.delta_q.push_q(&mut out);
         }
         so101::clip_observation(&mut out, &self.obs_lo, &self.obs_hi);
         Ok(out)

@@ -345,19 +345,19 @@ fn read_inputs(args: &Args) -> Result<Inputs, DeployError> {
     })?;
     let j = model.model.joints.len();
     let base = origami_core::env::so101::ARM_OBS_LEN + j;
-    // The optional parts have different widths (3 and 4), so the width names them.
-    let (root_pose, object_pose) = match meta.obs_dim.checked_sub(base) {
-        Some(0) => (false, false),
-        Some(3) => (true, false),
-        Some(4) => (false, true),
-        Some(7) => (true, true),
-        _ => {
-            return Err(DeployError::bad(format!(
-                "{}: key \"obs_dim\": the policy takes {} values, a model of {j} joints gives {base} (+3 with the root displacement, +4 with the object pose)",
-                args.policy.display(),
-                meta.obs_dim
-            )));
-        }
+    // The optional parts have different widths (3, and 4 + j), so the width names them.
+    let with = |root, pose| base - j + origami_core::env::so101::object_part_len(j, root, pose);
+    let Some((root_pose, object_pose)) =
+        [(false, false), (true, false), (false, true), (true, true)]
+            .into_iter()
+            .find(|&(r, p)| with(r, p) == meta.obs_dim)
+    else {
+        return Err(DeployError::bad(format!(
+            "{}: key \"obs_dim\": the policy takes {} values, a model of {j} joints gives {base} (+3 with the root displacement, +{} with the object pose and q)",
+            args.policy.display(),
+            meta.obs_dim,
+            origami_core::env::so101::OBJECT_POSE_DIM + j
+        )));
     };
     if meta.act_dim != 3 {
         return Err(DeployError::bad(format!(
@@ -694,7 +694,7 @@ mod tests {
             Box::new(Still),
         )
         .unwrap();
-        assert_eq!(ctl.obs_dim(), 24);
+        assert_eq!(ctl.obs_dim(), 26);
         let at_goal = ctl
             .observation(
                 &origami_sim::env::home_q(),
@@ -723,7 +723,7 @@ mod tests {
         };
         let home = origami_sim::env::home_q();
         let obs = ctl.observation(&home, &[0.0; 6], &frame).unwrap();
-        assert_eq!(obs.len(), 24);
+        assert_eq!(obs.len(), 26);
         assert!(obs[15].abs() < 1e-4 && obs[16].abs() < 1e-4, "{obs:?}");
         assert!((obs[17] + 0.02).abs() < 1e-6, "{obs:?}");
         assert!((obs[18] - 0.01).abs() < 1e-6, "{obs:?}");
@@ -732,6 +732,8 @@ mod tests {
         assert!((obs[20] - at_goal[20] - 0.02).abs() < 1e-5, "{obs:?}");
         assert!((obs[21] - at_goal[21] + 0.01).abs() < 1e-5, "{obs:?}");
         assert!((obs[22] - at_goal[22]).abs() < 1e-5 && (obs[23] - at_goal[23]).abs() < 1e-5);
+        // A rigid slide leaves q̂ where it was.
+        assert!((obs[24] - at_goal[24]).abs() < 1e-4 && (obs[25] - at_goal[25]).abs() < 1e-4);
         // A goal given as joint values has no root keypoints to aim at.
         let e = Controller::new(
             &m.model,

@@ -7,8 +7,11 @@
 //! (one value per model joint, from [`DeltaQ`]) and, when switched on, the root link's planar
 //! displacement (dx, dy, dyaw) toward its goal pose ([`RootDisplacement`]), and, when switched
 //! on, where the object is: the root's planar pose `[x, y, cos yaw, sin yaw]` in the arm base
-//! frame ([`ObjectPose`], [`planar_pose_features`]). Every value is clipped into the
-//! observation space's bounds ([`clip_observation`]).
+//! frame ([`ObjectPose`], [`planar_pose_features`]) followed by the joint positions (q̂ from
+//! [`DeltaQ::held_q`] in the camera modes, in the model's coordinates; the true q in `gt`),
+//! because where the links to push lie follows from the root's pose only with q (Δq alone
+//! does not say where a blade's knob or a ruler's second segment is). Every value is clipped
+//! into the observation space's bounds ([`clip_observation`]).
 //!
 //! Action: a in [-1, 1]^3, the tool point's displacement over one control step in units of
 //! [`ToolControl::max_step_m`], kept inside a box and off the base's axis
@@ -44,8 +47,10 @@ pub fn arm_bounds(workspace_m: &[[f64; 3]; 2]) -> (Vec<f32>, Vec<f32>) {
 }
 
 /// Bounds of Δq for joints with limits `q_limits` (the widest difference they allow), when
-/// `root_pose` of the root displacement, and when `object_pose` of the object's pose: what
-/// every source writes in these parts, in this order.
+/// `root_pose` of the root displacement, and when `object_pose` of the object's pose and its
+/// joint positions (the limits widened by their width on both sides, which also holds a
+/// model's q̂, measured from its reference configuration inside the limits): what every
+/// source writes in these parts, in this order.
 pub fn displacement_bounds(
     q_limits: &[[f64; 2]],
     root_pose: bool,
@@ -68,8 +73,26 @@ pub fn displacement_bounds(
         let (l, h) = object_pose_bounds();
         lo.extend(l);
         hi.extend(h);
+        for [a, b] in q_limits {
+            let w = b - a;
+            lo.push((a - w) as f32);
+            hi.push((b + w) as f32);
+        }
     }
     (lo, hi)
+}
+
+/// Values of the object part for `num_joints` joints: Δq, then 3 with the root
+/// displacement, then [`OBJECT_POSE_DIM`] + `num_joints` with the object's pose (its planar
+/// pose and q).
+pub fn object_part_len(num_joints: usize, root_pose: bool, object_pose: bool) -> usize {
+    num_joints
+        + if root_pose { 3 } else { 0 }
+        + if object_pose {
+            OBJECT_POSE_DIM + num_joints
+        } else {
+            0
+        }
 }
 
 /// Number of values [`planar_pose_features`] writes.
@@ -294,6 +317,11 @@ impl DeltaQ {
     /// The q̂ in use after the last [`Self::push`] (held values included).
     pub fn held_q(&self) -> &[f64] {
         &self.held_q
+    }
+
+    /// Appends [`Self::held_q`], the joint positions of the object-pose part.
+    pub fn push_q(&self, out: &mut Vec<f32>) {
+        out.extend(self.held_q.iter().map(|&q| q as f32));
     }
 
     /// Which joints the last frame estimated.

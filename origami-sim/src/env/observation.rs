@@ -98,6 +98,7 @@ impl ObservationSource for GtSource {
             let com = scene.object_link_com(root);
             let r = scene.object_link_pose(root).rotation.to_rotation_matrix();
             out.extend(planar_pose_features(com.x, com.y, yaw_of(r.matrix())));
+            out.extend(q.iter().map(|&v| v as f32));
         }
         Ok(())
     }

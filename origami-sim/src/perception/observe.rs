@@ -329,6 +329,10 @@ impl ObservationSource for CameraSource {
                 self.tracker.visible(),
                 camera.world_from_camera(),
             ));
+            // The keypoints mode has no estimator: its object pose is the root's alone.
+            if self.kind == CameraObs::Origami {
+                self.delta_q.push_q(out);
+            }
         }
         Ok(())
     }
