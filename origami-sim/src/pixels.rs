@@ -27,7 +27,8 @@ use crate::scene::{Scene, SceneBody};
 use nalgebra::Isometry3;
 use origami_core::camera::Intrinsics;
 use origami_core::env::{
-    BoxSpace, Env, EnvRng, FrameStacker, ImageObs, ImageSpace, Info, Observation, Space, Step,
+    BoxSpace, Env, EnvRng, EnvStep, EpisodeTally, FrameStacker, ImageObs, ImageSpace, Info,
+    Observation, Recorded, Space, Step, VecEnv, VecReset, VecStep, check_batch_actions,
 };
 use origami_core::{OrigamiError, Result};
 use std::sync::{Arc, Mutex};
@@ -353,38 +354,26 @@ impl ObservationSource for GoalPoseSource {
     }
 }
 
-/// [`SimEnv`] seen through the scene camera: the `pixels` observation mode (module docs).
-pub struct PixelEnv {
+/// One copy of the `pixels` mode without its renderer: the wrapped [`SimEnv`], its frame stack,
+/// goal frame and last observation. [`PixelEnv`] renders its frames one at a time,
+/// [`PixelVecEnv`] those of all its copies in one batch; both assemble observations here.
+struct PixelCopy {
     inner: SimEnv,
     cfg: PixelConfig,
-    view: SceneRenderer,
     goal_poses: GoalPoses,
-    frame_space: ImageSpace,
     stacker: FrameStacker,
-    space: Space,
     goal: Option<ImageObs>,
     last: Option<Observation>,
 }
 
-impl std::fmt::Debug for PixelEnv {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("PixelEnv")
-            .field("inner", &self.inner)
-            .field("cfg", &self.cfg)
-            .finish_non_exhaustive()
-    }
-}
-
-impl PixelEnv {
-    /// The environment of `env` with pixel observations of `pixels`.
-    pub fn new(env: EnvConfig, pixels: PixelConfig) -> Result<Self> {
-        pixels.validate()?;
+impl PixelCopy {
+    fn new(env: EnvConfig, cfg: PixelConfig) -> Result<(Self, Space, ImageSpace)> {
+        cfg.validate()?;
         let (source, goal_poses) = GoalPoseSource::new();
         let inner = SimEnv::with_source(env, Box::new(source))?;
-        let view = SceneRenderer::new(pixels.size)?;
-        let s = pixels.size as usize;
+        let s = cfg.size as usize;
         let frame_space = ImageSpace::new(FRAME_CHANNELS, s, s)?;
-        let stacked = frame_space.with_frame_stack(pixels.frame_stack)?;
+        let stacked = frame_space.with_frame_stack(cfg.frame_stack)?;
         let proprio = inner
             .observation_space()
             .as_box()
@@ -395,55 +384,60 @@ impl PixelEnv {
             ("pixels", Space::Image(stacked)),
             ("proprio", Space::Box(proprio)),
         ]);
-        Ok(Self {
+        let copy = Self {
             inner,
-            cfg: pixels,
-            view,
+            cfg,
             goal_poses,
-            frame_space,
             stacker: FrameStacker::new(stacked),
-            space,
             goal: None,
             last: None,
-        })
+        };
+        Ok((copy, space, frame_space))
     }
 
-    /// The wrapped environment (for the scripted policy, the scene, the episode).
-    pub fn inner(&self) -> &SimEnv {
-        &self.inner
-    }
-
-    /// The pixel settings.
-    pub fn pixel_config(&self) -> &PixelConfig {
-        &self.cfg
-    }
-
-    /// Shape of one unstacked frame.
-    pub fn frame_space(&self) -> ImageSpace {
-        self.frame_space
-    }
-
-    /// Object link poses of the current episode's goal (empty before the first reset).
-    pub fn goal_link_poses(&self) -> Vec<Isometry3<f64>> {
+    fn goal_link_poses(&self) -> Vec<Isometry3<f64>> {
         self.goal_poses
             .lock()
             .map(|p| p.clone())
             .unwrap_or_default()
     }
 
-    /// The goal frame of the current episode.
-    pub fn goal_frame(&self) -> Option<&ImageObs> {
-        self.goal.as_ref()
+    fn scene(&self) -> Result<&Scene> {
+        self.inner
+            .scene()
+            .ok_or_else(|| OrigamiError::Env("render before reset".into()))
     }
 
-    /// Renders the current scene (with the object at `object_poses` when given).
-    fn frame(&mut self, object_poses: Option<&[Isometry3<f64>]>) -> Result<ImageObs> {
-        let scene = self
-            .inner
-            .scene()
-            .ok_or_else(|| OrigamiError::Env("render before reset".into()))?;
-        let f = self.view.render(scene, object_poses, None)?;
-        frame_to_image(&f, &self.cfg)
+    /// The observation after a reset whose goal and first frames are `goal` and `current`.
+    fn finish_reset(
+        &mut self,
+        goal: &RgbdFrame,
+        current: &RgbdFrame,
+        proprio: Observation,
+    ) -> Result<Observation> {
+        self.goal = Some(frame_to_image(goal, &self.cfg)?);
+        let stacked = self.stacker.reset(frame_to_image(current, &self.cfg)?)?;
+        let obs = self.observation(stacked, proprio)?;
+        self.last = Some(obs.clone());
+        Ok(obs)
+    }
+
+    /// `step` of the inner env with its observation made whole from the frame of the scene
+    /// it led to (None after a blow-up, which keeps the last good observation, as SimEnv).
+    fn finish_step(&mut self, mut step: Step, current: Option<&RgbdFrame>) -> Result<Step> {
+        step.obs = match current {
+            None => self
+                .last
+                .clone()
+                .ok_or_else(|| OrigamiError::Env("step before reset".into()))?,
+            Some(f) => {
+                let stacked = self.stacker.push(frame_to_image(f, &self.cfg)?)?;
+                let obs = self.observation(stacked, step.obs)?;
+                self.last = Some(obs.clone());
+                obs
+            }
+        };
+        Ok(step)
     }
 
     fn observation(&self, stacked: ImageObs, proprio: Observation) -> Result<Observation> {
@@ -459,42 +453,265 @@ impl PixelEnv {
     }
 }
 
+/// [`SimEnv`] seen through the scene camera: the `pixels` observation mode (module docs).
+pub struct PixelEnv {
+    copy: PixelCopy,
+    view: SceneRenderer,
+    frame_space: ImageSpace,
+    space: Space,
+}
+
+impl std::fmt::Debug for PixelEnv {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PixelEnv")
+            .field("inner", &self.copy.inner)
+            .field("cfg", &self.copy.cfg)
+            .finish_non_exhaustive()
+    }
+}
+
+impl PixelEnv {
+    /// The environment of `env` with pixel observations of `pixels`.
+    pub fn new(env: EnvConfig, pixels: PixelConfig) -> Result<Self> {
+        let (copy, space, frame_space) = PixelCopy::new(env, pixels)?;
+        Ok(Self {
+            copy,
+            view: SceneRenderer::new(pixels.size)?,
+            frame_space,
+            space,
+        })
+    }
+
+    /// The wrapped environment (for the scripted policy, the scene, the episode).
+    pub fn inner(&self) -> &SimEnv {
+        &self.copy.inner
+    }
+
+    /// The pixel settings.
+    pub fn pixel_config(&self) -> &PixelConfig {
+        &self.copy.cfg
+    }
+
+    /// Shape of one unstacked frame.
+    pub fn frame_space(&self) -> ImageSpace {
+        self.frame_space
+    }
+
+    /// Object link poses of the current episode's goal (empty before the first reset).
+    pub fn goal_link_poses(&self) -> Vec<Isometry3<f64>> {
+        self.copy.goal_link_poses()
+    }
+
+    /// The goal frame of the current episode.
+    pub fn goal_frame(&self) -> Option<&ImageObs> {
+        self.copy.goal.as_ref()
+    }
+}
+
 impl Env for PixelEnv {
     fn observation_space(&self) -> &Space {
         &self.space
     }
 
     fn action_space(&self) -> &BoxSpace {
-        self.inner.action_space()
+        self.copy.inner.action_space()
     }
 
     fn reset(&mut self, seed: Option<u64>) -> Result<(Observation, Info)> {
-        let (proprio, info) = self.inner.reset(seed)?;
+        let (proprio, info) = self.copy.inner.reset(seed)?;
         // The arm is at home after reset, as when the source saw the goal: only the object's
         // links differ from the goal scene.
-        let goal_poses = self.goal_link_poses();
-        self.goal = Some(self.frame(Some(&goal_poses))?);
-        let current = self.frame(None)?;
-        let stacked = self.stacker.reset(current)?;
-        let obs = self.observation(stacked, proprio)?;
-        self.last = Some(obs.clone());
+        let goal_poses = self.copy.goal_link_poses();
+        let scene = self.copy.scene()?;
+        let goal = self.view.render(scene, Some(&goal_poses), None)?;
+        let current = self.view.render(scene, None, None)?;
+        let obs = self.copy.finish_reset(&goal, &current, proprio)?;
         Ok((obs, info))
     }
 
     fn step(&mut self, action: &[f32]) -> Result<Step> {
-        let mut step = self.inner.step(action)?;
-        step.obs = if step.info.blow_up {
-            // The physics state is not to be trusted: the last good observation, as SimEnv.
-            self.last
-                .clone()
-                .ok_or_else(|| OrigamiError::Env("step before reset".into()))?
+        let step = self.copy.inner.step(action)?;
+        let current = if step.info.blow_up {
+            None
         } else {
-            let current = self.frame(None)?;
-            let stacked = self.stacker.push(current)?;
-            let obs = self.observation(stacked, step.obs)?;
-            self.last = Some(obs.clone());
-            obs
+            Some(self.view.render(self.copy.scene()?, None, None)?)
         };
-        Ok(step)
+        self.copy.finish_step(step, current.as_ref())
+    }
+}
+
+/// K copies of the `pixels` mode whose frames are rendered together: one batch for the
+/// frames every step leads to, one more for the goal and first frames of the copies whose
+/// episodes ended (Gymnasium's same-step auto-reset, as origami-core's `SyncVecEnv`, whose
+/// bookkeeping it shares). Observations equal those of K [`PixelEnv`]s in a `SyncVecEnv`,
+/// bit for bit (tested); the physics steps on the calling thread.
+pub struct PixelVecEnv {
+    copies: Vec<PixelCopy>,
+    view: SceneRenderer,
+    space: Space,
+    tally: EpisodeTally,
+    running: bool,
+}
+
+impl PixelVecEnv {
+    /// `n` copies of `env` seen with `pixels`, sharing one renderer.
+    pub fn new(env: EnvConfig, pixels: PixelConfig, n: usize) -> Result<Self> {
+        if n == 0 {
+            return Err(OrigamiError::invalid("pixel vector env of no envs"));
+        }
+        let (first, space, _) = PixelCopy::new(env.clone(), pixels)?;
+        let mut copies = Vec::with_capacity(n);
+        copies.push(first);
+        for _ in 1..n {
+            copies.push(PixelCopy::new(env.clone(), pixels)?.0);
+        }
+        Ok(Self {
+            copies,
+            view: SceneRenderer::new(pixels.size)?,
+            space,
+            tally: EpisodeTally::new(n),
+            running: false,
+        })
+    }
+
+    /// Copy `i`'s wrapped environment.
+    pub fn inner(&self, i: usize) -> Option<&SimEnv> {
+        self.copies.get(i).map(|c| &c.inner)
+    }
+
+    /// Renders the goal and first frames of copies `ids` (just reset) in one batch and makes
+    /// their first observations.
+    fn first_observations(
+        &mut self,
+        ids: &[usize],
+        proprio: Vec<Observation>,
+    ) -> Result<Vec<Observation>> {
+        let goals: Vec<Vec<Isometry3<f64>>> = ids
+            .iter()
+            .map(|&i| self.copies[i].goal_link_poses())
+            .collect();
+        let mut views = Vec::with_capacity(2 * ids.len());
+        for (k, &i) in ids.iter().enumerate() {
+            let scene = self.copies[i].scene()?;
+            views.push(SceneView {
+                scene,
+                object_link_poses: Some(&goals[k]),
+                ghost_link_poses: None,
+            });
+            views.push(SceneView {
+                scene,
+                object_link_poses: None,
+                ghost_link_poses: None,
+            });
+        }
+        let frames = self.view.render_batch(&views)?;
+        ids.iter()
+            .zip(proprio)
+            .zip(frames.chunks(2))
+            .map(|((&i, p), f)| self.copies[i].finish_reset(&f[0], &f[1], p))
+            .collect()
+    }
+
+    fn step_all(&mut self, actions: &[f32]) -> Result<VecStep> {
+        let dim = self.action_space().dim();
+        let mut steps = Vec::with_capacity(self.copies.len());
+        for (i, c) in self.copies.iter_mut().enumerate() {
+            steps.push(c.inner.step(&actions[i * dim..(i + 1) * dim])?);
+        }
+        // The frames the actions led to, in one batch (none for a blown-up copy).
+        let drawn: Vec<usize> = (0..steps.len())
+            .filter(|&i| !steps[i].info.blow_up)
+            .collect();
+        let views = drawn
+            .iter()
+            .map(|&i| {
+                Ok(SceneView {
+                    scene: self.copies[i].scene()?,
+                    object_link_poses: None,
+                    ghost_link_poses: None,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let frames = self.view.render_batch(&views)?;
+        let mut frame_of = vec![None; steps.len()];
+        for (k, &i) in drawn.iter().enumerate() {
+            frame_of[i] = Some(&frames[k]);
+        }
+        let mut out: Vec<Option<EnvStep>> = Vec::with_capacity(steps.len());
+        let mut ended = Vec::new();
+        for (i, step) in steps.into_iter().enumerate() {
+            let step = self.copies[i].finish_step(step, frame_of[i])?;
+            match self.tally.record(i, step) {
+                Recorded::Continues(s) => out.push(Some(*s)),
+                Recorded::Ended(step, episode) => {
+                    ended.push((i, step, episode));
+                    out.push(None);
+                }
+            }
+        }
+        if !ended.is_empty() {
+            let mut ids = Vec::with_capacity(ended.len());
+            let mut proprio = Vec::with_capacity(ended.len());
+            let mut infos = Vec::with_capacity(ended.len());
+            for (i, _, _) in &ended {
+                let (p, info) = self.copies[*i].inner.reset(None)?;
+                ids.push(*i);
+                proprio.push(p);
+                infos.push(info);
+            }
+            let firsts = self.first_observations(&ids, proprio)?;
+            for (((i, step, episode), obs), info) in ended.into_iter().zip(firsts).zip(infos) {
+                out[i] = Some(EpisodeTally::ended(*step, episode, obs, info));
+            }
+        }
+        Ok(VecStep {
+            envs: out.into_iter().flatten().collect(),
+        })
+    }
+}
+
+impl VecEnv for PixelVecEnv {
+    fn num_envs(&self) -> usize {
+        self.copies.len()
+    }
+
+    fn observation_space(&self) -> &Space {
+        &self.space
+    }
+
+    fn action_space(&self) -> &BoxSpace {
+        self.copies[0].inner.action_space()
+    }
+
+    fn reset(&mut self, seed: Option<u64>) -> Result<VecReset> {
+        self.running = false;
+        let mut proprio = Vec::with_capacity(self.copies.len());
+        let mut infos = Vec::with_capacity(self.copies.len());
+        for (i, c) in self.copies.iter_mut().enumerate() {
+            let (p, info) = c.inner.reset(seed.map(|s| s.wrapping_add(i as u64)))?;
+            proprio.push(p);
+            infos.push(info);
+        }
+        let ids: Vec<usize> = (0..self.copies.len()).collect();
+        let obs = self.first_observations(&ids, proprio)?;
+        self.tally.reset();
+        self.running = true;
+        Ok(VecReset { obs, infos })
+    }
+
+    /// As `SyncVecEnv::step`: a bad batch leaves every copy as it was; a failure inside a
+    /// copy or the renderer leaves the vector env refusing to step until `reset`.
+    fn step(&mut self, actions: &[f32]) -> Result<VecStep> {
+        check_batch_actions(
+            self.running,
+            self.copies[0].inner.action_space(),
+            self.copies.len(),
+            actions,
+        )?;
+        let r = self.step_all(actions);
+        if r.is_err() {
+            self.running = false;
+        }
+        r
     }
 }

@@ -238,3 +238,46 @@ fn scenes_of_several_envs_render_in_one_batch_as_alone() {
     let e = view.render_batch(&bad).unwrap_err().to_string();
     assert!(e.contains("view 1") && e.contains("link poses"), "{e}");
 }
+
+#[test]
+fn a_pixel_vector_env_renders_in_batches_what_single_pixel_envs_render() {
+    use origami_core::env::{SyncVecEnv, VecEnv};
+    use origami_sim::pixels::PixelVecEnv;
+    let mut cfg = EnvConfig::new(Task::KnifeB);
+    // Short episodes, so that auto-resets (and their batched goal frames) happen.
+    cfg.max_episode_steps = 4;
+    let pixels = PixelConfig::default();
+    let mut batched = match PixelVecEnv::new(cfg.clone(), pixels, 3) {
+        Ok(v) => v,
+        Err(e) if is_no_adapter(&e) && std::env::var_os("ORIGAMI_REQUIRE_GPU").is_none() => {
+            eprintln!("skipping the pixels test: {e}");
+            return;
+        }
+        Err(e) => panic!("cannot create the pixel vector env: {e}"),
+    };
+    let singles = (0..3)
+        .map(|_| PixelEnv::new(cfg.clone(), pixels).unwrap())
+        .collect();
+    let mut one_by_one = SyncVecEnv::new(singles).unwrap();
+    assert_eq!(batched.observation_space(), one_by_one.observation_space());
+    assert!(batched.step(&[0.0; 9]).is_err(), "step before reset");
+    assert_eq!(
+        batched.reset(Some(5)).unwrap(),
+        one_by_one.reset(Some(5)).unwrap()
+    );
+    let mut ends = 0;
+    for t in 0..9 {
+        let a: Vec<f32> = (0..9).map(|k| ((t * 9 + k) as f32 * 0.37).sin()).collect();
+        let (b, s) = (batched.step(&a).unwrap(), one_by_one.step(&a).unwrap());
+        assert_eq!(b, s, "step {t}");
+        ends += b.envs.iter().filter(|e| e.done()).count();
+    }
+    assert_eq!(ends, 6, "two time limits for each of the three copies");
+    let mut bad = vec![0.0; 9];
+    bad[2] = f32::NAN;
+    assert!(batched.step(&bad).unwrap_err().is_bad_input());
+    assert!(
+        batched.step(&[0.0; 9]).is_ok(),
+        "a refused batch leaves it usable"
+    );
+}

@@ -31,7 +31,8 @@ pub use observation::{FrameStacker, ImageObs, Observation};
 pub use space::{BoxSpace, DictSpace, ImageSpace, Space};
 pub use time_limit::TimeLimit;
 pub use vector::{
-    EnvStep, EpisodeStats, SyncVecEnv, VecEnv, VecReset, VecStep, check_batch_actions,
+    EnvStep, EpisodeStats, EpisodeTally, Recorded, SyncVecEnv, VecEnv, VecReset, VecStep,
+    check_batch_actions,
 };
 
 use crate::error::OrigamiError;

@@ -1,6 +1,6 @@
 //! Vectorised environments: several copies stepped together, reset automatically.
 
-use super::api::Env;
+use super::api::{Env, Step};
 use super::info::Info;
 use super::observation::Observation;
 use super::space::{BoxSpace, Space};
@@ -145,12 +145,87 @@ pub fn check_batch_actions(
     Ok(())
 }
 
+/// The auto-reset bookkeeping of a vector env: each copy's running return and length, and
+/// the [`EnvStep`] a step makes (shared by [`SyncVecEnv`] and vector envs that take their
+/// steps in phases, such as origami-sim's batched pixel env).
+#[derive(Clone, Debug)]
+pub struct EpisodeTally {
+    returns: Vec<f64>,
+    lengths: Vec<usize>,
+}
+
+impl EpisodeTally {
+    /// For `n` copies, every episode just started.
+    pub fn new(n: usize) -> Self {
+        Self {
+            returns: vec![0.0; n],
+            lengths: vec![0; n],
+        }
+    }
+
+    /// Every copy starts a new episode.
+    pub fn reset(&mut self) {
+        self.returns.fill(0.0);
+        self.lengths.fill(0);
+    }
+
+    /// Counts copy `i`'s step; a step that does not end the episode is its [`EnvStep`].
+    /// Otherwise the step comes back, with the episode's statistics, for the caller to reset
+    /// the copy and hand the new episode's first observation to [`Self::ended`].
+    pub fn record(&mut self, i: usize, step: Step) -> Recorded {
+        self.returns[i] += step.reward;
+        self.lengths[i] += 1;
+        if !step.done() {
+            return Recorded::Continues(Box::new(EnvStep {
+                obs: step.obs,
+                reward: step.reward,
+                terminated: step.terminated,
+                truncated: step.truncated,
+                info: step.info,
+                final_observation: None,
+                final_info: None,
+                episode: None,
+            }));
+        }
+        let episode = EpisodeStats {
+            episode_return: self.returns[i],
+            length: self.lengths[i],
+        };
+        self.returns[i] = 0.0;
+        self.lengths[i] = 0;
+        Recorded::Ended(Box::new(step), episode)
+    }
+
+    /// The [`EnvStep`] of a step that ended an episode, after the copy's reset gave `obs`
+    /// and `info`.
+    pub fn ended(step: Step, episode: EpisodeStats, obs: Observation, info: Info) -> EnvStep {
+        EnvStep {
+            obs,
+            reward: step.reward,
+            terminated: step.terminated,
+            truncated: step.truncated,
+            info,
+            final_observation: Some(step.obs),
+            final_info: Some(step.info),
+            episode: Some(episode),
+        }
+    }
+}
+
+/// What [`EpisodeTally::record`] made of a step.
+#[derive(Debug)]
+pub enum Recorded {
+    /// The episode goes on: the step as the vector env hands it back.
+    Continues(Box<EnvStep>),
+    /// The episode ended: the step and the episode's statistics; the copy needs a reset.
+    Ended(Box<Step>, EpisodeStats),
+}
+
 /// A [`VecEnv`] that steps its environments one after another on the calling thread.
 #[derive(Clone, Debug)]
 pub struct SyncVecEnv<E> {
     envs: Vec<E>,
-    returns: Vec<f64>,
-    lengths: Vec<usize>,
+    tally: EpisodeTally,
     running: bool,
 }
 
@@ -172,8 +247,7 @@ impl<E: Env> SyncVecEnv<E> {
         let n = envs.len();
         Ok(Self {
             envs,
-            returns: vec![0.0; n],
-            lengths: vec![0; n],
+            tally: EpisodeTally::new(n),
             running: false,
         })
     }
@@ -196,37 +270,13 @@ impl<E: Env> SyncVecEnv<E> {
     /// Steps sub-environment `i`, resetting it when its episode ends.
     fn step_one(&mut self, i: usize, action: &[f32]) -> Result<EnvStep> {
         let step = self.envs[i].step(action)?;
-        self.returns[i] += step.reward;
-        self.lengths[i] += 1;
-        if !step.done() {
-            return Ok(EnvStep {
-                obs: step.obs,
-                reward: step.reward,
-                terminated: step.terminated,
-                truncated: step.truncated,
-                info: step.info,
-                final_observation: None,
-                final_info: None,
-                episode: None,
-            });
+        match self.tally.record(i, step) {
+            Recorded::Continues(s) => Ok(*s),
+            Recorded::Ended(step, episode) => {
+                let (obs, info) = self.envs[i].reset(None)?;
+                Ok(EpisodeTally::ended(*step, episode, obs, info))
+            }
         }
-        let episode = EpisodeStats {
-            episode_return: self.returns[i],
-            length: self.lengths[i],
-        };
-        let (obs, info) = self.envs[i].reset(None)?;
-        self.returns[i] = 0.0;
-        self.lengths[i] = 0;
-        Ok(EnvStep {
-            obs,
-            reward: step.reward,
-            terminated: step.terminated,
-            truncated: step.truncated,
-            info,
-            final_observation: Some(step.obs),
-            final_info: Some(step.info),
-            episode: Some(episode),
-        })
     }
 }
 
@@ -254,8 +304,7 @@ impl<E: Env> VecEnv for SyncVecEnv<E> {
             out.obs.push(obs);
             out.infos.push(info);
         }
-        self.returns.fill(0.0);
-        self.lengths.fill(0);
+        self.tally.reset();
         self.running = true;
         Ok(out)
     }
