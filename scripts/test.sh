@@ -27,6 +27,9 @@ if ! ls /usr/share/vulkan/icd.d/lvp_icd*.json >/dev/null 2>&1; then
   fi
 fi
 if ls /usr/share/vulkan/icd.d/lvp_icd*.json >/dev/null 2>&1; then export ORIGAMI_REQUIRE_GPU=1; fi
+# lavapipe draws on the calling thread: faster for the tests' small frames on 2 cores
+# (origami_sim::render::prefer_inline_software_rasterizer, which the binaries apply).
+export LP_NUM_THREADS="${LP_NUM_THREADS:-0}"
 
 echo "== cargo test (release)"
 cargo test --release --workspace --all-targets "$@"

@@ -16,13 +16,17 @@ fn steps_per_s(v: &mut dyn VecEnv, steps: usize) -> f64 {
     v.reset(Some(0)).expect("reset");
     let t0 = Instant::now();
     for _ in 0..steps {
-        let a: Vec<f32> = (0..3 * n).map(|_| rng.random_range(-1.0f32..=1.0)).collect();
+        let a: Vec<f32> = (0..3 * n)
+            .map(|_| rng.random_range(-1.0f32..=1.0))
+            .collect();
         v.step(&a).expect("step");
     }
     (steps * n) as f64 / t0.elapsed().as_secs_f64()
 }
 
 fn main() {
+    // SAFETY: first thing in main, no other thread yet.
+    unsafe { origami_sim::render::prefer_inline_software_rasterizer() };
     let arg = |i: usize, default: usize| {
         std::env::args()
             .nth(i)

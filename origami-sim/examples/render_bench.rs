@@ -7,6 +7,8 @@
 use origami_sim::render::bench::ruler_scene_fps;
 
 fn main() {
+    // SAFETY: first thing in main, no other thread yet.
+    unsafe { origami_sim::render::prefer_inline_software_rasterizer() };
     let scale: f64 = std::env::args()
         .nth(1)
         .and_then(|s| s.parse().ok())

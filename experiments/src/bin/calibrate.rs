@@ -88,7 +88,7 @@ impl Operator for Terminal {
 }
 
 fn main() {
-    experiments::restore_sigpipe();
+    experiments::process_setup();
     let args = Args::parse();
     std::process::exit(match run(&args) {
         Ok(()) => 0,

@@ -16,7 +16,7 @@ struct Cli {
 }
 
 fn main() {
-    experiments::restore_sigpipe();
+    experiments::process_setup();
     let cli = Cli::parse();
     let result = evaluate_main(&cli.eval, |extra| {
         let field = |k: &str| {

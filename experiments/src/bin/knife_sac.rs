@@ -32,7 +32,7 @@ struct Cli {
 }
 
 fn main() {
-    experiments::restore_sigpipe();
+    experiments::process_setup();
     let cli = Cli::parse();
     let task = match cli.knife {
         Knife::A => Task::KnifeA,

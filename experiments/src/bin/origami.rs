@@ -3,7 +3,7 @@
 use clap::Parser;
 
 fn main() {
-    experiments::restore_sigpipe();
+    experiments::process_setup();
     let cli = experiments::cli::Cli::parse();
     std::process::exit(experiments::cli::main_with(cli));
 }

@@ -17,7 +17,7 @@ struct Args {
 }
 
 fn main() {
-    experiments::restore_sigpipe();
+    experiments::process_setup();
     let args = Args::parse();
     let report = run_all(&PerfOptions { quick: args.quick });
     if args.json {

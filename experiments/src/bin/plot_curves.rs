@@ -24,7 +24,7 @@ struct Args {
 }
 
 fn main() {
-    experiments::restore_sigpipe();
+    experiments::process_setup();
     let args = Args::parse();
     let result = plot::load_curves(&args.runs)
         .and_then(|c| plot::plot(&c, &args.out, (args.width, args.height)));

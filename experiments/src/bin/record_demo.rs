@@ -73,7 +73,7 @@ fn run(args: &Args) -> Result<(), OrigamiError> {
 }
 
 fn main() -> ExitCode {
-    experiments::restore_sigpipe();
+    experiments::process_setup();
     let args = match Args::try_parse() {
         Ok(a) => a,
         Err(e) => {

@@ -177,7 +177,7 @@ fn run(args: &Args) -> Result<serde_json::Value> {
 }
 
 fn main() -> ExitCode {
-    experiments::restore_sigpipe();
+    experiments::process_setup();
     let args = Args::parse();
     let result = run(&args);
     if let Ok(r) = &result {

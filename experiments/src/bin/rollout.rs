@@ -108,7 +108,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
 }
 
 fn main() -> ExitCode {
-    experiments::restore_sigpipe();
+    experiments::process_setup();
     let args = Args::parse();
     match run(&args) {
         Ok(report) => {

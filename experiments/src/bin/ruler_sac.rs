@@ -18,7 +18,7 @@ struct Cli {
 }
 
 fn main() {
-    experiments::restore_sigpipe();
+    experiments::process_setup();
     let cli = Cli::parse();
     let settings = cli
         .train

@@ -24,7 +24,7 @@ struct Args {
 }
 
 fn main() {
-    experiments::restore_sigpipe();
+    experiments::process_setup();
     let args = Args::parse();
     std::process::exit(match run(&args) {
         Ok(()) => 0,

@@ -29,6 +29,26 @@ use std::collections::HashMap;
 /// Start of the message of the error returned when no graphics adapter exists at all.
 pub const NO_ADAPTER: &str = "no graphics adapter found";
 
+/// Environment variable that sets Mesa llvmpipe's (lavapipe's) rasterizer threads.
+pub const LLVMPIPE_THREADS_VAR: &str = "LP_NUM_THREADS";
+
+/// Makes Mesa's software rasterizer (lavapipe, llvmpipe) draw on the submitting thread
+/// instead of its worker threads, unless `LP_NUM_THREADS` is set already; no effect on other
+/// drivers. Why: every render pass hands its tiles to the workers and waits for them, and on
+/// the project's 2-core VMs those thread wake-ups cost more than drawing a small frame:
+/// `render_bench` on a quiet machine, default against inline, 84_batch16 3,391 -> 5,664 frames/s,
+/// 84 2,531 -> 3,069, 256_batch16 1,121 -> 1,073, 256 1,113 -> 1,043.
+///
+/// # Safety
+/// Sets a process environment variable: call it before any other thread exists (first thing
+/// in `main`) and before the first renderer is made, since the driver reads it once.
+pub unsafe fn prefer_inline_software_rasterizer() {
+    if std::env::var_os(LLVMPIPE_THREADS_VAR).is_none() {
+        // SAFETY: the caller guarantees no other thread runs (see above).
+        unsafe { std::env::set_var(LLVMPIPE_THREADS_VAR, "0") };
+    }
+}
+
 /// Whether an error is the "no graphics adapter" error of [`Renderer::new`] (tests use it to
 /// skip on machines without any Vulkan or GL driver).
 pub fn is_no_adapter(e: &OrigamiError) -> bool {
