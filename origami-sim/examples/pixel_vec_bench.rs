@@ -4,24 +4,12 @@
 //!
 //! `cargo run --release -p origami-sim --example pixel_vec_bench -- [K] [STEPS]`
 
-use origami_core::env::{SyncVecEnv, VecEnv};
+use origami_core::env::{SyncVecEnv, VecEnv, random_steps_per_s};
 use origami_sim::pixels::{PixelConfig, PixelEnv, PixelVecEnv};
 use origami_sim::{EnvConfig, Task};
-use rand::{RngExt, SeedableRng};
-use std::time::Instant;
 
 fn steps_per_s(v: &mut dyn VecEnv, steps: usize) -> f64 {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let n = v.num_envs();
-    v.reset(Some(0)).expect("reset");
-    let t0 = Instant::now();
-    for _ in 0..steps {
-        let a: Vec<f32> = (0..3 * n)
-            .map(|_| rng.random_range(-1.0f32..=1.0))
-            .collect();
-        v.step(&a).expect("step");
-    }
-    (steps * n) as f64 / t0.elapsed().as_secs_f64()
+    random_steps_per_s(v, steps, 0).expect("rollout")
 }
 
 fn main() {

@@ -4,9 +4,8 @@
 //!
 //! `cargo run --release -p origami-sim --example vec_bench [-- STEPS_PER_ENV]`
 
-use origami_core::env::{Env, VecEnv};
+use origami_core::env::{SyncVecEnv, random_steps_per_s};
 use origami_sim::{EnvConfig, ObsMode, ParVecEnv, SimEnv, Task};
-use rand::{RngExt, SeedableRng};
 use std::time::Instant;
 
 fn env() -> SimEnv {
@@ -15,31 +14,13 @@ fn env() -> SimEnv {
 
 /// Steps per second of one env driven on the calling thread.
 fn single(seed: u64, steps: usize) -> f64 {
-    let mut e = env();
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    e.reset(Some(seed)).expect("reset");
-    let t0 = Instant::now();
-    for _ in 0..steps {
-        let a = [0; 3].map(|_| rng.random_range(-1.0f32..=1.0));
-        if e.step(&a).expect("step").done() {
-            e.reset(None).expect("reset");
-        }
-    }
-    steps as f64 / t0.elapsed().as_secs_f64()
+    let mut v = SyncVecEnv::new(vec![env()]).expect("vector env of one");
+    random_steps_per_s(&mut v, steps, seed).expect("rollout")
 }
 
 fn vector(k: usize, threads: usize, steps_per_env: usize) -> f64 {
     let mut v = ParVecEnv::new((0..k).map(|_| env()).collect(), threads).expect("vector env");
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    v.reset(Some(0)).expect("reset");
-    let t0 = Instant::now();
-    for _ in 0..steps_per_env {
-        let a: Vec<f32> = (0..3 * k)
-            .map(|_| rng.random_range(-1.0f32..=1.0))
-            .collect();
-        v.step(&a).expect("step");
-    }
-    (steps_per_env * k) as f64 / t0.elapsed().as_secs_f64()
+    random_steps_per_s(&mut v, steps_per_env, 0).expect("rollout")
 }
 
 fn main() {

@@ -3,11 +3,9 @@
 //! a vector env with one copy per core on a pool of all cores (`env_steps_per_s_all`).
 
 use super::{PerfOptions, Report, Section};
-use origami_core::env::{Env, VecEnv};
+use origami_core::env::{SyncVecEnv, random_steps_per_s};
 use origami_sim::{ParVecEnv, SimEnv, Task};
-use rand::{RngExt, SeedableRng};
 use serde_json::{Map, Value, json};
-use std::time::Instant;
 
 /// Simulator throughput.
 pub struct SimEnvSteps;
@@ -18,17 +16,8 @@ fn env(task: Task, obs: &str) -> Result<SimEnv, String> {
 
 /// Control steps per second of one env on the calling thread.
 fn single(task: Task, obs: &str, steps: usize) -> Result<f64, String> {
-    let mut e = env(task, obs)?;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    e.reset(Some(0)).map_err(|e| e.to_string())?;
-    let t0 = Instant::now();
-    for _ in 0..steps {
-        let a = [0; 3].map(|_| rng.random_range(-1.0f32..=1.0));
-        if e.step(&a).map_err(|e| e.to_string())?.done() {
-            e.reset(None).map_err(|e| e.to_string())?;
-        }
-    }
-    Ok(steps as f64 / t0.elapsed().as_secs_f64())
+    let mut v = SyncVecEnv::new(vec![env(task, obs)?]).map_err(|e| e.to_string())?;
+    random_steps_per_s(&mut v, steps, 0).map_err(|e| e.to_string())
 }
 
 /// Control steps per second (all copies together) of a vector env of one copy per core.
@@ -38,19 +27,8 @@ fn vectorised(task: Task, obs: &str, steps_per_env: usize) -> Result<(f64, usize
         .map(|_| env(task, obs))
         .collect::<Result<Vec<_>, _>>()?;
     let mut v = ParVecEnv::new(envs, cores).map_err(|e| e.to_string())?;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    v.reset(Some(0)).map_err(|e| e.to_string())?;
-    let t0 = Instant::now();
-    for _ in 0..steps_per_env {
-        let a: Vec<f32> = (0..3 * cores)
-            .map(|_| rng.random_range(-1.0f32..=1.0))
-            .collect();
-        v.step(&a).map_err(|e| e.to_string())?;
-    }
-    Ok((
-        (steps_per_env * cores) as f64 / t0.elapsed().as_secs_f64(),
-        cores,
-    ))
+    let s = random_steps_per_s(&mut v, steps_per_env, 0).map_err(|e| e.to_string())?;
+    Ok((s, cores))
 }
 
 impl Section for SimEnvSteps {

@@ -32,7 +32,7 @@ pub use space::{BoxSpace, DictSpace, ImageSpace, Space};
 pub use time_limit::TimeLimit;
 pub use vector::{
     EnvStep, EpisodeStats, EpisodeTally, Recorded, SyncVecEnv, VecEnv, VecReset, VecStep,
-    check_batch_actions,
+    check_batch_actions, random_steps_per_s,
 };
 
 use crate::error::OrigamiError;

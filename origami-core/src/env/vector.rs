@@ -329,3 +329,27 @@ impl<E: Env> VecEnv for SyncVecEnv<E> {
         Ok(VecStep { envs })
     }
 }
+
+/// Control steps per second (all copies together) of `v` driven by uniform random actions
+/// for `steps` batches after a reset with `seed` (resets inside count): the throughput figure
+/// of `perf` and the vector-env benchmarks, measured the same way everywhere.
+pub fn random_steps_per_s(v: &mut dyn VecEnv, steps: usize, seed: u64) -> Result<f64> {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let (lo, hi) = (
+        v.action_space().low().to_vec(),
+        v.action_space().high().to_vec(),
+    );
+    let n = v.num_envs();
+    v.reset(Some(seed))?;
+    let mut a = vec![0.0f32; n * lo.len()];
+    let t0 = std::time::Instant::now();
+    for _ in 0..steps {
+        for (k, x) in a.iter_mut().enumerate() {
+            let d = k % lo.len();
+            *x = rng.random_range(lo[d]..=hi[d]);
+        }
+        v.step(&a)?;
+    }
+    Ok((steps * n) as f64 / t0.elapsed().as_secs_f64())
+}
