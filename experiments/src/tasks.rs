@@ -1,9 +1,11 @@
 //! The simulated tasks as the training, evaluation and rendering binaries build them: one
 //! place that turns a task name and an observation mode into an environment.
 
-use origami_core::Result;
-use origami_rl::SacConfig;
+use origami_core::env::Env;
+use origami_core::{OrigamiError, Result};
+use origami_rl::{Sac, SacConfig};
 use origami_sim::{EnvConfig, SimEnv, Task};
+use std::path::Path;
 
 /// Seed of the demonstration every camera-based model is discovered from: one recording per
 /// object (cached on disk by origami-sim), whatever the run's seed, as a user would record
@@ -34,4 +36,45 @@ pub fn sac_defaults() -> SacConfig {
         env_steps_per_update: 8,
         ..SacConfig::default()
     }
+}
+
+/// The deterministic SAC policy of the checkpoint or run directory `path`, checked to have
+/// been trained on `task` with observation mode `obs` and to fit `env`'s spaces (each a bad
+/// input error naming the path and what differs).
+pub fn load_task_policy(path: &Path, task: Task, obs: &str, env: &SimEnv) -> Result<Sac> {
+    if !path.exists() {
+        return Err(OrigamiError::invalid(format!(
+            "--policy {}: not random, scripted or an existing checkpoint directory",
+            path.display()
+        )));
+    }
+    let (sac, meta) = origami_rl::load_policy(path)?;
+    let field = |k: &str| meta.extra.get(k).and_then(|v| v.as_str()).unwrap_or("");
+    if field("task") != task.name() {
+        return Err(OrigamiError::invalid(format!(
+            "checkpoint {} was trained on task {:?}, not {:?}",
+            path.display(),
+            field("task"),
+            task.name()
+        )));
+    }
+    if field("obs") != obs {
+        return Err(OrigamiError::invalid(format!(
+            "checkpoint {} observes {:?}, not {obs:?}",
+            path.display(),
+            field("obs")
+        )));
+    }
+    let dim = env.observation_space().flat_dim().unwrap_or(0);
+    if dim != sac.obs_dim() || sac.act_dim() != env.action_space().dim() {
+        return Err(OrigamiError::invalid(format!(
+            "checkpoint {}: a policy of {} -> {} values cannot act in {} {obs} (-> {} values; trained before the observation changed?)",
+            path.display(),
+            sac.obs_dim(),
+            sac.act_dim(),
+            task.name(),
+            env.action_space().dim(),
+        )));
+    }
+    Ok(sac)
 }

@@ -91,6 +91,49 @@ fn knife_sac_runs_and_bad_input_exits_2() {
     );
     assert_eq!(json(&run_dir.join("summary.json"))["task"], "knife-b");
 
+    // rollout plays the trained policy, with what it did per episode; a policy of another
+    // task or observation mode is refused with exit 2.
+    let rollout = env!("CARGO_BIN_EXE_rollout");
+    let out = run(
+        rollout,
+        &[
+            "--task",
+            "knife-b",
+            "--obs",
+            "gt",
+            "--policy",
+            r,
+            "--episodes",
+            "2",
+            "--json",
+        ],
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let eps = report["episodes"].as_array().unwrap();
+    assert_eq!(eps.len(), 2);
+    for e in eps {
+        let closest = e["closest_contact_m"].as_f64().unwrap();
+        assert!(closest >= 0.0 && closest < 1.0, "{e}");
+        assert!(e["joint_error_start"].as_f64().unwrap() > 0.0, "{e}");
+        assert!(e["joint_error_end"].as_f64().unwrap() >= 0.0, "{e}");
+    }
+    for (task, obs) in [("knife-a", "gt"), ("knife-b", "origami")] {
+        let out = Command::new(rollout)
+            .args([
+                "--task",
+                task,
+                "--obs",
+                obs,
+                "--policy",
+                r,
+                "--episodes",
+                "1",
+            ])
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{task} {obs}");
+    }
+
     let missing = dir.path().join("nothing-here");
     let out = Command::new(env!("CARGO_BIN_EXE_evaluate"))
         .args([missing.to_str().unwrap(), "--episodes", "1"])

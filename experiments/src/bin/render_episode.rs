@@ -51,34 +51,16 @@ enum Policy {
     Sac(Box<origami_rl::Sac>),
 }
 
-fn policy(args: &Args, task: Task) -> Result<Policy> {
+fn policy(args: &Args, task: Task, env: &SimEnv) -> Result<Policy> {
     Ok(match args.policy.as_str() {
         "random" => Policy::Random(Box::new(rand_chacha::ChaCha8Rng::seed_from_u64(args.seed))),
         "scripted" => Policy::Scripted(ScriptedPolicy::new()),
-        path => {
-            let p = Path::new(path);
-            if !p.exists() {
-                return Err(OrigamiError::invalid(format!(
-                    "--policy {path:?}: not random, scripted or an existing checkpoint directory"
-                )));
-            }
-            let (sac, meta) = origami_rl::load_policy(p)?;
-            let field = |k: &str| meta.extra.get(k).and_then(|v| v.as_str()).unwrap_or("");
-            if field("task") != task.name() {
-                return Err(OrigamiError::invalid(format!(
-                    "checkpoint {path} was trained on task {:?}, not {:?}",
-                    field("task"),
-                    task.name()
-                )));
-            }
-            if field("obs") != "gt" {
-                return Err(OrigamiError::invalid(format!(
-                    "checkpoint {path} observes {:?}; render_episode runs gt policies",
-                    field("obs")
-                )));
-            }
-            Policy::Sac(Box::new(sac))
-        }
+        path => Policy::Sac(Box::new(experiments::tasks::load_task_policy(
+            Path::new(path),
+            task,
+            "gt",
+            env,
+        )?)),
     })
 }
 
@@ -103,20 +85,8 @@ fn run(args: &Args) -> Result<serde_json::Value> {
             args.fps
         )));
     }
-    let mut policy = policy(args, task)?;
     let mut env = SimEnv::new(EnvConfig::new(task), ObsMode::Gt)?;
-    if let Policy::Sac(sac) = &policy {
-        let dim = env.observation_space().flat_dim().unwrap_or(0);
-        if dim != sac.obs_dim() || sac.act_dim() != env.action_space().dim() {
-            return Err(OrigamiError::invalid(format!(
-                "policy of {} -> {} values cannot act in {} (-> {} values)",
-                sac.obs_dim(),
-                sac.act_dim(),
-                task.name(),
-                env.action_space().dim()
-            )));
-        }
-    }
+    let mut policy = policy(args, task, &env)?;
     let mut view = SceneRenderer::new(args.size)?;
     let (mut obs, _) = env.reset(Some(args.seed))?;
     let scene = env.scene().expect("reset made a scene");

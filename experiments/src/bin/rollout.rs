@@ -1,7 +1,9 @@
-//! `rollout`: runs a random or the scripted policy in the simulator and reports returns,
-//! successes and throughput (FORMATS.md §6).
+//! `rollout`: runs a random, the scripted or a trained SAC policy in the simulator and reports
+//! returns, successes and throughput (FORMATS.md §6), with per-episode diagnostics of what
+//! the policy did: how close the fingertip came to the part to push and how much of the
+//! joint error it removed.
 //!
-//! `rollout --task ruler --obs gt --policy scripted --episodes 100 --seed 0 --json`
+//! `rollout --task ruler --obs gt --policy scripted|random|RUN_DIR --episodes 100 --seed 0 --json`
 
 use clap::Parser;
 use origami_core::OrigamiError;
@@ -22,7 +24,8 @@ struct Args {
     /// Observation mode: gt, origami or keypoints.
     #[arg(long, default_value = "gt")]
     obs: String,
-    /// Policy: random or scripted.
+    /// Policy: random, scripted, or a SAC checkpoint / run directory trained on this task and
+    /// observation mode (its deterministic action).
     #[arg(long, default_value = "scripted")]
     policy: String,
     /// Number of episodes.
@@ -42,46 +45,77 @@ struct Args {
 enum Policy {
     Random(Box<rand_chacha::ChaCha8Rng>),
     Scripted(ScriptedPolicy),
+    Sac(Box<origami_rl::Sac>),
+}
+
+/// The largest joint error of the object, weighted like the scripted policy's choice: m for a
+/// prismatic joint, rad for a revolute one (as the env's Δq).
+fn joint_error(env: &origami_sim::SimEnv) -> f64 {
+    match (env.scene(), env.episode()) {
+        (Some(s), Some(e)) => s
+            .object_configuration()
+            .iter()
+            .zip(&e.goal_q)
+            .map(|(q, g)| (g - q).abs())
+            .fold(0.0, f64::max),
+        _ => f64::NAN,
+    }
+}
+
+/// Distance from the fingertip to where it would touch the part to push next, m (NaN when
+/// nothing is left to push).
+fn contact_distance_m(env: &origami_sim::SimEnv) -> f64 {
+    match (env.scene(), ScriptedPolicy::contact_point(env)) {
+        (Some(s), Some(c)) => (s.tool_pose().translation.vector - c.coords).norm(),
+        _ => f64::NAN,
+    }
 }
 
 fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
     let task = Task::parse(&args.task)?;
-    let mut policy = match args.policy.as_str() {
-        "random" => Policy::Random(Box::new(rand_chacha::ChaCha8Rng::seed_from_u64(args.seed))),
-        "scripted" => Policy::Scripted(ScriptedPolicy::new()),
-        other => {
-            return Err(OrigamiError::invalid(format!(
-                "--policy {other:?}: expected random or scripted"
-            )));
-        }
-    };
     if args.episodes == 0 {
         return Err(OrigamiError::invalid("--episodes must be at least 1"));
     }
     let mut cfg = EnvConfig::new(task);
     cfg.root_pose_obs = args.root_pose;
     let mut env = origami_sim::perception::make_env(cfg, &args.obs, experiments::tasks::DEMO_SEED)?;
+    let mut policy = match args.policy.as_str() {
+        "random" => Policy::Random(Box::new(rand_chacha::ChaCha8Rng::seed_from_u64(args.seed))),
+        "scripted" => Policy::Scripted(ScriptedPolicy::new()),
+        path => Policy::Sac(Box::new(experiments::tasks::load_task_policy(
+            std::path::Path::new(path),
+            task,
+            &args.obs,
+            &env,
+        )?)),
+    };
     let mut episodes = Vec::with_capacity(args.episodes);
     let (mut total_steps, mut successes, mut blow_ups) = (0usize, 0usize, 0usize);
     let t0 = Instant::now();
     for e in 0..args.episodes {
-        env.reset(Some(args.seed.wrapping_add(e as u64)))?;
+        let (mut obs, _) = env.reset(Some(args.seed.wrapping_add(e as u64)))?;
         if let Policy::Scripted(p) = &mut policy {
             p.reset();
         }
         let (mut ret, mut steps) = (0.0, 0usize);
+        let start_error = joint_error(&env);
+        let mut closest_m = contact_distance_m(&env);
         let last = loop {
-            let action = match &mut policy {
-                Policy::Random(rng) => [0; 3].map(|_| rng.random_range(-1.0f32..=1.0)),
-                Policy::Scripted(p) => p.act(&env),
+            let action: Vec<f32> = match &mut policy {
+                Policy::Random(rng) => (0..3).map(|_| rng.random_range(-1.0f32..=1.0)).collect(),
+                Policy::Scripted(p) => p.act(&env).to_vec(),
+                Policy::Sac(sac) => sac.act(&obs.flatten()?, 1, None)?,
             };
             let s = env.step(&action)?;
             ret += s.reward;
             steps += 1;
+            closest_m = closest_m.min(contact_distance_m(&env));
             if s.done() {
                 break s;
             }
+            obs = s.obs;
         };
+        let end_error = joint_error(&env);
         total_steps += steps;
         successes += usize::from(last.info.success);
         blow_ups += usize::from(last.info.blow_up);
@@ -91,6 +125,9 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
             "steps": steps,
             "blow_up": last.info.blow_up,
             "max_link_error_m": last.info.extra("max_link_error_m"),
+            "closest_contact_m": closest_m,
+            "joint_error_start": start_error,
+            "joint_error_end": end_error,
         }));
     }
     let secs = t0.elapsed().as_secs_f64();
