@@ -113,7 +113,7 @@ fn knife_sac_runs_and_bad_input_exits_2() {
     assert_eq!(eps.len(), 2);
     for e in eps {
         let closest = e["closest_contact_m"].as_f64().unwrap();
-        assert!(closest >= 0.0 && closest < 1.0, "{e}");
+        assert!((0.0..1.0).contains(&closest), "{e}");
         assert!(e["joint_error_start"].as_f64().unwrap() > 0.0, "{e}");
         assert!(e["joint_error_end"].as_f64().unwrap() >= 0.0, "{e}");
     }

@@ -60,6 +60,13 @@ pub struct Meta {
     pub action_low: Vec<f32>,
     /// Upper action bounds.
     pub action_high: Vec<f32>,
+    /// Observation space bounds the policy normalises by (empty: none, e.g. a dict space or
+    /// a checkpoint from before normalisation).
+    #[serde(default)]
+    pub obs_low: Vec<f32>,
+    /// Upper observation bounds.
+    #[serde(default)]
+    pub obs_high: Vec<f32>,
     /// The run's config.
     pub config: SacConfig,
     /// Loop counters and statistics.

@@ -65,6 +65,12 @@ pub struct SacConfig {
     pub checkpoint_interval: u64,
     /// Store the replay buffer in checkpoints, which a bit-identical resume needs.
     pub save_replay_buffer: bool,
+    /// Scale every observation value into [-1, 1] by its space's bounds before the networks
+    /// (values without finite bounds pass unchanged). Ours: task signals such as a knife's
+    /// Δq (metres, +-0.04) would otherwise enter 25 times smaller than the joint angles
+    /// beside them; the bounds are fixed, so unlike SB3's running `VecNormalize` a
+    /// checkpoint needs no normaliser state.
+    pub normalize_obs: bool,
     /// Burn device the networks run on.
     pub backend: Backend,
 }
@@ -98,6 +104,7 @@ impl Default for SacConfig {
             log_interval: 2_000,
             checkpoint_interval: 100_000,
             save_replay_buffer: true,
+            normalize_obs: true,
             backend: Backend::Flex,
         }
     }

@@ -126,6 +126,11 @@ pub struct Sac {
     scale_host: Vec<f32>,
     bias_host: Vec<f32>,
     log_scale_sum: f64,
+    /// Observation normalisation `(x - centre) * inv_half` per value; empty: none.
+    obs_centre: Vec<f32>,
+    obs_inv_half: Vec<f32>,
+    /// The bounds they came from (for checkpoints).
+    obs_bounds: (Vec<f32>, Vec<f32>),
     actor: EnsembleMlp,
     critic: EnsembleMlp,
     critic_target: EnsembleMlp,
@@ -240,6 +245,9 @@ impl Sac {
             log_scale_sum: scale_host.iter().map(|s| f64::from(*s).ln()).sum(),
             scale_host,
             bias_host,
+            obs_centre: Vec::new(),
+            obs_inv_half: Vec::new(),
+            obs_bounds: (Vec::new(), Vec::new()),
             actor_opt: Adam::new(&actor.params, cfg.policy_lr),
             critic_opt: Adam::new(&critic.params, cfg.q_lr),
             critic_target: critic.clone(),
@@ -283,6 +291,63 @@ impl Sac {
         &self.device
     }
 
+    /// Normalises observations by the bounds `low`, `high` of their space from now on, when
+    /// the config's `normalize_obs` is on (values whose bounds are not finite, or equal,
+    /// pass unchanged); part of the policy, so a checkpoint's meta keeps the bounds.
+    pub fn set_obs_bounds(&mut self, low: &[f32], high: &[f32]) -> Result<()> {
+        if low.len() != self.obs_dim || high.len() != self.obs_dim {
+            return Err(OrigamiError::invalid(format!(
+                "SAC: observation bounds of {} and {} values for observations of {}",
+                low.len(),
+                high.len(),
+                self.obs_dim
+            )));
+        }
+        if !self.cfg.normalize_obs {
+            self.clear_obs_bounds();
+            return Ok(());
+        }
+        self.obs_bounds = (low.to_vec(), high.to_vec());
+        let usable = |l: f32, h: f32| l.is_finite() && h.is_finite() && h > l;
+        self.obs_centre = low
+            .iter()
+            .zip(high)
+            .map(|(&l, &h)| if usable(l, h) { 0.5 * (l + h) } else { 0.0 })
+            .collect();
+        self.obs_inv_half = low
+            .iter()
+            .zip(high)
+            .map(|(&l, &h)| if usable(l, h) { 2.0 / (h - l) } else { 1.0 })
+            .collect();
+        Ok(())
+    }
+
+    /// Stops normalising observations.
+    pub fn clear_obs_bounds(&mut self) {
+        self.obs_centre.clear();
+        self.obs_inv_half.clear();
+        self.obs_bounds = (Vec::new(), Vec::new());
+    }
+
+    /// The observation bounds in use (both empty: no normalisation).
+    pub fn obs_bounds(&self) -> (&[f32], &[f32]) {
+        (&self.obs_bounds.0, &self.obs_bounds.1)
+    }
+
+    /// `rows` observations as the networks' input (normalised when bounds are set).
+    fn obs_tensor(&self, data: &[f32], rows: usize) -> Tensor<3> {
+        if self.obs_centre.is_empty() {
+            return self.tensor(data, rows, self.obs_dim);
+        }
+        let d = self.obs_dim;
+        let x: Vec<f32> = data
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| (v - self.obs_centre[i % d]) * self.obs_inv_half[i % d])
+            .collect();
+        Tensor::from_data(TensorData::new(x, [1, rows, d]), &self.device)
+    }
+
     fn tensor(&self, data: &[f32], rows: usize, cols: usize) -> Tensor<3> {
         Tensor::from_data(
             TensorData::new(data.to_vec(), [1, rows, cols]),
@@ -305,7 +370,7 @@ impl Sac {
     /// normals), or the deterministic `tanh(mean)` when `noise` is None.
     pub fn act(&self, obs: &[f32], rows: usize, noise: Option<&[f32]>) -> Result<Vec<f32>> {
         self.check_rows(obs, rows, self.obs_dim, "observation")?;
-        let x = self.tensor(obs, rows, self.obs_dim);
+        let x = self.obs_tensor(obs, rows);
         let (mean, log_std) = self.actor_head(&self.actor.params, x);
         let action = match noise {
             Some(n) => {
@@ -362,7 +427,7 @@ impl Sac {
 
     fn target_tensor(&self, b: &Batch, noise: &[f32], alpha: f64) -> Tensor<3> {
         let n = b.len;
-        let next_obs = self.tensor(&b.next_obs, n, self.obs_dim);
+        let next_obs = self.obs_tensor(&b.next_obs, n);
         let (mean, log_std) = self.actor_head(&self.actor.params, next_obs.clone());
         let noise = self.tensor(noise, n, self.act_dim);
         let (next_a, next_log_pi) = squashed_sample(
@@ -396,7 +461,7 @@ impl Sac {
         let y = self.target_tensor(batch, &noise[..half], alpha).autodiff();
 
         // Critics: both in one batched pass; gradients only for the critic weights.
-        let obs = self.tensor(&batch.obs, n, self.obs_dim).autodiff();
+        let obs = self.obs_tensor(&batch.obs, n).autodiff();
         let act = self.tensor(&batch.actions, n, self.act_dim).autodiff();
         let tracked = self.critic.tracked();
         let q = EnsembleMlp::forward_with(&tracked, Tensor::cat(vec![obs.clone(), act], 2));

@@ -164,10 +164,15 @@ fn mlp_f64(params: &[Vec<f32>], sizes: &[usize], members: usize, e: usize, x: &[
 }
 
 fn small_sac(seed: u64) -> (Sac, SacConfig) {
-    let cfg = SacConfig {
+    small_sac_with(seed, |_| {})
+}
+
+fn small_sac_with(seed: u64, edit: impl FnOnce(&mut SacConfig)) -> (Sac, SacConfig) {
+    let mut cfg = SacConfig {
         hidden: vec![16, 8],
         ..SacConfig::default()
     };
+    edit(&mut cfg);
     let space = BoxSpace::new(vec![-1.0, 0.0], vec![1.0, 4.0]).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     (Sac::new(&cfg, 3, &space, &dev(), &mut rng).unwrap(), cfg)
@@ -272,4 +277,34 @@ fn actions_stay_inside_the_box() {
     }
     let det = sac.act(&obs, 1, None).unwrap();
     assert_eq!(det, sac.act(&obs, 1, None).unwrap());
+}
+
+#[test]
+fn observations_are_normalised_by_their_bounds_and_only_when_asked() {
+    let (lo, hi) = (vec![-2.0f32, 0.0, 5.0], vec![2.0f32, 0.04, f32::INFINITY]);
+    let raw = [1.0f32, 0.03, 7.0, -2.0, 0.0, 9.0];
+    // The closed form: (x - centre) / half-width, the unbounded third value as it is.
+    let scaled = [0.5f32, 0.5, 7.0, -1.0, -1.0, 9.0];
+    let (mut with, _) = small_sac(4);
+    with.set_obs_bounds(&lo, &hi).unwrap();
+    let (plain, _) = small_sac(4);
+    let a = with.act(&raw, 2, None).unwrap();
+    let b = plain.act(&scaled, 2, None).unwrap();
+    for (x, y) in a.iter().zip(&b) {
+        assert!((x - y).abs() < 1e-6, "{a:?} vs {b:?}");
+    }
+    assert_eq!(with.obs_bounds(), (&lo[..], &hi[..]));
+    assert!(
+        with.set_obs_bounds(&lo[..2], &hi)
+            .unwrap_err()
+            .is_bad_input()
+    );
+    // normalize_obs = false: the bounds are ignored.
+    let (mut off, _) = small_sac_with(4, |c| c.normalize_obs = false);
+    off.set_obs_bounds(&lo, &hi).unwrap();
+    assert_eq!(
+        off.act(&raw, 2, None).unwrap(),
+        plain.act(&raw, 2, None).unwrap()
+    );
+    assert!(off.obs_bounds().0.is_empty());
 }

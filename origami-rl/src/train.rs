@@ -112,6 +112,9 @@ pub fn run<E: Env, F: Fn(u64) -> Result<E>>(
     let (obs_dim, act_dim) = (collector.obs_dim(), space.dim());
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut sac = Sac::new(&cfg, obs_dim, &space, &device, &mut rng)?;
+    if let Some(b) = collector.env().observation_space().as_box() {
+        sac.set_obs_bounds(b.low(), b.high())?;
+    }
     let mut replay = ReplayBuffer::new(cfg.buffer_size, obs_dim, act_dim)?;
     let mut progress = Progress {
         next_log: cfg.log_interval,
@@ -137,6 +140,13 @@ pub fn run<E: Env, F: Fn(u64) -> Result<E>>(
                 ck.meta.obs_dim,
                 ck.meta.act_dim
             )));
+        }
+        // The policy normalises as it was trained to: by the bounds its checkpoint kept, or
+        // not at all for a run from before normalisation.
+        if ck.meta.obs_low.is_empty() {
+            sac.clear_obs_bounds();
+        } else {
+            sac.set_obs_bounds(&ck.meta.obs_low, &ck.meta.obs_high)?;
         }
         sac.load_state(&ck.sac)?;
         collector.restore(ck.collector)?;
@@ -414,6 +424,8 @@ fn save<E: Env>(
         act_dim: sac.act_dim(),
         action_low: space.low().to_vec(),
         action_high: space.high().to_vec(),
+        obs_low: sac.obs_bounds().0.to_vec(),
+        obs_high: sac.obs_bounds().1.to_vec(),
         config: cfg.clone(),
         progress: progress.clone(),
         rng_word_pos: rng.get_word_pos().to_string(),
@@ -511,6 +523,9 @@ pub fn load_policy(path: &Path) -> Result<(Sac, Meta)> {
     let device = ck.meta.config.backend.device()?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let mut sac = Sac::new(&ck.meta.config, ck.meta.obs_dim, &space, &device, &mut rng)?;
+    if !ck.meta.obs_low.is_empty() {
+        sac.set_obs_bounds(&ck.meta.obs_low, &ck.meta.obs_high)?;
+    }
     sac.load_state(&ck.sac)?;
     Ok((sac, ck.meta))
 }
