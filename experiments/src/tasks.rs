@@ -27,9 +27,9 @@ pub fn make_env_shaped(task: Task, obs: &str, shaping: f64) -> Result<SimEnv> {
 }
 
 /// The SAC defaults of `ruler_sac` and `knife_sac`: a budget that ends within 30 minutes on
-/// a 2-core laptop. The update is the bottleneck (about 48 per second on one core): 500k
-/// environment steps at one update per 8 steps are 62.5k updates, about 22 minutes, plus the
-/// environment steps and the evaluations.
+/// a 2-core laptop. The update is the bottleneck (88 per second on one quiet core here, about
+/// 50 under load): 500k environment steps at one update per 8 steps are 62.5k updates, 12 to
+/// 21 minutes, plus the environment steps and the evaluations.
 pub fn sac_defaults() -> SacConfig {
     SacConfig {
         total_steps: 500_000,
