@@ -172,8 +172,18 @@ fn draw(curves: &[Curve], path: &Path, size: (u32, u32)) -> Result<()> {
             .y_label_area_size(60)
             .build_cartesian_2d(0.0..max_step, y0..y1)
             .map_err(plot_err)?;
+        // Steps in thousands (or millions): plain floats ("10000.0") overlap at this width.
+        let step_label = |x: &f64| {
+            if max_step >= 2e6 {
+                format!("{:.1}M", x / 1e6)
+            } else {
+                format!("{:.0}k", x / 1e3)
+            }
+        };
         chart
             .configure_mesh()
+            .x_labels(6)
+            .x_label_formatter(&step_label)
             .x_desc("environment steps")
             .y_desc(title)
             .label_style(("sans-serif", 14))
