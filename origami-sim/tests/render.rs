@@ -149,17 +149,8 @@ fn depth_agrees_with_rapier_ray_casts_away_from_edges() {
     };
     let set = table_scene(false);
     let inst = draw(&mut r, &set);
-    let cam = Camera {
-        intrinsics: intrinsics(w, h),
-        world_from_camera: look_at(Vec3::new(0.05, -0.45, 0.4), Vec3::new(0.0, 0.0, 0.02)),
-    };
-    let f = r
-        .render(&FrameSpec {
-            camera: cam,
-            instances: &inst,
-            ghosts: &[],
-        })
-        .unwrap();
+    let cam = camera(w, h, Vec3::new(0.05, -0.45, 0.4), Vec3::new(0.0, 0.0, 0.02));
+    let f = r.render(&frame(cam, &inst)).unwrap();
     // Ray-cast depth on every pixel; 0 where the ray misses.
     let truth: Vec<Option<(f32, Vec3, usize)>> = (0..h)
         .flat_map(|v| (0..w).map(move |u| (u, v)))
@@ -298,17 +289,8 @@ fn spheres_capsules_and_cylinders_are_exact_at_every_pixel() {
         })
         .collect();
     inst.push(r.cylinder(Pose::from_parts(cyl_c, cyl_rot), cyl_r, cyl_hh, albedo));
-    let cam = Camera {
-        intrinsics: intrinsics(w, h),
-        world_from_camera: look_at(Vec3::new(0.05, -0.28, 0.14), Vec3::ZERO),
-    };
-    let f = r
-        .render(&FrameSpec {
-            camera: cam,
-            instances: &inst,
-            ghosts: &[],
-        })
-        .unwrap();
+    let cam = camera(w, h, Vec3::new(0.05, -0.28, 0.14), Vec3::ZERO);
+    let f = r.render(&frame(cam, &inst)).unwrap();
     let k = cam.intrinsics;
     let light_cam = Vec3::from(cfg.light_dir_camera).normalize();
     let (mut hits, mut silhouette_flips, mut worst) = (0, 0, 0.0f64);
@@ -412,17 +394,8 @@ fn cuboid_silhouette_matches_the_pinhole_projection_of_its_corners() {
         Quat::from_rotation_z(0.5) * Quat::from_rotation_x(0.3),
     );
     let inst = [r.cuboid(pose, half, [0.2, 0.8, 0.3])];
-    let cam = Camera {
-        intrinsics: intrinsics(w, h),
-        world_from_camera: look_at(Vec3::new(0.1, -0.3, 0.25), Vec3::ZERO),
-    };
-    let f = r
-        .render(&FrameSpec {
-            camera: cam,
-            instances: &inst,
-            ghosts: &[],
-        })
-        .unwrap();
+    let cam = camera(w, h, Vec3::new(0.1, -0.3, 0.25), Vec3::ZERO);
+    let f = r.render(&frame(cam, &inst)).unwrap();
     let camera_from_world = cam.world_from_camera.inverse();
     let mut corners = Vec::new();
     for sx in [-1.0, 1.0] {
@@ -480,17 +453,8 @@ fn lambert_shading_matches_its_closed_form_and_background_is_kept() {
     let pose = Pose::from_parts(Vec3::ZERO, Quat::from_rotation_z(yaw));
     let albedo = [0.9, 0.5, 0.25];
     let inst = [r.cuboid(pose, [0.05; 3], albedo)];
-    let cam = Camera {
-        intrinsics: intrinsics(w, h),
-        world_from_camera: look_at(Vec3::new(0.0, -0.5, 0.0), Vec3::ZERO),
-    };
-    let f = r
-        .render(&FrameSpec {
-            camera: cam,
-            instances: &inst,
-            ghosts: &[],
-        })
-        .unwrap();
+    let cam = camera(w, h, Vec3::new(0.0, -0.5, 0.0), Vec3::ZERO);
+    let f = r.render(&frame(cam, &inst)).unwrap();
     let camera_from_world = cam.world_from_camera.inverse();
     let expected = |normal_world: Vec3| {
         let n = camera_from_world.rotation * normal_world;
@@ -539,13 +503,12 @@ fn a_batch_of_k_frames_equals_k_single_renders() {
         .map(|i| {
             let a = i as f32 * 0.6;
             FrameSpec {
-                camera: Camera {
-                    intrinsics: intrinsics(w, h),
-                    world_from_camera: look_at(
-                        Vec3::new(0.45 * a.cos(), 0.45 * a.sin(), 0.35),
-                        Vec3::ZERO,
-                    ),
-                },
+                camera: camera(
+                    w,
+                    h,
+                    Vec3::new(0.45 * a.cos(), 0.45 * a.sin(), 0.35),
+                    Vec3::ZERO,
+                ),
                 instances: &inst[..inst.len() - i % 3],
                 ghosts: if i % 2 == 0 { &ghosts } else { &[] },
             }
@@ -587,10 +550,7 @@ fn batches_larger_than_one_submission_are_split_and_equal() {
         .collect();
     let specs: Vec<FrameSpec> = (0..8)
         .map(|i| FrameSpec {
-            camera: Camera {
-                intrinsics: intrinsics(w, h),
-                world_from_camera: look_at(Vec3::new(0.0, -0.4, 0.05 * i as f32), Vec3::ZERO),
-            },
+            camera: camera(w, h, Vec3::new(0.0, -0.4, 0.05 * i as f32), Vec3::ZERO),
             instances: &inst[..=i],
             ghosts: &[],
         })
@@ -611,23 +571,14 @@ fn ghosts_blend_over_colour_and_leave_depth_alone() {
     let Some(mut r) = renderer(cfg.clone()) else {
         return;
     };
-    let cam = Camera {
-        intrinsics: intrinsics(w, h),
-        world_from_camera: look_at(Vec3::new(0.0, -0.5, 0.0), Vec3::ZERO),
-    };
+    let cam = camera(w, h, Vec3::new(0.0, -0.5, 0.0), Vec3::ZERO);
     let back = [r.cuboid(
         Pose::from_parts(Vec3::new(0.0, 0.1, 0.0), Quat::IDENTITY),
         [0.2, 0.01, 0.2],
         [0.8, 0.2, 0.2],
     )];
     let ghost = [r.cuboid(Pose::IDENTITY, [0.03; 3], [0.1, 0.2, 1.0])];
-    let plain = r
-        .render(&FrameSpec {
-            camera: cam,
-            instances: &back,
-            ghosts: &[],
-        })
-        .unwrap();
+    let plain = r.render(&frame(cam, &back)).unwrap();
     let with = r
         .render(&FrameSpec {
             camera: cam,
@@ -696,10 +647,7 @@ fn compounds_and_triangle_meshes_draw_like_their_primitives() {
             .position(at * b)
             .build(),
     );
-    let cam = Camera {
-        intrinsics: intrinsics(w, h),
-        world_from_camera: look_at(Vec3::new(0.1, -0.35, 0.2), Vec3::ZERO),
-    };
+    let cam = camera(w, h, Vec3::new(0.1, -0.35, 0.2), Vec3::ZERO);
     let mut drawer = ColliderDrawer::new();
     let mut frames = Vec::new();
     for set in [&plain, &compound, &mesh] {
@@ -708,14 +656,7 @@ fn compounds_and_triangle_meshes_draw_like_their_primitives() {
             .instances(&mut r, set, |_, _| Some([0.6, 0.6, 0.9]), &mut inst)
             .unwrap();
         assert_eq!(inst.len(), 2);
-        frames.push(
-            r.render(&FrameSpec {
-                camera: cam,
-                instances: &inst,
-                ghosts: &[],
-            })
-            .unwrap(),
-        );
+        frames.push(r.render(&frame(cam, &inst)).unwrap());
     }
     assert!(
         frames[0] == frames[1],
@@ -743,6 +684,14 @@ fn compounds_and_triangle_meshes_draw_like_their_primitives() {
         .instances(&mut r, &mesh, |_, _| None, &mut none)
         .unwrap();
     assert!(none.is_empty());
+}
+
+/// A camera of `w` x `h` pixels at `eye` looking at `target`.
+fn camera(w: u32, h: u32, eye: Vec3, target: Vec3) -> Camera {
+    Camera {
+        intrinsics: intrinsics(w, h),
+        world_from_camera: look_at(eye, target),
+    }
 }
 
 fn frame(camera: Camera, instances: &[Instance]) -> FrameSpec<'_> {
@@ -785,10 +734,7 @@ fn bad_inputs_are_typed_errors() {
     let Some(mut r) = renderer(RenderConfig::new(16, 16)) else {
         return;
     };
-    let good = Camera {
-        intrinsics: intrinsics(16, 16),
-        world_from_camera: look_at(Vec3::new(0.0, -0.5, 0.0), Vec3::ZERO),
-    };
+    let good = camera(16, 16, Vec3::new(0.0, -0.5, 0.0), Vec3::ZERO);
     let inst = [r.ball(Pose::IDENTITY, 0.05, [1.0, 0.0, 0.0])];
     let mut nan_pose = good;
     nan_pose.world_from_camera.translation.x = f32::NAN;
@@ -832,10 +778,7 @@ fn rgbd_pngs_read_back_as_written() {
     let inst = [r.cylinder(Pose::IDENTITY, 0.04, 0.05, [0.3, 0.7, 0.9])];
     let f: RgbdFrame = r
         .render(&FrameSpec {
-            camera: Camera {
-                intrinsics: intrinsics(40, 30),
-                world_from_camera: look_at(Vec3::new(0.0, -0.3, 0.2), Vec3::ZERO),
-            },
+            camera: camera(40, 30, Vec3::new(0.0, -0.3, 0.2), Vec3::ZERO),
             instances: &inst,
             ghosts: &[],
         })
