@@ -48,8 +48,8 @@ enum Policy {
     Sac(Box<origami_rl::Sac>),
 }
 
-/// The largest joint error of the object, weighted like the scripted policy's choice: m for a
-/// prismatic joint, rad for a revolute one (as the env's Δq).
+/// The largest joint error |q_goal - q| of the object, unweighted: m for a prismatic joint,
+/// rad for a revolute one (as the env's Δq).
 fn joint_error(env: &origami_sim::SimEnv) -> f64 {
     match (env.scene(), env.episode()) {
         (Some(s), Some(e)) => s

@@ -346,7 +346,10 @@ fn read_inputs(args: &Args) -> Result<Inputs, DeployError> {
     let j = model.model.joints.len();
     let base = origami_core::env::so101::ARM_OBS_LEN + j;
     // The optional parts have different widths (3, and 4 + j), so the width names them.
-    let with = |root, pose| base - j + origami_core::env::so101::object_part_len(j, root, pose);
+    let with = |root, pose| {
+        origami_core::env::so101::ARM_OBS_LEN
+            + origami_core::env::so101::object_part_len(j, root, pose)
+    };
     let Some((root_pose, object_pose)) =
         [(false, false), (true, false), (false, true), (true, true)]
             .into_iter()
