@@ -453,6 +453,22 @@ mod tests {
     }
 
     #[test]
+    fn the_object_part_length_is_what_its_bounds_describe() {
+        // object_part_len (deploy reads a policy's layout from its width) and the bounds every
+        // source writes must agree for every switch.
+        for nj in 1..4 {
+            let limits = vec![[-0.5, 0.5]; nj];
+            for root in [false, true] {
+                for pose in [false, true] {
+                    let (lo, hi) = displacement_bounds(&limits, root, pose);
+                    assert_eq!(lo.len(), object_part_len(nj, root, pose));
+                    assert_eq!(hi.len(), lo.len());
+                }
+            }
+        }
+    }
+
+    #[test]
     fn object_pose_is_the_motion_of_the_reference_root_and_holds_when_unseen() {
         use crate::model::KinematicModel;
         // Root keypoints at the corners of a 4 x 2 cm plate (camera frame), one other link.
