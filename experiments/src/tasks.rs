@@ -15,14 +15,34 @@ pub const DEMO_SEED: u64 = 0;
 /// The environment of `task` observed through `obs` (`gt`, `origami`, `keypoints`), with the
 /// paper's reward.
 pub fn make_env(task: Task, obs: &str) -> Result<SimEnv> {
-    make_env_shaped(task, obs, 0.0)
+    make_env_shaped(task, obs, Shaping::OFF)
 }
 
-/// [`make_env`] with the approach shaping of weight `shaping` per metre
-/// (`EnvConfig::approach_shaping`; 0 is the paper's reward).
-pub fn make_env_shaped(task: Task, obs: &str, shaping: f64) -> Result<SimEnv> {
+/// The approach shaping of a training run (origami-sim's `EnvConfig::approach_shaping` and
+/// `shaping_gamma`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Shaping {
+    /// Weight per metre; 0 is the paper's reward.
+    pub weight: f64,
+    /// Discount of the potential difference.
+    pub gamma: f64,
+}
+
+impl Shaping {
+    /// No shaping: the paper's reward.
+    pub const OFF: Shaping = Shaping {
+        weight: 0.0,
+        gamma: origami_sim::env::SHAPING_GAMMA,
+    };
+    /// The discount every shaped run used before `shaping_gamma` existed (SAC's γ).
+    pub const LEGACY_GAMMA: f64 = 0.99;
+}
+
+/// [`make_env`] with the approach shaping `shaping`.
+pub fn make_env_shaped(task: Task, obs: &str, shaping: Shaping) -> Result<SimEnv> {
     let mut cfg = EnvConfig::new(task);
-    cfg.approach_shaping = shaping;
+    cfg.approach_shaping = shaping.weight;
+    cfg.shaping_gamma = shaping.gamma;
     origami_sim::perception::make_env(cfg, obs, DEMO_SEED)
 }
 

@@ -3,13 +3,16 @@
 use crate::collector::splitmix64;
 use crate::sac::Sac;
 use origami_core::env::Env;
+#[cfg(doc)]
+use origami_core::env::Info;
 use origami_core::error::{OrigamiError, Result};
 use serde::{Deserialize, Serialize};
 
 /// One evaluation episode.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeResult {
-    /// Undiscounted return.
+    /// Undiscounted return of the task's own reward ([`Info::task_reward`]: without a
+    /// training-only shaping term), so that runs shaped differently compare.
     #[serde(rename = "return")]
     pub episode_return: f64,
     /// The task reported success at some step.
@@ -76,7 +79,7 @@ pub fn evaluate<E: Env>(
         loop {
             let action = sac.act(&obs.flatten()?, 1, None)?;
             let s = env.step(&action)?;
-            r.episode_return += s.reward;
+            r.episode_return += s.info.task_reward(s.reward);
             r.success |= s.info.success;
             r.steps += 1;
             if s.done() {
@@ -105,4 +108,53 @@ pub fn evaluate<E: Env>(
         episodes: out,
         seed,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::SacConfig;
+    use crate::point_mass::point_mass;
+    use origami_core::env::{BoxSpace, Info, Observation, Space, Step, TASK_REWARD};
+    use rand::SeedableRng;
+
+    /// The point mass with a training-only bonus of 1 per step on top of its reward, which
+    /// it reports as the task reward the way a shaped environment does.
+    struct Shaped<E>(E);
+
+    impl<E: Env> Env for Shaped<E> {
+        fn observation_space(&self) -> &Space {
+            self.0.observation_space()
+        }
+        fn action_space(&self) -> &BoxSpace {
+            self.0.action_space()
+        }
+        fn reset(&mut self, seed: Option<u64>) -> Result<(Observation, Info)> {
+            self.0.reset(seed)
+        }
+        fn step(&mut self, action: &[f32]) -> Result<Step> {
+            let mut s = self.0.step(action)?;
+            s.info.set_extra(TASK_REWARD, s.reward);
+            s.reward += 1.0;
+            Ok(s)
+        }
+    }
+
+    #[test]
+    fn evaluation_returns_score_the_task_reward_not_the_shaping() {
+        let cfg = SacConfig {
+            hidden: vec![16, 16],
+            ..SacConfig::default()
+        };
+        let mut plain = point_mass(30).unwrap();
+        let space = plain.action_space().clone();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let dev = cfg.backend.device().unwrap();
+        let sac = Sac::new(&cfg, 4, &space, &dev, &mut rng).unwrap();
+        let a = evaluate(&sac, &mut plain, 3, 9, 100).unwrap();
+        let b = evaluate(&sac, &mut Shaped(point_mass(30).unwrap()), 3, 9, 100).unwrap();
+        assert_eq!(a, b);
+        // Without the extra the bonus would count: +1 for every step taken.
+        assert!(a.episodes.iter().all(|e| e.steps > 0));
+    }
 }

@@ -327,9 +327,32 @@ fn a_seeded_episode_does_not_depend_on_the_episodes_before_it() {
 
 #[test]
 fn approach_shaping_is_the_potential_difference_of_the_tool_to_the_contact_point() {
-    let w = 2.0;
+    // The default discount (1: plain progress) and the learner's (Ng et al.'s form).
+    for gamma in [origami_sim::env::SHAPING_GAMMA, 0.99] {
+        check_shaping(2.0, gamma);
+    }
+    let mut cfg = EnvConfig::new(Task::KnifeA);
+    cfg.approach_shaping = f64::NAN;
+    assert!(
+        SimEnv::new(cfg.clone(), ObsMode::Gt)
+            .unwrap_err()
+            .is_bad_input()
+    );
+    cfg.approach_shaping = 2.0;
+    for gamma in [1.5, -0.1, f64::NAN] {
+        cfg.shaping_gamma = gamma;
+        assert!(
+            SimEnv::new(cfg.clone(), ObsMode::Gt)
+                .unwrap_err()
+                .is_bad_input()
+        );
+    }
+}
+
+fn check_shaping(w: f64, gamma: f64) {
     let mut cfg = EnvConfig::new(Task::KnifeA);
     cfg.approach_shaping = w;
+    cfg.shaping_gamma = gamma;
     let mut shaped = SimEnv::new(cfg.clone(), ObsMode::Gt).unwrap();
     let mut plain = env(Task::KnifeA);
     let potential = |e: &SimEnv| {
@@ -355,7 +378,7 @@ fn approach_shaping_is_the_potential_difference_of_the_tool_to_the_contact_point
         } else {
             potential(&shaped)
         };
-        let want = origami_sim::env::SHAPING_GAMMA * after - before;
+        let want = gamma * after - before;
         assert!(
             (s.reward - p.reward - want).abs() < 1e-9,
             "{} vs {want}",
@@ -366,8 +389,6 @@ fn approach_shaping_is_the_potential_difference_of_the_tool_to_the_contact_point
             break;
         }
     }
-    cfg.approach_shaping = f64::NAN;
-    assert!(SimEnv::new(cfg, ObsMode::Gt).unwrap_err().is_bad_input());
 }
 
 #[test]

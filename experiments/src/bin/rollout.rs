@@ -1,7 +1,9 @@
 //! `rollout`: runs a random, the scripted or a trained SAC policy in the simulator and reports
 //! returns, successes and throughput (FORMATS.md §6), with per-episode diagnostics of what
 //! the policy did: how close the fingertip came to the part to push and how much of the
-//! joint error it removed.
+//! joint error it removed; `--trace FILE.csv` writes every step (action, fingertip, contact
+//! point, errors) for plotting, and `--stochastic` samples a SAC policy's actions as training
+//! did instead of taking their mean.
 //!
 //! `rollout --task ruler --obs gt --policy scripted|random|RUN_DIR --episodes 100 --seed 0 --json`
 
@@ -40,12 +42,23 @@ struct Args {
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
+    /// Write every step of every episode to this CSV file (columns in [`TRACE_HEADER`]).
+    #[arg(long, value_name = "FILE.csv")]
+    trace: Option<std::path::PathBuf>,
+    /// Sample a SAC policy's actions (seeded by --seed) instead of the deterministic mean.
+    #[arg(long)]
+    stochastic: bool,
 }
+
+/// Columns of `--trace`: positions in the arm base frame, m; `contact_*` is NaN when nothing
+/// is left to push; `joint_error` as [`joint_error`].
+const TRACE_HEADER: &str = "episode,step,action_x,action_y,action_z,tool_x_m,tool_y_m,tool_z_m,contact_x_m,contact_y_m,contact_z_m,contact_distance_m,joint_error,max_link_error_m,reward,task_reward,success";
 
 enum Policy {
     Random(Box<rand_chacha::ChaCha8Rng>),
     Scripted(ScriptedPolicy),
-    Sac(Box<origami_rl::Sac>),
+    /// The policy, and the noise generator when its actions are sampled.
+    Sac(Box<origami_rl::Sac>, Option<Box<rand_chacha::ChaCha8Rng>>),
 }
 
 /// The largest joint error |q_goal - q| of the object, unweighted: m for a prismatic joint,
@@ -71,10 +84,55 @@ fn contact_distance_m(env: &origami_sim::SimEnv) -> f64 {
     }
 }
 
+/// Where the fingertip and the contact point are now, and their distance: the state part of
+/// a `--trace` row, taken before the step.
+fn trace_state(env: &origami_sim::SimEnv) -> [f64; 7] {
+    let tool: [f64; 3] = env
+        .scene()
+        .map_or([f64::NAN; 3], |sc| sc.tool_pose().translation.vector.into());
+    let c: [f64; 3] = ScriptedPolicy::contact_point(env).map_or([f64::NAN; 3], |c| c.coords.into());
+    let d = contact_distance_m(env);
+    [tool[0], tool[1], tool[2], c[0], c[1], c[2], d]
+}
+
+/// Appends one `--trace` row: the state before the step, the action taken, what it led to.
+fn trace_row(
+    out: &mut String,
+    (episode, step): (usize, usize),
+    action: &[f32],
+    state: &[f64; 7],
+    env: &origami_sim::SimEnv,
+    s: &origami_core::env::Step,
+) {
+    use std::fmt::Write;
+    let _ = write!(out, "{episode},{step}");
+    for v in action {
+        let _ = write!(out, ",{v}");
+    }
+    for v in state {
+        let _ = write!(out, ",{v}");
+    }
+    let _ = writeln!(
+        out,
+        ",{},{},{},{},{}",
+        joint_error(env),
+        s.info.extra("max_link_error_m").unwrap_or(f64::NAN),
+        s.reward,
+        s.info.task_reward(s.reward),
+        u8::from(s.info.success)
+    );
+}
+
 fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
     let task = Task::parse(&args.task)?;
     if args.episodes == 0 {
         return Err(OrigamiError::invalid("--episodes must be at least 1"));
+    }
+    if args.stochastic && matches!(args.policy.as_str(), "random" | "scripted") {
+        return Err(OrigamiError::invalid(format!(
+            "--stochastic samples a SAC policy; --policy {} has nothing to sample",
+            args.policy
+        )));
     }
     let mut cfg = EnvConfig::new(task);
     cfg.root_pose_obs = args.root_pose;
@@ -82,13 +140,18 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
     let mut policy = match args.policy.as_str() {
         "random" => Policy::Random(Box::new(rand_chacha::ChaCha8Rng::seed_from_u64(args.seed))),
         "scripted" => Policy::Scripted(ScriptedPolicy::new()),
-        path => Policy::Sac(Box::new(experiments::tasks::load_task_policy(
-            std::path::Path::new(path),
-            task,
-            &args.obs,
-            &env,
-        )?)),
+        path => Policy::Sac(
+            Box::new(experiments::tasks::load_task_policy(
+                std::path::Path::new(path),
+                task,
+                &args.obs,
+                &env,
+            )?),
+            args.stochastic
+                .then(|| Box::new(rand_chacha::ChaCha8Rng::seed_from_u64(args.seed))),
+        ),
     };
+    let mut trace = args.trace.as_ref().map(|_| format!("{TRACE_HEADER}\n"));
     let mut episodes = Vec::with_capacity(args.episodes);
     let (mut total_steps, mut successes, mut blow_ups) = (0usize, 0usize, 0usize);
     let t0 = Instant::now();
@@ -104,9 +167,19 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
             let action: Vec<f32> = match &mut policy {
                 Policy::Random(rng) => (0..3).map(|_| rng.random_range(-1.0f32..=1.0)).collect(),
                 Policy::Scripted(p) => p.act(&env).to_vec(),
-                Policy::Sac(sac) => sac.act(&obs.flatten()?, 1, None)?,
+                Policy::Sac(sac, None) => sac.act(&obs.flatten()?, 1, None)?,
+                Policy::Sac(sac, Some(rng)) => {
+                    let noise: Vec<f32> = (0..sac.act_dim())
+                        .map(|_| rng.sample::<f32, _>(rand_distr::StandardNormal))
+                        .collect();
+                    sac.act(&obs.flatten()?, 1, Some(&noise))?
+                }
             };
+            let state = trace.as_ref().map(|_| trace_state(&env));
             let s = env.step(&action)?;
+            if let (Some(out), Some(state)) = (trace.as_mut(), &state) {
+                trace_row(out, (e, steps), &action, state, &env, &s);
+            }
             ret += s.reward;
             steps += 1;
             closest_m = closest_m.min(contact_distance_m(&env));
@@ -131,6 +204,9 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
         }));
     }
     let secs = t0.elapsed().as_secs_f64();
+    if let (Some(path), Some(rows)) = (&args.trace, &trace) {
+        origami_core::fsutil::write_atomic(path, rows.as_bytes())?;
+    }
     Ok(json!({
         "task": task.name(),
         "obs": args.obs,
@@ -184,6 +260,8 @@ mod tests {
             seed: 3,
             root_pose: false,
             json: true,
+            trace: None,
+            stochastic: false,
         }
     }
 
@@ -205,11 +283,111 @@ mod tests {
     }
 
     #[test]
+    fn the_trace_has_one_consistent_row_per_step() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("trace.csv");
+        let mut a = args("knife-a", "gt", "scripted");
+        a.trace = Some(path.clone());
+        let r = run(&a).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let mut lines = text.lines();
+        assert_eq!(lines.next(), Some(TRACE_HEADER));
+        let rows: Vec<Vec<f64>> = lines
+            .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+            .collect();
+        let eps = r["episodes"].as_array().unwrap();
+        let steps: u64 = eps.iter().map(|e| e["steps"].as_u64().unwrap()).sum();
+        assert_eq!(rows.len() as u64, steps);
+        let width = TRACE_HEADER.split(',').count();
+        for row in &rows {
+            assert_eq!(row.len(), width);
+            // contact_distance_m is the distance of the two points in the same row.
+            let d = ((row[5] - row[8]).powi(2)
+                + (row[6] - row[9]).powi(2)
+                + (row[7] - row[10]).powi(2))
+            .sqrt();
+            assert!(row[11].is_nan() || (row[11] - d).abs() < 1e-9, "{row:?}");
+        }
+        // Per episode: steps numbered from 0, the return is the sum of the rewards, and the
+        // last row's success is the episode's.
+        for (k, e) in eps.iter().enumerate() {
+            let mine: Vec<&Vec<f64>> = rows.iter().filter(|r| r[0] == k as f64).collect();
+            assert_eq!(mine.len() as u64, e["steps"].as_u64().unwrap());
+            assert!(mine.iter().enumerate().all(|(t, r)| r[1] == t as f64));
+            let ret: f64 = mine.iter().map(|r| r[14]).sum();
+            assert!((ret - e["return"].as_f64().unwrap()).abs() < 1e-6);
+            assert_eq!(mine.last().unwrap()[16] == 1.0, e["success"] == true);
+        }
+    }
+
+    #[test]
+    fn a_sac_policy_is_deterministic_unless_sampled_and_then_seeded() {
+        let dir = tempfile::tempdir().unwrap();
+        let run_dir = dir.path().join("run");
+        let cfg = origami_rl::SacConfig {
+            total_steps: 400,
+            num_envs: 2,
+            hidden: vec![16, 16],
+            batch_size: 32,
+            learning_starts: 200,
+            eval_interval: 400,
+            eval_episodes: 1,
+            final_eval_episodes: 1,
+            log_interval: 200,
+            checkpoint_interval: 400,
+            ..origami_rl::SacConfig::default()
+        };
+        let extra = [("task", "knife-a"), ("obs", "gt")]
+            .map(|(k, v)| (k.to_owned(), serde_json::json!(v)))
+            .into();
+        let opts = origami_rl::RunOptions {
+            resume: false,
+            progress_bar: false,
+            stop_after_steps: None,
+            extra,
+        };
+        origami_rl::run(
+            |_| experiments::tasks::make_env(Task::KnifeA, "gt"),
+            &cfg,
+            &run_dir,
+            &opts,
+        )
+        .unwrap();
+        let actions = |stochastic: bool, seed: u64| {
+            let path = dir.path().join(format!("{stochastic}-{seed}.csv"));
+            let a = Args {
+                policy: run_dir.to_str().unwrap().into(),
+                episodes: 1,
+                trace: Some(path.clone()),
+                stochastic,
+                seed,
+                ..args("knife-a", "gt", "")
+            };
+            run(&a).unwrap();
+            let text = std::fs::read_to_string(path).unwrap();
+            text.lines()
+                .skip(1)
+                .map(|l| l.split(',').skip(2).take(3).collect::<Vec<_>>().join(","))
+                .collect::<Vec<_>>()
+        };
+        let mean = actions(false, 4);
+        assert_eq!(mean, actions(false, 4));
+        let sampled = actions(true, 4);
+        assert_eq!(sampled, actions(true, 4));
+        assert_ne!(sampled, mean);
+        assert_ne!(sampled, actions(true, 5));
+    }
+
+    #[test]
     fn bad_names_are_bad_input() {
         for a in [
             args("lamp", "gt", "random"),
             args("ruler", "pixels", "random"),
             args("ruler", "gt", "greedy"),
+            Args {
+                stochastic: true,
+                ..args("ruler", "gt", "scripted")
+            },
         ] {
             assert!(run(&a).unwrap_err().is_bad_input());
         }

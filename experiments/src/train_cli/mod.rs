@@ -4,6 +4,7 @@
 
 pub mod plot;
 
+use crate::tasks::Shaping;
 use clap::{Args, ValueEnum};
 use origami_core::env::Env;
 use origami_core::error::{OrigamiError, Result};
@@ -143,9 +144,11 @@ impl TrainArgs {
         }
     }
 
-    /// The approach-shaping weight of the run: `--shaping`, else (with `--resume`) the run's
-    /// own, else 0. A resumed run must keep it: its replay buffer holds shaped rewards.
-    pub fn shaping(&self) -> Result<f64> {
+    /// The approach shaping of the run: `--shaping` (with the current default discount),
+    /// else (with `--resume`) the run's own, else none. A resumed run must keep it: its replay
+    /// buffer holds shaped rewards. Runs from before the discount was saved used
+    /// [`Shaping::LEGACY_GAMMA`].
+    pub fn shaping(&self) -> Result<Shaping> {
         if let Some(w) = self.shaping
             && !(w.is_finite() && w >= 0.0)
         {
@@ -154,20 +157,28 @@ impl TrainArgs {
             )));
         }
         let Some(dir) = &self.resume else {
-            return Ok(self.shaping.unwrap_or(0.0));
+            return Ok(Shaping {
+                weight: self.shaping.unwrap_or(0.0),
+                ..Shaping::OFF
+            });
         };
         let path = dir.join("run.json");
         let run: serde_json::Value = origami_core::fsutil::read_json(&path)?;
-        let saved = match &run["extra"]["approach_shaping"] {
-            serde_json::Value::Null => 0.0,
+        let number = |key: &str, absent: f64| match &run["extra"][key] {
+            serde_json::Value::Null => Ok(absent),
             v => v.as_f64().ok_or_else(|| {
-                OrigamiError::bad_file(&path, Some("extra.approach_shaping"), "not a number")
-            })?,
+                OrigamiError::bad_file(&path, Some(&format!("extra.{key}")), "not a number")
+            }),
+        };
+        let saved = Shaping {
+            weight: number("approach_shaping", 0.0)?,
+            gamma: number("shaping_gamma", Shaping::LEGACY_GAMMA)?,
         };
         match self.shaping {
-            Some(given) if given != saved => Err(OrigamiError::invalid(format!(
-                "--shaping {given} cannot resume {}: that run was shaped with {saved}",
-                dir.display()
+            Some(given) if given != saved.weight => Err(OrigamiError::invalid(format!(
+                "--shaping {given} cannot resume {}: that run was shaped with {}",
+                dir.display(),
+                saved.weight
             ))),
             _ => Ok(saved),
         }
@@ -196,10 +207,12 @@ pub fn train_main<E: Env, F: Fn(u64) -> Result<E>>(
     let mut extra = BTreeMap::new();
     extra.insert("task".to_owned(), serde_json::json!(task));
     extra.insert("obs".to_owned(), serde_json::json!(obs.name()));
+    let shaping = args.shaping()?;
     extra.insert(
         "approach_shaping".to_owned(),
-        serde_json::json!(args.shaping()?),
+        serde_json::json!(shaping.weight),
     );
+    extra.insert("shaping_gamma".to_owned(), serde_json::json!(shaping.gamma));
     let opts = RunOptions {
         resume: args.resume.is_some(),
         progress_bar: true,

@@ -164,26 +164,36 @@ fn a_resumed_run_keeps_its_shaping_and_bad_weights_are_refused() {
     let run = dir.path().join("run");
     std::fs::create_dir(&run).unwrap();
     let r = run.to_str().unwrap();
+    let weight = |args: &[&str]| parse(args).shaping().unwrap().weight;
     std::fs::write(
         run.join("run.json"),
-        r#"{"extra": {"obs": "gt", "approach_shaping": 1.5}}"#,
+        r#"{"extra": {"obs": "gt", "approach_shaping": 1.5, "shaping_gamma": 0.9}}"#,
     )
     .unwrap();
-    assert_eq!(parse(&["--resume", r]).shaping().unwrap(), 1.5);
-    assert_eq!(
-        parse(&["--resume", r, "--shaping", "1.5"])
-            .shaping()
-            .unwrap(),
-        1.5
-    );
+    let saved = parse(&["--resume", r]).shaping().unwrap();
+    assert_eq!((saved.weight, saved.gamma), (1.5, 0.9));
+    assert_eq!(weight(&["--resume", r, "--shaping", "1.5"]), 1.5);
     let e = parse(&["--resume", r, "--shaping", "2"])
         .shaping()
         .unwrap_err();
     assert!(e.is_bad_input() && e.to_string().contains("1.5"), "{e}");
+    // Shaped runs from before the discount was saved used SAC's.
+    std::fs::write(
+        run.join("run.json"),
+        r#"{"extra": {"obs": "gt", "approach_shaping": 50}}"#,
+    )
+    .unwrap();
+    let legacy = parse(&["--resume", r]).shaping().unwrap();
+    assert_eq!((legacy.weight, legacy.gamma), (50.0, Shaping::LEGACY_GAMMA));
     // Runs from before the flag existed were not shaped.
     std::fs::write(run.join("run.json"), r#"{"extra": {"obs": "gt"}}"#).unwrap();
-    assert_eq!(parse(&["--resume", r]).shaping().unwrap(), 0.0);
-    assert_eq!(parse(&[]).shaping().unwrap(), 0.0);
+    assert_eq!(weight(&["--resume", r]), 0.0);
+    assert_eq!(parse(&[]).shaping().unwrap(), Shaping::OFF);
+    let new = parse(&["--shaping", "50"]).shaping().unwrap();
+    assert_eq!(
+        (new.weight, new.gamma),
+        (50.0, origami_sim::env::SHAPING_GAMMA)
+    );
     assert!(
         parse(&["--shaping=-1"])
             .shaping()

@@ -18,7 +18,17 @@ pub struct Info {
     pub extras: BTreeMap<String, f64>,
 }
 
+/// The extra under which an environment whose training reward carries a training-only term
+/// (reward shaping) reports the task's own reward, so that evaluations score the task.
+pub const TASK_REWARD: &str = "task_reward";
+
 impl Info {
+    /// The task's own reward of a step whose reward was `reward`: the [`TASK_REWARD`] extra
+    /// when the environment set one, else `reward` itself.
+    pub fn task_reward(&self, reward: f64) -> f64 {
+        self.extra(TASK_REWARD).unwrap_or(reward)
+    }
+
     /// This info with `name` set to `value`, for building infos in one expression.
     pub fn with_extra(mut self, name: impl Into<String>, value: f64) -> Self {
         self.set_extra(name, value);
@@ -50,5 +60,13 @@ mod tests {
         let names: Vec<&str> = info.extras.keys().map(String::as_str).collect();
         assert_eq!(names, ["reward/ctrl", "reward/dist"]);
         assert!(!info.success && !info.blow_up && info.true_q.is_none());
+    }
+
+    #[test]
+    fn the_task_reward_is_the_reward_unless_an_extra_says_otherwise() {
+        let mut info = Info::default();
+        assert_eq!(info.task_reward(-0.5), -0.5);
+        info.set_extra(TASK_REWARD, -0.25);
+        assert_eq!(info.task_reward(-0.5), -0.25);
     }
 }

@@ -26,7 +26,7 @@ pub mod vector;
 mod tests;
 
 pub use api::{Env, EnvRng, EpisodeGuard, Step, env_rng};
-pub use info::Info;
+pub use info::{Info, TASK_REWARD};
 pub use observation::{FrameStacker, ImageObs, Observation};
 pub use space::{BoxSpace, DictSpace, ImageSpace, Space};
 pub use time_limit::TimeLimit;

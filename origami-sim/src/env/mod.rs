@@ -85,12 +85,20 @@ pub struct EnvConfig {
     /// next (the scripted policy's choice, [`crate::ScriptedPolicy::contact_point`]: behind
     /// the knife's slider knob, beside a ruler segment on the side it must turn away from;
     /// the centre of mass of the link farthest from its target once nothing is left to push),
-    /// added as γΦ(s') - Φ(s) with γ = [`SHAPING_GAMMA`] (Ng, Harada and Russell 1999: a
-    /// potential difference leaves the optimal policies unchanged). It tells an exploring
-    /// policy where and from which side to push, which the paper's reward only says once
-    /// something moves.
-    /// The unshaped reward stays in `info` as `task_reward`.
+    /// added as γ_s Φ(s') - Φ(s) with γ_s = `shaping_gamma`. It tells an exploring policy
+    /// where and from which side to push, which the paper's reward only says once something
+    /// moves. The unshaped reward stays in `info` as `task_reward` (what evaluations score).
     pub approach_shaping: f64,
+    /// γ_s of the approach shaping, [`SHAPING_GAMMA`] (1) by default. With the learner's own
+    /// discount γ (Ng, Harada and Russell 1999) the shaping leaves the optimal policies
+    /// unchanged, but it also pays (1 - γ) w |tool - c| per step for staying away, which
+    /// exactly cancels the pull toward c in the long run: on knife-a, SAC's deterministic
+    /// policies learnt to back off and park 18 cm away (docs/results/knife-a-w50/). With 1
+    /// the shaping is the plain progress w (|tool - c| - |tool' - c'|), which a learner
+    /// with γ < 1 values as a per-step cost of (1 - γ) w |tool - c| (about 0.5 per metre at
+    /// w = 50, γ = 0.99): a pull toward the contact point that stays, at the price of
+    /// policy invariance.
+    pub shaping_gamma: f64,
     /// QP solves per IK step (origami-core's `IkConfig::iterations`): 2 by default, not the
     /// core's 3; the second solve already brings a 1 cm step within 0.05 mm of its command.
     pub ik_iterations: usize,
@@ -124,6 +132,7 @@ impl EnvConfig {
             placement: Placement::for_task(task),
             ik_iterations: 2,
             approach_shaping: 0.0,
+            shaping_gamma: SHAPING_GAMMA,
         }
     }
 }
@@ -144,9 +153,9 @@ pub fn home_q() -> [f64; NUM_JOINTS] {
     })
 }
 
-/// Discount of the approach shaping's potential difference: SAC's default γ, which the
-/// policy-invariance argument needs the learner to share.
-pub const SHAPING_GAMMA: f64 = 0.99;
+/// The default `EnvConfig::shaping_gamma`: 1, the plain potential difference (see there why
+/// not the learner's γ).
+pub const SHAPING_GAMMA: f64 = 1.0;
 
 /// The tool point at [`home_q`], m.
 pub const HOME_TOOL_M: [f64; 3] = [0.2, 0.0, 0.08];
@@ -210,6 +219,12 @@ impl SimEnv {
             return Err(OrigamiError::invalid(format!(
                 "env: approach_shaping = {} (a weight >= 0 per metre)",
                 cfg.approach_shaping
+            )));
+        }
+        if !(0.0..=1.0).contains(&cfg.shaping_gamma) {
+            return Err(OrigamiError::invalid(format!(
+                "env: shaping_gamma = {} (a discount in [0, 1])",
+                cfg.shaping_gamma
             )));
         }
         let object = cfg.task.object();
@@ -436,9 +451,9 @@ impl Env for SimEnv {
             if self.cfg.approach_shaping > 0.0 {
                 // A terminal state's potential is zero, so success is not taxed.
                 let next = if terminated { 0.0 } else { self.potential_of() };
-                reward += SHAPING_GAMMA * next - self.potential;
+                reward += self.cfg.shaping_gamma * next - self.potential;
                 self.potential = next;
-                info.set_extra("task_reward", score.reward);
+                info.set_extra(origami_core::env::TASK_REWARD, score.reward);
             }
             let obs = self.observe()?;
             self.last_obs.clone_from(&obs);
