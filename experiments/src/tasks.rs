@@ -34,7 +34,8 @@ impl Shaping {
         weight: 0.0,
         gamma: origami_sim::env::SHAPING_GAMMA,
     };
-    /// The discount every shaped run used before `shaping_gamma` existed (SAC's γ).
+    /// The discount of shaped runs saved before `shaping_gamma` existed (SAC's γ, the
+    /// default then and now).
     pub const LEGACY_GAMMA: f64 = 0.99;
 }
 

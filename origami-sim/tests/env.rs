@@ -327,8 +327,8 @@ fn a_seeded_episode_does_not_depend_on_the_episodes_before_it() {
 
 #[test]
 fn approach_shaping_is_the_potential_difference_of_the_tool_to_the_contact_point() {
-    // The default discount (1: plain progress) and the learner's (Ng et al.'s form).
-    for gamma in [origami_sim::env::SHAPING_GAMMA, 0.99] {
+    // The default discount (the learner's: Ng et al.'s form) and the plain progress.
+    for gamma in [origami_sim::env::SHAPING_GAMMA, 1.0] {
         check_shaping(2.0, gamma);
     }
     let mut cfg = EnvConfig::new(Task::KnifeA);

@@ -89,15 +89,13 @@ pub struct EnvConfig {
     /// where and from which side to push, which the paper's reward only says once something
     /// moves. The unshaped reward stays in `info` as `task_reward` (what evaluations score).
     pub approach_shaping: f64,
-    /// γ_s of the approach shaping, [`SHAPING_GAMMA`] (1) by default. With the learner's own
-    /// discount γ (Ng, Harada and Russell 1999) the shaping leaves the optimal policies
-    /// unchanged, but it also pays (1 - γ) w |tool - c| per step for staying away, which
-    /// exactly cancels the pull toward c in the long run: on knife-a, SAC's deterministic
-    /// policies learnt to back off and park 18 cm away (docs/results/knife-a-w50/). With 1
-    /// the shaping is the plain progress w (|tool - c| - |tool' - c'|), which a learner
-    /// with γ < 1 values as a per-step cost of (1 - γ) w |tool - c| (about 0.5 per metre at
-    /// w = 50, γ = 0.99): a pull toward the contact point that stays, at the price of
-    /// policy invariance.
+    /// γ_s of the approach shaping: [`SHAPING_GAMMA`] (SAC's γ = 0.99) by default, with which
+    /// the shaping provably leaves the optimal policies unchanged (Ng, Harada and Russell
+    /// 1999). It then also pays (1 - γ) w |tool - c| per step for staying away, which in the
+    /// long run cancels the pull toward c (a few knife-a policies back off and park); 1 gives
+    /// the plain progress toward c, which a learner with γ < 1 values as a standing cost of
+    /// (1 - γ) w per metre and step, at the price of the invariance. On knife-a at w = 50 the
+    /// two did not differ at 100k steps (docs/results/knife-a-w50/).
     pub shaping_gamma: f64,
     /// QP solves per IK step (origami-core's `IkConfig::iterations`): 2 by default, not the
     /// core's 3; the second solve already brings a 1 cm step within 0.05 mm of its command.
@@ -153,9 +151,9 @@ pub fn home_q() -> [f64; NUM_JOINTS] {
     })
 }
 
-/// The default `EnvConfig::shaping_gamma`: 1, the plain potential difference (see there why
-/// not the learner's γ).
-pub const SHAPING_GAMMA: f64 = 1.0;
+/// The default `EnvConfig::shaping_gamma`: SAC's default discount, which the
+/// policy-invariance argument needs the learner to share.
+pub const SHAPING_GAMMA: f64 = 0.99;
 
 /// The tool point at [`home_q`], m.
 pub const HOME_TOOL_M: [f64; 3] = [0.2, 0.0, 0.08];
