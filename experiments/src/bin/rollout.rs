@@ -91,7 +91,12 @@ fn trace_state(env: &origami_sim::SimEnv) -> [f64; 7] {
         .scene()
         .map_or([f64::NAN; 3], |sc| sc.tool_pose().translation.vector.into());
     let c: [f64; 3] = ScriptedPolicy::contact_point(env).map_or([f64::NAN; 3], |c| c.coords.into());
-    let d = contact_distance_m(env);
+    let d = tool
+        .iter()
+        .zip(&c)
+        .map(|(t, c)| (t - c).powi(2))
+        .sum::<f64>()
+        .sqrt();
     [tool[0], tool[1], tool[2], c[0], c[1], c[2], d]
 }
 
