@@ -99,3 +99,35 @@ pub fn load_task_policy(path: &Path, task: Task, obs: &str, env: &SimEnv) -> Res
     }
     Ok(sac)
 }
+
+/// A few hundred steps of SAC on `task` observed through `obs` (unshaped), written to `dir`:
+/// a checkpoint that loads like a real run's, for tests and smoke runs of the tools that take
+/// `--policy RUN_DIR`; it has no skill.
+pub fn tiny_sac_run(task: Task, obs: &str, dir: &Path) -> Result<origami_rl::Summary> {
+    let cfg = SacConfig {
+        seed: 3,
+        total_steps: 200,
+        num_envs: 1,
+        hidden: vec![16, 16],
+        batch_size: 16,
+        buffer_size: 1000,
+        learning_starts: 100,
+        env_steps_per_update: 4,
+        eval_interval: 200,
+        eval_episodes: 1,
+        final_eval_episodes: 1,
+        log_interval: 100,
+        checkpoint_interval: 200,
+        ..SacConfig::default()
+    };
+    let extra = [("task", task.name()), ("obs", obs)]
+        .map(|(k, v)| (k.to_owned(), serde_json::json!(v)))
+        .into();
+    let opts = origami_rl::RunOptions {
+        resume: false,
+        progress_bar: false,
+        stop_after_steps: None,
+        extra,
+    };
+    origami_rl::run(|_| make_env(task, obs), &cfg, dir, &opts)
+}

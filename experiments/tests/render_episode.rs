@@ -117,38 +117,7 @@ fn a_sac_checkpoint_drives_the_episode_and_must_match_the_task() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");
     // A tiny SAC run on knife-a (gt): enough for a checkpoint, not for skill.
-    let cfg = origami_rl::SacConfig {
-        seed: 3,
-        total_steps: 200,
-        num_envs: 1,
-        hidden: vec![16, 16],
-        batch_size: 16,
-        buffer_size: 1000,
-        learning_starts: 100,
-        env_steps_per_update: 4,
-        eval_interval: 200,
-        eval_episodes: 1,
-        final_eval_episodes: 1,
-        log_interval: 100,
-        checkpoint_interval: 200,
-        ..origami_rl::SacConfig::default()
-    };
-    let mut extra = std::collections::BTreeMap::new();
-    extra.insert("task".to_owned(), serde_json::json!("knife-a"));
-    extra.insert("obs".to_owned(), serde_json::json!("gt"));
-    let opts = origami_rl::RunOptions {
-        resume: false,
-        progress_bar: false,
-        stop_after_steps: None,
-        extra,
-    };
-    let make = |_| {
-        origami_sim::SimEnv::new(
-            origami_sim::EnvConfig::new(origami_sim::Task::KnifeA),
-            origami_sim::ObsMode::Gt,
-        )
-    };
-    origami_rl::run(make, &cfg, &run, &opts).unwrap();
+    experiments::tasks::tiny_sac_run(origami_sim::Task::KnifeA, "gt", &run).unwrap();
     let out = dir.path().join("ep");
     let (r, o) = (run.to_str().unwrap(), out.to_str().unwrap());
     let res = render_episode(&[

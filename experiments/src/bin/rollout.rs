@@ -329,35 +329,7 @@ mod tests {
     fn a_sac_policy_is_deterministic_unless_sampled_and_then_seeded() {
         let dir = tempfile::tempdir().unwrap();
         let run_dir = dir.path().join("run");
-        let cfg = origami_rl::SacConfig {
-            total_steps: 400,
-            num_envs: 2,
-            hidden: vec![16, 16],
-            batch_size: 32,
-            learning_starts: 200,
-            eval_interval: 400,
-            eval_episodes: 1,
-            final_eval_episodes: 1,
-            log_interval: 200,
-            checkpoint_interval: 400,
-            ..origami_rl::SacConfig::default()
-        };
-        let extra = [("task", "knife-a"), ("obs", "gt")]
-            .map(|(k, v)| (k.to_owned(), serde_json::json!(v)))
-            .into();
-        let opts = origami_rl::RunOptions {
-            resume: false,
-            progress_bar: false,
-            stop_after_steps: None,
-            extra,
-        };
-        origami_rl::run(
-            |_| experiments::tasks::make_env(Task::KnifeA, "gt"),
-            &cfg,
-            &run_dir,
-            &opts,
-        )
-        .unwrap();
+        experiments::tasks::tiny_sac_run(Task::KnifeA, "gt", &run_dir).unwrap();
         let actions = |stochastic: bool, seed: u64| {
             let path = dir.path().join(format!("{stochastic}-{seed}.csv"));
             let a = Args {
