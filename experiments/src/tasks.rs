@@ -3,8 +3,8 @@
 
 use origami_core::env::Env;
 use origami_core::{OrigamiError, Result};
-use origami_rl::{Sac, SacConfig};
-use origami_sim::{EnvConfig, SimEnv, Task};
+use origami_rl::{Demonstrator, Sac, SacConfig};
+use origami_sim::{EnvConfig, ScriptedPolicy, SimEnv, Task};
 use std::path::Path;
 
 /// Seed of the demonstration every camera-based model is discovered from: one recording per
@@ -45,6 +45,28 @@ pub fn make_env_shaped(task: Task, obs: &str, shaping: Shaping) -> Result<SimEnv
     cfg.approach_shaping = shaping.weight;
     cfg.shaping_gamma = shaping.gamma;
     origami_sim::perception::make_env(cfg, obs, DEMO_SEED)
+}
+
+/// origami-sim's scripted policy (ground truth and IK) as the demonstrator of a SAC run's
+/// first `demo_steps` steps: one policy per training environment, each reading its own
+/// environment's true state whatever the observation mode.
+#[derive(Debug, Default)]
+pub struct ScriptedDemonstrator {
+    policies: Vec<ScriptedPolicy>,
+}
+
+impl Demonstrator<SimEnv> for ScriptedDemonstrator {
+    fn act(&mut self, env_index: usize, env: &SimEnv, first_step: bool) -> Result<Vec<f32>> {
+        if self.policies.len() <= env_index {
+            self.policies
+                .resize_with(env_index + 1, ScriptedPolicy::new);
+        }
+        let policy = &mut self.policies[env_index];
+        if first_step {
+            policy.reset();
+        }
+        Ok(policy.act(env).to_vec())
+    }
 }
 
 /// The SAC defaults of `ruler_sac` and `knife_sac`: a budget that ends within 30 minutes on
@@ -130,4 +152,53 @@ pub fn tiny_sac_run(task: Task, obs: &str, dir: &Path) -> Result<origami_rl::Sum
         extra,
     };
     origami_rl::run(|_| make_env(task, obs), &cfg, dir, &opts)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use origami_rl::checkpoint::{self, Checkpoint};
+
+    #[test]
+    fn scripted_demonstrations_reach_the_knife_goal_inside_the_replay_buffer() {
+        // Scripted knife-a episodes succeed (rollout --policy scripted: 1.00 on 100 seeds), so
+        // a demonstration-only run must store terminal transitions carrying the +10 bonus.
+        let cfg = SacConfig {
+            seed: 5,
+            total_steps: 300,
+            demo_steps: 300,
+            learning_starts: 300,
+            num_envs: 2,
+            hidden: vec![16],
+            batch_size: 16,
+            buffer_size: 1000,
+            eval_interval: 0,
+            final_eval_episodes: 1,
+            ..SacConfig::default()
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let mut expert = ScriptedDemonstrator::default();
+        let s = origami_rl::run_with_demonstrator(
+            |_| make_env(Task::KnifeA, "gt"),
+            &cfg,
+            dir.path(),
+            &origami_rl::RunOptions::default(),
+            Some(&mut expert),
+        )
+        .unwrap();
+        let ck = Checkpoint::read(&checkpoint::find(dir.path()).unwrap(), true).unwrap();
+        let mut arrays = ck.replay.unwrap();
+        let path = dir.path().join("replay.bin");
+        let terminated = arrays.take("terminated", &path).unwrap();
+        let rewards = arrays.take("rewards", &path).unwrap();
+        let ends: Vec<usize> = (0..terminated.len())
+            .filter(|&k| terminated[k] > 0.5)
+            .collect();
+        assert!(
+            !ends.is_empty() && s.episodes >= 1,
+            "no demonstration succeeded"
+        );
+        assert!(ends.iter().all(|&k| rewards[k] > 9.0), "{rewards:?}");
+        assert_eq!(expert.policies.len(), 2);
+    }
 }

@@ -135,6 +135,16 @@ impl<E: Env> Collector<E> {
         &self.envs[0]
     }
 
+    /// Every environment, in order (what a demonstrator reads its state from).
+    pub fn envs(&self) -> &[E] {
+        &self.envs
+    }
+
+    /// Steps taken so far in environment `i`'s current episode (0 right after a reset).
+    pub fn episode_len(&self, i: usize) -> usize {
+        self.state.episode_actions[i].len() / self.act_dim.max(1)
+    }
+
     /// Steps every environment with its row of `actions`, stores the transitions (truncation
     /// bootstraps: only `terminated` is stored as terminal) and resets finished episodes.
     pub fn step(&mut self, actions: &[f32], replay: &mut ReplayBuffer) -> Result<Vec<Finished>> {

@@ -28,8 +28,14 @@ pub struct SacConfig {
     pub batch_size: usize,
     /// Replay capacity in transitions (CleanRL, SB3: 1e6).
     pub buffer_size: usize,
-    /// Environment steps of uniformly random actions before learning (CleanRL: 5e3).
+    /// Environment steps before learning starts, of uniformly random actions where no
+    /// demonstration is running (CleanRL: 5e3).
     pub learning_starts: u64,
+    /// Environment steps at the start of the run whose actions come from the run's
+    /// demonstrator (a scripted expert, [`crate::train::Demonstrator`]) instead of random or
+    /// policy ones; they enter the replay buffer like any others. Ours; 0 (the default) is
+    /// the paper's plain SAC. Learning still starts at `learning_starts`.
+    pub demo_steps: u64,
     /// Actor learning rate (CleanRL: 3e-4).
     pub policy_lr: f64,
     /// Critic learning rate (CleanRL: 1e-3).
@@ -87,6 +93,7 @@ impl Default for SacConfig {
             batch_size: 256,
             buffer_size: 1_000_000,
             learning_starts: 5_000,
+            demo_steps: 0,
             policy_lr: 3e-4,
             q_lr: 1e-3,
             alpha_lr: 1e-3,

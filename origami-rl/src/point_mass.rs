@@ -75,6 +75,12 @@ impl PointMass {
             (obs[1] / STEP_M).clamp(-1.0, 1.0),
         ]
     }
+
+    /// [`Self::expert_action`] in the current state (what a demonstrator reads).
+    pub fn expert(&self) -> Vec<f32> {
+        let gap = [self.goal[0] - self.pos[0], self.goal[1] - self.pos[1]];
+        Self::expert_action(&gap)
+    }
 }
 
 impl Env for PointMass {

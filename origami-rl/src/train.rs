@@ -93,6 +93,15 @@ struct Logs {
     tb: EventWriter,
 }
 
+/// An expert that acts from an environment's own state (e.g. a scripted policy reading the
+/// simulator's ground truth), for the first [`SacConfig::demo_steps`] steps of a run.
+pub trait Demonstrator<E> {
+    /// The action for environment `env_index` in its current state; `first_step` is true on
+    /// an episode's first step (forget the last episode then). Actions outside the action
+    /// space are clamped into it; wrong lengths and non-finite values are errors.
+    fn act(&mut self, env_index: usize, env: &E, first_step: bool) -> Result<Vec<f32>>;
+}
+
 /// Trains SAC on environments built by `make_env` (called with `seed + i` for training
 /// environment `i` and with a salted seed for the evaluation environment) into `run_dir`.
 pub fn run<E: Env, F: Fn(u64) -> Result<E>>(
@@ -101,7 +110,33 @@ pub fn run<E: Env, F: Fn(u64) -> Result<E>>(
     run_dir: &Path,
     opts: &RunOptions,
 ) -> Result<Summary> {
+    run_with_demonstrator(make_env, cfg, run_dir, opts, None)
+}
+
+/// [`run`], with `demonstrator` acting for the first `cfg.demo_steps` environment steps
+/// (required when that is not 0). A run resumed inside the demonstration phase hands the
+/// episodes in progress to a demonstrator that did not see their start (a scripted policy
+/// picks up from the state it finds), so it can differ from an uninterrupted run.
+pub fn run_with_demonstrator<E: Env, F: Fn(u64) -> Result<E>>(
+    make_env: F,
+    cfg: &SacConfig,
+    run_dir: &Path,
+    opts: &RunOptions,
+    mut demonstrator: Option<&mut dyn Demonstrator<E>>,
+) -> Result<Summary> {
+    let needs_demonstrator = |c: &SacConfig| {
+        if c.demo_steps > 0 && demonstrator.is_none() {
+            Err(OrigamiError::invalid(format!(
+                "config demo_steps = {}: this run has no demonstrator to act for them (set demo_steps = 0)",
+                c.demo_steps
+            )))
+        } else {
+            Ok(())
+        }
+    };
+    needs_demonstrator(cfg)?;
     let cfg = settle_config(cfg, run_dir, opts.resume)?;
+    needs_demonstrator(&cfg)?;
     let device = cfg.backend.device()?;
     let envs = (0..cfg.num_envs)
         .map(|i| make_env(cfg.seed.wrapping_add(i as u64)))
@@ -190,7 +225,12 @@ pub fn run<E: Env, F: Fn(u64) -> Result<E>>(
             bar.abandon();
             return Ok(summary(&cfg, &progress, &sac, None, false, opts));
         }
-        let actions = if progress.step < cfg.learning_starts {
+        let actions = if let Some(d) = demonstrator
+            .as_deref_mut()
+            .filter(|_| progress.step < cfg.demo_steps)
+        {
+            demo_actions(d, &collector, &space)?
+        } else if progress.step < cfg.learning_starts {
             (0..n)
                 .flat_map(|_| space.sample(&mut rng))
                 .collect::<Vec<f32>>()
@@ -266,6 +306,27 @@ pub fn run<E: Env, F: Fn(u64) -> Result<E>>(
     origami_core::fsutil::write_json_atomic(&run_dir.join("summary.json"), &s)?;
     origami_core::fsutil::write_json_atomic(&run_dir.join("final_eval.json"), &final_eval)?;
     Ok(s)
+}
+
+/// One action per environment from `d`, flat, clamped into `space`.
+fn demo_actions<E: Env>(
+    d: &mut dyn Demonstrator<E>,
+    collector: &Collector<E>,
+    space: &origami_core::env::BoxSpace,
+) -> Result<Vec<f32>> {
+    let (low, high) = (space.low(), space.high());
+    let mut out = Vec::with_capacity(collector.num_envs() * space.dim());
+    for (i, env) in collector.envs().iter().enumerate() {
+        let a = d.act(i, env, collector.episode_len(i) == 0)?;
+        if a.len() != space.dim() || a.iter().any(|v| !v.is_finite()) {
+            return Err(OrigamiError::Env(format!(
+                "demonstrator gave environment {i} the action {a:?}: expected {} finite values",
+                space.dim()
+            )));
+        }
+        out.extend(a.iter().enumerate().map(|(k, v)| v.clamp(low[k], high[k])));
+    }
+    Ok(out)
 }
 
 /// The config of the run: the caller's for a new run (into an empty or new folder), the saved

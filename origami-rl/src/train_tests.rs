@@ -160,3 +160,80 @@ fn a_run_stopped_and_resumed_writes_the_same_curves_as_one_never_stopped() {
     };
     assert!(run(make, &cfg, &root.path().join("c"), &none).is_err());
 }
+
+/// The point mass's closed-form expert as a demonstrator, counting the episodes it starts.
+struct Expert {
+    first_steps: u64,
+}
+
+impl Demonstrator<origami_core::env::TimeLimit<PointMass>> for Expert {
+    fn act(
+        &mut self,
+        _env_index: usize,
+        env: &origami_core::env::TimeLimit<PointMass>,
+        first_step: bool,
+    ) -> Result<Vec<f32>> {
+        self.first_steps += u64::from(first_step);
+        // Saturated components pushed out of the box: the run must clamp them back.
+        let out = |v: f32| if v.abs() >= 1.0 { 3.0 * v } else { v };
+        Ok(env.inner().expert().into_iter().map(out).collect())
+    }
+}
+
+#[test]
+fn demonstration_steps_fill_the_buffer_with_the_demonstrators_clamped_actions() {
+    let cfg = SacConfig {
+        total_steps: 1_200,
+        demo_steps: 1_200,
+        learning_starts: 1_200,
+        ..point_mass_config()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mut expert = Expert { first_steps: 0 };
+    let s = run_with_demonstrator(
+        |_| point_mass(50),
+        &cfg,
+        dir.path(),
+        &RunOptions::default(),
+        Some(&mut expert),
+    )
+    .unwrap();
+    assert_eq!(s.updates, 0);
+    let ck = Checkpoint::read(&checkpoint::find(dir.path()).unwrap(), true).unwrap();
+    let mut arrays = ck.replay.unwrap();
+    let path = dir.path().join("replay.bin");
+    let obs = arrays.take("obs", &path).unwrap();
+    let actions = arrays.take("actions", &path).unwrap();
+    let terminated = arrays.take("terminated", &path).unwrap();
+    assert_eq!(actions.len(), 2 * 1_200);
+    for (o, a) in obs.chunks(4).zip(actions.chunks(2)) {
+        assert_eq!(a, &PointMass::expert_action(o)[..], "obs {o:?}");
+    }
+    // The expert reaches every goal well within the 50-step limit (at most 2 sqrt 2 m / 0.1
+    // m = 29 steps), so every finished episode ends terminated, and each was started once.
+    let ends = terminated.iter().filter(|&&t| t > 0.5).count() as u64;
+    assert!(
+        ends == s.episodes && ends > 1_200 / 29,
+        "{ends} of {}",
+        s.episodes
+    );
+    assert!(
+        (s.episodes..=s.episodes + cfg.num_envs as u64).contains(&expert.first_steps),
+        "{} first steps for {} episodes",
+        expert.first_steps,
+        s.episodes
+    );
+}
+
+#[test]
+fn demonstration_steps_without_a_demonstrator_are_refused_before_anything_is_written() {
+    let cfg = SacConfig {
+        demo_steps: 100,
+        ..point_mass_config()
+    };
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("run");
+    let e = run(|_| point_mass(50), &cfg, &dir, &RunOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("demo_steps"), "{e}");
+    assert!(!dir.exists());
+}

@@ -2,7 +2,7 @@
 //! job; FORMATS.md §6). Prints the final table and writes `summary.json` in the run directory.
 
 use clap::Parser;
-use experiments::tasks::{make_env_shaped, sac_defaults};
+use experiments::tasks::{ScriptedDemonstrator, make_env_shaped, sac_defaults};
 use experiments::train_cli::{TrainArgs, exit_code, train_main};
 use origami_sim::Task;
 
@@ -25,9 +25,14 @@ fn main() {
         .obs_mode()
         .and_then(|o| Ok((o, cli.train.shaping()?)));
     let result = settings.and_then(|(obs, shaping)| {
-        train_main(&cli.train, Task::Ruler.name(), sac_defaults(), |_seed| {
-            make_env_shaped(Task::Ruler, obs.name(), shaping)
-        })
+        let mut expert = ScriptedDemonstrator::default();
+        train_main(
+            &cli.train,
+            Task::Ruler.name(),
+            sac_defaults(),
+            |_seed| make_env_shaped(Task::Ruler, obs.name(), shaping),
+            Some(&mut expert),
+        )
     });
     std::process::exit(exit_code(&result));
 }

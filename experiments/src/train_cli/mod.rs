@@ -8,7 +8,7 @@ use crate::tasks::Shaping;
 use clap::{Args, ValueEnum};
 use origami_core::env::Env;
 use origami_core::error::{OrigamiError, Result};
-use origami_rl::{Backend, EvalResult, RunOptions, SacConfig, Summary};
+use origami_rl::{Backend, Demonstrator, EvalResult, RunOptions, SacConfig, Summary};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -67,6 +67,10 @@ pub struct TrainArgs {
     /// run's own]. `evaluate` always scores with the paper's reward.
     #[arg(long, value_name = "W")]
     pub shaping: Option<f64>,
+    /// Environment steps at the start whose actions come from the scripted expert
+    /// (`SacConfig::demo_steps`; ours, not the paper's) [default: 0].
+    #[arg(long, value_name = "N")]
+    pub demo_steps: Option<u64>,
 }
 
 fn parse_backend(s: &str) -> std::result::Result<Backend, String> {
@@ -105,6 +109,9 @@ impl TrainArgs {
         }
         if let Some(v) = self.backend {
             cfg.backend = v;
+        }
+        if let Some(v) = self.demo_steps {
+            cfg.demo_steps = v;
         }
         cfg.validate()?;
         Ok(cfg)
@@ -193,13 +200,15 @@ impl TrainArgs {
     }
 }
 
-/// Trains on `task` with environments from `make_env` (see [`origami_rl::run`]), printing the
-/// final table on stdout; `summary.json` lands in the run directory.
+/// Trains on `task` with environments from `make_env` (see
+/// [`origami_rl::run_with_demonstrator`]), printing the final table on stdout;
+/// `summary.json` lands in the run directory.
 pub fn train_main<E: Env, F: Fn(u64) -> Result<E>>(
     args: &TrainArgs,
     task: &str,
     defaults: SacConfig,
     make_env: F,
+    demonstrator: Option<&mut dyn Demonstrator<E>>,
 ) -> Result<Summary> {
     let cfg = args.resolve_config(defaults)?;
     let obs = args.obs_mode()?;
@@ -219,7 +228,7 @@ pub fn train_main<E: Env, F: Fn(u64) -> Result<E>>(
         stop_after_steps: None,
         extra,
     };
-    let summary = origami_rl::run(make_env, &cfg, &dir, &opts)?;
+    let summary = origami_rl::run_with_demonstrator(make_env, &cfg, &dir, &opts, demonstrator)?;
     print!("{}", final_table(task, obs.name(), &summary, &dir));
     Ok(summary)
 }

@@ -94,9 +94,13 @@ fn train_main_writes_a_run_that_evaluate_and_plot_curves_read() {
             "--out",
             out.to_str().unwrap(),
         ]);
-        let s = train_main(&args, "point-mass", SacConfig::default(), |_| {
-            point_mass(40)
-        })
+        let s = train_main(
+            &args,
+            "point-mass",
+            SacConfig::default(),
+            |_| point_mass(40),
+            None,
+        )
         .unwrap();
         assert_eq!(s.steps, 1200);
         assert_eq!(s.extra["obs"], serde_json::json!(obs));
