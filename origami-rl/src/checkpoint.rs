@@ -45,6 +45,10 @@ pub struct Progress {
     pub next_eval: u64,
     /// Next checkpoint step.
     pub next_checkpoint: u64,
+    /// Transitions the demonstration phase stored: the first rows of the replay buffer
+    /// (`SacConfig::demo_steps`; 0 in checkpoints from before it).
+    #[serde(default)]
+    pub demo_transitions: u64,
 }
 
 /// The part of a checkpoint that is JSON.

@@ -36,6 +36,11 @@ pub struct SacConfig {
     /// policy ones; they enter the replay buffer like any others. Ours; 0 (the default) is
     /// the paper's plain SAC. Learning still starts at `learning_starts`.
     pub demo_steps: u64,
+    /// Fraction of every batch drawn from the demonstration transitions, the first rows of
+    /// the replay buffer, while the buffer has not wrapped over them; the rest is drawn
+    /// uniformly from the whole buffer (RLPD's symmetric sampling, Ball et al. 2023: 0.5).
+    /// 0 (the default): every row uniform.
+    pub demo_ratio: f64,
     /// Actor learning rate (CleanRL: 3e-4).
     pub policy_lr: f64,
     /// Critic learning rate (CleanRL: 1e-3).
@@ -94,6 +99,7 @@ impl Default for SacConfig {
             buffer_size: 1_000_000,
             learning_starts: 5_000,
             demo_steps: 0,
+            demo_ratio: 0.0,
             policy_lr: 3e-4,
             q_lr: 1e-3,
             alpha_lr: 1e-3,
@@ -175,6 +181,9 @@ impl SacConfig {
             && self.log_std_min < self.log_std_max)
         {
             return bad("log_std_min/log_std_max", "need finite min < max");
+        }
+        if !(self.demo_ratio.is_finite() && (0.0..=1.0).contains(&self.demo_ratio)) {
+            return bad("demo_ratio", "must lie in [0, 1]");
         }
         if self.env_steps_per_update == 0 {
             return bad("env_steps_per_update", "must be at least 1");

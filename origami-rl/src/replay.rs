@@ -111,6 +111,22 @@ impl ReplayBuffer {
         rng: &mut R,
         batch: &mut Batch,
     ) -> Result<()> {
+        self.sample_mixed_into(n, 0, 0, rng, batch)
+    }
+
+    /// [`Self::sample_into`], with the first `from_head` rows drawn from the first `head`
+    /// transitions stored (demonstrations) instead, as long as the buffer has not wrapped over
+    /// them (then, and when `head` is 0, every row is uniform).
+    pub fn sample_mixed_into<R: rand::Rng>(
+        &self,
+        n: usize,
+        head: usize,
+        from_head: usize,
+        rng: &mut R,
+        batch: &mut Batch,
+    ) -> Result<()> {
+        let head_intact = head > 0 && head <= self.len && self.len < self.capacity;
+        let from_head = if head_intact { from_head.min(n) } else { 0 };
         if self.len == 0 || n == 0 {
             return Err(OrigamiError::invalid(format!(
                 "replay buffer: cannot sample {n} transitions from {} stored",
@@ -128,8 +144,8 @@ impl ReplayBuffer {
         ] {
             v.clear();
         }
-        for _ in 0..n {
-            let i = rng.random_range(0..self.len);
+        for row in 0..n {
+            let i = rng.random_range(0..if row < from_head { head } else { self.len });
             batch.obs.extend_from_slice(&self.obs[i * o..(i + 1) * o]);
             batch
                 .actions
@@ -210,6 +226,38 @@ mod tests {
                 .unwrap();
         }
         b
+    }
+
+    #[test]
+    fn mixed_batches_draw_their_first_rows_from_the_head_until_it_is_overwritten() {
+        let b = filled(100, 60);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let mut batch = Batch::default();
+        b.sample_mixed_into(200, 5, 100, &mut rng, &mut batch)
+            .unwrap();
+        let xs: Vec<f32> = (0..200).map(|r| batch.obs[2 * r]).collect();
+        assert!(xs[..100].iter().all(|&x| x < 5.0), "{:?}", &xs[..100]);
+        // The other half is uniform over all 60: about 11 of 100 from the head, by chance.
+        let beyond = xs[100..].iter().filter(|&&x| x >= 5.0).count();
+        assert!(
+            (70..100).contains(&beyond),
+            "{beyond} of 100 beyond the head"
+        );
+        assert!(xs[100..].iter().any(|&x| x >= 30.0));
+        // Once the buffer is full the head may be overwritten: every row is uniform again.
+        let full = filled(100, 100);
+        full.sample_mixed_into(200, 5, 100, &mut rng, &mut batch)
+            .unwrap();
+        assert!(batch.obs.chunks(2).take(100).any(|o| o[0] >= 5.0));
+        // The plain sampler is the mixed one with no head.
+        let (mut r1, mut r2) = (
+            rand_chacha::ChaCha8Rng::seed_from_u64(9),
+            rand_chacha::ChaCha8Rng::seed_from_u64(9),
+        );
+        let mut other = Batch::default();
+        b.sample_into(32, &mut r1, &mut batch).unwrap();
+        b.sample_mixed_into(32, 0, 16, &mut r2, &mut other).unwrap();
+        assert_eq!(batch.obs, other.obs);
     }
 
     #[test]

@@ -219,6 +219,7 @@ pub fn run_with_demonstrator<E: Env, F: Fn(u64) -> Result<E>>(
     let n = collector.num_envs();
     let mut batch = Batch::default();
     let mut noise = Vec::new();
+    let demo_rows = (cfg.demo_ratio * cfg.batch_size as f64).round() as usize;
     while progress.step < cfg.total_steps {
         if opts.stop_after_steps.is_some_and(|s| progress.step >= s) {
             logs.tb.flush()?;
@@ -239,6 +240,9 @@ pub fn run_with_demonstrator<E: Env, F: Fn(u64) -> Result<E>>(
             sac.act(collector.obs(), n, Some(&noise))?
         };
         let finished = collector.step(&actions, &mut replay)?;
+        if progress.step < cfg.demo_steps {
+            progress.demo_transitions = replay.len() as u64;
+        }
         progress.step += n as u64;
         for f in finished {
             progress.episodes += 1;
@@ -252,7 +256,13 @@ pub fn run_with_demonstrator<E: Env, F: Fn(u64) -> Result<E>>(
         if progress.step >= cfg.learning_starts {
             let due = (progress.step - cfg.learning_starts) / cfg.env_steps_per_update;
             while sac.updates() < due {
-                replay.sample_into(cfg.batch_size, &mut rng, &mut batch)?;
+                replay.sample_mixed_into(
+                    cfg.batch_size,
+                    progress.demo_transitions as usize,
+                    demo_rows,
+                    &mut rng,
+                    &mut batch,
+                )?;
                 normals(&mut rng, 2 * cfg.batch_size * act_dim, &mut noise);
                 progress.last_update = Some(sac.update(&batch, &noise)?);
             }

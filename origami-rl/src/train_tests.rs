@@ -200,6 +200,7 @@ fn demonstration_steps_fill_the_buffer_with_the_demonstrators_clamped_actions() 
     .unwrap();
     assert_eq!(s.updates, 0);
     let ck = Checkpoint::read(&checkpoint::find(dir.path()).unwrap(), true).unwrap();
+    assert_eq!(ck.meta.progress.demo_transitions, 1_200);
     let mut arrays = ck.replay.unwrap();
     let path = dir.path().join("replay.bin");
     let obs = arrays.take("obs", &path).unwrap();
