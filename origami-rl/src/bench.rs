@@ -41,6 +41,7 @@ pub fn random_batch(seed: u64) -> (Batch, Vec<f32>) {
             rewards,
             next_obs,
             terminated,
+            demo_rows: 0,
         },
         noise,
     )

@@ -41,6 +41,11 @@ pub struct SacConfig {
     /// uniformly from the whole buffer (RLPD's symmetric sampling, Ball et al. 2023: 0.5).
     /// 0 (the default): every row uniform.
     pub demo_ratio: f64,
+    /// Weight of a behaviour-cloning term in the actor loss: the mean squared distance of the
+    /// policy's deterministic action from the demonstrated one over the batch's
+    /// demonstration rows (`demo_ratio`), as TD3+BC adds to its actor (Fujimoto and Gu 2021,
+    /// there scaled by the critic's size). Ours; 0 (the default): plain SAC.
+    pub bc_weight: f64,
     /// Actor learning rate (CleanRL: 3e-4).
     pub policy_lr: f64,
     /// Critic learning rate (CleanRL: 1e-3).
@@ -100,6 +105,7 @@ impl Default for SacConfig {
             learning_starts: 5_000,
             demo_steps: 0,
             demo_ratio: 0.0,
+            bc_weight: 0.0,
             policy_lr: 3e-4,
             q_lr: 1e-3,
             alpha_lr: 1e-3,
@@ -184,6 +190,9 @@ impl SacConfig {
         }
         if !(self.demo_ratio.is_finite() && (0.0..=1.0).contains(&self.demo_ratio)) {
             return bad("demo_ratio", "must lie in [0, 1]");
+        }
+        if !(self.bc_weight.is_finite() && self.bc_weight >= 0.0) {
+            return bad("bc_weight", "must be a finite number >= 0");
         }
         if self.env_steps_per_update == 0 {
             return bad("env_steps_per_update", "must be at least 1");

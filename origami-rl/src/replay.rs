@@ -127,6 +127,7 @@ impl ReplayBuffer {
     ) -> Result<()> {
         let head_intact = head > 0 && head <= self.len && self.len < self.capacity;
         let from_head = if head_intact { from_head.min(n) } else { 0 };
+        batch.demo_rows = from_head;
         if self.len == 0 || n == 0 {
             return Err(OrigamiError::invalid(format!(
                 "replay buffer: cannot sample {n} transitions from {} stored",

@@ -37,6 +37,8 @@ pub struct Batch {
     /// 1 where the transition reached a terminal state (no bootstrap), 0 otherwise, truncation
     /// included.
     pub terminated: Vec<f32>,
+    /// The first rows that are demonstrations (`SacConfig::bc_weight` clones their actions).
+    pub demo_rows: usize,
 }
 
 /// The scalars of one update, with CleanRL's meaning.
@@ -476,6 +478,17 @@ impl Sac {
         // Actor: the updated critics enter as constants.
         let tracked = self.actor.tracked();
         let (mean, log_std) = self.actor_head(&tracked, obs.clone());
+        let bc = (self.cfg.bc_weight > 0.0 && batch.demo_rows > 0).then(|| {
+            // Behaviour cloning of the demonstration rows: the squared distance of the
+            // policy's deterministic action from the demonstrated one, per row and axis.
+            let k = batch.demo_rows.min(n);
+            let det = mean.clone().narrow(1, 0, k).tanh() * self.scale.clone().autodiff()
+                + self.bias.clone().autodiff();
+            let demo = self
+                .tensor(&batch.actions[..k * self.act_dim], k, self.act_dim)
+                .autodiff();
+            (det - demo).square().mean().mul_scalar(self.cfg.bc_weight)
+        });
         let noise = self.tensor(&noise[half..], n, self.act_dim).autodiff();
         let (a, log_pi) = squashed_sample(
             mean,
@@ -493,7 +506,10 @@ impl Sac {
             .collect();
         let q = EnsembleMlp::forward_with(&consts, Tensor::cat(vec![obs, a], 2));
         let min_q = q.clone().narrow(0, 0, 1).min_pair(q.narrow(0, 1, 1));
-        let actor_loss = (log_pi.clone().mul_scalar(alpha) - min_q).mean();
+        let mut actor_loss = (log_pi.clone().mul_scalar(alpha) - min_q).mean();
+        if let Some(bc) = bc {
+            actor_loss = actor_loss + bc;
+        }
         let grads = actor_loss.backward();
         let actor_grads = grad_list(&tracked, &grads)?;
         self.actor_opt.step(&mut self.actor.params, actor_grads);

@@ -186,8 +186,47 @@ fn small_batch() -> (Batch, Vec<f32>) {
         rewards: vec![0.25, -1.0],
         next_obs: vec![0.2, -0.1, 0.0, -0.7, 0.9, 0.4],
         terminated: vec![0.0, 1.0],
+        demo_rows: 0,
     };
     (batch, vec![0.3, -1.1, 0.8, 0.05, -0.4, 1.3, 0.2, -0.9])
+}
+
+/// Largest gap between the deterministic actions for the batch's observations and its actions.
+fn demo_gap(sac: &Sac, batch: &Batch) -> f32 {
+    let a = sac.act(&batch.obs, batch.len, None).unwrap();
+    a.iter()
+        .zip(&batch.actions)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+#[test]
+fn behaviour_cloning_pulls_the_policy_onto_the_demonstrated_actions_only_when_asked() {
+    let (batch, noise) = small_batch();
+    let demo = Batch {
+        demo_rows: 2,
+        ..batch.clone()
+    };
+    let run = |bc_weight: f64, b: &Batch| {
+        let (mut sac, _) = small_sac_with(8, |c| {
+            c.bc_weight = bc_weight;
+            c.policy_lr = 3e-3;
+        });
+        let before = demo_gap(&sac, b);
+        for _ in 0..300 {
+            sac.update(b, &noise).unwrap();
+        }
+        (before, demo_gap(&sac, b), sac)
+    };
+    let (before, after, _) = run(100.0, &demo);
+    assert!(after < 0.05 && after < before / 5.0, "{before} -> {after}");
+    // Without demonstration rows, or with weight 0, the same updates are plain SAC's.
+    let (_, _, plain) = run(0.0, &demo);
+    let (_, _, no_rows) = run(100.0, &batch);
+    let (_, _, reference) = run(0.0, &batch);
+    for s in [&plain, &no_rows] {
+        assert_eq!(s.state().unwrap(), reference.state().unwrap());
+    }
 }
 
 #[test]
