@@ -478,26 +478,19 @@ impl Sac {
         // Actor: the updated critics enter as constants.
         let tracked = self.actor.tracked();
         let (mean, log_std) = self.actor_head(&tracked, obs.clone());
+        let (scale, bias) = (self.scale.clone().autodiff(), self.bias.clone().autodiff());
         let bc = (self.cfg.bc_weight > 0.0 && batch.demo_rows > 0).then(|| {
             // Behaviour cloning of the demonstration rows: the squared distance of the
             // policy's deterministic action from the demonstrated one, per row and axis.
             let k = batch.demo_rows.min(n);
-            let det = mean.clone().narrow(1, 0, k).tanh() * self.scale.clone().autodiff()
-                + self.bias.clone().autodiff();
+            let det = mean.clone().narrow(1, 0, k).tanh() * scale.clone() + bias.clone();
             let demo = self
                 .tensor(&batch.actions[..k * self.act_dim], k, self.act_dim)
                 .autodiff();
             (det - demo).square().mean().mul_scalar(self.cfg.bc_weight)
         });
         let noise = self.tensor(&noise[half..], n, self.act_dim).autodiff();
-        let (a, log_pi) = squashed_sample(
-            mean,
-            log_std,
-            noise,
-            &self.scale.clone().autodiff(),
-            &self.bias.clone().autodiff(),
-            self.log_scale_sum,
-        );
+        let (a, log_pi) = squashed_sample(mean, log_std, noise, &scale, &bias, self.log_scale_sum);
         let consts: Vec<Tensor<3>> = self
             .critic
             .params

@@ -226,10 +226,8 @@ pub fn run_with_demonstrator<E: Env, F: Fn(u64) -> Result<E>>(
             bar.abandon();
             return Ok(summary(&cfg, &progress, &sac, None, false, opts));
         }
-        let actions = if let Some(d) = demonstrator
-            .as_deref_mut()
-            .filter(|_| progress.step < cfg.demo_steps)
-        {
+        let demo_phase = progress.step < cfg.demo_steps;
+        let actions = if let Some(d) = demonstrator.as_deref_mut().filter(|_| demo_phase) {
             demo_actions(d, &collector, &space)?
         } else if progress.step < cfg.learning_starts {
             (0..n)
@@ -240,7 +238,7 @@ pub fn run_with_demonstrator<E: Env, F: Fn(u64) -> Result<E>>(
             sac.act(collector.obs(), n, Some(&noise))?
         };
         let finished = collector.step(&actions, &mut replay)?;
-        if progress.step < cfg.demo_steps {
+        if demo_phase {
             progress.demo_transitions = replay.len() as u64;
         }
         progress.step += n as u64;
