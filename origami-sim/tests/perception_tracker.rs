@@ -107,7 +107,7 @@ fn the_arm_hides_what_is_under_it_and_depth_images_agree() {
             let w = scene.object_link_pose(kps[i].link) * Point3::from(kps[i].local_m);
             let uv = cam.project_world(&w).unwrap();
             matches!(
-                cam.cast(&scene, &qp, uv).map(|h| h.body),
+                cam.cast(&qp, uv).map(|h| h.body),
                 Some(origami_sim::SceneBody::Arm(_))
             )
         })
@@ -184,11 +184,14 @@ fn frame_rays_answer_what_rapiers_query_pipeline_answers() {
         let qp = scene.world().query_pipeline();
         let eye = Point3::from(cam.world_from_camera().translation.vector);
         let k = *cam.intrinsics();
-        let (mut hits, mut arm) = (0, 0);
+        let (mut hits, mut arm, mut onto_hits) = (0, 0, 0);
+        let bodies: Vec<origami_sim::SceneBody> = std::iter::once(origami_sim::SceneBody::Table)
+            .chain((0..scene.object().links.len()).map(origami_sim::SceneBody::Object))
+            .collect();
         for v in (0..k.height).step_by(2) {
             for u in (0..k.width).step_by(2) {
                 let uv = [u as f64, v as f64];
-                let ours = cam.cast(&scene, &rays, uv);
+                let ours = cam.cast(&rays, uv);
                 let dir = cam.ray_dir_world(uv);
                 let ray = rapier3d::prelude::Ray::new(
                     origami_sim::convert::point_to_rapier(&eye),
@@ -216,9 +219,21 @@ fn frame_rays_answer_what_rapiers_query_pipeline_answers() {
                     }
                     (a, b) => panic!("{name} {uv:?}: ours {a:?}, Rapier's {b:?}"),
                 }
+                // The tracker's test (is this body the first thing seen?) agrees with the
+                // full first-hit search, hidden and missed points included.
+                for body in bodies.iter().copied() {
+                    let onto = cam.cast_onto(&rays, uv, body);
+                    let first = ours.filter(|h| h.body == body);
+                    assert_eq!(onto, first, "{name} {uv:?} onto {body:?}");
+                    onto_hits += usize::from(onto.is_some());
+                }
             }
         }
         assert!(hits > 10_000, "{name}: {hits} hits");
+        assert!(
+            onto_hits > 10_000,
+            "{name}: {onto_hits} hits onto the table and object"
+        );
         if name.contains("over") {
             assert!(arm > 100, "{name}: the arm is hit by {arm} rays");
         }

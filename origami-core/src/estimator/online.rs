@@ -7,7 +7,7 @@
 //! noise is not multiplied by the camera distance). q = 0 at the model's reference frame.
 //! The single-frame call allocates nothing: all buffers live in the estimator.
 
-use super::rigid::{Pose, rotation_from_covariance};
+use super::rigid::{Pose, rotation_if_determined};
 use crate::error::{OrigamiError, Result};
 use crate::model::{JointType, KinematicModel};
 use crate::tracks::Tracks;
@@ -58,6 +58,8 @@ pub struct OnlineEstimator {
     poses: Vec<Option<Pose>>,
     residuals: Vec<f64>,
     keep: Vec<bool>,
+    pairs: Vec<(Vector3<f64>, Vector3<f64>)>,
+    median: Vec<f64>,
 }
 
 impl OnlineEstimator {
@@ -121,6 +123,8 @@ impl OnlineEstimator {
             method: OnlineMethod::FixedAxis,
             residuals: Vec::with_capacity(max_members),
             keep: Vec::with_capacity(max_members),
+            pairs: Vec::with_capacity(max_members),
+            median: Vec::with_capacity(max_members),
         })
     }
 
@@ -192,7 +196,12 @@ impl OnlineEstimator {
                     (pa.apply_inverse(&pb.apply(&c)) - c).dot(&j.axis)
                 }
                 (OnlineMethod::FixedAxis, _) => {
-                    let scratch = (&mut self.residuals, &mut self.keep);
+                    let scratch = (
+                        &mut self.residuals,
+                        &mut self.keep,
+                        &mut self.pairs,
+                        &mut self.median,
+                    );
                     fixed_axis_q(
                         j,
                         &self.links[j.child],
@@ -221,27 +230,34 @@ impl OnlineEstimator {
                 .push(visible[i] && p.iter().all(|c| c.is_finite()));
         }
         let first = solve(link, points, &self.keep, self.min_points)?;
+        // One residual per member (NaN where not kept), the median over the kept ones.
         self.residuals.clear();
-        for (k, &i) in link.members.iter().enumerate() {
-            if self.keep[k] {
-                let y = Vector3::from(points[i]);
-                self.residuals
-                    .push((first.apply(&(link.centred[k] + link.centroid)) - y).norm());
-            }
-        }
-        let n = self.residuals.len();
-        let mid = n / 2;
-        let (_, med, _) = self.residuals.select_nth_unstable_by(mid, f64::total_cmp);
-        // A floor keeps a noise-free frame from trimming points over rounding-level residuals.
-        let limit = (*med * self.trim_factor).max(1e-4);
+        self.residuals
+            .extend(
+                link.members
+                    .iter()
+                    .zip(&self.keep)
+                    .enumerate()
+                    .map(|(k, (&i, &kept))| {
+                        if kept {
+                            (first.apply(&(link.centred[k] + link.centroid))
+                                - Vector3::from(points[i]))
+                            .norm()
+                        } else {
+                            f64::NAN
+                        }
+                    }),
+            );
+        let limit = trim_limit(
+            &self.residuals,
+            &self.keep,
+            &mut self.median,
+            self.trim_factor,
+        );
         let mut dropped = 0;
-        for (k, &i) in link.members.iter().enumerate() {
-            if self.keep[k]
-                && (first.apply(&(link.centred[k] + link.centroid)) - Vector3::from(points[i]))
-                    .norm()
-                    > limit
-            {
-                self.keep[k] = false;
+        for (kept, r) in self.keep.iter_mut().zip(&self.residuals) {
+            if *kept && *r > limit {
+                *kept = false;
                 dropped += 1;
             }
         }
@@ -272,6 +288,30 @@ impl OnlineEstimator {
     }
 }
 
+/// `trim` times the median of the kept `residuals`, selected in `buf`; floored so that a
+/// noise-free frame does not trim points over rounding-level residuals.
+fn trim_limit(residuals: &[f64], keep: &[bool], buf: &mut Vec<f64>, trim: f64) -> f64 {
+    buf.clear();
+    buf.extend(
+        residuals
+            .iter()
+            .zip(keep)
+            .filter(|(_, k)| **k)
+            .map(|(r, _)| *r),
+    );
+    let mid = buf.len() / 2;
+    let (_, med, _) = buf.select_nth_unstable_by(mid, f64::total_cmp);
+    (*med * trim).max(1e-4)
+}
+
+/// The buffers [`fixed_axis_q`] works in: residuals, kept flags, point pairs, median.
+type AxisScratch<'a> = (
+    &'a mut Vec<f64>,
+    &'a mut Vec<bool>,
+    &'a mut Vec<(Vector3<f64>, Vector3<f64>)>,
+    &'a mut Vec<f64>,
+);
+
 /// q of one joint by least squares about the fixed axis (see [`OnlineMethod::FixedAxis`]),
 /// with one refit that drops points beyond `trim` times the median residual.
 fn fixed_axis_q(
@@ -281,34 +321,34 @@ fn fixed_axis_q(
     points: &[[f64; 3]],
     visible: &[bool],
     (trim, min_points): (f64, usize),
-    (residuals, keep): (&mut Vec<f64>, &mut Vec<bool>),
+    (residuals, keep, pairs, median): AxisScratch<'_>,
 ) -> Option<f64> {
     let a = j.axis;
-    // Pairs (reference x, observed y in the parent's reference frame), relative to the axis.
-    let pair = |k: usize| {
-        let x = child.centred[k] + child.centroid - j.origin;
-        let y = parent_pose.apply_inverse(&Vector3::from(points[child.members[k]])) - j.origin;
-        (x, y)
-    };
+    // Pairs (reference x, observed y in the parent's reference frame), relative to the axis,
+    // computed once per point.
     keep.clear();
-    keep.extend(
-        child
-            .members
-            .iter()
-            .map(|&i| visible[i] && points[i].iter().all(|c| c.is_finite())),
-    );
+    pairs.clear();
+    for (k, &i) in child.members.iter().enumerate() {
+        let kept = visible[i] && points[i].iter().all(|c| c.is_finite());
+        keep.push(kept);
+        pairs.push(if kept {
+            (
+                child.centred[k] + child.centroid - j.origin,
+                parent_pose.apply_inverse(&Vector3::from(points[i])) - j.origin,
+            )
+        } else {
+            (Vector3::zeros(), Vector3::zeros())
+        });
+    }
+    let pairs = &*pairs;
     let solve = |keep: &[bool]| -> Option<f64> {
         let (mut num, mut den, mut n) = (0.0, 0.0, 0usize);
-        for (k, &kept) in keep.iter().enumerate() {
-            if !kept {
-                continue;
-            }
-            let (x, y) = pair(k);
+        for ((x, y), _) in pairs.iter().zip(keep).filter(|(_, k)| **k) {
             n += 1;
             match j.joint_type {
                 JointType::Revolute => {
-                    let xp = x - a * a.dot(&x);
-                    let yp = y - a * a.dot(&y);
+                    let xp = x - a * a.dot(x);
+                    let yp = y - a * a.dot(y);
                     num += a.dot(&xp.cross(&yp));
                     den += xp.dot(&yp);
                 }
@@ -324,27 +364,25 @@ fn fixed_axis_q(
         })
     };
     let q0 = solve(keep)?;
-    let moved = |x: Vector3<f64>, q: f64| match j.joint_type {
-        JointType::Revolute => super::rigid::axis_angle(&a, q) * x,
-        JointType::Prismatic => x + a * q,
+    let turn = super::rigid::axis_angle(&a, q0);
+    let moved = |x: &Vector3<f64>| match j.joint_type {
+        JointType::Revolute => turn * x,
+        JointType::Prismatic => x + a * q0,
     };
     residuals.clear();
-    for (k, &kept) in keep.iter().enumerate() {
+    residuals.extend(pairs.iter().zip(keep.iter()).map(|((x, y), &kept)| {
         if kept {
-            let (x, y) = pair(k);
-            residuals.push((moved(x, q0) - y).norm());
+            (moved(x) - y).norm()
+        } else {
+            f64::NAN
         }
-    }
-    let mid = residuals.len() / 2;
-    let limit = (*residuals.select_nth_unstable_by(mid, f64::total_cmp).1 * trim).max(1e-4);
+    }));
+    let limit = trim_limit(residuals, keep, median, trim);
     let mut dropped = false;
-    for (k, kept) in keep.iter_mut().enumerate() {
-        if *kept {
-            let (x, y) = pair(k);
-            if (moved(x, q0) - y).norm() > limit {
-                *kept = false;
-                dropped = true;
-            }
+    for (kept, r) in keep.iter_mut().zip(residuals.iter()) {
+        if *kept && *r > limit {
+            *kept = false;
+            dropped = true;
         }
     }
     if dropped {
@@ -379,14 +417,8 @@ fn solve(link: &OnlineLink, points: &[[f64; 3]], keep: &[bool], min_points: usiz
     let (mx, my) = (sx * inv, sy * inv);
     let h = sxy - (mx * my.transpose()) * n as f64;
     let spread = sxx - mx.norm_squared() * n as f64;
-    let sv = h.singular_values();
-    let mut s = [sv[0], sv[1], sv[2]];
-    s.sort_by(|a, b| b.total_cmp(a));
     // Nearly collinear visible points leave the rotation about their line undetermined.
-    if spread.is_nan() || spread <= 0.0 || s[1] <= 1e-6 * spread {
-        return None;
-    }
-    let r = rotation_from_covariance(&h);
+    let r = rotation_if_determined(&h, spread)?;
     // y = R (x_ref - c) + t'  with t' = ȳ - R x̄ (x̄ of the centred points).
     let tp = my - r * mx;
     Some(Pose {

@@ -63,7 +63,26 @@ impl Pose {
 #[inline]
 pub fn rotation_from_covariance(h: &Matrix3<f64>) -> Matrix3<f64> {
     let svd = h.svd(true, true);
-    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
+    rotation_from_svd(svd.u, svd.v_t)
+}
+
+/// [`rotation_from_covariance`], or None when the points were (nearly) collinear or spread
+/// nowhere (`spread` = sum |x_i - mx|^2): one SVD answers both.
+#[inline]
+pub fn rotation_if_determined(h: &Matrix3<f64>, spread: f64) -> Option<Matrix3<f64>> {
+    if spread.is_nan() || spread <= 0.0 {
+        return None;
+    }
+    let svd = h.svd(true, true);
+    if !is_non_collinear(&svd.singular_values, spread) {
+        return None;
+    }
+    Some(rotation_from_svd(svd.u, svd.v_t))
+}
+
+#[inline]
+fn rotation_from_svd(u: Option<Matrix3<f64>>, v_t: Option<Matrix3<f64>>) -> Matrix3<f64> {
+    let (Some(u), Some(v_t)) = (u, v_t) else {
         return Matrix3::identity();
     };
     let v = v_t.transpose();
@@ -94,18 +113,15 @@ pub fn kabsch(xs: &[Vector3<f64>], ys: &[Vector3<f64>]) -> Option<Pose> {
         h += dx * (y - my).transpose();
         spread += dx.norm_squared();
     }
-    if spread.is_nan() || spread <= 0.0 || !is_non_collinear(&h, spread) {
-        return None;
-    }
-    let r = rotation_from_covariance(&h);
+    let r = rotation_if_determined(&h, spread)?;
     Some(Pose { r, t: my - r * mx })
 }
 
 /// A cross-covariance from (nearly) collinear points has rank <= 1: its second singular value
-/// vanishes relative to the spread, and the rotation about that line is undetermined.
+/// (of `sv`, its singular values) vanishes relative to the spread, and the rotation about
+/// that line is undetermined.
 #[inline]
-fn is_non_collinear(h: &Matrix3<f64>, spread: f64) -> bool {
-    let sv = h.singular_values();
+fn is_non_collinear(sv: &nalgebra::Vector3<f64>, spread: f64) -> bool {
     let mut s = [sv[0], sv[1], sv[2]];
     s.sort_by(|a, b| b.total_cmp(a));
     s[1] > 1e-6 * spread

@@ -10,7 +10,7 @@ use crate::scene::{Scene, SceneBody};
 use nalgebra::{Isometry3, Point3, Vector3};
 use origami_core::depth::DepthImage;
 use origami_core::{Intrinsics, Result};
-use rapier3d::prelude::{Collider, ColliderHandle, Ray, RayIntersection};
+use rapier3d::prelude::{Collider, Ray, RayIntersection};
 
 /// Farthest distance a camera ray is followed, m (the table is well inside).
 pub const MAX_RAY_M: f64 = 5.0;
@@ -35,28 +35,96 @@ pub struct CameraHit {
 /// `origami` observation's cost (256 keypoints a step); this culling by pixel bounds answers
 /// the same first hit (the same shape tests, on every shape whose box the pixel falls in).
 pub struct FrameRays<'s> {
-    boxes: Vec<(ColliderHandle, &'s Collider, [f64; 4])>,
+    boxes: Vec<RayBox<'s>>,
 }
+
+/// One collider of a frame, with what culls rays against it.
+struct RayBox<'s> {
+    body: Option<SceneBody>,
+    collider: &'s Collider,
+    /// Pixel bounds (u0, v0, u1, v1) of its projected bounding box.
+    px: [f64; 4],
+    /// Nearest depth (camera z) of its bounding box, m.
+    near_depth_m: f64,
+    /// Top of its bounding box (world z), m.
+    top_z_m: f64,
+}
+
+impl RayBox<'_> {
+    #[inline]
+    fn covers(&self, uv: [f64; 2]) -> bool {
+        uv[0] >= self.px[0] && uv[0] <= self.px[2] && uv[1] >= self.px[1] && uv[1] <= self.px[3]
+    }
+}
+
+/// Slack of the culling tests for the f32 shapes against the f64 camera, m.
+const CULL_SLACK_M: f64 = 1e-4;
 
 impl FrameRays<'_> {
     /// The nearest collider the world-frame `ray` through pixel `uv` meets within
     /// [`MAX_RAY_M`], and where.
-    fn first_hit(&self, ray: &Ray, uv: [f64; 2]) -> Option<(ColliderHandle, RayIntersection)> {
-        let mut best: Option<(ColliderHandle, RayIntersection)> = None;
-        for (handle, co, b) in &self.boxes {
-            if uv[0] < b[0] || uv[0] > b[2] || uv[1] < b[1] || uv[1] > b[3] {
-                continue;
-            }
+    fn first_hit(&self, ray: &Ray, uv: [f64; 2]) -> Option<(&RayBox<'_>, RayIntersection)> {
+        let mut best: Option<(&RayBox<'_>, RayIntersection)> = None;
+        for b in self.boxes.iter().filter(|b| b.covers(uv)) {
             let max_toi = best.map_or(MAX_RAY_M as f32, |(_, h)| h.time_of_impact);
-            if let Some(hit) = co
-                .shape()
-                .cast_ray_and_get_normal(co.position(), ray, max_toi, true)
-                && best.is_none_or(|(_, h)| hit.time_of_impact < h.time_of_impact)
+            if let Some(hit) = b.collider.shape().cast_ray_and_get_normal(
+                b.collider.position(),
+                ray,
+                max_toi,
+                true,
+            ) && best.is_none_or(|(_, h)| hit.time_of_impact < h.time_of_impact)
             {
-                best = Some((*handle, hit));
+                best = Some((b, hit));
             }
         }
         best
+    }
+
+    /// The nearest hit of `ray` through `uv` on `body`'s colliders, unless another collider is
+    /// met first: the same answer as [`Self::first_hit`] when that is on `body`, None
+    /// otherwise, without a full search. A collider can only hide the hit when its box lies
+    /// partly nearer than the hit and reaches above the lower end of the segment from the eye.
+    fn hit_on(
+        &self,
+        ray: &Ray,
+        uv: [f64; 2],
+        body: SceneBody,
+        eye_z_m: f64,
+        depth_per_toi: f64,
+    ) -> Option<(&RayBox<'_>, RayIntersection)> {
+        let mut own: Option<(&RayBox<'_>, RayIntersection)> = None;
+        for b in self
+            .boxes
+            .iter()
+            .filter(|b| b.body == Some(body) && b.covers(uv))
+        {
+            let max_toi = own.map_or(MAX_RAY_M as f32, |(_, h)| h.time_of_impact);
+            if let Some(hit) = b.collider.shape().cast_ray_and_get_normal(
+                b.collider.position(),
+                ray,
+                max_toi,
+                true,
+            ) && own.is_none_or(|(_, h)| hit.time_of_impact < h.time_of_impact)
+            {
+                own = Some((b, hit));
+            }
+        }
+        let (_, hit) = own?;
+        let toi = f64::from(hit.time_of_impact);
+        let hit_z = f64::from(ray.origin.z) + f64::from(ray.dir.z) * toi;
+        let low_z = eye_z_m.min(hit_z) - CULL_SLACK_M;
+        let depth = toi * depth_per_toi + CULL_SLACK_M;
+        let hidden = self.boxes.iter().any(|b| {
+            b.body != Some(body)
+                && b.top_z_m >= low_z
+                && b.near_depth_m <= depth
+                && b.covers(uv)
+                && b.collider
+                    .shape()
+                    .cast_ray(b.collider.position(), ray, hit.time_of_impact, true)
+                    .is_some_and(|t| t < hit.time_of_impact)
+        });
+        if hidden { None } else { own }
     }
 }
 
@@ -119,7 +187,7 @@ impl SimCamera {
         let k = &self.intrinsics;
         let colliders = &scene.world().colliders;
         let mut boxes = Vec::with_capacity(colliders.len());
-        for (handle, co) in colliders.iter() {
+        for (_, co) in colliders.iter() {
             let aabb = co.compute_aabb();
             let (lo, hi) = (
                 convert::point_from_rapier(aabb.mins),
@@ -134,6 +202,7 @@ impl SimCamera {
                 f64::NEG_INFINITY,
                 f64::NEG_INFINITY,
             ];
+            let mut near = f64::INFINITY;
             for i in 0..8 {
                 let corner = Point3::new(
                     if i & 1 == 0 { lo.x } else { hi.x },
@@ -141,6 +210,7 @@ impl SimCamera {
                     if i & 4 == 0 { lo.z } else { hi.z },
                 );
                 let c = self.camera_from_world * corner;
+                near = near.min(c.z);
                 if c.z <= 1e-6 {
                     b = [
                         f64::NEG_INFINITY,
@@ -148,36 +218,78 @@ impl SimCamera {
                         f64::INFINITY,
                         f64::INFINITY,
                     ];
+                    near = f64::NEG_INFINITY;
                     break;
                 }
                 let (u, v) = (k.fx * c.x / c.z + k.cx, k.fy * c.y / c.z + k.cy);
                 b = [b[0].min(u), b[1].min(v), b[2].max(u), b[3].max(v)];
             }
-            // Half a pixel of slack for the f32 shapes against the f64 projection.
-            boxes.push((handle, co, [b[0] - 0.5, b[1] - 0.5, b[2] + 0.5, b[3] + 0.5]));
+            boxes.push(RayBox {
+                body: SceneBody::from_user_data(co.user_data),
+                collider: co,
+                // Half a pixel of slack for the f32 shapes against the f64 projection.
+                px: [b[0] - 0.5, b[1] - 0.5, b[2] + 0.5, b[3] + 0.5],
+                near_depth_m: near,
+                top_z_m: hi.z,
+            });
         }
         FrameRays { boxes }
     }
 
     /// The first thing the ray through pixel `uv` meets in the frame of `rays`.
-    pub fn cast(&self, scene: &Scene, rays: &FrameRays<'_>, uv: [f64; 2]) -> Option<CameraHit> {
+    pub fn cast(&self, rays: &FrameRays<'_>, uv: [f64; 2]) -> Option<CameraHit> {
+        let (ray, dir) = self.ray(uv)?;
+        let (b, hit) = rays.first_hit(&ray, uv)?;
+        self.camera_hit(b, &hit, &dir)
+    }
+
+    /// What the ray through pixel `uv` meets first when that is `body` (a tracked point's
+    /// test: is its own surface the first thing seen there?); None when it meets something
+    /// else first or nothing. Equal to [`Self::cast`] filtered to `body`, and cheaper.
+    pub fn cast_onto(
+        &self,
+        rays: &FrameRays<'_>,
+        uv: [f64; 2],
+        body: SceneBody,
+    ) -> Option<CameraHit> {
+        let (ray, dir) = self.ray(uv)?;
+        let eye_z = self.world_from_camera.translation.vector.z;
+        let depth_per_toi = dir.dot(&self.optical_axis());
+        let (b, hit) = rays.hit_on(&ray, uv, body, eye_z, depth_per_toi)?;
+        self.camera_hit(b, &hit, &dir)
+    }
+
+    fn optical_axis(&self) -> Vector3<f64> {
+        self.world_from_camera.rotation * Vector3::z()
+    }
+
+    /// The world ray through pixel `uv` and its unit direction; None for a non-finite pixel.
+    fn ray(&self, uv: [f64; 2]) -> Option<(Ray, Vector3<f64>)> {
         if !(uv[0].is_finite() && uv[1].is_finite()) {
             return None;
         }
         let eye = Point3::from(self.world_from_camera.translation.vector);
         let dir = self.ray_dir_world(uv);
         let ray = Ray::new(convert::point_to_rapier(&eye), convert::vec_to_rapier(&dir));
-        let (c, hit) = rays.first_hit(&ray, uv)?;
-        let body = scene.body_of_collider(c)?;
-        let toi = hit.time_of_impact as f64;
+        Some((ray, dir))
+    }
+
+    fn camera_hit(
+        &self,
+        b: &RayBox<'_>,
+        hit: &RayIntersection,
+        dir: &Vector3<f64>,
+    ) -> Option<CameraHit> {
+        let body = b.body?;
+        let eye = Point3::from(self.world_from_camera.translation.vector);
+        let toi = f64::from(hit.time_of_impact);
         let point_world = eye + dir * toi;
-        let optical = self.world_from_camera.rotation * Vector3::z();
         let n = convert::vec_from_rapier(hit.normal);
         Some(CameraHit {
             body,
             point_world,
-            depth_m: toi * dir.dot(&optical),
-            facing_cos: -n.dot(&dir),
+            depth_m: toi * dir.dot(&self.optical_axis()),
+            facing_cos: -n.dot(dir),
         })
     }
 
@@ -190,7 +302,7 @@ impl SimCamera {
         for v in 0..k.height {
             for u in 0..k.width {
                 let d = self
-                    .cast(scene, &qp, [u as f64, v as f64])
+                    .cast(&qp, [u as f64, v as f64])
                     .map(|h| (h.depth_m / k.depth_scale).round())
                     .filter(|d| *d >= 1.0)
                     .map(|d| d.min(f64::from(u16::MAX)) as u16)
@@ -209,7 +321,7 @@ impl SimCamera {
         let mut out = Vec::with_capacity((k.width * k.height) as usize);
         for v in 0..k.height {
             for u in 0..k.width {
-                out.push(match self.cast(scene, &qp, [u as f64, v as f64]) {
+                out.push(match self.cast(&qp, [u as f64, v as f64]) {
                     Some(CameraHit {
                         body: SceneBody::Object(l),
                         ..

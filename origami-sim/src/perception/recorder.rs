@@ -334,7 +334,7 @@ fn check_arm_hides_nothing(scene: &Scene, camera: &SimCamera, tracker: &Tracker)
     for (i, kp) in tracker.keypoints().iter().enumerate() {
         let p = scene.object_link_pose(kp.link) * Point3::from(kp.local_m);
         if let Some(uv) = camera.project_world(&p)
-            && let Some(hit) = camera.cast(scene, &qp, uv)
+            && let Some(hit) = camera.cast(&qp, uv)
             && matches!(hit.body, SceneBody::Arm(_))
         {
             return Err(OrigamiError::invalid(format!(

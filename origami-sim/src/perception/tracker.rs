@@ -87,7 +87,7 @@ fn grid_hits(
                 point_world,
                 facing_cos,
                 ..
-            }) = camera.cast(scene, &qp, uv)
+            }) = camera.cast(&qp, uv)
                 && facing_cos >= grazing_cos
                 && only.is_none_or(|o| o == l)
             {
@@ -437,13 +437,13 @@ impl Tracker {
             if dropped || !k.contains(uv) {
                 continue;
             }
-            let Some(hit) = camera.cast(scene, &qp, uv) else {
+            // Seen only where the first thing on the ray is the point's own link.
+            let Some(hit) = camera.cast_onto(&qp, uv, SceneBody::Object(kp.link)) else {
                 continue;
             };
             let off_px = offset[0].hypot(offset[1]);
             let tol = c.visibility_tolerance_m + 2.0 * off_px * hit.depth_m / f;
-            let own = hit.body == SceneBody::Object(kp.link);
-            if !own || hit.facing_cos < c.grazing_cos || (hit.point_world - world).norm() > tol {
+            if hit.facing_cos < c.grazing_cos || (hit.point_world - world).norm() > tol {
                 continue;
             }
             let z = ((hit.depth_m + depth_noise) / c.depth_quantum_m).round() * c.depth_quantum_m;

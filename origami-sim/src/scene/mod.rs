@@ -57,7 +57,7 @@ impl SceneBody {
         }
     }
 
-    fn from_user_data(d: u128) -> Option<Self> {
+    pub(crate) fn from_user_data(d: u128) -> Option<Self> {
         let i = (d & 0xffff_ffff) as usize;
         match d >> 64 {
             1 => Some(Self::Table),
