@@ -47,19 +47,45 @@ pub fn make_env_shaped(task: Task, obs: &str, shaping: Shaping) -> Result<SimEnv
     origami_sim::perception::make_env(cfg, obs, DEMO_SEED)
 }
 
+/// Which of origami-sim's scripted policies demonstrates (`--demo-policy`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum DemoPolicy {
+    /// `ScriptedPolicy::memoryless`: the same pushes as a function of the state alone, which
+    /// a policy without memory can imitate (ruler 71% on seeds 0..99 and 100..199).
+    #[default]
+    Memoryless,
+    /// `ScriptedPolicy::new`: the phased policy with timers and held choices (ruler 62%); the
+    /// demonstrator of the runs before `--demo-policy` existed.
+    Scripted,
+}
+
 /// origami-sim's scripted policy (ground truth and IK) as the demonstrator of a SAC run's
 /// first `demo_steps` steps: one policy per training environment, each reading its own
 /// environment's true state whatever the observation mode.
 #[derive(Debug, Default)]
 pub struct ScriptedDemonstrator {
+    kind: DemoPolicy,
     policies: Vec<ScriptedPolicy>,
+}
+
+impl ScriptedDemonstrator {
+    /// A demonstrator acting with `kind`.
+    pub fn new(kind: DemoPolicy) -> Self {
+        Self {
+            kind,
+            policies: Vec::new(),
+        }
+    }
 }
 
 impl Demonstrator<SimEnv> for ScriptedDemonstrator {
     fn act(&mut self, env_index: usize, env: &SimEnv, first_step: bool) -> Result<Vec<f32>> {
+        let make = match self.kind {
+            DemoPolicy::Memoryless => ScriptedPolicy::memoryless,
+            DemoPolicy::Scripted => ScriptedPolicy::new,
+        };
         if self.policies.len() <= env_index {
-            self.policies
-                .resize_with(env_index + 1, ScriptedPolicy::new);
+            self.policies.resize_with(env_index + 1, make);
         }
         let policy = &mut self.policies[env_index];
         if first_step {

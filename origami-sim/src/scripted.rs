@@ -38,6 +38,8 @@ pub struct ScriptedPolicy {
     root_at_push: Point3<f64>,
     /// Pushes so far (varies the contact point from one try to the next).
     attempts: usize,
+    /// Memoryless: the phase re-derived from the state at every step ([`Self::memoryless`]).
+    memoryless: bool,
 }
 
 impl Default for ScriptedPolicy {
@@ -86,12 +88,30 @@ impl ScriptedPolicy {
             timer: 0,
             root_at_push: Point3::origin(),
             attempts: 0,
+            memoryless: false,
+        }
+    }
+
+    /// The same pushes with no state of its own: every step re-picks the joint and derives the
+    /// phase from where the fingertip is (pushing when low beside the contact point, going
+    /// down when above the start of the push, else up and over), so its action is a function
+    /// of the simulator's state alone. A policy without memory can then imitate it, which
+    /// the phased policy's timers and held choices rule out (behaviour cloning of those
+    /// reached 3% on the ruler, README); it loses the retries from other spots that the
+    /// phased policy's attempt counter gives.
+    pub fn memoryless() -> Self {
+        Self {
+            memoryless: true,
+            ..Self::new()
         }
     }
 
     /// Forgets the current push (call at every reset).
     pub fn reset(&mut self) {
-        *self = Self::new();
+        *self = Self {
+            memoryless: self.memoryless,
+            ..Self::new()
+        };
     }
 
     fn plan(&self, env: &SimEnv) -> Option<Plan> {
@@ -244,6 +264,80 @@ fn root_plan(env: &SimEnv) -> Option<Plan> {
     })
 }
 
+/// Within this of the contact point (in the table plane) and low, the fingertip pushes, m:
+/// the gap it descends beside the part plus slack for the part moving away.
+const PUSHING_WITHIN_M: f64 = 0.016;
+
+/// [`ScriptedPolicy::memoryless`]'s action.
+fn memoryless_act(env: &SimEnv) -> [f32; 3] {
+    let (Some(scene), Some(episode)) = (env.scene(), env.episode()) else {
+        return [0.0; 3];
+    };
+    let tool = Point3::from(scene.tool_pose().translation.vector);
+    let step = env.config().max_step_m;
+    let toward = |p: Point3<f64>| {
+        let d = (p - tool) / step;
+        [d.x as f32, d.y as f32, d.z as f32].map(|v| v.clamp(-1.0, 1.0))
+    };
+    let Some((j, plan)) = memoryless_pick(env, &tool) else {
+        return toward(Point3::new(tool.x, tool.y, SAFE_Z_M));
+    };
+    // Near push height (or resting on a segment folded under the part) and beside the
+    // contact on the side it is pushed from, not riding on the part.
+    let low = tool.z <= plan.pre.z + 0.005;
+    let behind = (plan.contact - tool).dot(&plan.dir) >= -0.002;
+    if low && behind && (plan.contact.xy() - tool.xy()).norm() < PUSHING_WITHIN_M {
+        if j == ROOT {
+            return toward(plan.push);
+        }
+        let e = episode.goal_q[j] - scene.object_configuration()[j];
+        let left_m = (e.abs() * lever(env, j, false)) as f32;
+        let speed = (left_m / FAST_PUSH_FROM_M).clamp(PUSH_SPEED, FAST_PUSH_SPEED);
+        return toward(plan.push).map(|v| v * speed);
+    }
+    if (plan.pre.xy() - tool.xy()).norm() < 0.003 {
+        return toward(plan.pre);
+    }
+    if tool.z < SAFE_Z_M - 0.003 {
+        return toward(Point3::new(tool.x, tool.y, SAFE_Z_M));
+    }
+    toward(Point3::new(plan.pre.x, plan.pre.y, SAFE_Z_M))
+}
+
+/// Range of the nearness weight of [`memoryless_pick`], m.
+const NEAR_M: f64 = 0.1;
+
+/// The push a memoryless policy makes next: of the joints (and the ruler's root) out of
+/// tolerance, the one whose error (m of link travel) weighted by exp(-d / [`NEAR_M`]) is
+/// largest, d the fingertip's distance from its contact point. The weight stands in for the
+/// phased policy's held choice: a push under way is not dropped for a rival of about the
+/// same error across the table, which a plain largest-error pick flips to and from.
+fn memoryless_pick(env: &SimEnv, tool: &Point3<f64>) -> Option<(usize, Plan)> {
+    let (scene, episode) = (env.scene()?, env.episode()?);
+    let q = scene.object_configuration();
+    let mut candidates: Vec<(usize, f64, f64)> = q
+        .iter()
+        .zip(&episode.goal_q)
+        .enumerate()
+        .map(|(j, (a, b))| (j, b - a))
+        .map(|(j, e)| (j, e.signum(), e.abs() * lever(env, j, false)))
+        .filter(|c| c.2 >= TOL_M)
+        .collect();
+    let root_err = root_error(env).norm();
+    if !episode.task.is_knife() && root_err > ROOT_TOL_M {
+        candidates.push((ROOT, 1.0, root_err));
+    }
+    candidates
+        .into_iter()
+        .filter_map(|(j, sign, err)| {
+            let plan = plan_for(env, j, sign, 0)?;
+            let d = (plan.contact.xy() - tool.xy()).norm();
+            Some((err * (-d / NEAR_M).exp(), j, plan))
+        })
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, j, plan)| (j, plan))
+}
+
 /// Distances from joint `j`'s axis to the centres of mass of the links it carries: the
 /// mean when `mean`, else the largest (m); 1 for a prismatic joint (q is a length).
 fn lever(env: &SimEnv, j: usize, mean: bool) -> f64 {
@@ -275,6 +369,9 @@ fn lever(env: &SimEnv, j: usize, mean: bool) -> f64 {
 impl ScriptedPolicy {
     /// The action for the env's current state: a tool displacement in units of 1 cm.
     pub fn act(&mut self, env: &SimEnv) -> [f32; 3] {
+        if self.memoryless {
+            return memoryless_act(env);
+        }
         let (Some(scene), Some(episode)) = (env.scene(), env.episode()) else {
             return [0.0; 3];
         };

@@ -5,8 +5,11 @@ use origami_core::env::Env;
 use origami_sim::{EnvConfig, ObsMode, ScriptedPolicy, SimEnv, Task};
 
 fn solved(task: Task, seeds: std::ops::Range<u64>) -> usize {
+    solved_by(task, seeds, ScriptedPolicy::new())
+}
+
+fn solved_by(task: Task, seeds: std::ops::Range<u64>, mut policy: ScriptedPolicy) -> usize {
     let mut env = SimEnv::new(EnvConfig::new(task), ObsMode::Gt).unwrap();
-    let mut policy = ScriptedPolicy::new();
     let mut n = 0;
     for seed in seeds {
         env.reset(Some(seed)).unwrap();
@@ -35,4 +38,37 @@ fn scripted_policy_solves_the_knives() {
 fn scripted_policy_solves_most_ruler_episodes() {
     let n = solved(Task::Ruler, 1000..1008);
     assert!(n >= 4, "{n} of 8");
+}
+
+#[test]
+fn memoryless_policy_solves_the_knives_and_most_ruler_episodes() {
+    for task in [Task::KnifeA, Task::KnifeB, Task::KnifeC] {
+        assert_eq!(
+            solved_by(task, 1000..1005, ScriptedPolicy::memoryless()),
+            5,
+            "{}",
+            task.name()
+        );
+    }
+    let n = solved_by(Task::Ruler, 1000..1008, ScriptedPolicy::memoryless());
+    assert!(n >= 4, "{n} of 8");
+}
+
+#[test]
+fn memoryless_policy_acts_on_the_state_alone() {
+    // Along an episode it drives, a fresh copy asked at every step answers the same action:
+    // nothing it did before enters (what lets a policy without memory imitate it).
+    let mut env = SimEnv::new(EnvConfig::new(Task::Ruler), ObsMode::Gt).unwrap();
+    env.reset(Some(1001)).unwrap();
+    let mut policy = ScriptedPolicy::memoryless();
+    let mut moved = 0.0f32;
+    for _ in 0..150 {
+        let a = policy.act(&env);
+        assert_eq!(a, ScriptedPolicy::memoryless().act(&env));
+        moved += a.iter().map(|v| v.abs()).sum::<f32>();
+        if env.step(&a).unwrap().done() {
+            break;
+        }
+    }
+    assert!(moved > 10.0, "the policy hardly moved: {moved}");
 }

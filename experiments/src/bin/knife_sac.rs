@@ -44,7 +44,7 @@ fn main() {
         .obs_mode()
         .and_then(|o| Ok((o, cli.train.shaping()?)));
     let result = settings.and_then(|(obs, shaping)| {
-        let mut expert = ScriptedDemonstrator::default();
+        let mut expert = ScriptedDemonstrator::new(cli.train.demo_policy);
         train_main(
             &cli.train,
             task.name(),

@@ -5,7 +5,7 @@
 //! point, errors) for plotting, and `--stochastic` samples a SAC policy's actions as training
 //! did instead of taking their mean.
 //!
-//! `rollout --task ruler --obs gt --policy scripted|random|RUN_DIR --episodes 100 --seed 0 --json`
+//! `rollout --task ruler --obs gt --policy scripted|memoryless|random|RUN_DIR --episodes 100 --seed 0 --json`
 
 use clap::Parser;
 use origami_core::OrigamiError;
@@ -26,8 +26,9 @@ struct Args {
     /// Observation mode: gt, origami or keypoints.
     #[arg(long, default_value = "gt")]
     obs: String,
-    /// Policy: random, scripted, or a SAC checkpoint / run directory trained on this task and
-    /// observation mode (its deterministic action).
+    /// Policy: random, scripted, memoryless (the scripted pushes without a state of their own),
+    /// or a SAC checkpoint / run directory trained on this task and observation mode (its
+    /// deterministic action).
     #[arg(long, default_value = "scripted")]
     policy: String,
     /// Number of episodes.
@@ -133,7 +134,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
     if args.episodes == 0 {
         return Err(OrigamiError::invalid("--episodes must be at least 1"));
     }
-    if args.stochastic && matches!(args.policy.as_str(), "random" | "scripted") {
+    if args.stochastic && matches!(args.policy.as_str(), "random" | "scripted" | "memoryless") {
         return Err(OrigamiError::invalid(format!(
             "--stochastic samples a SAC policy; --policy {} has nothing to sample",
             args.policy
@@ -145,6 +146,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
     let mut policy = match args.policy.as_str() {
         "random" => Policy::Random(Box::new(rand_chacha::ChaCha8Rng::seed_from_u64(args.seed))),
         "scripted" => Policy::Scripted(ScriptedPolicy::new()),
+        "memoryless" => Policy::Scripted(ScriptedPolicy::memoryless()),
         path => Policy::Sac(
             Box::new(experiments::tasks::load_task_policy(
                 std::path::Path::new(path),

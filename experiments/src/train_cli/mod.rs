@@ -71,6 +71,10 @@ pub struct TrainArgs {
     /// (`SacConfig::demo_steps`; ours, not the paper's) [default: 0].
     #[arg(long, value_name = "N")]
     pub demo_steps: Option<u64>,
+    /// The scripted expert of `--demo-steps`: memoryless (imitable: its action is a function
+    /// of the state) or scripted (phased, with timers; the runs before this flag).
+    #[arg(long, value_enum, default_value_t = crate::tasks::DemoPolicy::Memoryless)]
+    pub demo_policy: crate::tasks::DemoPolicy,
 }
 
 fn parse_backend(s: &str) -> std::result::Result<Backend, String> {
