@@ -19,13 +19,20 @@ fn warm_ik_step_allocations_are_bounded() {
         q = next;
     }
     let steps = 100;
-    let before = counting::allocations();
-    for k in 0..steps {
-        let dk = if k % 2 == 0 { d } else { -d };
-        ik.step(&q, &dk, &mut next).unwrap();
-        q = next;
-    }
-    let per_step = (counting::allocations() - before) as f64 / steps as f64;
+    // The counter is process-wide: the fewest of three runs, so that a stray allocation of the
+    // test harness's own thread (seen once on a loaded machine: 4 in 100 steps) is not taken
+    // for the step's, while an allocation of every step shows in every run.
+    let per_step = (0..3)
+        .map(|_| {
+            let before = counting::allocations();
+            for k in 0..steps {
+                let dk = if k % 2 == 0 { d } else { -d };
+                ik.step(&q, &dk, &mut next).unwrap();
+                q = next;
+            }
+            (counting::allocations() - before) as f64 / steps as f64
+        })
+        .fold(f64::INFINITY, f64::min);
     let per_solve = per_step / cfg.iterations as f64;
     println!("allocations per warm IK step: {per_step} ({per_solve} per clarabel solve)");
     // clarabel's solve timers rebuild their nested maps on every solve (timers/timers.rs:
@@ -93,9 +100,14 @@ fn bare_clarabel_allocations_per_solve() -> f64 {
         run(k, &mut solver);
     }
     let solves = 100;
-    let before = counting::allocations();
-    for k in 0..solves {
-        run(k, &mut solver);
-    }
-    (counting::allocations() - before) as f64 / solves as f64
+    // The fewest of three runs, as for the IK step.
+    (0..3)
+        .map(|_| {
+            let before = counting::allocations();
+            for k in 0..solves {
+                run(k, &mut solver);
+            }
+            (counting::allocations() - before) as f64 / solves as f64
+        })
+        .fold(f64::INFINITY, f64::min)
 }
