@@ -42,7 +42,9 @@ const EVAL_ENV_SALT: u64 = 0x0e7a_1e7a_1e7a_1e7a;
 #[derive(Clone, Debug, Default)]
 pub struct RunOptions {
     /// Continue the run in the directory from its checkpoint; the saved config is used, except
-    /// `total_steps`, which the caller's config may raise.
+    /// `total_steps`, which the caller's config sets (raised to run on, lowered to stop
+    /// earlier; at or below the checkpoint's step the run only evaluates and saves). The
+    /// saved `config.toml` is rewritten with it.
     pub resume: bool,
     /// Draw a progress bar on stderr (never when stderr is not a terminal).
     pub progress_bar: bool,
@@ -338,13 +340,16 @@ fn demo_actions<E: Env>(
 }
 
 /// The config of the run: the caller's for a new run (into an empty or new folder), the saved
-/// one for a resume (with the caller's `total_steps` when larger).
+/// one for a resume (with the caller's `total_steps`, written back when it changed).
 fn settle_config(cfg: &SacConfig, run_dir: &Path, resume: bool) -> Result<SacConfig> {
     cfg.validate()?;
     let path = run_dir.join("config.toml");
     if resume {
         let mut saved = SacConfig::from_toml_file(&path)?;
-        saved.total_steps = saved.total_steps.max(cfg.total_steps);
+        if saved.total_steps != cfg.total_steps {
+            saved.total_steps = cfg.total_steps;
+            origami_core::fsutil::write_atomic(&path, saved.to_toml()?.as_bytes())?;
+        }
         return Ok(saved);
     }
     if run_dir.exists() {

@@ -238,3 +238,45 @@ fn demonstration_steps_without_a_demonstrator_are_refused_before_anything_is_wri
     assert!(e.to_string().contains("demo_steps"), "{e}");
     assert!(!dir.exists());
 }
+
+#[test]
+fn a_resume_sets_the_budget_up_or_down() {
+    let cfg = SacConfig {
+        total_steps: 1_000,
+        learning_starts: 200,
+        env_steps_per_update: 8,
+        eval_interval: 0,
+        checkpoint_interval: 500,
+        final_eval_episodes: 2,
+        ..point_mass_config()
+    };
+    let make = |_seed: u64| point_mass(50);
+    let dir = tempfile::tempdir().unwrap();
+    let resume = RunOptions {
+        resume: true,
+        ..RunOptions::default()
+    };
+    let saved_total = |d: &Path| {
+        SacConfig::from_toml_file(&d.join("config.toml"))
+            .unwrap()
+            .total_steps
+    };
+    run(make, &cfg, dir.path(), &RunOptions::default()).unwrap();
+    // Raised: it trains on to the new total, and config.toml says so.
+    let more = SacConfig {
+        total_steps: 1_500,
+        ..cfg.clone()
+    };
+    let s = run(make, &more, dir.path(), &resume).unwrap();
+    assert_eq!((s.steps, saved_total(dir.path())), (1_500, 1_500));
+    // Lowered below the checkpoint: nothing more is trained, the run evaluates and ends.
+    let rows = read(dir.path(), "progress.csv").lines().count();
+    let less = SacConfig {
+        total_steps: 600,
+        ..cfg.clone()
+    };
+    let s = run(make, &less, dir.path(), &resume).unwrap();
+    assert!(s.completed);
+    assert_eq!((s.steps, saved_total(dir.path())), (1_500, 600));
+    assert_eq!(read(dir.path(), "progress.csv").lines().count(), rows);
+}

@@ -41,7 +41,8 @@ pub struct TrainArgs {
     /// Observation mode [default: origami; with --resume, the run's own].
     #[arg(long, value_enum)]
     pub obs: Option<ObsMode>,
-    /// Environment steps to train for.
+    /// Environment steps to train for; with --resume the run's new total, higher to run on
+    /// or lower to stop earlier [default there: the run's own].
     #[arg(long)]
     pub steps: Option<u64>,
     /// Seed of the run.
@@ -214,7 +215,15 @@ pub fn train_main<E: Env, F: Fn(u64) -> Result<E>>(
     make_env: F,
     demonstrator: Option<&mut dyn Demonstrator<E>>,
 ) -> Result<Summary> {
-    let cfg = args.resolve_config(defaults)?;
+    let mut cfg = args.resolve_config(defaults)?;
+    if let (Some(dir), None) = (&args.resume, args.steps) {
+        // Resumed without --steps: the run's own budget, not the binary's default (a folder
+        // with no run is refused by the run itself, with its own message).
+        let saved = dir.join("config.toml");
+        if saved.exists() {
+            cfg.total_steps = SacConfig::from_toml_file(&saved)?.total_steps;
+        }
+    }
     let obs = args.obs_mode()?;
     let dir = args.run_dir(task, obs, cfg.seed);
     let mut extra = BTreeMap::new();
