@@ -264,6 +264,18 @@ fn root_plan(env: &SimEnv) -> Option<Plan> {
     })
 }
 
+/// The action that moves the tool point from `tool` to `p`, in units of `step` (the largest
+/// displacement per control step, m), clamped per axis to [-1, 1].
+fn toward(tool: &Point3<f64>, step: f64, p: Point3<f64>) -> [f32; 3] {
+    let d = (p - tool) / step;
+    [d.x as f32, d.y as f32, d.z as f32].map(|v| v.clamp(-1.0, 1.0))
+}
+
+/// Fraction of full speed a push goes at with `left_m` of link travel still to go.
+fn push_speed(left_m: f64) -> f32 {
+    (left_m as f32 / FAST_PUSH_FROM_M).clamp(PUSH_SPEED, FAST_PUSH_SPEED)
+}
+
 /// Within this of the contact point (in the table plane) and low, the fingertip pushes, m:
 /// the gap it descends beside the part plus slack for the part moving away.
 const PUSHING_WITHIN_M: f64 = 0.016;
@@ -275,10 +287,7 @@ fn memoryless_act(env: &SimEnv) -> [f32; 3] {
     };
     let tool = Point3::from(scene.tool_pose().translation.vector);
     let step = env.config().max_step_m;
-    let toward = |p: Point3<f64>| {
-        let d = (p - tool) / step;
-        [d.x as f32, d.y as f32, d.z as f32].map(|v| v.clamp(-1.0, 1.0))
-    };
+    let toward = |p: Point3<f64>| toward(&tool, step, p);
     let Some((j, plan)) = memoryless_pick(env, &tool) else {
         return toward(Point3::new(tool.x, tool.y, SAFE_Z_M));
     };
@@ -291,8 +300,7 @@ fn memoryless_act(env: &SimEnv) -> [f32; 3] {
             return toward(plan.push);
         }
         let e = episode.goal_q[j] - scene.object_configuration()[j];
-        let left_m = (e.abs() * lever(env, j, false)) as f32;
-        let speed = (left_m / FAST_PUSH_FROM_M).clamp(PUSH_SPEED, FAST_PUSH_SPEED);
+        let speed = push_speed(e.abs() * lever(env, j, false));
         return toward(plan.push).map(|v| v * speed);
     }
     if (plan.pre.xy() - tool.xy()).norm() < 0.003 {
@@ -379,10 +387,7 @@ impl ScriptedPolicy {
         let q = scene.object_configuration();
         let levers: Vec<f64> = (0..q.len()).map(|j| lever(env, j, false)).collect();
         let step = env.config().max_step_m;
-        let toward = |p: Point3<f64>| {
-            let d = (p - tool) / step;
-            [d.x as f32, d.y as f32, d.z as f32].map(|v| v.clamp(-1.0, 1.0))
-        };
+        let toward = |p: Point3<f64>| toward(&tool, step, p);
         self.timer += 1;
         for _ in 0..4 {
             match self.phase {
@@ -465,8 +470,7 @@ impl ScriptedPolicy {
                     // Slow pushes: a 9 g segment shoved at 20 cm/s slides on and drags the
                     // rest (measured: 20 of 40 ruler episodes solved at full speed, 28 of 40 at
                     // a fifth); faster while far from the goal, to finish in time.
-                    let left_m = (e.abs() * levers[self.joint]) as f32;
-                    let speed = (left_m / FAST_PUSH_FROM_M).clamp(PUSH_SPEED, FAST_PUSH_SPEED);
+                    let speed = push_speed(e.abs() * levers[self.joint]);
                     return toward(plan.push).map(|v| v * speed);
                 }
                 Phase::Retreat => {

@@ -64,20 +64,7 @@ impl FrameRays<'_> {
     /// The nearest collider the world-frame `ray` through pixel `uv` meets within
     /// [`MAX_RAY_M`], and where.
     fn first_hit(&self, ray: &Ray, uv: [f64; 2]) -> Option<(&RayBox<'_>, RayIntersection)> {
-        let mut best: Option<(&RayBox<'_>, RayIntersection)> = None;
-        for b in self.boxes.iter().filter(|b| b.covers(uv)) {
-            let max_toi = best.map_or(MAX_RAY_M as f32, |(_, h)| h.time_of_impact);
-            if let Some(hit) = b.collider.shape().cast_ray_and_get_normal(
-                b.collider.position(),
-                ray,
-                max_toi,
-                true,
-            ) && best.is_none_or(|(_, h)| hit.time_of_impact < h.time_of_impact)
-            {
-                best = Some((b, hit));
-            }
-        }
-        best
+        nearest(ray, self.boxes.iter().filter(|b| b.covers(uv)))
     }
 
     /// The nearest hit of `ray` through `uv` on `body`'s colliders, unless another collider is
@@ -92,23 +79,12 @@ impl FrameRays<'_> {
         eye_z_m: f64,
         depth_per_toi: f64,
     ) -> Option<(&RayBox<'_>, RayIntersection)> {
-        let mut own: Option<(&RayBox<'_>, RayIntersection)> = None;
-        for b in self
-            .boxes
-            .iter()
-            .filter(|b| b.body == Some(body) && b.covers(uv))
-        {
-            let max_toi = own.map_or(MAX_RAY_M as f32, |(_, h)| h.time_of_impact);
-            if let Some(hit) = b.collider.shape().cast_ray_and_get_normal(
-                b.collider.position(),
-                ray,
-                max_toi,
-                true,
-            ) && own.is_none_or(|(_, h)| hit.time_of_impact < h.time_of_impact)
-            {
-                own = Some((b, hit));
-            }
-        }
+        let own = nearest(
+            ray,
+            self.boxes
+                .iter()
+                .filter(|b| b.body == Some(body) && b.covers(uv)),
+        );
         let (_, hit) = own?;
         let toi = f64::from(hit.time_of_impact);
         let hit_z = f64::from(ray.origin.z) + f64::from(ray.dir.z) * toi;
@@ -126,6 +102,30 @@ impl FrameRays<'_> {
         });
         if hidden { None } else { own }
     }
+}
+
+/// The nearest of `boxes` that `ray` meets within [`MAX_RAY_M`], with the hit (the first one
+/// met on a tie).
+fn nearest<'a, 's>(
+    ray: &Ray,
+    boxes: impl Iterator<Item = &'a RayBox<'s>>,
+) -> Option<(&'a RayBox<'s>, RayIntersection)>
+where
+    's: 'a,
+{
+    let mut best: Option<(&RayBox<'s>, RayIntersection)> = None;
+    for b in boxes {
+        let max_toi = best.map_or(MAX_RAY_M as f32, |(_, h)| h.time_of_impact);
+        if let Some(hit) =
+            b.collider
+                .shape()
+                .cast_ray_and_get_normal(b.collider.position(), ray, max_toi, true)
+            && best.is_none_or(|(_, h)| hit.time_of_impact < h.time_of_impact)
+        {
+            best = Some((b, hit));
+        }
+    }
+    best
 }
 
 /// A pinhole depth camera at a fixed pose.
