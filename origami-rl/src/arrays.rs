@@ -41,6 +41,11 @@ impl Arrays {
             .ok_or_else(|| OrigamiError::bad_file(path, Some(name), "array missing"))
     }
 
+    /// Takes the array called `name` out when there is one.
+    pub fn take_optional(&mut self, name: &str) -> Option<Vec<f32>> {
+        self.map.remove(name)
+    }
+
     /// Takes `prefix/0 ..` out, as many as there are.
     pub fn take_list(&mut self, prefix: &str) -> Vec<Vec<f32>> {
         let mut out = Vec::new();

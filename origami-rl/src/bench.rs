@@ -42,6 +42,7 @@ pub fn random_batch(seed: u64) -> (Batch, Vec<f32>) {
             next_obs,
             terminated,
             demo_rows: 0,
+            labels: Vec::new(),
         },
         noise,
     )

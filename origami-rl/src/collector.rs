@@ -148,12 +148,24 @@ impl<E: Env> Collector<E> {
     /// Steps every environment with its row of `actions`, stores the transitions (truncation
     /// bootstraps: only `terminated` is stored as terminal) and resets finished episodes.
     pub fn step(&mut self, actions: &[f32], replay: &mut ReplayBuffer) -> Result<Vec<Finished>> {
+        self.step_labelled(actions, None, replay)
+    }
+
+    /// [`Self::step`], storing `labels` (the expert's actions, one row per environment) with
+    /// the transitions when given (see [`ReplayBuffer::push_labelled`]).
+    pub fn step_labelled(
+        &mut self,
+        actions: &[f32],
+        labels: Option<&[f32]>,
+        replay: &mut ReplayBuffer,
+    ) -> Result<Vec<Finished>> {
         let (o, a) = (self.obs_dim, self.act_dim);
-        if actions.len() != self.envs.len() * a {
+        let n = self.envs.len() * a;
+        if actions.len() != n || labels.is_some_and(|l| l.len() != n) {
             return Err(OrigamiError::invalid(format!(
-                "collector: expected {} action values, got {}",
-                self.envs.len() * a,
-                actions.len()
+                "collector: expected {n} action (and label) values, got {} ({})",
+                actions.len(),
+                labels.map_or(0, <[f32]>::len)
             )));
         }
         let mut finished = Vec::new();
@@ -165,9 +177,10 @@ impl<E: Env> Collector<E> {
             // A physics blow-up ends the episode as truncated; its transition says nothing
             // about the task, so it is left out of the buffer rather than ending the run.
             if !step.info.blow_up {
-                replay.push(
+                replay.push_labelled(
                     &self.obs[i * o..(i + 1) * o],
                     act,
+                    labels.map(|l| &l[i * a..(i + 1) * a]),
                     step.reward as f32,
                     &self.scratch,
                     step.terminated,

@@ -36,6 +36,14 @@ pub struct SacConfig {
     /// policy ones; they enter the replay buffer like any others. Ours; 0 (the default) is
     /// the paper's plain SAC. Learning still starts at `learning_starts`.
     pub demo_steps: u64,
+    /// Environment steps after the demonstration phase in which the policy acts
+    /// (deterministically, as it is evaluated) and the demonstrator labels every state it
+    /// visits with its own action: DAgger (Ross, Gordon and Bagnell 2011), so that
+    /// behaviour cloning (`bc_weight`) also sees the states the policy drives itself into.
+    /// The labelled rows join the demonstration rows of `demo_ratio`. Needs a demonstrator
+    /// whose action is a function of the state (origami-sim's memoryless policy). Ours; 0
+    /// (the default): none.
+    pub dagger_steps: u64,
     /// Fraction of every batch drawn from the demonstration transitions, the first rows of
     /// the replay buffer, while the buffer has not wrapped over them; the rest is drawn
     /// uniformly from the whole buffer (RLPD's symmetric sampling, Ball et al. 2023: 0.5).
@@ -104,6 +112,7 @@ impl Default for SacConfig {
             buffer_size: 1_000_000,
             learning_starts: 5_000,
             demo_steps: 0,
+            dagger_steps: 0,
             demo_ratio: 0.0,
             bc_weight: 0.0,
             policy_lr: 3e-4,
@@ -190,6 +199,18 @@ impl SacConfig {
         }
         if !(self.demo_ratio.is_finite() && (0.0..=1.0).contains(&self.demo_ratio)) {
             return bad("demo_ratio", "must lie in [0, 1]");
+        }
+        if self.dagger_steps > 0
+            && self
+                .demo_steps
+                .saturating_add(self.dagger_steps)
+                .saturating_add(self.num_envs as u64)
+                > self.buffer_size as u64
+        {
+            return bad(
+                "dagger_steps",
+                "demo_steps + dagger_steps must fit in buffer_size (the labelled rows are the buffer's first)",
+            );
         }
         if !(self.bc_weight.is_finite() && self.bc_weight >= 0.0) {
             return bad("bc_weight", "must be a finite number >= 0");

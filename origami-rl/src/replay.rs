@@ -18,6 +18,10 @@ pub struct ReplayBuffer {
     rewards: Vec<f32>,
     next_obs: Vec<f32>,
     terminated: Vec<f32>,
+    /// The expert's action for each of the first rows (`labels.len() / act_dim` of them):
+    /// demonstrations (the action taken) and DAgger's relabelled states (not the action
+    /// taken). Only a prefix of the buffer before it wraps, so it grows as rows are labelled.
+    labels: Vec<f32>,
 }
 
 impl ReplayBuffer {
@@ -39,6 +43,7 @@ impl ReplayBuffer {
             rewards: vec![0.0; capacity],
             next_obs: vec![0.0; capacity * obs_dim],
             terminated: vec![0.0; capacity],
+            labels: Vec::new(),
         })
     }
 
@@ -67,6 +72,55 @@ impl ReplayBuffer {
         next_obs: &[f32],
         terminated: bool,
     ) -> Result<()> {
+        self.push_labelled(obs, action, None, reward, next_obs, terminated)
+    }
+
+    /// Expert-labelled rows stored: the first rows of the buffer.
+    pub fn labelled(&self) -> usize {
+        self.labels.len() / self.act_dim
+    }
+
+    /// Labels the first `rows` rows with their own actions (demonstrations from a checkpoint
+    /// written before labels were stored), unless the buffer has wrapped over them.
+    pub fn label_with_actions(&mut self, rows: usize) -> Result<()> {
+        if rows > self.len {
+            return Err(OrigamiError::invalid(format!(
+                "replay buffer: cannot label {rows} rows of {} stored",
+                self.len
+            )));
+        }
+        if self.len < self.capacity {
+            self.labels = self.actions[..rows * self.act_dim].to_vec();
+        }
+        Ok(())
+    }
+
+    /// [`Self::push`], with the expert's action `label` for `obs` when given (the action
+    /// itself for a demonstration). Labelled rows must be the first ones: a label is refused
+    /// after an unlabelled row or once the buffer has wrapped.
+    pub fn push_labelled(
+        &mut self,
+        obs: &[f32],
+        action: &[f32],
+        label: Option<&[f32]>,
+        reward: f32,
+        next_obs: &[f32],
+        terminated: bool,
+    ) -> Result<()> {
+        if let Some(l) = label {
+            if l.len() != self.act_dim || l.iter().any(|v| !v.is_finite()) {
+                return Err(OrigamiError::invalid(format!(
+                    "replay buffer: expert label {l:?}, expected {} finite values",
+                    self.act_dim
+                )));
+            }
+            if self.labelled() != self.len || self.len != self.pos || self.len == self.capacity {
+                return Err(OrigamiError::invalid(format!(
+                    "replay buffer: labels cover only the first rows, and row {} follows unlabelled ones or the buffer is full",
+                    self.pos
+                )));
+            }
+        }
         if obs.len() != self.obs_dim
             || next_obs.len() != self.obs_dim
             || action.len() != self.act_dim
@@ -98,6 +152,9 @@ impl ReplayBuffer {
         self.actions[i * a..(i + 1) * a].copy_from_slice(action);
         self.rewards[i] = reward;
         self.terminated[i] = if terminated { 1.0 } else { 0.0 };
+        if let Some(l) = label {
+            self.labels.extend_from_slice(l);
+        }
         self.pos = (self.pos + 1) % self.capacity;
         self.len = (self.len + 1).min(self.capacity);
         Ok(())
@@ -116,7 +173,8 @@ impl ReplayBuffer {
 
     /// [`Self::sample_into`], with the first `from_head` rows drawn from the first `head`
     /// transitions stored (demonstrations) instead, as long as the buffer has not wrapped over
-    /// them (then, and when `head` is 0, every row is uniform).
+    /// them (then, and when `head` is 0, every row is uniform). Those rows also carry their
+    /// expert labels in `batch.labels` (the action taken where a row has no label).
     pub fn sample_mixed_into<R: rand::Rng>(
         &self,
         n: usize,
@@ -142,6 +200,7 @@ impl ReplayBuffer {
             &mut batch.rewards,
             &mut batch.next_obs,
             &mut batch.terminated,
+            &mut batch.labels,
         ] {
             v.clear();
         }
@@ -156,12 +215,21 @@ impl ReplayBuffer {
                 .next_obs
                 .extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
             batch.terminated.push(self.terminated[i]);
+            if row < from_head {
+                let src = if i < self.labelled() {
+                    &self.labels
+                } else {
+                    &self.actions
+                };
+                batch.labels.extend_from_slice(&src[i * a..(i + 1) * a]);
+            }
         }
         Ok(())
     }
 
-    /// The stored arrays (first `len` rows of each) and the write position, for checkpoints.
-    pub fn arrays(&self) -> [(&'static str, &[f32]); 5] {
+    /// The stored arrays (first `len` rows of each, the labelled rows of `labels`) and the
+    /// write position, for checkpoints.
+    pub fn arrays(&self) -> [(&'static str, &[f32]); 6] {
         let (n, o, a) = (self.len, self.obs_dim, self.act_dim);
         [
             ("obs", &self.obs[..n * o]),
@@ -169,6 +237,7 @@ impl ReplayBuffer {
             ("rewards", &self.rewards[..n]),
             ("next_obs", &self.next_obs[..n * o]),
             ("terminated", &self.terminated[..n]),
+            ("labels", &self.labels),
         ]
     }
 
@@ -177,12 +246,14 @@ impl ReplayBuffer {
         self.pos
     }
 
-    /// Rebuilds the content written by [`arrays`](Self::arrays) and [`position`](Self::position).
+    /// Rebuilds the content written by [`arrays`](Self::arrays) and [`position`](Self::position);
+    /// `get` answers None for an array the checkpoint lacks (only `labels` may be missing:
+    /// checkpoints from before labels existed).
     pub fn restore(
         &mut self,
         len: usize,
         pos: usize,
-        mut get: impl FnMut(&str) -> Result<Vec<f32>>,
+        mut get: impl FnMut(&str) -> Result<Option<Vec<f32>>>,
     ) -> Result<()> {
         if len > self.capacity || pos >= self.capacity || (len < self.capacity && pos != len) {
             return Err(OrigamiError::invalid(format!(
@@ -198,7 +269,9 @@ impl ReplayBuffer {
             ("next_obs", &mut self.next_obs, o),
             ("terminated", &mut self.terminated, 1),
         ] {
-            let v = get(name)?;
+            let v = get(name)?.ok_or_else(|| {
+                OrigamiError::invalid(format!("replay buffer: array {name} missing"))
+            })?;
             if v.len() != len * width {
                 return Err(OrigamiError::invalid(format!(
                     "replay buffer: array {name} holds {} values, expected {}",
@@ -208,6 +281,14 @@ impl ReplayBuffer {
             }
             dst[..v.len()].copy_from_slice(&v);
         }
+        let labels = get("labels")?.unwrap_or_default();
+        if labels.len() % a != 0 || labels.len() / a > len {
+            return Err(OrigamiError::invalid(format!(
+                "replay buffer: {} label values for {len} rows of {a}-value actions",
+                labels.len()
+            )));
+        }
+        self.labels = labels;
         self.len = len;
         self.pos = pos;
         Ok(())
@@ -295,15 +376,83 @@ mod tests {
     }
 
     #[test]
+    fn head_rows_carry_their_expert_labels_and_labels_stay_a_prefix() {
+        let mut b = ReplayBuffer::new(16, 2, 1).unwrap();
+        // Rows 0..6 labelled with -10 x, not the action taken (x / 10); rows 6.. unlabelled.
+        for i in 0..10 {
+            let x = i as f32;
+            let label = [-10.0 * x];
+            let label = (i < 6).then_some(&label[..]);
+            b.push_labelled(&[x, -x], &[x / 10.0], label, x, &[x, x], false)
+                .unwrap();
+        }
+        assert_eq!(b.labelled(), 6);
+        assert!(
+            b.push_labelled(&[0.0, 0.0], &[0.0], Some(&[1.0]), 0.0, &[0.0, 0.0], false)
+                .is_err(),
+            "a label after unlabelled rows"
+        );
+        assert_eq!(b.len(), 10, "the refused row was not stored");
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let mut batch = Batch::default();
+        b.sample_mixed_into(40, 6, 25, &mut rng, &mut batch)
+            .unwrap();
+        assert_eq!((batch.demo_rows, batch.labels.len()), (25, 25));
+        for r in 0..25 {
+            let x = batch.obs[2 * r];
+            assert!(x < 6.0);
+            assert_eq!(batch.labels[r], -10.0 * x);
+            assert_eq!(batch.actions[r], x / 10.0);
+        }
+        // A head reaching past the labels falls back to the actions taken.
+        b.sample_mixed_into(60, 10, 60, &mut rng, &mut batch)
+            .unwrap();
+        for r in 0..60 {
+            let x = batch.obs[2 * r];
+            let want = if x < 6.0 { -10.0 * x } else { x / 10.0 };
+            assert_eq!(batch.labels[r], want);
+        }
+        // Labels round-trip through the checkpoint arrays; an old checkpoint has none.
+        let arrays: std::collections::BTreeMap<&str, Vec<f32>> =
+            b.arrays().iter().map(|(k, v)| (*k, v.to_vec())).collect();
+        let mut c = ReplayBuffer::new(16, 2, 1).unwrap();
+        c.restore(b.len(), b.position(), |k| Ok(arrays.get(k).cloned()))
+            .unwrap();
+        assert_eq!(b, c);
+        let mut old = ReplayBuffer::new(16, 2, 1).unwrap();
+        old.restore(b.len(), b.position(), |k| {
+            Ok(arrays.get(k).filter(|_| k != "labels").cloned())
+        })
+        .unwrap();
+        assert_eq!(old.labelled(), 0);
+        old.label_with_actions(4).unwrap();
+        assert_eq!((old.labelled(), &old.labels[..]), (4, &old.actions[..4]));
+        assert!(old.label_with_actions(11).is_err());
+        let mut bad = ReplayBuffer::new(16, 2, 1).unwrap();
+        assert!(
+            bad.restore(b.len(), b.position(), |k| Ok(match k {
+                "labels" => Some(vec![0.0; 11]),
+                _ => arrays.get(k).cloned(),
+            }))
+            .is_err(),
+            "more labelled rows than rows"
+        );
+    }
+
+    #[test]
     fn restore_round_trips_and_bad_input_is_refused() {
         let b = filled(8, 5);
         let arrays: std::collections::BTreeMap<&str, Vec<f32>> =
             b.arrays().iter().map(|(k, v)| (*k, v.to_vec())).collect();
         let mut c = ReplayBuffer::new(8, 2, 1).unwrap();
-        c.restore(b.len(), b.position(), |k| Ok(arrays[k].clone()))
+        c.restore(b.len(), b.position(), |k| Ok(arrays.get(k).cloned()))
             .unwrap();
         assert_eq!(b, c);
-        assert!(c.restore(5, 1, |k| Ok(arrays[k].clone())).is_err());
+        assert!(c.restore(5, 1, |k| Ok(arrays.get(k).cloned())).is_err());
+        assert!(
+            c.restore(5, 5, |k| Ok(arrays.get(k).filter(|_| k != "obs").cloned()))
+                .is_err()
+        );
         let mut d = ReplayBuffer::new(8, 2, 1).unwrap();
         assert!(
             d.push(&[f32::NAN, 0.0], &[0.0], 0.0, &[0.0, 0.0], false)

@@ -37,8 +37,11 @@ pub struct Batch {
     /// 1 where the transition reached a terminal state (no bootstrap), 0 otherwise, truncation
     /// included.
     pub terminated: Vec<f32>,
-    /// The first rows that are demonstrations (`SacConfig::bc_weight` clones their actions).
+    /// The first rows that are demonstrations (`SacConfig::bc_weight` clones their labels).
     pub demo_rows: usize,
+    /// The expert's actions for the first `demo_rows` rows, `demo_rows x act_dim`: the
+    /// actions taken for demonstrations, the expert's answer for DAgger's relabelled states.
+    pub labels: Vec<f32>,
 }
 
 /// The scalars of one update, with CleanRL's meaning.
@@ -481,11 +484,11 @@ impl Sac {
         let (scale, bias) = (self.scale.clone().autodiff(), self.bias.clone().autodiff());
         let bc = (self.cfg.bc_weight > 0.0 && batch.demo_rows > 0).then(|| {
             // Behaviour cloning of the demonstration rows: the squared distance of the
-            // policy's deterministic action from the demonstrated one, per row and axis.
+            // policy's deterministic action from the expert's, per row and axis.
             let k = batch.demo_rows.min(n);
             let det = mean.clone().narrow(1, 0, k).tanh() * scale.clone() + bias.clone();
             let demo = self
-                .tensor(&batch.actions[..k * self.act_dim], k, self.act_dim)
+                .tensor(&batch.labels[..k * self.act_dim], k, self.act_dim)
                 .autodiff();
             (det - demo).square().mean().mul_scalar(self.cfg.bc_weight)
         });

@@ -187,39 +187,58 @@ fn small_batch() -> (Batch, Vec<f32>) {
         next_obs: vec![0.2, -0.1, 0.0, -0.7, 0.9, 0.4],
         terminated: vec![0.0, 1.0],
         demo_rows: 0,
+        labels: Vec::new(),
     };
     (batch, vec![0.3, -1.1, 0.8, 0.05, -0.4, 1.3, 0.2, -0.9])
 }
 
-/// Largest gap between the deterministic actions for the batch's observations and its actions.
-fn demo_gap(sac: &Sac, batch: &Batch) -> f32 {
+/// Largest gap between the deterministic actions for the batch's observations and `target`.
+fn demo_gap(sac: &Sac, batch: &Batch, target: &[f32]) -> f32 {
     let a = sac.act(&batch.obs, batch.len, None).unwrap();
     a.iter()
-        .zip(&batch.actions)
+        .zip(target)
         .map(|(x, y)| (x - y).abs())
         .fold(0.0, f32::max)
 }
 
 #[test]
-fn behaviour_cloning_pulls_the_policy_onto_the_demonstrated_actions_only_when_asked() {
+fn behaviour_cloning_pulls_the_policy_onto_the_expert_labels_only_when_asked() {
     let (batch, noise) = small_batch();
+    // Demonstrations: the labels are the actions taken.
     let demo = Batch {
         demo_rows: 2,
+        labels: batch.actions.clone(),
         ..batch.clone()
+    };
+    // DAgger rows: the expert would have done otherwise than the action taken.
+    let relabelled = Batch {
+        labels: vec![-0.5, 3.0, 0.4, 1.0],
+        ..demo.clone()
     };
     let run = |bc_weight: f64, b: &Batch| {
         let (mut sac, _) = small_sac_with(8, |c| {
             c.bc_weight = bc_weight;
             c.policy_lr = 3e-3;
         });
-        let before = demo_gap(&sac, b);
+        let target = if b.labels.is_empty() {
+            &b.actions
+        } else {
+            &b.labels
+        };
+        let before = demo_gap(&sac, b, target);
         for _ in 0..300 {
             sac.update(b, &noise).unwrap();
         }
-        (before, demo_gap(&sac, b), sac)
+        (before, demo_gap(&sac, b, target), sac)
     };
     let (before, after, _) = run(100.0, &demo);
     assert!(after < 0.05 && after < before / 5.0, "{before} -> {after}");
+    let (before, after, sac) = run(100.0, &relabelled);
+    assert!(after < 0.05 && after < before / 5.0, "{before} -> {after}");
+    assert!(
+        demo_gap(&sac, &relabelled, &relabelled.actions) > 0.5,
+        "followed the actions taken"
+    );
     // Without demonstration rows, or with weight 0, the same updates are plain SAC's.
     let (_, _, plain) = run(0.0, &demo);
     let (_, _, no_rows) = run(100.0, &batch);

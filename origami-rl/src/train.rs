@@ -96,7 +96,8 @@ struct Logs {
 }
 
 /// An expert that acts from an environment's own state (e.g. a scripted policy reading the
-/// simulator's ground truth), for the first [`SacConfig::demo_steps`] steps of a run.
+/// simulator's ground truth), for the first [`SacConfig::demo_steps`] steps of a run, and
+/// labels the states of the next [`SacConfig::dagger_steps`].
 pub trait Demonstrator<E> {
     /// The action for environment `env_index` in its current state; `first_step` is true on
     /// an episode's first step (forget the last episode then). Actions outside the action
@@ -115,8 +116,8 @@ pub fn run<E: Env, F: Fn(u64) -> Result<E>>(
     run_with_demonstrator(make_env, cfg, run_dir, opts, None)
 }
 
-/// [`run`], with `demonstrator` acting for the first `cfg.demo_steps` environment steps
-/// (required when that is not 0). A run resumed inside the demonstration phase hands the
+/// [`run`], with `demonstrator` acting for the first `cfg.demo_steps` environment steps and
+/// labelling the next `cfg.dagger_steps` (required when either is not 0). A run resumed inside the demonstration phase hands the
 /// episodes in progress to a demonstrator that did not see their start (a scripted policy
 /// picks up from the state it finds), so it can differ from an uninterrupted run.
 pub fn run_with_demonstrator<E: Env, F: Fn(u64) -> Result<E>>(
@@ -127,10 +128,10 @@ pub fn run_with_demonstrator<E: Env, F: Fn(u64) -> Result<E>>(
     mut demonstrator: Option<&mut dyn Demonstrator<E>>,
 ) -> Result<Summary> {
     let needs_demonstrator = |c: &SacConfig| {
-        if c.demo_steps > 0 && demonstrator.is_none() {
+        if (c.demo_steps > 0 || c.dagger_steps > 0) && demonstrator.is_none() {
             Err(OrigamiError::invalid(format!(
-                "config demo_steps = {}: this run has no demonstrator to act for them (set demo_steps = 0)",
-                c.demo_steps
+                "config demo_steps = {}, dagger_steps = {}: this run has no demonstrator to act or label for them (set both to 0)",
+                c.demo_steps, c.dagger_steps
             )))
         } else {
             Ok(())
@@ -190,7 +191,15 @@ pub fn run_with_demonstrator<E: Env, F: Fn(u64) -> Result<E>>(
         match (ck.meta.replay, ck.replay) {
             (Some((len, pos)), Some(mut arrays)) => {
                 let path = dir.join("replay.bin");
-                replay.restore(len, pos, |k| arrays.take(k, &path))?;
+                // Checkpoints from before expert labels have none (their demonstration rows
+                // are labelled by their own actions).
+                replay.restore(len, pos, |k| match k {
+                    "labels" => Ok(arrays.take_optional(k)),
+                    _ => arrays.take(k, &path).map(Some),
+                })?;
+                if replay.labelled() == 0 {
+                    replay.label_with_actions(ck.meta.progress.demo_transitions as usize)?;
+                }
             }
             _ => eprintln!(
                 "resume: the checkpoint has no replay buffer (save_replay_buffer = false); the run continues with an empty one and will not match an uninterrupted run"
@@ -201,6 +210,8 @@ pub fn run_with_demonstrator<E: Env, F: Fn(u64) -> Result<E>>(
         })?;
         rng.set_word_pos(pos);
         progress = ck.meta.progress;
+        // A completed run's last checkpoint says "no more"; continued, it checkpoints on.
+        progress.next_checkpoint = next_boundary(progress.step, cfg.checkpoint_interval);
         Some(progress.step)
     } else {
         None
@@ -229,8 +240,14 @@ pub fn run_with_demonstrator<E: Env, F: Fn(u64) -> Result<E>>(
             return Ok(summary(&cfg, &progress, &sac, None, false, opts));
         }
         let demo_phase = progress.step < cfg.demo_steps;
+        let dagger_phase =
+            !demo_phase && progress.step < cfg.demo_steps.saturating_add(cfg.dagger_steps);
+        let mut labels = None;
         let actions = if let Some(d) = demonstrator.as_deref_mut().filter(|_| demo_phase) {
             demo_actions(d, &collector, &space)?
+        } else if let Some(d) = demonstrator.as_deref_mut().filter(|_| dagger_phase) {
+            labels = Some(demo_actions(d, &collector, &space)?);
+            sac.act(collector.obs(), n, None)?
         } else if progress.step < cfg.learning_starts {
             (0..n)
                 .flat_map(|_| space.sample(&mut rng))
@@ -239,8 +256,17 @@ pub fn run_with_demonstrator<E: Env, F: Fn(u64) -> Result<E>>(
             normals(&mut rng, n * act_dim, &mut noise);
             sac.act(collector.obs(), n, Some(&noise))?
         };
-        let finished = collector.step(&actions, &mut replay)?;
-        if demo_phase {
+        // A demonstration is labelled by its own action, stored only while the labels can
+        // stay the buffer's first rows (a checkpoint from before labels has none; the
+        // sampler then falls back to the actions taken, the same thing).
+        let labels = if demo_phase {
+            (replay.labelled() == replay.len() && replay.len() + n <= replay.capacity())
+                .then_some(&actions[..])
+        } else {
+            labels.as_deref()
+        };
+        let finished = collector.step_labelled(&actions, labels, &mut replay)?;
+        if demo_phase || dagger_phase {
             progress.demo_transitions = replay.len() as u64;
         }
         progress.step += n as u64;
@@ -403,9 +429,12 @@ fn interval_start(interval: u64) -> u64 {
     if interval == 0 { u64::MAX } else { interval }
 }
 
-/// The first multiple of `interval` after `step`.
+/// The first multiple of `interval` after `step` (never, for interval 0).
 fn next_boundary(step: u64, interval: u64) -> u64 {
-    (step / interval + 1) * interval
+    match interval {
+        0 => u64::MAX,
+        _ => (step / interval + 1) * interval,
+    }
 }
 
 fn normals<R: rand::Rng>(rng: &mut R, n: usize, out: &mut Vec<f32>) {

@@ -227,6 +227,62 @@ fn demonstration_steps_fill_the_buffer_with_the_demonstrators_clamped_actions() 
 }
 
 #[test]
+fn dagger_steps_act_with_the_policy_and_store_the_demonstrators_labels() {
+    let cfg = SacConfig {
+        total_steps: 1_000,
+        demo_steps: 400,
+        dagger_steps: 600,
+        learning_starts: 400,
+        env_steps_per_update: 4,
+        demo_ratio: 0.5,
+        bc_weight: 10.0,
+        ..point_mass_config()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mut expert = Expert { first_steps: 0 };
+    run_with_demonstrator(
+        |_| point_mass(50),
+        &cfg,
+        dir.path(),
+        &RunOptions::default(),
+        Some(&mut expert),
+    )
+    .unwrap();
+    let ck = Checkpoint::read(&checkpoint::find(dir.path()).unwrap(), true).unwrap();
+    assert_eq!(ck.meta.progress.demo_transitions, 1_000);
+    let mut arrays = ck.replay.unwrap();
+    let path = dir.path().join("replay.bin");
+    let obs = arrays.take("obs", &path).unwrap();
+    let actions = arrays.take("actions", &path).unwrap();
+    let labels = arrays.take("labels", &path).unwrap();
+    assert_eq!(
+        labels.len(),
+        2 * 1_000,
+        "every row of both phases is labelled"
+    );
+    let mut differ = 0;
+    for (row, ((o, a), l)) in obs
+        .chunks(4)
+        .zip(actions.chunks(2))
+        .zip(labels.chunks(2))
+        .enumerate()
+    {
+        assert_eq!(l, &PointMass::expert_action(o)[..], "row {row}, obs {o:?}");
+        if row < 400 {
+            assert_eq!(a, l, "a demonstration row acts as labelled");
+        } else if a.iter().zip(l).any(|(x, y)| (x - y).abs() > 1e-3) {
+            differ += 1;
+        }
+    }
+    // The policy, not the expert, acted in the DAgger phase (after 150 updates it is not yet
+    // the expert).
+    assert!(
+        differ > 300,
+        "{differ} of 600 DAgger rows acted otherwise than labelled"
+    );
+}
+
+#[test]
 fn demonstration_steps_without_a_demonstrator_are_refused_before_anything_is_written() {
     let cfg = SacConfig {
         demo_steps: 100,
@@ -236,6 +292,13 @@ fn demonstration_steps_without_a_demonstrator_are_refused_before_anything_is_wri
     let dir = root.path().join("run");
     let e = run(|_| point_mass(50), &cfg, &dir, &RunOptions::default()).unwrap_err();
     assert!(e.to_string().contains("demo_steps"), "{e}");
+    assert!(!dir.exists());
+    let cfg = SacConfig {
+        dagger_steps: 100,
+        ..point_mass_config()
+    };
+    let e = run(|_| point_mass(50), &cfg, &dir, &RunOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("dagger_steps"), "{e}");
     assert!(!dir.exists());
 }
 
@@ -269,6 +332,19 @@ fn a_resume_sets_the_budget_up_or_down() {
     };
     let s = run(make, &more, dir.path(), &resume).unwrap();
     assert_eq!((s.steps, saved_total(dir.path())), (1_500, 1_500));
+    // A completed run continued keeps checkpointing on its interval (its last checkpoint
+    // had said "no more"): killed at 2200, it has the one of 2000 to resume from.
+    let longer = SacConfig {
+        total_steps: 2_500,
+        ..cfg.clone()
+    };
+    let killed = RunOptions {
+        stop_after_steps: Some(2_200),
+        ..resume.clone()
+    };
+    run(make, &longer, dir.path(), &killed).unwrap();
+    let ck = Checkpoint::read(&checkpoint::find(dir.path()).unwrap(), false).unwrap();
+    assert_eq!(ck.meta.progress.step, 2_000);
     // Lowered below the checkpoint: nothing more is trained, the run evaluates and ends.
     let rows = read(dir.path(), "progress.csv").lines().count();
     let less = SacConfig {
@@ -277,6 +353,6 @@ fn a_resume_sets_the_budget_up_or_down() {
     };
     let s = run(make, &less, dir.path(), &resume).unwrap();
     assert!(s.completed);
-    assert_eq!((s.steps, saved_total(dir.path())), (1_500, 600));
+    assert_eq!((s.steps, saved_total(dir.path())), (2_000, 600));
     assert_eq!(read(dir.path(), "progress.csv").lines().count(), rows);
 }

@@ -72,8 +72,14 @@ pub struct TrainArgs {
     /// (`SacConfig::demo_steps`; ours, not the paper's) [default: 0].
     #[arg(long, value_name = "N")]
     pub demo_steps: Option<u64>,
-    /// The scripted expert of `--demo-steps`: memoryless (imitable: its action is a function
-    /// of the state) or scripted (phased, with timers; the runs before this flag).
+    /// Environment steps after the demonstrations in which the policy acts and the scripted
+    /// expert labels its states for behaviour cloning (`SacConfig::dagger_steps`, DAgger;
+    /// ours) [default: 0].
+    #[arg(long, value_name = "N")]
+    pub dagger_steps: Option<u64>,
+    /// The scripted expert of `--demo-steps` and `--dagger-steps`: memoryless (imitable: its
+    /// action is a function of the state) or scripted (phased, with timers; the runs before
+    /// this flag).
     #[arg(long, value_enum, default_value_t = crate::tasks::DemoPolicy::Memoryless)]
     pub demo_policy: crate::tasks::DemoPolicy,
 }
@@ -117,6 +123,9 @@ impl TrainArgs {
         }
         if let Some(v) = self.demo_steps {
             cfg.demo_steps = v;
+        }
+        if let Some(v) = self.dagger_steps {
+            cfg.dagger_steps = v;
         }
         cfg.validate()?;
         Ok(cfg)
