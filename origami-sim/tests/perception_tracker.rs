@@ -3,11 +3,12 @@
 //! are invisible, the depth image agrees with the tracker, runs repeat per seed.
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use origami_core::env::Env;
 use origami_sim::perception::{
     PARKED_ARM_Q, RecordConfig, SampleConfig, SimCamera, Tracker, TrackerConfig, record,
     sample_keypoints,
 };
-use origami_sim::{Scene, SceneConfig, Task};
+use origami_sim::{EnvConfig, ObsMode, Scene, SceneConfig, SimEnv, Task};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -238,4 +239,55 @@ fn frame_rays_answer_what_rapiers_query_pipeline_answers() {
             assert!(arm > 100, "{name}: the arm is hit by {arm} rays");
         }
     }
+}
+
+#[test]
+fn a_tracker_reusing_its_last_frame_sees_what_a_fresh_one_sees() {
+    // Random actions swing the arm over the ruler, hiding points of links that lie still, and
+    // now and then push a link: every frame, the tracker that reuses the hits of unmoved links
+    // must report bit for bit what a tracker with no past reports.
+    let mut env = SimEnv::new(EnvConfig::new(Task::Ruler), ObsMode::Gt).unwrap();
+    let mut actions = ChaCha8Rng::seed_from_u64(7);
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let (mut still, mut moved, mut hidden_while_still) = (0, 0, 0);
+    for seed in 0..3 {
+        env.reset(Some(seed)).unwrap();
+        let scene = env.scene().unwrap();
+        let cam = SimCamera::of_scene(scene).unwrap();
+        let kps = sample_keypoints(scene, &cam, &SampleConfig::default()).unwrap();
+        let mut kept = Tracker::new(kps.clone(), TrackerConfig::default()).unwrap();
+        let mut last_visible = vec![false; kps.len()];
+        for _ in 0..150 {
+            let a: Vec<f32> = (0..3).map(|_| actions.random_range(-1.0..1.0)).collect();
+            if env.step(&a).unwrap().done() {
+                break;
+            }
+            let scene = env.scene().unwrap();
+            kept.observe(scene, &cam, &mut rng).unwrap();
+            let mut fresh = Tracker::new(kps.clone(), TrackerConfig::default()).unwrap();
+            fresh.observe(scene, &cam, &mut rng).unwrap();
+            assert_eq!(kept.visible(), fresh.visible());
+            let bits = |t: &Tracker| -> Vec<u64> {
+                t.points().iter().flatten().map(|v| v.to_bits()).collect()
+            };
+            assert_eq!(bits(&kept), bits(&fresh));
+            let unchanged = kept.links_unchanged();
+            still += unchanged.iter().filter(|&&u| u).count();
+            moved += unchanged.iter().filter(|&&u| !u).count();
+            hidden_while_still += kps
+                .iter()
+                .enumerate()
+                .filter(|(i, k)| unchanged[k.link] && last_visible[*i] && !kept.visible()[*i])
+                .count();
+            last_visible.copy_from_slice(kept.visible());
+        }
+    }
+    assert!(
+        still > 50 && moved > 50,
+        "{still} still, {moved} moved link-frames"
+    );
+    assert!(
+        hidden_while_still > 0,
+        "the arm never hid a point of a link lying still"
+    );
 }

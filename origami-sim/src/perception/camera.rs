@@ -67,30 +67,36 @@ impl FrameRays<'_> {
         nearest(ray, self.boxes.iter().filter(|b| b.covers(uv)))
     }
 
-    /// The nearest hit of `ray` through `uv` on `body`'s colliders, unless another collider is
-    /// met first: the same answer as [`Self::first_hit`] when that is on `body`, None
-    /// otherwise, without a full search. A collider can only hide the hit when its box lies
-    /// partly nearer than the hit and reaches above the lower end of the segment from the eye.
-    fn hit_on(
-        &self,
-        ray: &Ray,
-        uv: [f64; 2],
-        body: SceneBody,
-        eye_z_m: f64,
-        depth_per_toi: f64,
-    ) -> Option<(&RayBox<'_>, RayIntersection)> {
-        let own = nearest(
+    /// The nearest hit of `ray` through `uv` on `body`'s colliders (whatever lies before it).
+    #[inline]
+    fn own_hit(&self, ray: &Ray, uv: [f64; 2], body: SceneBody) -> Option<RayIntersection> {
+        nearest(
             ray,
             self.boxes
                 .iter()
                 .filter(|b| b.body == Some(body) && b.covers(uv)),
-        );
-        let (_, hit) = own?;
+        )
+        .map(|(_, h)| h)
+    }
+
+    /// Whether a collider not of `body` meets `ray` through `uv` before `hit` (on `body`). A
+    /// collider can only hide the hit when its box lies partly nearer than the hit and reaches
+    /// above the lower end of the segment from the eye.
+    #[inline]
+    fn hidden(
+        &self,
+        ray: &Ray,
+        uv: [f64; 2],
+        body: SceneBody,
+        hit: &RayIntersection,
+        eye_z_m: f64,
+        depth_per_toi: f64,
+    ) -> bool {
         let toi = f64::from(hit.time_of_impact);
         let hit_z = f64::from(ray.origin.z) + f64::from(ray.dir.z) * toi;
         let low_z = eye_z_m.min(hit_z) - CULL_SLACK_M;
         let depth = toi * depth_per_toi + CULL_SLACK_M;
-        let hidden = self.boxes.iter().any(|b| {
+        self.boxes.iter().any(|b| {
             b.body != Some(body)
                 && b.top_z_m >= low_z
                 && b.near_depth_m <= depth
@@ -99,8 +105,30 @@ impl FrameRays<'_> {
                     .shape()
                     .cast_ray(b.collider.position(), ray, hit.time_of_impact, true)
                     .is_some_and(|t| t < hit.time_of_impact)
-        });
-        if hidden { None } else { own }
+        })
+    }
+}
+
+/// A tracked point's ray and the hit on its own link in the last frame, which
+/// [`SimCamera::cast_onto_memo`] reuses while the pixel and the link's pose are unchanged
+/// (most links lie still most of the time; occlusion by the rest is tested afresh).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct OwnHitMemo {
+    entry: Option<MemoEntry>,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct MemoEntry {
+    uv: [f64; 2],
+    ray: Ray,
+    dir: Vector3<f64>,
+    own: Option<RayIntersection>,
+}
+
+impl OwnHitMemo {
+    /// Forgets the last frame (a new scene or camera).
+    pub fn clear(&mut self) {
+        self.entry = None;
     }
 }
 
@@ -240,7 +268,7 @@ impl SimCamera {
     pub fn cast(&self, rays: &FrameRays<'_>, uv: [f64; 2]) -> Option<CameraHit> {
         let (ray, dir) = self.ray(uv)?;
         let (b, hit) = rays.first_hit(&ray, uv)?;
-        self.camera_hit(b, &hit, &dir)
+        Some(self.camera_hit(b.body?, &hit, &dir))
     }
 
     /// What the ray through pixel `uv` meets first when that is `body` (a tracked point's
@@ -252,11 +280,42 @@ impl SimCamera {
         uv: [f64; 2],
         body: SceneBody,
     ) -> Option<CameraHit> {
-        let (ray, dir) = self.ray(uv)?;
+        self.cast_onto_memo(rays, uv, body, false, &mut OwnHitMemo::default())
+    }
+
+    /// [`Self::cast_onto`], reusing the ray and the own-link hit of `memo` when `uv` is the
+    /// memo's pixel and `body_unchanged` says that `body` has not moved since (nor the
+    /// camera): the same answer, without the ray and own-link tests.
+    pub fn cast_onto_memo(
+        &self,
+        rays: &FrameRays<'_>,
+        uv: [f64; 2],
+        body: SceneBody,
+        body_unchanged: bool,
+        memo: &mut OwnHitMemo,
+    ) -> Option<CameraHit> {
         let eye_z = self.world_from_camera.translation.vector.z;
-        let depth_per_toi = dir.dot(&self.optical_axis());
-        let (b, hit) = rays.hit_on(&ray, uv, body, eye_z, depth_per_toi)?;
-        self.camera_hit(b, &hit, &dir)
+        if !body_unchanged {
+            // A moving link is likely to move on: nothing is kept (writing the memo costs
+            // more than it saves there).
+            memo.clear();
+            let (ray, dir) = self.ray(uv)?;
+            let hit = rays.own_hit(&ray, uv, body)?;
+            let depth_per_toi = dir.dot(&self.optical_axis());
+            return (!rays.hidden(&ray, uv, body, &hit, eye_z, depth_per_toi))
+                .then(|| self.camera_hit(body, &hit, &dir));
+        }
+        if memo.entry.as_ref().is_none_or(|e| e.uv != uv) {
+            memo.clear();
+            let (ray, dir) = self.ray(uv)?;
+            let own = rays.own_hit(&ray, uv, body);
+            memo.entry = Some(MemoEntry { uv, ray, dir, own });
+        }
+        let e = memo.entry.as_ref()?;
+        let hit = e.own.as_ref()?;
+        let depth_per_toi = e.dir.dot(&self.optical_axis());
+        (!rays.hidden(&e.ray, uv, body, hit, eye_z, depth_per_toi))
+            .then(|| self.camera_hit(body, hit, &e.dir))
     }
 
     fn optical_axis(&self) -> Vector3<f64> {
@@ -274,23 +333,18 @@ impl SimCamera {
         Some((ray, dir))
     }
 
-    fn camera_hit(
-        &self,
-        b: &RayBox<'_>,
-        hit: &RayIntersection,
-        dir: &Vector3<f64>,
-    ) -> Option<CameraHit> {
-        let body = b.body?;
+    #[inline]
+    fn camera_hit(&self, body: SceneBody, hit: &RayIntersection, dir: &Vector3<f64>) -> CameraHit {
         let eye = Point3::from(self.world_from_camera.translation.vector);
         let toi = f64::from(hit.time_of_impact);
         let point_world = eye + dir * toi;
         let n = convert::vec_from_rapier(hit.normal);
-        Some(CameraHit {
+        CameraHit {
             body,
             point_world,
             depth_m: toi * dir.dot(&self.optical_axis()),
             facing_cos: -n.dot(dir),
-        })
+        }
     }
 
     /// The depth image of the scene by one ray per pixel, in units of the intrinsics'

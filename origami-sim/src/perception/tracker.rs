@@ -19,7 +19,7 @@
 //! are drawn only for the noise sources that are switched on, so a noise-free tracker leaves
 //! the caller's generator untouched.
 
-use super::camera::{CameraHit, SimCamera};
+use super::camera::{CameraHit, OwnHitMemo, SimCamera};
 use crate::config::Randomisation;
 use crate::scene::{Scene, SceneBody};
 use nalgebra::{Isometry3, Point3};
@@ -321,6 +321,12 @@ pub struct Tracker {
     points: Vec<[f64; 3]>,
     visible: Vec<bool>,
     link_poses: Vec<Isometry3<f64>>,
+    /// Each point's ray and own-link hit of the last frame.
+    memos: Vec<OwnHitMemo>,
+    /// The last frame's camera and link poses (exact bits), and which links kept theirs.
+    last_camera: Option<Isometry3<f64>>,
+    last_pose_bits: Vec<[u32; 7]>,
+    unchanged: Vec<bool>,
 }
 
 impl Tracker {
@@ -339,6 +345,10 @@ impl Tracker {
             points: vec![[f64::NAN; 3]; n],
             visible: vec![false; n],
             link_poses: Vec::new(),
+            memos: vec![OwnHitMemo::default(); n],
+            last_camera: None,
+            last_pose_bits: Vec::new(),
+            unchanged: Vec::new(),
         })
     }
 
@@ -362,6 +372,13 @@ impl Tracker {
     /// Starts a new sequence: the drift goes back to zero (a re-initialised tracker).
     pub fn reset(&mut self) {
         self.drift.fill([0.0; 2]);
+        self.forget_last_frame();
+    }
+
+    fn forget_last_frame(&mut self) {
+        self.memos.iter_mut().for_each(OwnHitMemo::clear);
+        self.last_camera = None;
+        self.last_pose_bits.clear();
     }
 
     /// Number of keypoints N.
@@ -377,6 +394,12 @@ impl Tracker {
     /// Lifted points of the last frame, camera frame, m (NaN where invisible).
     pub fn points(&self) -> &[[f64; 3]] {
         &self.points
+    }
+
+    /// Which object links kept their exact pose (and the camera its) from the frame before the
+    /// last one: their points' rays and own-link hits were reused, occlusion tested afresh.
+    pub fn links_unchanged(&self) -> &[bool] {
+        &self.unchanged
     }
 
     /// Visibility of the last frame.
@@ -403,6 +426,22 @@ impl Tracker {
         self.link_poses.clear();
         self.link_poses
             .extend((0..num_links).map(|l| scene.object_link_pose(l)));
+        if self.last_camera != Some(*camera.world_from_camera()) {
+            self.forget_last_frame();
+            self.last_camera = Some(*camera.world_from_camera());
+        }
+        self.unchanged.clear();
+        for l in 0..num_links {
+            let bits = scene.object_link_pose_bits(l);
+            self.unchanged
+                .push(self.last_pose_bits.get(l) == Some(&bits));
+            if l < self.last_pose_bits.len() {
+                self.last_pose_bits[l] = bits;
+            } else {
+                self.last_pose_bits.push(bits);
+            }
+        }
+        self.last_pose_bits.truncate(num_links);
         let qp = camera.frame_rays(scene);
         let k = *camera.intrinsics();
         let f = 0.5 * (k.fx + k.fy);
@@ -430,15 +469,24 @@ impl Tracker {
             self.points[i] = [f64::NAN; 3];
             let Some(uv0) = camera.project_world(&world) else {
                 self.uv[i] = [f64::NAN; 2];
+                self.memos[i].clear();
                 continue;
             };
             let uv = [uv0[0] + offset[0], uv0[1] + offset[1]];
             self.uv[i] = uv;
             if dropped || !k.contains(uv) {
+                // A memo holds only the frame before: this one leaves none.
+                self.memos[i].clear();
                 continue;
             }
             // Seen only where the first thing on the ray is the point's own link.
-            let Some(hit) = camera.cast_onto(&qp, uv, SceneBody::Object(kp.link)) else {
+            let Some(hit) = camera.cast_onto_memo(
+                &qp,
+                uv,
+                SceneBody::Object(kp.link),
+                self.unchanged[kp.link],
+                &mut self.memos[i],
+            ) else {
                 continue;
             };
             let off_px = offset[0].hypot(offset[1]);
