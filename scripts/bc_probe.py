@@ -1,6 +1,8 @@
 # Can a memoryless MLP predict the scripted policy's action from the observation? Reads the
-# demonstration rows (the head) of an origami-rl run's replay buffer (a run with --demo-steps)
-# and fits ridge and an MLP on the earlier 80%, scoring R^2 on the later episodes.
+# demonstration rows (the head) of an origami-rl run's replay buffer (a run with --demo-steps,
+# and --dagger-steps: then the head also holds the states the policy visited, with the
+# expert's labels) and fits ridge and an MLP on the earlier 80%, scoring R^2 on the later
+# episodes; with labels, also the policy's own actions against them on the DAgger rows.
 # Usage: .venv/bin/python scripts/bc_probe.py RUN_DIR   (the venv of scripts/test.sh)
 import json, struct, sys, numpy as np
 from sklearn.neural_network import MLPRegressor
@@ -15,7 +17,14 @@ hl = struct.unpack("<Q", b[8:16])[0]
 index = json.loads(b[16:16 + hl]); off = 16 + hl; arr = {}
 for name, length in index:
     arr[name] = np.frombuffer(b, dtype="<f4", count=length, offset=off); off += 4 * length
-obs = arr["obs"].reshape(-1, od)[:n_demo]; act = arr["actions"].reshape(-1, 3)[:n_demo]
+obs = arr["obs"].reshape(-1, od)[:n_demo]; taken = arr["actions"].reshape(-1, 3)[:n_demo]
+labels = arr.get("labels", np.zeros(0, dtype="<f4")).reshape(-1, 3)
+act = labels[:n_demo] if len(labels) >= n_demo else taken
+dagger = meta["config"].get("dagger_steps", 0) > 0
+if dagger:
+    d0 = meta["config"]["demo_steps"]
+    gap = ((taken[d0:] - act[d0:]) ** 2).mean(0)
+    print(f"DAgger rows {d0}..{n_demo}: mean squared gap of the policy's actions to the labels {gap.round(3)}")
 lo, hi = np.array(meta["obs_low"]), np.array(meta["obs_high"])
 fin = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
 x = obs.copy(); x[:, fin] = 2 * (obs[:, fin] - lo[fin]) / (hi[fin] - lo[fin]) - 1
