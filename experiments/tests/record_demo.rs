@@ -155,23 +155,33 @@ fn check_scores(
 
 #[test]
 fn raw_knife_recording_lifts_to_one_slide() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("rec");
-    let o = out.to_str().unwrap();
-    let (rec, origami) = (
-        env!("CARGO_BIN_EXE_record_demo"),
-        env!("CARGO_BIN_EXE_origami"),
-    );
-    let r = run(
-        rec,
-        &[
-            "--task", "knife-a", "--seed", "0", "--out", o, "--raw", "--m", "20",
-        ],
-    );
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let lifted = lift(origami, &out);
-    let s = discover_and_score(origami, &out, &lifted, "m.json");
-    check_scores(&s, "prismatic", 1, 0.8, "lifted knife-a");
+    // Seed 1 split into a second, depth-only "slide" of the blade's outline points before
+    // merging learnt that motion along the viewing rays alone is a lifting error.
+    for seed in ["0", "1"] {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("rec");
+        let o = out.to_str().unwrap();
+        let (rec, origami) = (
+            env!("CARGO_BIN_EXE_record_demo"),
+            env!("CARGO_BIN_EXE_origami"),
+        );
+        let r = run(
+            rec,
+            &[
+                "--task", "knife-a", "--seed", seed, "--out", o, "--raw", "--m", "20",
+            ],
+        );
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        let lifted = lift(origami, &out);
+        let s = discover_and_score(origami, &out, &lifted, "m.json");
+        check_scores(
+            &s,
+            "prismatic",
+            1,
+            0.8,
+            &format!("lifted knife-a seed {seed}"),
+        );
+    }
 }
 
 #[test]

@@ -261,3 +261,68 @@ fn identity_swaps_of_a_tenth_of_the_tracks_do_not_break_the_topology() {
         assert!(s.topology_right, "{kind}: {} links", s.links_est);
     }
 }
+
+/// A handle lying still and a blade sliding 4 cm along x, in the camera frame 0.6 m away, with
+/// 0.3 mm noise; `jumps` handle points along its edge take, together in 40% of the frames, the
+/// depth of a surface 4 mm behind (pushed along their viewing rays), as lifting with depth does
+/// at outlines.
+fn handle_and_blade_with_depth_jumps(jumps: usize) -> Tracks {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let nt = 200;
+    let mut local = Vec::new();
+    for k in 0..120 {
+        let (u, v) = ((k % 20) as f64, (k / 20) as f64);
+        local.push((
+            0,
+            Vector3::new(-0.05 + 0.006 * u, 0.004 * v, 0.6 + 0.0005 * v),
+        ));
+    }
+    for k in 0..30 {
+        let (u, v) = ((k % 10) as f64, (k / 10) as f64);
+        local.push((1, Vector3::new(0.08 + 0.005 * u, 0.01 + 0.004 * v, 0.59)));
+    }
+    let n = local.len();
+    let mut pts = Vec::with_capacity(nt * n);
+    for t in 0..nt {
+        let slide = 0.02 * (1.0 - (t as f64 * 0.07).cos());
+        // The edge's points flip together (one sub-pixel shift of the outline moves them all).
+        let behind = rng.random::<f64>() < 0.4;
+        for (i, (l, x)) in local.iter().enumerate() {
+            let mut y = if *l == 0 {
+                *x
+            } else {
+                x + Vector3::new(slide, 0.0, 0.0)
+            };
+            y += Vector3::from_fn(|_, _| 0.0003 * (rng.random::<f64>() * 2.0 - 1.0) * 1.7);
+            // The handle's last row (its edge) for the first `jumps` of its points.
+            if *l == 0 && i >= 120 - jumps && behind {
+                y += y.normalize() * 0.004;
+            }
+            pts.push([y.x, y.y, y.z]);
+        }
+    }
+    Tracks::new(nt, n, pts, vec![true; nt * n]).unwrap()
+}
+
+#[test]
+fn depth_jumps_at_an_outline_are_not_a_joint() {
+    let d = discover(
+        &handle_and_blade_with_depth_jumps(10),
+        &DiscoveryConfig::default(),
+    )
+    .unwrap()
+    .model;
+    assert_eq!(d.joints.len(), 1, "{:?}", d.joints);
+    assert_eq!(d.joints[0].joint_type, JointType::Prismatic);
+    // The jumping points stay with the handle (or are left out), never with the blade.
+    let handle = d.labels[0];
+    for i in 110..120 {
+        assert!(
+            d.labels[i] == handle || d.labels[i] < 0,
+            "point {i}: {}",
+            d.labels[i]
+        );
+    }
+    assert!((120..150).all(|i| d.labels[i] == d.labels[120] && d.labels[120] != handle));
+}

@@ -321,6 +321,7 @@ fn run(tracks: &Tracks, cfg: &DiscoveryConfig, threads: usize) -> Result<Discove
                 &mut links,
                 &mcfg,
                 cfg.merge_factor * point_rms.max(MIN_NOISE_M),
+                min_co,
             );
             dissolve_non_rigid(&smoothed, &mut clusters, &mut links, min_co, point_rms);
             stages.push((
@@ -759,19 +760,27 @@ fn dissolve_non_rigid(
 }
 
 /// Robust merging: repeatedly joins the pair of clusters whose relative motion is the most
-/// rigid while that motion moves the child's points by less than `limit_m` (RMS).
+/// rigid while that motion moves the child's points by less than `limit_m` (RMS), or while
+/// one cluster's points misfit the other's motion only in depth ([`depth_only_misfit`]).
 fn merge_rigid(
     tracks: &Tracks,
     clusters: &mut Vec<Vec<usize>>,
     links: &mut Vec<LinkMotion>,
     mcfg: &MotionConfig,
     limit_m: f64,
+    min_co: usize,
 ) {
     loop {
         let mut best: Option<(usize, usize, f64)> = None;
         for a in 0..links.len() {
             for b in a + 1..links.len() {
-                let spread = relative_motion_spread(&links[a], &links[b]).unwrap_or(f64::INFINITY);
+                let misfit = |x: usize, y: usize| {
+                    depth_only_misfit(tracks, &links[x], &links[y], &clusters[y], min_co, limit_m)
+                };
+                let spread = relative_motion_spread(&links[a], &links[b])
+                    .unwrap_or(f64::INFINITY)
+                    .min(misfit(a, b))
+                    .min(misfit(b, a));
                 if spread < limit_m && best.is_none_or(|(_, _, s)| spread < s) {
                     best = Some((a, b, spread));
                 }
@@ -779,6 +788,44 @@ fn merge_rigid(
         }
         let Some((a, b, _)) = best else { return };
         join(tracks, clusters, links, mcfg, b, a);
+    }
+}
+
+/// How far `other`'s motion misses `points` (of the link `own`) across the viewing rays, RMS,
+/// when that misfit is what depth errors make: below `limit_m`, no worse than twice the
+/// points' misfit across the rays under their own motion, and at most half the misfit along
+/// the rays (within 27 degrees of them). Infinity otherwise. Lifting 2D tracks with depth
+/// gives points near a link's outline the depth of the surface behind in some frames: they
+/// form a cluster of their own whose "joint" moves only along the rays, which a 2D tracker
+/// cannot see and no joint of the mechanism makes.
+fn depth_only_misfit(
+    tracks: &Tracks,
+    other: &LinkMotion,
+    own: &LinkMotion,
+    points: &[usize],
+    min_co: usize,
+    limit_m: f64,
+) -> f64 {
+    let rms = |link: &LinkMotion| {
+        let r: Vec<(f64, f64)> = points
+            .par_iter()
+            .filter_map(|&i| super::motion::point_residual_split(tracks, link, i, min_co))
+            .collect();
+        if r.is_empty() || r.len() * 2 < points.len() {
+            return None;
+        }
+        let n = r.len() as f64;
+        let (full, across) = r.iter().fold((0.0, 0.0), |(f, a), (x, y)| (f + x, a + y));
+        Some(((full / n).sqrt(), (across / n).sqrt()))
+    };
+    let (Some((full, across)), Some((_, own_across))) = (rms(other), rms(own)) else {
+        return f64::INFINITY;
+    };
+    let along = (full * full - across * across).max(0.0).sqrt();
+    if across < limit_m && across <= 2.0 * own_across && along >= 2.0 * across {
+        across
+    } else {
+        f64::INFINITY
     }
 }
 

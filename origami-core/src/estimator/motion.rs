@@ -285,6 +285,42 @@ pub fn point_residual(
     Some(r / n as f64)
 }
 
+/// [`point_residual`] (the first value) and its part across the point's viewing rays (the
+/// second; tracks in the camera frame, the eye at the origin): what the image shows of the
+/// misfit. A point whose depth alone disagrees with the link (lifting 2D tracks with depth
+/// gives a point near an outline the depth of the surface behind it in some frames) has a
+/// small second value and a large first one.
+pub fn point_residual_split(
+    tracks: &Tracks,
+    link: &LinkMotion,
+    i: usize,
+    min_frames: usize,
+) -> Option<(f64, f64)> {
+    let mut sum = Vector3::zeros();
+    let mut n = 0usize;
+    for (t, pose) in link.poses.iter().enumerate() {
+        if let (true, Some(p)) = (tracks.is_visible(t, i), pose) {
+            sum += p.apply_inverse(&v3(tracks.point(t, i)));
+            n += 1;
+        }
+    }
+    if n < min_frames.max(1) {
+        return None;
+    }
+    let x = sum / n as f64;
+    let (mut full, mut across) = (0.0, 0.0);
+    for (t, pose) in link.poses.iter().enumerate() {
+        if let (true, Some(p)) = (tracks.is_visible(t, i), pose) {
+            let seen = v3(tracks.point(t, i));
+            let d = p.apply(&x) - seen;
+            let ray = seen.try_normalize(1e-12).unwrap_or_else(Vector3::z);
+            full += d.norm_squared();
+            across += (d - ray * ray.dot(&d)).norm_squared();
+        }
+    }
+    Some((full / n as f64, across / n as f64))
+}
+
 /// Reassigns every keypoint to the link whose rigid motion explains its track best.
 ///
 /// Returns new labels (-1 where no link shares enough frames with the point, or, when
