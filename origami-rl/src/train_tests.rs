@@ -180,6 +180,23 @@ impl Demonstrator<origami_core::env::TimeLimit<PointMass>> for Expert {
     }
 }
 
+/// A run of `cfg` in a fresh directory with [`Expert`] as its demonstrator: its summary, the
+/// expert, and its final checkpoint with the replay buffer.
+fn run_with_expert(cfg: &SacConfig) -> (Summary, Expert, Checkpoint) {
+    let dir = tempfile::tempdir().unwrap();
+    let mut expert = Expert { first_steps: 0 };
+    let s = run_with_demonstrator(
+        |_| point_mass(50),
+        cfg,
+        dir.path(),
+        &RunOptions::default(),
+        Some(&mut expert),
+    )
+    .unwrap();
+    let ck = Checkpoint::read(&checkpoint::find(dir.path()).unwrap(), true).unwrap();
+    (s, expert, ck)
+}
+
 #[test]
 fn demonstration_steps_fill_the_buffer_with_the_demonstrators_clamped_actions() {
     let cfg = SacConfig {
@@ -188,24 +205,14 @@ fn demonstration_steps_fill_the_buffer_with_the_demonstrators_clamped_actions() 
         learning_starts: 1_200,
         ..point_mass_config()
     };
-    let dir = tempfile::tempdir().unwrap();
-    let mut expert = Expert { first_steps: 0 };
-    let s = run_with_demonstrator(
-        |_| point_mass(50),
-        &cfg,
-        dir.path(),
-        &RunOptions::default(),
-        Some(&mut expert),
-    )
-    .unwrap();
+    let (s, expert, ck) = run_with_expert(&cfg);
     assert_eq!(s.updates, 0);
-    let ck = Checkpoint::read(&checkpoint::find(dir.path()).unwrap(), true).unwrap();
     assert_eq!(ck.meta.progress.demo_transitions, 1_200);
     let mut arrays = ck.replay.unwrap();
-    let path = dir.path().join("replay.bin");
-    let obs = arrays.take("obs", &path).unwrap();
-    let actions = arrays.take("actions", &path).unwrap();
-    let terminated = arrays.take("terminated", &path).unwrap();
+    let path = Path::new("replay.bin");
+    let obs = arrays.take("obs", path).unwrap();
+    let actions = arrays.take("actions", path).unwrap();
+    let terminated = arrays.take("terminated", path).unwrap();
     assert_eq!(actions.len(), 2 * 1_200);
     for (o, a) in obs.chunks(4).zip(actions.chunks(2)) {
         assert_eq!(a, &PointMass::expert_action(o)[..], "obs {o:?}");
@@ -238,23 +245,13 @@ fn dagger_steps_act_with_the_policy_and_store_the_demonstrators_labels() {
         bc_weight: 10.0,
         ..point_mass_config()
     };
-    let dir = tempfile::tempdir().unwrap();
-    let mut expert = Expert { first_steps: 0 };
-    run_with_demonstrator(
-        |_| point_mass(50),
-        &cfg,
-        dir.path(),
-        &RunOptions::default(),
-        Some(&mut expert),
-    )
-    .unwrap();
-    let ck = Checkpoint::read(&checkpoint::find(dir.path()).unwrap(), true).unwrap();
+    let (_, _, ck) = run_with_expert(&cfg);
     assert_eq!(ck.meta.progress.demo_transitions, 1_000);
     let mut arrays = ck.replay.unwrap();
-    let path = dir.path().join("replay.bin");
-    let obs = arrays.take("obs", &path).unwrap();
-    let actions = arrays.take("actions", &path).unwrap();
-    let labels = arrays.take("labels", &path).unwrap();
+    let path = Path::new("replay.bin");
+    let obs = arrays.take("obs", path).unwrap();
+    let actions = arrays.take("actions", path).unwrap();
+    let labels = arrays.take("labels", path).unwrap();
     assert_eq!(
         labels.len(),
         2 * 1_000,

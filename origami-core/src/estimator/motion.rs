@@ -264,6 +264,24 @@ pub fn point_residual(
     i: usize,
     min_frames: usize,
 ) -> Option<f64> {
+    let (x, n) = position_in_link(tracks, link, i, min_frames)?;
+    let mut r = 0.0;
+    for (t, pose) in link.poses.iter().enumerate() {
+        if let (true, Some(p)) = (tracks.is_visible(t, i), pose) {
+            r += (p.apply(&x) - v3(tracks.point(t, i))).norm_squared();
+        }
+    }
+    Some(r / n as f64)
+}
+
+/// Keypoint `i`'s mean position in `link`'s reference coordinates over the frames both are
+/// seen in, and their number; None below `min_frames` (at least 1).
+fn position_in_link(
+    tracks: &Tracks,
+    link: &LinkMotion,
+    i: usize,
+    min_frames: usize,
+) -> Option<(Vector3<f64>, usize)> {
     let mut sum = Vector3::zeros();
     let mut n = 0usize;
     for (t, pose) in link.poses.iter().enumerate() {
@@ -272,17 +290,7 @@ pub fn point_residual(
             n += 1;
         }
     }
-    if n < min_frames.max(1) {
-        return None;
-    }
-    let x = sum / n as f64;
-    let mut r = 0.0;
-    for (t, pose) in link.poses.iter().enumerate() {
-        if let (true, Some(p)) = (tracks.is_visible(t, i), pose) {
-            r += (p.apply(&x) - v3(tracks.point(t, i))).norm_squared();
-        }
-    }
-    Some(r / n as f64)
+    (n >= min_frames.max(1)).then(|| (sum / n as f64, n))
 }
 
 /// [`point_residual`] (the first value) and its part across the point's viewing rays (the
@@ -296,18 +304,7 @@ pub fn point_residual_split(
     i: usize,
     min_frames: usize,
 ) -> Option<(f64, f64)> {
-    let mut sum = Vector3::zeros();
-    let mut n = 0usize;
-    for (t, pose) in link.poses.iter().enumerate() {
-        if let (true, Some(p)) = (tracks.is_visible(t, i), pose) {
-            sum += p.apply_inverse(&v3(tracks.point(t, i)));
-            n += 1;
-        }
-    }
-    if n < min_frames.max(1) {
-        return None;
-    }
-    let x = sum / n as f64;
+    let (x, n) = position_in_link(tracks, link, i, min_frames)?;
     let (mut full, mut across) = (0.0, 0.0);
     for (t, pose) in link.poses.iter().enumerate() {
         if let (true, Some(p)) = (tracks.is_visible(t, i), pose) {
