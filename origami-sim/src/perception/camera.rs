@@ -294,16 +294,13 @@ impl SimCamera {
         body_unchanged: bool,
         memo: &mut OwnHitMemo,
     ) -> Option<CameraHit> {
-        let eye_z = self.world_from_camera.translation.vector.z;
         if !body_unchanged {
             // A moving link is likely to move on: nothing is kept (writing the memo costs
             // more than it saves there).
             memo.clear();
             let (ray, dir) = self.ray(uv)?;
             let hit = rays.own_hit(&ray, uv, body)?;
-            let depth_per_toi = dir.dot(&self.optical_axis());
-            return (!rays.hidden(&ray, uv, body, &hit, eye_z, depth_per_toi))
-                .then(|| self.camera_hit(body, &hit, &dir));
+            return self.unless_hidden(rays, &ray, &dir, uv, body, &hit);
         }
         if memo.entry.as_ref().is_none_or(|e| e.uv != uv) {
             memo.clear();
@@ -312,10 +309,25 @@ impl SimCamera {
             memo.entry = Some(MemoEntry { uv, ray, dir, own });
         }
         let e = memo.entry.as_ref()?;
-        let hit = e.own.as_ref()?;
-        let depth_per_toi = e.dir.dot(&self.optical_axis());
-        (!rays.hidden(&e.ray, uv, body, hit, eye_z, depth_per_toi))
-            .then(|| self.camera_hit(body, hit, &e.dir))
+        self.unless_hidden(rays, &e.ray, &e.dir, uv, body, e.own.as_ref()?)
+    }
+
+    /// The camera hit of `hit` on `body` along `ray` (direction `dir`) through `uv`, unless
+    /// another collider of `rays` is met first.
+    #[inline]
+    fn unless_hidden(
+        &self,
+        rays: &FrameRays<'_>,
+        ray: &Ray,
+        dir: &Vector3<f64>,
+        uv: [f64; 2],
+        body: SceneBody,
+        hit: &RayIntersection,
+    ) -> Option<CameraHit> {
+        let eye_z = self.world_from_camera.translation.vector.z;
+        let depth_per_toi = dir.dot(&self.optical_axis());
+        (!rays.hidden(ray, uv, body, hit, eye_z, depth_per_toi))
+            .then(|| self.camera_hit(body, hit, dir))
     }
 
     fn optical_axis(&self) -> Vector3<f64> {
