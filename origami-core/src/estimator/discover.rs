@@ -32,6 +32,11 @@ use nalgebra::Vector3;
 use rayon::prelude::*;
 use std::time::Instant;
 
+/// Revision of discovery's output: raised whenever the same tracks and config give a
+/// different model, so that caches of discovered models (origami-sim's) are rebuilt. 2: the
+/// depth-only merge of outline points (2026-12-14).
+pub const DISCOVERY_REVISION: u32 = 2;
+
 /// Every setting of discovery, with the defaults used for the project's figures.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct DiscoveryConfig {

@@ -76,9 +76,11 @@ fn record_config(cfg: &EnvConfig, seed: u64) -> RecordConfig {
     rc
 }
 
+/// What a cached model depends on: the recording's settings, and discovery's revision and
+/// settings (a cache made by older discovery code is not reused).
 fn cache_key(rc: &RecordConfig) -> String {
     let text = format!(
-        "{CACHE_FORMAT}|{:?}|{:?}|{:?}|{:?}|{}|{}|{}|{}",
+        "{CACHE_FORMAT}|{:?}|{:?}|{:?}|{:?}|{}|{}|{}|{}|{}|{:?}",
         rc.task.object(),
         rc.scene.camera,
         TrackerConfig::from_randomisation(&rc.scene.randomisation),
@@ -86,7 +88,9 @@ fn cache_key(rc: &RecordConfig) -> String {
         rc.num_frames,
         rc.num_test,
         rc.seed,
-        rc.min_depth_noise_m
+        rc.min_depth_noise_m,
+        origami_core::estimator::DISCOVERY_REVISION,
+        DiscoveryConfig::default(),
     );
     format!("{:016x}", fnv1a(text.as_bytes()))
 }
