@@ -13,9 +13,9 @@ use std::path::Path;
 pub const DEMO_SEED: u64 = 0;
 
 /// The environment of `task` observed through `obs` (`gt`, `origami`, `keypoints`), with the
-/// paper's reward.
+/// paper's reward and observation.
 pub fn make_env(task: Task, obs: &str) -> Result<SimEnv> {
-    make_env_shaped(task, obs, Shaping::OFF)
+    make_env_with(task, obs, EnvOptions::PAPER)
 }
 
 /// The approach shaping of a training run (origami-sim's `EnvConfig::approach_shaping` and
@@ -39,11 +39,32 @@ impl Shaping {
     pub const LEGACY_GAMMA: f64 = 0.99;
 }
 
-/// [`make_env`] with the approach shaping `shaping`.
-pub fn make_env_shaped(task: Task, obs: &str, shaping: Shaping) -> Result<SimEnv> {
+/// Where a run's environment departs from the paper's: the reward's approach shaping and the
+/// root's displacement from its target in the observation (both saved in the run's
+/// `run.json`, so that resuming and `evaluate` rebuild the same environment).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EnvOptions {
+    /// Approach shaping of the training reward.
+    pub shaping: Shaping,
+    /// origami-sim's `EnvConfig::root_pose_obs`: the root's planar displacement (dx, dy,
+    /// dyaw) from its target in the observation.
+    pub root_pose_obs: bool,
+}
+
+impl EnvOptions {
+    /// The paper's reward and observation.
+    pub const PAPER: EnvOptions = EnvOptions {
+        shaping: Shaping::OFF,
+        root_pose_obs: false,
+    };
+}
+
+/// [`make_env`] with the departures `opts`.
+pub fn make_env_with(task: Task, obs: &str, opts: EnvOptions) -> Result<SimEnv> {
     let mut cfg = EnvConfig::new(task);
-    cfg.approach_shaping = shaping.weight;
-    cfg.shaping_gamma = shaping.gamma;
+    cfg.approach_shaping = opts.shaping.weight;
+    cfg.shaping_gamma = opts.shaping.gamma;
+    cfg.root_pose_obs = opts.root_pose_obs;
     origami_sim::perception::make_env(cfg, obs, DEMO_SEED)
 }
 
@@ -137,7 +158,7 @@ pub fn load_task_policy(path: &Path, task: Task, obs: &str, env: &SimEnv) -> Res
     let dim = env.observation_space().flat_dim().unwrap_or(0);
     if dim != sac.obs_dim() || sac.act_dim() != env.action_space().dim() {
         return Err(OrigamiError::invalid(format!(
-            "checkpoint {}: a policy of {} -> {} values cannot act in {} {obs} (-> {} values; trained before the observation changed?)",
+            "checkpoint {}: a policy of {} -> {} values cannot act in {} {obs} (-> {} values; trained with --root-pose, or before the observation changed?)",
             path.display(),
             sac.obs_dim(),
             sac.act_dim(),

@@ -2,7 +2,7 @@
 //! (deterministic policy, fresh seeded episodes) on a saved SAC policy, on its own.
 
 use clap::Parser;
-use experiments::tasks::make_env;
+use experiments::tasks::{EnvOptions, make_env_with};
 use experiments::train_cli::{EvaluateArgs, evaluate_main, exit_code};
 use origami_core::OrigamiError;
 use origami_sim::Task;
@@ -29,7 +29,22 @@ fn main() {
             })
         };
         let task = Task::parse(field("task")?)?;
-        make_env(task, field("obs")?)
+        // The paper's reward always; the observation the policy was trained on.
+        let root_pose_obs = match extra.get("root_pose_obs") {
+            None => false,
+            Some(v) => v.as_bool().ok_or_else(|| {
+                OrigamiError::bad_file(
+                    &cli.eval.checkpoint,
+                    Some("extra.root_pose_obs"),
+                    "not true or false",
+                )
+            })?,
+        };
+        let opts = EnvOptions {
+            root_pose_obs,
+            ..EnvOptions::PAPER
+        };
+        make_env_with(task, field("obs")?, opts)
     });
     std::process::exit(exit_code(&result));
 }

@@ -2,7 +2,7 @@
 //! (FORMATS.md §6).
 
 use clap::{Parser, ValueEnum};
-use experiments::tasks::{ScriptedDemonstrator, make_env_shaped, sac_defaults};
+use experiments::tasks::{ScriptedDemonstrator, make_env_with, sac_defaults};
 use experiments::train_cli::{TrainArgs, exit_code, train_main};
 use origami_sim::Task;
 
@@ -42,14 +42,14 @@ fn main() {
     let settings = cli
         .train
         .obs_mode()
-        .and_then(|o| Ok((o, cli.train.shaping()?)));
-    let result = settings.and_then(|(obs, shaping)| {
+        .and_then(|o| Ok((o, cli.train.env_options()?)));
+    let result = settings.and_then(|(obs, opts)| {
         let mut expert = ScriptedDemonstrator::new(cli.train.demo_policy);
         train_main(
             &cli.train,
             task.name(),
             sac_defaults(),
-            |_seed| make_env_shaped(task, obs.name(), shaping),
+            |_seed| make_env_with(task, obs.name(), opts),
             Some(&mut expert),
         )
     });

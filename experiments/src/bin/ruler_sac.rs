@@ -2,7 +2,7 @@
 //! job; FORMATS.md §6). Prints the final table and writes `summary.json` in the run directory.
 
 use clap::Parser;
-use experiments::tasks::{ScriptedDemonstrator, make_env_shaped, sac_defaults};
+use experiments::tasks::{ScriptedDemonstrator, make_env_with, sac_defaults};
 use experiments::train_cli::{TrainArgs, exit_code, train_main};
 use origami_sim::Task;
 
@@ -23,14 +23,14 @@ fn main() {
     let settings = cli
         .train
         .obs_mode()
-        .and_then(|o| Ok((o, cli.train.shaping()?)));
-    let result = settings.and_then(|(obs, shaping)| {
+        .and_then(|o| Ok((o, cli.train.env_options()?)));
+    let result = settings.and_then(|(obs, opts)| {
         let mut expert = ScriptedDemonstrator::new(cli.train.demo_policy);
         train_main(
             &cli.train,
             Task::Ruler.name(),
             sac_defaults(),
-            |_seed| make_env_shaped(Task::Ruler, obs.name(), shaping),
+            |_seed| make_env_with(Task::Ruler, obs.name(), opts),
             Some(&mut expert),
         )
     });

@@ -4,7 +4,7 @@
 
 pub mod plot;
 
-use crate::tasks::Shaping;
+use crate::tasks::{EnvOptions, Shaping};
 use clap::{Args, ValueEnum};
 use origami_core::env::Env;
 use origami_core::error::{OrigamiError, Result};
@@ -68,6 +68,11 @@ pub struct TrainArgs {
     /// run's own]. `evaluate` always scores with the paper's reward.
     #[arg(long, value_name = "W")]
     pub shaping: Option<f64>,
+    /// Observe the root's planar displacement (dx, dy, dyaw) from its target besides the
+    /// paper's observation (origami-sim's `EnvConfig::root_pose_obs`; ours) [default: off;
+    /// with --resume, the run's own].
+    #[arg(long)]
+    pub root_pose: bool,
     /// Environment steps at the start whose actions come from the scripted expert
     /// (`SacConfig::demo_steps`; ours, not the paper's) [default: 0].
     #[arg(long, value_name = "N")]
@@ -135,21 +140,20 @@ impl TrainArgs {
     /// started with, else `origami`. A resumed run must keep its mode: the checkpoint's
     /// networks and replay buffer were made for it.
     pub fn obs_mode(&self) -> Result<ObsMode> {
-        let Some(dir) = &self.resume else {
+        let Some(run) = self.resumed_run()? else {
             return Ok(self.obs.unwrap_or(ObsMode::Origami));
         };
-        let path = dir.join("run.json");
-        let run: serde_json::Value = origami_core::fsutil::read_json(&path)?;
-        let saved = run["extra"]["obs"].as_str().ok_or_else(|| {
+        let (dir, path) = (&run.dir, &run.path);
+        let saved = run.json["extra"]["obs"].as_str().ok_or_else(|| {
             OrigamiError::bad_file(
-                &path,
+                path,
                 Some("extra.obs"),
                 "the run does not name its observation mode",
             )
         })?;
         let saved = <ObsMode as ValueEnum>::from_str(saved, false).map_err(|e| {
             OrigamiError::bad_file(
-                &path,
+                path,
                 Some("extra.obs"),
                 format!("unknown mode {saved:?}: {e}"),
             )
@@ -177,32 +181,63 @@ impl TrainArgs {
                 "--shaping {w}: a weight >= 0 per metre"
             )));
         }
-        let Some(dir) = &self.resume else {
+        let Some(run) = self.resumed_run()? else {
             return Ok(Shaping {
                 weight: self.shaping.unwrap_or(0.0),
                 ..Shaping::OFF
             });
         };
-        let path = dir.join("run.json");
-        let run: serde_json::Value = origami_core::fsutil::read_json(&path)?;
-        let number = |key: &str, absent: f64| match &run["extra"][key] {
-            serde_json::Value::Null => Ok(absent),
-            v => v.as_f64().ok_or_else(|| {
-                OrigamiError::bad_file(&path, Some(&format!("extra.{key}")), "not a number")
-            }),
-        };
         let saved = Shaping {
-            weight: number("approach_shaping", 0.0)?,
-            gamma: number("shaping_gamma", Shaping::LEGACY_GAMMA)?,
+            weight: run.number("approach_shaping", 0.0)?,
+            gamma: run.number("shaping_gamma", Shaping::LEGACY_GAMMA)?,
         };
         match self.shaping {
             Some(given) if given != saved.weight => Err(OrigamiError::invalid(format!(
                 "--shaping {given} cannot resume {}: that run was shaped with {}",
-                dir.display(),
+                run.dir.display(),
                 saved.weight
             ))),
             _ => Ok(saved),
         }
+    }
+
+    /// Whether the run observes the root's displacement: `--root-pose`, else (with
+    /// `--resume`) the run's own (off for runs from before the flag). A resumed run must keep
+    /// it: its networks take the observation's width.
+    pub fn root_pose(&self) -> Result<bool> {
+        let Some(run) = self.resumed_run()? else {
+            return Ok(self.root_pose);
+        };
+        let saved = run.flag("root_pose_obs")?;
+        if self.root_pose && !saved {
+            return Err(OrigamiError::invalid(format!(
+                "--root-pose cannot resume {}: that run does not observe the root's displacement",
+                run.dir.display()
+            )));
+        }
+        Ok(saved)
+    }
+
+    /// The run's departures from the paper's environment: [`Self::shaping`] and
+    /// [`Self::root_pose`].
+    pub fn env_options(&self) -> Result<EnvOptions> {
+        Ok(EnvOptions {
+            shaping: self.shaping()?,
+            root_pose_obs: self.root_pose()?,
+        })
+    }
+
+    fn resumed_run(&self) -> Result<Option<SavedRun>> {
+        let Some(dir) = &self.resume else {
+            return Ok(None);
+        };
+        let path = dir.join("run.json");
+        let json = origami_core::fsutil::read_json(&path)?;
+        Ok(Some(SavedRun {
+            dir: dir.clone(),
+            path,
+            json,
+        }))
     }
 
     /// The run directory: `--resume DIR`, else `--out`, else `runs/TASK-OBS-sSEED`.
@@ -211,6 +246,39 @@ impl TrainArgs {
             .clone()
             .or_else(|| self.out.clone())
             .unwrap_or_else(|| PathBuf::from(format!("runs/{task}-{}-s{seed}", obs.name())))
+    }
+}
+
+/// The `run.json` of a run being resumed.
+struct SavedRun {
+    dir: PathBuf,
+    path: PathBuf,
+    json: serde_json::Value,
+}
+
+impl SavedRun {
+    /// `extra.KEY` as a number, `absent` when the run has no such key.
+    fn number(&self, key: &str, absent: f64) -> Result<f64> {
+        match &self.json["extra"][key] {
+            serde_json::Value::Null => Ok(absent),
+            v => v.as_f64().ok_or_else(|| {
+                OrigamiError::bad_file(&self.path, Some(&format!("extra.{key}")), "not a number")
+            }),
+        }
+    }
+
+    /// `extra.KEY` as a flag, off when the run has no such key.
+    fn flag(&self, key: &str) -> Result<bool> {
+        match &self.json["extra"][key] {
+            serde_json::Value::Null => Ok(false),
+            v => v.as_bool().ok_or_else(|| {
+                OrigamiError::bad_file(
+                    &self.path,
+                    Some(&format!("extra.{key}")),
+                    "not true or false",
+                )
+            }),
+        }
     }
 }
 
@@ -244,6 +312,10 @@ pub fn train_main<E: Env, F: Fn(u64) -> Result<E>>(
         serde_json::json!(shaping.weight),
     );
     extra.insert("shaping_gamma".to_owned(), serde_json::json!(shaping.gamma));
+    extra.insert(
+        "root_pose_obs".to_owned(),
+        serde_json::json!(args.root_pose()?),
+    );
     let opts = RunOptions {
         resume: args.resume.is_some(),
         progress_bar: true,

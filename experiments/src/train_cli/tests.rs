@@ -211,3 +211,38 @@ fn a_resumed_run_keeps_its_shaping_and_bad_weights_are_refused() {
             .is_bad_input()
     );
 }
+
+#[test]
+fn a_resumed_run_keeps_its_root_pose_observation() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    std::fs::create_dir(&run).unwrap();
+    let r = run.to_str().unwrap();
+    let root_pose = |args: &[&str]| parse(args).root_pose();
+    assert!(!root_pose(&[]).unwrap());
+    assert!(root_pose(&["--root-pose"]).unwrap());
+    // Runs from before the flag did not observe it; a flag cannot widen their networks.
+    std::fs::write(run.join("run.json"), r#"{"extra": {"obs": "gt"}}"#).unwrap();
+    assert!(!root_pose(&["--resume", r]).unwrap());
+    let e = root_pose(&["--resume", r, "--root-pose"]).unwrap_err();
+    assert!(
+        e.is_bad_input() && e.to_string().contains("--root-pose"),
+        "{e}"
+    );
+    std::fs::write(
+        run.join("run.json"),
+        r#"{"extra": {"obs": "gt", "root_pose_obs": true, "approach_shaping": 50}}"#,
+    )
+    .unwrap();
+    let opts = parse(&["--resume", r]).env_options().unwrap();
+    assert!(opts.root_pose_obs);
+    assert_eq!(opts.shaping.weight, 50.0);
+    assert!(root_pose(&["--resume", r, "--root-pose"]).unwrap());
+    std::fs::write(
+        run.join("run.json"),
+        r#"{"extra": {"obs": "gt", "root_pose_obs": "yes"}}"#,
+    )
+    .unwrap();
+    let e = root_pose(&["--resume", r]).unwrap_err();
+    assert!(e.to_string().contains("extra.root_pose_obs"), "{e}");
+}
