@@ -16,7 +16,7 @@
 //! estimated in a frame (its links hidden by the arm) keeps its last estimate.
 
 use super::camera::SimCamera;
-use super::recorder::{RecordConfig, record};
+use super::recorder::{PARKED_ARM_Q, RecordConfig, record};
 use super::tracker::{Keypoint, Tracker, TrackerConfig};
 use crate::env::observation::displacement_bounds;
 use crate::env::{EnvConfig, Episode, ObsMode, ObservationSource, SimEnv};
@@ -256,14 +256,27 @@ impl ObservationSource for CameraSource {
         }
     }
 
-    fn reset(&mut self, scene: &mut Scene, _episode: &Episode, rng: &mut EnvRng) -> Result<()> {
+    fn reset(&mut self, scene: &mut Scene, episode: &Episode, rng: &mut EnvRng) -> Result<()> {
         let camera = SimCamera::of_scene(scene)?;
         self.tracker.set_config(TrackerConfig::from_randomisation(
             &scene.config().randomisation,
         ))?;
-        // The goal image: its own tracker start, then the episode's video starts afresh.
+        // The goal image: its own tracker start, then the episode's video starts afresh. It is
+        // taken with the arm parked out of view, as the demonstration was, and as a goal
+        // picture of the object would be: the arm at home stands over the table's middle and
+        // can hide a whole link (a knife's blade in 3 of 100 knife-a episodes before
+        // 2026-12-18), which left that joint's goal, and so its Δq̂, unknown all episode. A
+        // scene of its own, so that the episode's physics (whose broad phase keeps a history)
+        // is the same in every observation mode.
+        let goal_view = Scene::new(
+            scene.object(),
+            scene.config(),
+            &episode.root_pose,
+            &episode.goal_q,
+            &PARKED_ARM_Q,
+        )?;
         self.tracker.reset();
-        self.tracker.observe(scene, &camera, rng)?;
+        self.tracker.observe(&goal_view, &camera, rng)?;
         self.goal_points.copy_from_slice(self.tracker.points());
         self.goal_visible.copy_from_slice(self.tracker.visible());
         self.delta_q
