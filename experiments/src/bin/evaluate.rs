@@ -3,7 +3,7 @@
 
 use clap::Parser;
 use experiments::tasks::{EnvOptions, make_env_with};
-use experiments::train_cli::{EvaluateArgs, evaluate_main, exit_code};
+use experiments::train_cli::{EvaluateArgs, evaluate_main, exit_code, extra_flag};
 use origami_core::OrigamiError;
 use origami_sim::Task;
 
@@ -30,16 +30,11 @@ fn main() {
         };
         let task = Task::parse(field("task")?)?;
         // The paper's reward always; the observation the policy was trained on.
-        let root_pose_obs = match extra.get("root_pose_obs") {
-            None => false,
-            Some(v) => v.as_bool().ok_or_else(|| {
-                OrigamiError::bad_file(
-                    &cli.eval.checkpoint,
-                    Some("extra.root_pose_obs"),
-                    "not true or false",
-                )
-            })?,
-        };
+        let root_pose_obs = extra_flag(
+            extra.get("root_pose_obs"),
+            &cli.eval.checkpoint,
+            "root_pose_obs",
+        )?;
         let opts = EnvOptions {
             root_pose_obs,
             ..EnvOptions::PAPER

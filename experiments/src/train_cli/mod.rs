@@ -249,6 +249,17 @@ impl TrainArgs {
     }
 }
 
+/// A run's `extra.KEY` flag read from `file` (its `run.json` or checkpoint): off when absent
+/// (runs from before the key), a bad-file error naming the key when not a boolean (null too).
+pub fn extra_flag(value: Option<&serde_json::Value>, file: &Path, key: &str) -> Result<bool> {
+    match value {
+        None => Ok(false),
+        Some(v) => v.as_bool().ok_or_else(|| {
+            OrigamiError::bad_file(file, Some(&format!("extra.{key}")), "not true or false")
+        }),
+    }
+}
+
 /// The `run.json` of a run being resumed.
 struct SavedRun {
     dir: PathBuf,
@@ -269,16 +280,7 @@ impl SavedRun {
 
     /// `extra.KEY` as a flag, off when the run has no such key.
     fn flag(&self, key: &str) -> Result<bool> {
-        match &self.json["extra"][key] {
-            serde_json::Value::Null => Ok(false),
-            v => v.as_bool().ok_or_else(|| {
-                OrigamiError::bad_file(
-                    &self.path,
-                    Some(&format!("extra.{key}")),
-                    "not true or false",
-                )
-            }),
-        }
+        extra_flag(self.json["extra"].get(key), &self.path, key)
     }
 }
 
@@ -306,15 +308,18 @@ pub fn train_main<E: Env, F: Fn(u64) -> Result<E>>(
     let mut extra = BTreeMap::new();
     extra.insert("task".to_owned(), serde_json::json!(task));
     extra.insert("obs".to_owned(), serde_json::json!(obs.name()));
-    let shaping = args.shaping()?;
+    let env = args.env_options()?;
     extra.insert(
         "approach_shaping".to_owned(),
-        serde_json::json!(shaping.weight),
+        serde_json::json!(env.shaping.weight),
     );
-    extra.insert("shaping_gamma".to_owned(), serde_json::json!(shaping.gamma));
+    extra.insert(
+        "shaping_gamma".to_owned(),
+        serde_json::json!(env.shaping.gamma),
+    );
     extra.insert(
         "root_pose_obs".to_owned(),
-        serde_json::json!(args.root_pose()?),
+        serde_json::json!(env.root_pose_obs),
     );
     let opts = RunOptions {
         resume: args.resume.is_some(),
