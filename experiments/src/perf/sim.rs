@@ -1,6 +1,7 @@
 //! origami-sim figures: control steps per second of the simulated tasks with `gt` and
 //! `origami` observations and random actions (resets included), on one thread (`env_steps_per_s`) and as
-//! a vector env with one copy per core on a pool of all cores (`env_steps_per_s_all`).
+//! a vector env of four copies per core on all cores (`env_steps_per_s_all`; eight on the
+//! project's 2-core machines, the training runs' default `num_envs`).
 
 use super::{PerfOptions, Report, Section};
 use origami_core::env::{SyncVecEnv, random_steps_per_s};
@@ -20,15 +21,23 @@ fn single(task: Task, obs: &str, steps: usize) -> Result<f64, String> {
     random_steps_per_s(&mut v, steps, 0).map_err(|e| e.to_string())
 }
 
-/// Control steps per second (all copies together) of a vector env of one copy per core.
-fn vectorised(task: Task, obs: &str, steps_per_env: usize) -> Result<(f64, usize), String> {
+/// Copies per core of the vector env: a batch of steps waits for its slowest thread, and
+/// with one copy per core that wait is a whole step's spread (60 to 170 us); with four it is
+/// about an eighth of the batch.
+const ENVS_PER_CORE: usize = 4;
+
+/// Control steps per second (all copies together, about `steps` of them) of a vector env of
+/// [`ENVS_PER_CORE`] copies per core, and the copies and cores.
+fn vectorised(task: Task, obs: &str, steps: usize) -> Result<(f64, usize, usize), String> {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let envs = (0..cores)
+    let k = ENVS_PER_CORE * cores;
+    let steps_per_env = (steps / k).max(1);
+    let envs = (0..k)
         .map(|_| env(task, obs))
         .collect::<Result<Vec<_>, _>>()?;
     let mut v = ParVecEnv::new(envs, cores).map_err(|e| e.to_string())?;
     let s = random_steps_per_s(&mut v, steps_per_env, 0).map_err(|e| e.to_string())?;
-    Ok((s, cores))
+    Ok((s, k, cores))
 }
 
 impl Section for SimEnvSteps {
@@ -53,10 +62,10 @@ impl Section for SimEnvSteps {
                 format!("{s:.0} /s"),
             );
             one.insert(key.into(), json!(s));
-            let (s, cores) = vectorised(task, obs, steps / 2)?;
+            let (s, k, cores) = vectorised(task, obs, steps)?;
             report.row(
                 "sim",
-                format!("{key} control steps, {cores} envs on {cores} threads"),
+                format!("{key} control steps, {k} envs on {cores} threads"),
                 format!("{s:.0} /s"),
             );
             all.insert(key.into(), json!(s));

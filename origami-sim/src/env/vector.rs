@@ -6,8 +6,9 @@
 //! and waiting for it cost about as much again on the project's VMs (thread wake-ups through
 //! the kernel): 2 envs on 2 threads ran at 0.78x one env on one thread, where two independent
 //! threads reach 1.46x (`cargo run --release -p origami-sim --example vec_bench`). Here the
-//! calling thread steps its own share of the copies while persistent workers step theirs;
-//! a worker spins for [`SPIN`] after its share before it parks, so back-to-back steps never
+//! calling thread and persistent workers take the copies one at a time from a shared counter
+//! (a fixed share per thread left the faster thread waiting: steps vary from 60 to 170 us and
+//! the VM's two cores do not run equally fast); a worker spins for [`SPIN`] after its share before it parks, so back-to-back steps never
 //! go through the kernel, and a long pause between steps (a learner's update) costs one
 //! wake-up that overlaps the caller's own share.
 
@@ -41,8 +42,10 @@ struct Slot<E> {
 struct Shared<E> {
     slots: Vec<Mutex<Slot<E>>>,
     job: RwLock<Job>,
-    /// Bumped once per batch; a worker runs its share when it sees a new value.
+    /// Bumped once per batch; a worker joins in when it sees a new value.
     generation: AtomicU64,
+    /// The next copy of the current batch that no thread has taken yet.
+    next: AtomicUsize,
     /// Workers still busy with the current batch.
     pending: AtomicUsize,
     shutdown: AtomicBool,
@@ -56,11 +59,17 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 }
 
 impl<E: Env> Shared<E> {
-    /// Runs the current job on the copies of share `w` (indices w, w + threads, ...).
-    fn run_share(&self, w: usize) {
+    /// Runs the current job on copies taken one at a time from the batch's shared counter
+    /// until none is left, so a thread that is slowed (a noisy core, a costly contact step)
+    /// takes fewer copies instead of holding up the batch.
+    fn run_share(&self) {
         let job = self.job.read().unwrap_or_else(|e| e.into_inner());
-        for i in (w..self.slots.len()).step_by(self.threads) {
-            let mut slot = lock(&self.slots[i]);
+        loop {
+            let i = self.next.fetch_add(1, Ordering::AcqRel);
+            let Some(slot) = self.slots.get(i) else {
+                return;
+            };
+            let mut slot = lock(slot);
             let panicked = || OrigamiError::Env(format!("vector env: env {i} panicked"));
             match &*job {
                 Job::Reset(seed) => {
@@ -78,7 +87,7 @@ impl<E: Env> Shared<E> {
         }
     }
 
-    fn worker(&self, w: usize) {
+    fn worker(&self) {
         let mut seen = 0;
         loop {
             let since = Instant::now();
@@ -101,14 +110,15 @@ impl<E: Env> Shared<E> {
                     std::thread::park();
                 }
             }
-            self.run_share(w);
+            self.run_share();
             self.pending.fetch_sub(1, Ordering::AcqRel);
         }
     }
 }
 
-/// K environments stepped in parallel: the calling thread and `threads - 1` workers each
-/// step every `threads`-th copy.
+/// K environments stepped in parallel by the calling thread and `threads - 1` workers, each
+/// taking the next copy not yet taken; every copy keeps its index, seed and answer slot, so
+/// which thread stepped it changes nothing in the results.
 pub struct ParVecEnv<E: Env + Send + 'static> {
     shared: Arc<Shared<E>>,
     workers: Vec<JoinHandle<()>>,
@@ -150,6 +160,7 @@ impl<E: Env + Send + 'static> ParVecEnv<E> {
             slots,
             job: RwLock::new(Job::Reset(None)),
             generation: AtomicU64::new(0),
+            next: AtomicUsize::new(0),
             pending: AtomicUsize::new(0),
             shutdown: AtomicBool::new(false),
             threads,
@@ -159,7 +170,7 @@ impl<E: Env + Send + 'static> ParVecEnv<E> {
             let s = Arc::clone(&shared);
             let handle = std::thread::Builder::new()
                 .name(format!("vec-env-{w}"))
-                .spawn(move || s.worker(w))
+                .spawn(move || s.worker())
                 .map_err(|e| OrigamiError::Env(format!("vector env worker thread: {e}")));
             match handle {
                 Ok(h) => workers.push(h),
@@ -192,12 +203,13 @@ impl<E: Env + Send + 'static> ParVecEnv<E> {
     fn run(&mut self, job: Job) {
         let shared = &self.shared;
         *shared.job.write().unwrap_or_else(|e| e.into_inner()) = job;
+        shared.next.store(0, Ordering::Release);
         shared.pending.store(self.workers.len(), Ordering::Release);
         shared.generation.fetch_add(1, Ordering::AcqRel);
         for w in &self.workers {
             w.thread().unpark();
         }
-        shared.run_share(0);
+        shared.run_share();
         let mut spins = 0u32;
         while shared.pending.load(Ordering::Acquire) != 0 {
             spins = spins.wrapping_add(1);
