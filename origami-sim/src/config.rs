@@ -98,9 +98,12 @@ pub struct CameraConfig {
 impl Default for CameraConfig {
     fn default() -> Self {
         Self {
-            // In front of and above the workspace, looking back down at it (the arm to the far
-            // side of the image, the objects in the middle).
-            eye_m: [0.55, 0.0, 0.55],
+            // In front of and above the workspace, looking back down at it at about 43 degrees
+            // (the arm to the far side of the image, the objects in the middle). From higher
+            // up (0.55, 0, 0.55), until 2026-12-18, the gripper above the knife's knob hid
+            // every blade keypoint for much of a push: Δq̂ was off by more than 1 mm on 9.6%
+            // of the knife-a expert's steps, 3.2% from here (PERCEPTION.md).
+            eye_m: [0.65, 0.0, 0.40],
             target_m: [0.22, 0.0, 0.0],
             up: [-1.0, 0.0, 0.0],
             intrinsics: Intrinsics::default_256(),

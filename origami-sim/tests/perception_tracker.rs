@@ -27,6 +27,20 @@ fn knife_scene(q: f64) -> Scene {
     .unwrap()
 }
 
+/// The arm's joints with the gripper pointing down and its tool point at `tool_m` (over the
+/// knife of [`knife_scene`], where it hides part of the handle from the camera).
+fn arm_over(tool_m: [f64; 3]) -> [f64; 6] {
+    use origami_core::arm::{IkConfig, IkSolver, So101};
+    let seed = origami_sim::env::home_q();
+    let mut q = seed;
+    let mut ik = IkSolver::new(So101::new(), IkConfig::default()).unwrap();
+    ik.reach(&seed, &tool_m.into(), 1e-5, 200, &mut q).unwrap();
+    q
+}
+
+/// Tool point over the middle of [`knife_scene`]'s handle, 3 cm above the table, m.
+const OVER_KNIFE_M: [f64; 3] = [0.23, 0.03, 0.03];
+
 #[test]
 fn noise_free_points_are_the_true_points_within_the_depth_step() {
     let mut scene = knife_scene(0.04);
@@ -95,8 +109,7 @@ fn the_arm_hides_what_is_under_it_and_depth_images_agree() {
     }
     assert!(agree as f64 >= 0.8 * total as f64, "{agree} of {total}");
     // The arm's gripper brought down over the handle hides some points, never shows new ones.
-    let home = origami_sim::env::home_q();
-    scene.set_arm_q(&home).unwrap();
+    scene.set_arm_q(&arm_over(OVER_KNIFE_M)).unwrap();
     tr.observe(&scene, &cam, &mut rng).unwrap();
     let hidden = (0..kps.len())
         .filter(|&i| free[i] && !tr.visible()[i])
@@ -114,7 +127,10 @@ fn the_arm_hides_what_is_under_it_and_depth_images_agree() {
         })
         .count();
     assert_eq!(hidden, by_arm);
-    assert!(hidden > 0, "the arm at home hides nothing of the knife");
+    assert!(
+        hidden > 0,
+        "the gripper over the handle hides nothing of the knife"
+    );
 }
 
 #[test]
@@ -174,7 +190,7 @@ fn frame_rays_answer_what_rapiers_query_pipeline_answers() {
     )
     .unwrap();
     let mut over = knife_scene(0.02);
-    over.set_arm_q(&origami_sim::env::home_q()).unwrap();
+    over.set_arm_q(&arm_over(OVER_KNIFE_M)).unwrap();
     for (name, scene) in [
         ("knife", knife_scene(0.03)),
         ("knife, arm over it", over),
@@ -206,17 +222,21 @@ fn frame_rays_answer_what_rapiers_query_pipeline_answers() {
                         arm += usize::from(matches!(a.body, origami_sim::SceneBody::Arm(_)));
                         let p = eye + dir * f64::from(h.time_of_impact);
                         assert!((a.point_world - p).norm() < 1e-6, "{name} {uv:?}");
-                        // Where two overlapping arm shapes meet the ray at one point, either
-                        // may be named first.
+                        // Where two overlapping arm shapes, or two ruler segments lying on
+                        // each other, meet the ray at one point (the point is checked above),
+                        // either may be named first.
                         let same = Some(a.body) == scene.body_of_collider(c);
-                        let both_arm = matches!(
+                        let touching = matches!(
                             (Some(a.body), scene.body_of_collider(c)),
                             (
                                 Some(origami_sim::SceneBody::Arm(_)),
                                 Some(origami_sim::SceneBody::Arm(_))
+                            ) | (
+                                Some(origami_sim::SceneBody::Object(_)),
+                                Some(origami_sim::SceneBody::Object(_))
                             )
                         );
-                        assert!(same || both_arm, "{name} {uv:?}: {a:?} vs {c:?}");
+                        assert!(same || touching, "{name} {uv:?}: {a:?} vs {c:?}");
                     }
                     (a, b) => panic!("{name} {uv:?}: ours {a:?}, Rapier's {b:?}"),
                 }
@@ -225,7 +245,15 @@ fn frame_rays_answer_what_rapiers_query_pipeline_answers() {
                 for body in bodies.iter().copied() {
                     let onto = cam.cast_onto(&rays, uv, body);
                     let first = ours.filter(|h| h.body == body);
-                    assert_eq!(onto, first, "{name} {uv:?} onto {body:?}");
+                    // A body whose surface meets the first hit's body at the hit point (two
+                    // ruler segments lying on each other, seen at their shared edge) is as
+                    // much the first thing seen.
+                    let tie = matches!((onto, ours), (Some(o), Some(f))
+                        if o.body == body && (o.point_world - f.point_world).norm() < 1e-9);
+                    assert!(
+                        onto == first || tie,
+                        "{name} {uv:?} onto {body:?}: {onto:?}, first hit {ours:?}"
+                    );
                     onto_hits += usize::from(onto.is_some());
                 }
             }
