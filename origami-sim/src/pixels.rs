@@ -4,8 +4,9 @@
 //! with the target configuration as a ghost.
 //!
 //! Observation of [`PixelEnv`] (a [`Space::Dict`], parts in name order):
-//! - `goal`: one RGB-D frame of the scene posed at the goal configuration with the arm at home
-//!   (taken at reset, constant over the episode), 4 x size x size;
+//! - `goal`: one RGB-D frame of the scene posed at the goal configuration with the arm parked
+//!   out of view, as the camera modes and the demonstration see the object (taken at reset,
+//!   constant over the episode), 4 x size x size;
 //! - `pixels`: the last `frame_stack` frames of the current scene, oldest first, each 4 channels
 //!   (R, G, B, D), `4 * frame_stack` x size x size;
 //! - `proprio`: arm joint positions (6, rad), velocities (6, rad/s), tool point (3, m): the
@@ -14,7 +15,8 @@
 //! Depth channel D (u8): 0 where no surface is seen; else
 //! `1 + round(254 * clamp((z - near) / (far - near), 0, 1))` with z the depth along the optical
 //! axis in metres and [`PixelConfig::depth_near_m`], [`PixelConfig::depth_far_m`] the range
-//! (0.3 .. 1.3 m by default: 3.9 mm per level; the default camera sees the table at 0.6..1 m).
+//! (0.3 .. 1.3 m by default: 3.9 mm per level; the default camera sees the objects at about
+//! 0.6 m and the table from 0.36 m at the image's bottom edge to 1.55 m at its top, clamped).
 
 use crate::config::CameraConfig;
 use crate::convert::pose_to_rapier;
@@ -402,6 +404,17 @@ impl PixelCopy {
             .unwrap_or_default()
     }
 
+    /// The scene the goal frame shows: posed at the goal, the arm parked out of view
+    /// ([`crate::perception::goal_view`], as the camera modes see their goal).
+    fn goal_scene(&self) -> Result<Scene> {
+        let scene = self.scene()?;
+        let episode = self
+            .inner
+            .episode()
+            .ok_or_else(|| OrigamiError::Env("pixels: no episode after reset".into()))?;
+        crate::perception::goal_view(scene, episode)
+    }
+
     fn scene(&self) -> Result<&Scene> {
         self.inner
             .scene()
@@ -519,12 +532,9 @@ impl Env for PixelEnv {
 
     fn reset(&mut self, seed: Option<u64>) -> Result<(Observation, Info)> {
         let (proprio, info) = self.copy.inner.reset(seed)?;
-        // The arm is at home after reset, as when the source saw the goal: only the object's
-        // links differ from the goal scene.
-        let goal_poses = self.copy.goal_link_poses();
-        let scene = self.copy.scene()?;
-        let goal = self.view.render(scene, Some(&goal_poses), None)?;
-        let current = self.view.render(scene, None, None)?;
+        let goal_scene = self.copy.goal_scene()?;
+        let goal = self.view.render(&goal_scene, None, None)?;
+        let current = self.view.render(self.copy.scene()?, None, None)?;
         let obs = self.copy.finish_reset(&goal, &current, proprio)?;
         Ok((obs, info))
     }
@@ -586,20 +596,19 @@ impl PixelVecEnv {
         ids: &[usize],
         proprio: Vec<Observation>,
     ) -> Result<Vec<Observation>> {
-        let goals: Vec<Vec<Isometry3<f64>>> = ids
+        let goals = ids
             .iter()
-            .map(|&i| self.copies[i].goal_link_poses())
-            .collect();
+            .map(|&i| self.copies[i].goal_scene())
+            .collect::<Result<Vec<Scene>>>()?;
         let mut views = Vec::with_capacity(2 * ids.len());
-        for (k, &i) in ids.iter().enumerate() {
-            let scene = self.copies[i].scene()?;
+        for (goal, &i) in goals.iter().zip(ids) {
             views.push(SceneView {
-                scene,
-                object_link_poses: Some(&goals[k]),
+                scene: goal,
+                object_link_poses: None,
                 ghost_link_poses: None,
             });
             views.push(SceneView {
-                scene,
+                scene: self.copies[i].scene()?,
                 object_link_poses: None,
                 ghost_link_poses: None,
             });

@@ -5,7 +5,7 @@
 //! set (scripts/test.sh sets it where lavapipe is installed).
 
 use origami_core::env::{Env, ImageObs, Observation};
-use origami_sim::env::home_q;
+use origami_sim::perception::PARKED_ARM_Q;
 use origami_sim::pixels::{
     FRAME_CHANNELS, PixelConfig, PixelEnv, SceneRenderer, SceneView, frame_to_image,
 };
@@ -76,7 +76,7 @@ fn goal_frame_is_the_scene_built_at_the_goal_and_differs_from_the_start() {
     let goal = image(&obs, "goal");
     let current = image(&obs, "pixels");
     let hw = 84 * 84;
-    // Independently: a fresh scene built at the goal configuration, arm at home.
+    // Independently: a fresh scene built at the goal configuration, the arm parked.
     let scene = e.inner().scene().unwrap();
     let episode = e.inner().episode().unwrap();
     let at_goal = Scene::new(
@@ -84,7 +84,7 @@ fn goal_frame_is_the_scene_built_at_the_goal_and_differs_from_the_start() {
         scene.config(),
         &episode.root_pose,
         &episode.goal_q,
-        &home_q(),
+        &PARKED_ARM_Q,
     )
     .unwrap();
     let mut view = SceneRenderer::new(84).unwrap();
@@ -96,10 +96,29 @@ fn goal_frame_is_the_scene_built_at_the_goal_and_differs_from_the_start() {
     let newest = frame_of(current, cfg.frame_stack - 1);
     let moved = differing(goal.data(), newest, hw, 20);
     assert!(moved > 40, "start and goal differ at only {moved} pixels");
-    // And rendering the current scene at the goal poses gives the goal frame exactly.
+    // The object's links are where the goal puts them: the current scene drawn with its links
+    // at the goal poses differs from the goal frame only where the arm (at home after reset,
+    // parked in the goal view) is.
     let poses = e.goal_link_poses();
     let f = view.render(scene, Some(&poses), None).unwrap();
-    assert_eq!(frame_to_image(&f, &cfg).unwrap().data(), goal.data());
+    let with_arm = frame_to_image(&f, &cfg).unwrap();
+    let arm_px = differing(goal.data(), with_arm.data(), hw, 20);
+    assert!(arm_px > 20, "the arm at home covers only {arm_px} pixels");
+    let mut parked_view = SceneRenderer::new(84).unwrap();
+    let parked = Scene::new(
+        scene.object(),
+        scene.config(),
+        &episode.root_pose,
+        &episode.start_q,
+        &PARKED_ARM_Q,
+    )
+    .unwrap();
+    let f = parked_view.render(&parked, Some(&poses), None).unwrap();
+    let off = differing(goal.data(), frame_to_image(&f, &cfg).unwrap().data(), hw, 6);
+    assert!(
+        off <= hw / 200,
+        "goal poses drawn in a parked scene differ at {off} pixels"
+    );
     // The goal frame is constant over the episode.
     let st = e.step(&[1.0, 0.0, 0.0]).unwrap();
     assert_eq!(image(&st.obs, "goal"), goal);

@@ -16,7 +16,7 @@
 //! estimated in a frame (its links hidden by the arm) keeps its last estimate.
 
 use super::camera::SimCamera;
-use super::recorder::{PARKED_ARM_Q, RecordConfig, record};
+use super::recorder::{RecordConfig, goal_view, record};
 use super::tracker::{Keypoint, Tracker, TrackerConfig};
 use crate::env::observation::displacement_bounds;
 use crate::env::{EnvConfig, Episode, ObsMode, ObservationSource, SimEnv};
@@ -261,20 +261,9 @@ impl ObservationSource for CameraSource {
         self.tracker.set_config(TrackerConfig::from_randomisation(
             &scene.config().randomisation,
         ))?;
-        // The goal image: its own tracker start, then the episode's video starts afresh. It is
-        // taken with the arm parked out of view, as the demonstration was, and as a goal
-        // picture of the object would be: the arm at home stands over the table's middle and
-        // can hide a whole link (a knife's blade in 3 of 100 knife-a episodes before
-        // 2026-12-18), which left that joint's goal, and so its Δq̂, unknown all episode. A
-        // scene of its own, so that the episode's physics (whose broad phase keeps a history)
-        // is the same in every observation mode.
-        let goal_view = Scene::new(
-            scene.object(),
-            scene.config(),
-            &episode.root_pose,
-            &episode.goal_q,
-            &PARKED_ARM_Q,
-        )?;
+        // The goal image (its own scene, the arm parked: `goal_view`): its own tracker start,
+        // then the episode's video starts afresh.
+        let goal_view = goal_view(scene, episode)?;
         self.tracker.reset();
         self.tracker.observe(&goal_view, &camera, rng)?;
         self.goal_points.copy_from_slice(self.tracker.points());

@@ -34,6 +34,22 @@ use std::path::Path;
 /// above its base, out of the camera's view of the table's middle.
 pub const PARKED_ARM_Q: [f64; NUM_JOINTS] = [1.9, -1.7, 1.6, 0.0, 0.0, 0.0];
 
+/// The scene as a goal picture shows it: `scene`'s object and config (its episode's randomised
+/// camera included) posed at `episode`'s goal, the arm parked out of view as in the
+/// demonstration. The arm at home stands over the table's middle and can hide a whole link (a
+/// knife's blade in 3 of 100 knife-a goal views), which would leave that joint's goal unseen
+/// all episode. A scene of its own, so that the episode's physics (whose broad phase keeps a
+/// history) is the same in every observation mode.
+pub fn goal_view(scene: &Scene, episode: &crate::env::Episode) -> Result<Scene> {
+    Scene::new(
+        scene.object(),
+        scene.config(),
+        &episode.root_pose,
+        &episode.goal_q,
+        &PARKED_ARM_Q,
+    )
+}
+
 /// Frames per second of recorded demonstrations (timestamps).
 pub const RECORD_FPS: f64 = 30.0;
 
