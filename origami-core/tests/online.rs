@@ -80,3 +80,44 @@ fn the_papers_eq9_gives_the_same_q_on_exact_data() {
         "{q:?}"
     );
 }
+
+#[test]
+fn a_frame_after_frames_gives_what_a_fresh_estimator_gives() {
+    // Frames in which one link moves at a time, links lie still, points hide and reappear: the
+    // estimator that saw the frames before (and reuses what did not change) answers bit for
+    // bit what one that sees the frame alone does.
+    let n = pose_points(0.0, 0.0, 0.0).len();
+    let all = vec![true; n];
+    let mut hidden = all.clone();
+    for v in hidden.iter_mut().skip(42).take(16) {
+        *v = false;
+    }
+    let frames = [
+        (pose_points(0.4, 0.01, 0.2), &all),
+        (pose_points(0.4, 0.01, 0.2), &all),
+        (pose_points(0.6, 0.01, 0.2), &all),
+        (pose_points(0.6, 0.02, 0.2), &all),
+        (pose_points(0.6, 0.02, 0.2), &hidden),
+        (pose_points(0.6, 0.02, 0.2), &all),
+        (pose_points(0.6, 0.02, 0.5), &all),
+        (pose_points(0.6, 0.02, 0.5), &all),
+    ];
+    for method in [OnlineMethod::FixedAxis, OnlineMethod::Eq9] {
+        let mut seen = OnlineEstimator::new(&model()).unwrap();
+        seen.set_method(method);
+        for (t, (pts, vis)) in frames.iter().enumerate() {
+            let (mut q, mut v) = ([0.0; 2], [false; 2]);
+            seen.estimate(pts, vis, &mut q, &mut v).unwrap();
+            let mut fresh = OnlineEstimator::new(&model()).unwrap();
+            fresh.set_method(method);
+            let (mut qf, mut vf) = ([0.0; 2], [false; 2]);
+            fresh.estimate(pts, vis, &mut qf, &mut vf).unwrap();
+            assert_eq!(v, vf, "{method:?} frame {t}");
+            assert_eq!(
+                q.map(f64::to_bits),
+                qf.map(f64::to_bits),
+                "{method:?} frame {t}: {q:?} vs {qf:?}"
+            );
+        }
+    }
+}

@@ -133,6 +133,11 @@ pub struct ObjectPose {
     held: [f32; OBJECT_POSE_DIM],
     xs: Vec<Vector3<f64>>,
     ys: Vec<Vector3<f64>>,
+    /// The frame `held` was computed from (each member's point bits and visibility, and the
+    /// camera): a root lying still is not fitted again.
+    last_points: Vec<[u64; 3]>,
+    last_visible: Vec<bool>,
+    last_camera: Option<Isometry3<f64>>,
 }
 
 impl ObjectPose {
@@ -162,6 +167,9 @@ impl ObjectPose {
         Ok(Self {
             xs: Vec::with_capacity(members.len()),
             ys: Vec::with_capacity(members.len()),
+            last_points: vec![[0; 3]; members.len()],
+            last_visible: vec![false; members.len()],
+            last_camera: None,
             members,
             centroid,
             held: [0.0; OBJECT_POSE_DIM],
@@ -171,6 +179,7 @@ impl ObjectPose {
     /// Forgets the held pose (a new episode).
     pub fn reset(&mut self) {
         self.held = [0.0; OBJECT_POSE_DIM];
+        self.last_camera = None;
     }
 
     /// The pose for this frame's keypoints (camera frame), in the frame `base_from_camera`
@@ -181,6 +190,18 @@ impl ObjectPose {
         visible: &[bool],
         base_from_camera: &Isometry3<f64>,
     ) -> [f32; OBJECT_POSE_DIM] {
+        let mut same = self.last_camera.as_ref() == Some(base_from_camera);
+        for (k, (i, _)) in self.members.iter().enumerate() {
+            let bits = points[*i].map(f64::to_bits);
+            same &= visible[*i] == self.last_visible[k]
+                && (!visible[*i] || bits == self.last_points[k]);
+            self.last_points[k] = bits;
+            self.last_visible[k] = visible[*i];
+        }
+        if same {
+            return self.held;
+        }
+        self.last_camera = Some(*base_from_camera);
         self.xs.clear();
         self.ys.clear();
         for (i, r) in &self.members {
@@ -506,6 +527,14 @@ mod tests {
         assert!((f[0] as f64 - want.x).abs() < 1e-6 && (f[1] as f64 - want.y).abs() < 1e-6);
         let yaw = (f[3] as f64).atan2(f[2] as f64);
         assert!((yaw - 30f64.to_radians()).abs() < 1e-6, "{yaw}");
+        // The same frame again, a moved root, and back: each as a fresh fit gives it.
+        assert_eq!(pose.compute(&seen, &vis, &cam), f);
+        let moved: Vec<[f64; 3]> = seen.iter().map(|p| [p[0] + 0.01, p[1], p[2]]).collect();
+        let fm = pose.compute(&moved, &vis, &cam);
+        assert_ne!(fm, f);
+        let mut fresh = ObjectPose::new(&model).unwrap();
+        assert_eq!(fm, fresh.compute(&moved, &vis, &cam));
+        assert_eq!(pose.compute(&seen, &vis, &cam), f);
         // Two root keypoints seen: the last pose is held.
         let held = pose.compute(&seen, &[true, true, false, false, false], &cam);
         assert_eq!(held, f);

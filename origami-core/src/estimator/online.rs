@@ -5,7 +5,10 @@
 //! the model's fixed reference vector, a prismatic q the displacement of the child's centroid
 //! along the axis in the parent's frame (the centroid, not the camera origin, so that rotation
 //! noise is not multiplied by the camera distance). q = 0 at the model's reference frame.
-//! The single-frame call allocates nothing: all buffers live in the estimator.
+//! The single-frame call allocates nothing: all buffers live in the estimator. A link whose
+//! visible keypoints are bit for bit those of the frame before keeps its pose, and a joint
+//! whose two links both kept theirs keeps its q: a tracker reports a still link unchanged, and
+//! most links lie still most of the time (the result is the same as computing afresh).
 
 use super::rigid::{Pose, rotation_if_determined};
 use crate::error::{OrigamiError, Result};
@@ -60,6 +63,15 @@ pub struct OnlineEstimator {
     keep: Vec<bool>,
     pairs: Vec<(Vector3<f64>, Vector3<f64>)>,
     median: Vec<f64>,
+    /// The last frame's points (bits) and visibility, what the memo compares against.
+    last_points: Vec<[u64; 3]>,
+    last_visible: Vec<bool>,
+    /// Links whose keypoints changed in this frame (all of them when `memo_ready` is false).
+    link_changed: Vec<bool>,
+    /// The last frame's q.
+    last_q: Vec<f64>,
+    /// Whether the last_* fields hold a frame estimated with the current settings.
+    memo_ready: bool,
 }
 
 impl OnlineEstimator {
@@ -125,6 +137,11 @@ impl OnlineEstimator {
             keep: Vec::with_capacity(max_members),
             pairs: Vec::with_capacity(max_members),
             median: Vec::with_capacity(max_members),
+            last_points: vec![[0; 3]; model.num_keypoints],
+            last_visible: vec![false; model.num_keypoints],
+            link_changed: vec![true; model.num_links()],
+            last_q: vec![f64::NAN; model.joints.len()],
+            memo_ready: false,
         })
     }
 
@@ -136,11 +153,13 @@ impl OnlineEstimator {
     /// Chooses how q is computed (default [`OnlineMethod::FixedAxis`]).
     pub fn set_method(&mut self, method: OnlineMethod) {
         self.method = method;
+        self.memo_ready = false;
     }
 
     /// Sets the fewest visible keypoints a link needs for its pose (default 4, at least 3).
     pub fn set_min_points(&mut self, n: usize) {
         self.min_points = n.max(3);
+        self.memo_ready = false;
     }
 
     /// Estimates q for one frame: `points` and `visible` have N entries; `q` and `valid` get J.
@@ -166,7 +185,11 @@ impl OnlineEstimator {
                 self.joints.len()
             )));
         }
+        self.note_changes(points, visible);
         for l in 0..self.links.len() {
+            if !self.link_changed[l] {
+                continue;
+            }
             // The fixed-axis method needs the poses of parents only; a leaf link enters through
             // its keypoints.
             let needed = self.method == OnlineMethod::Eq9 || self.is_parent[l];
@@ -177,6 +200,11 @@ impl OnlineEstimator {
             };
         }
         for (k, j) in self.joints.iter().enumerate() {
+            if !(self.link_changed[j.parent] || self.link_changed[j.child]) {
+                q[k] = self.last_q[k];
+                valid[k] = q[k].is_finite();
+                continue;
+            }
             let Some(pa) = self.poses[j.parent] else {
                 q[k] = f64::NAN;
                 valid[k] = false;
@@ -216,7 +244,25 @@ impl OnlineEstimator {
             };
             valid[k] = q[k].is_finite();
         }
+        self.last_q.copy_from_slice(q);
+        self.memo_ready = true;
         Ok(())
+    }
+
+    /// Marks the links whose visible keypoints differ from the last frame's (all of them
+    /// without one) and remembers this frame's.
+    fn note_changes(&mut self, points: &[[f64; 3]], visible: &[bool]) {
+        for (l, link) in self.links.iter().enumerate() {
+            let mut changed = !self.memo_ready;
+            for &i in &link.members {
+                let bits = points[i].map(f64::to_bits);
+                changed |= visible[i] != self.last_visible[i]
+                    || (visible[i] && bits != self.last_points[i]);
+                self.last_points[i] = bits;
+                self.last_visible[i] = visible[i];
+            }
+            self.link_changed[l] = changed;
+        }
     }
 
     /// Pose of link `l` (reference -> current): Kabsch on the visible keypoints, then a refit
