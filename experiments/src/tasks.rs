@@ -4,7 +4,7 @@
 use origami_core::env::Env;
 use origami_core::{OrigamiError, Result};
 use origami_rl::{Demonstrator, Sac, SacConfig};
-use origami_sim::{EnvConfig, ScriptedPolicy, SimEnv, Task};
+use origami_sim::{EnvConfig, ScriptedPolicy, SimEnv, Task, TrainingReward};
 use std::path::Path;
 
 /// Seed of the demonstration every camera-based model is discovered from: one recording per
@@ -39,9 +39,9 @@ impl Shaping {
     pub const LEGACY_GAMMA: f64 = 0.99;
 }
 
-/// Where a run's environment departs from the paper's: the reward's approach shaping and the
-/// root's displacement from its target in the observation (both saved in the run's
-/// `run.json`, so that resuming and `evaluate` rebuild the same environment).
+/// Where a run's environment departs from the paper's: the training reward, its approach
+/// shaping and the root's displacement from its target in the observation (all saved in the
+/// run's `run.json`, so that resuming and `evaluate` rebuild the same environment).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EnvOptions {
     /// Approach shaping of the training reward.
@@ -49,6 +49,11 @@ pub struct EnvOptions {
     /// origami-sim's `EnvConfig::root_pose_obs`: the root's planar displacement (dx, dy,
     /// dyaw) from its target in the observation.
     pub root_pose_obs: bool,
+    /// origami-sim's `EnvConfig::training_reward`: the reward learnt from, before shaping.
+    pub reward: TrainingReward,
+    /// origami-sim's `Placement::near_goal_fraction`: the share of training episodes with a
+    /// goal near their start (a curriculum; evaluations never have it).
+    pub near_goals: f64,
 }
 
 impl EnvOptions {
@@ -56,7 +61,19 @@ impl EnvOptions {
     pub const PAPER: EnvOptions = EnvOptions {
         shaping: Shaping::OFF,
         root_pose_obs: false,
+        reward: TrainingReward::Paper,
+        near_goals: 0.0,
     };
+
+    /// The environment a run with these options is evaluated on: the same observation, the
+    /// paper's task distribution (no near goals). The reward stays: evaluations sum the
+    /// paper's `task_reward` whatever the training reward.
+    pub fn evaluated(self) -> EnvOptions {
+        EnvOptions {
+            near_goals: 0.0,
+            ..self
+        }
+    }
 }
 
 /// [`make_env`] with the departures `opts`.
@@ -65,6 +82,8 @@ pub fn make_env_with(task: Task, obs: &str, opts: EnvOptions) -> Result<SimEnv> 
     cfg.approach_shaping = opts.shaping.weight;
     cfg.shaping_gamma = opts.shaping.gamma;
     cfg.root_pose_obs = opts.root_pose_obs;
+    cfg.training_reward = opts.reward;
+    cfg.placement.near_goal_fraction = opts.near_goals;
     origami_sim::perception::make_env(cfg, obs, DEMO_SEED)
 }
 

@@ -37,4 +37,6 @@ pub use config::SacConfig;
 pub use device::Backend;
 pub use evaluate::{EvalResult, evaluate};
 pub use sac::{Batch, Sac, UpdateStats};
-pub use train::{Demonstrator, RunOptions, Summary, load_policy, run, run_with_demonstrator};
+pub use train::{
+    Demonstrator, RunOptions, Summary, load_policy, run, run_with_demonstrator, run_with_envs,
+};

@@ -125,6 +125,20 @@ pub fn run_with_demonstrator<E: Env, F: Fn(u64) -> Result<E>>(
     cfg: &SacConfig,
     run_dir: &Path,
     opts: &RunOptions,
+    demonstrator: Option<&mut dyn Demonstrator<E>>,
+) -> Result<Summary> {
+    run_with_envs(&make_env, &make_env, cfg, run_dir, opts, demonstrator)
+}
+
+/// [`run_with_demonstrator`] with the evaluation environment (periodic and final
+/// evaluations) built by `make_eval_env` instead: for training environments that depart
+/// from the task evaluated, such as a curriculum of easier goals.
+pub fn run_with_envs<E: Env>(
+    make_env: &dyn Fn(u64) -> Result<E>,
+    make_eval_env: &dyn Fn(u64) -> Result<E>,
+    cfg: &SacConfig,
+    run_dir: &Path,
+    opts: &RunOptions,
     mut demonstrator: Option<&mut dyn Demonstrator<E>>,
 ) -> Result<Summary> {
     let needs_demonstrator = |c: &SacConfig| {
@@ -144,7 +158,7 @@ pub fn run_with_demonstrator<E: Env, F: Fn(u64) -> Result<E>>(
     let envs = (0..cfg.num_envs)
         .map(|i| make_env(cfg.seed.wrapping_add(i as u64)))
         .collect::<Result<Vec<E>>>()?;
-    let mut eval_env = make_env(cfg.seed ^ EVAL_ENV_SALT)?;
+    let mut eval_env = make_eval_env(cfg.seed ^ EVAL_ENV_SALT)?;
     let mut collector = Collector::new(envs, cfg.seed)?;
     let space = collector.env().action_space().clone();
     let (obs_dim, act_dim) = (collector.obs_dim(), space.dim());

@@ -263,13 +263,9 @@ fn time_limit_truncates_and_the_vector_env_matches_sync_vec_env() {
     );
 }
 
-#[test]
-fn episodes_respect_the_minimum_displacement_and_placement() {
-    let task = Task::Ruler;
-    let obj = task.object();
-    let placement = origami_sim::env::Placement::for_task(task);
-    let coms: Vec<_> = obj
-        .links
+/// The links' centres of mass, local: the centres of their single boxes (the ruler's).
+fn box_centres(obj: &origami_sim::ObjectSpec) -> Vec<nalgebra::Point3<f64>> {
+    obj.links
         .iter()
         .map(|l| match &l.shapes[0] {
             origami_sim::ShapeSpec::Cuboid { pose, .. } => {
@@ -277,7 +273,15 @@ fn episodes_respect_the_minimum_displacement_and_placement() {
             }
             _ => unreachable!(),
         })
-        .collect();
+        .collect()
+}
+
+#[test]
+fn episodes_respect_the_minimum_displacement_and_placement() {
+    let task = Task::Ruler;
+    let obj = task.object();
+    let placement = origami_sim::env::Placement::for_task(task);
+    let coms = box_centres(&obj);
     let mut rng = origami_core::env::env_rng(5);
     for _ in 0..50 {
         let ep = sample_episode(task, &obj, &coms, &placement, &mut rng).unwrap();
@@ -293,6 +297,47 @@ fn episodes_respect_the_minimum_displacement_and_placement() {
             assert!(r >= placement.min_radius_m && r <= placement.max_radius_m);
         }
     }
+}
+
+#[test]
+fn near_goals_lie_within_their_displacement_unsolved_and_only_in_their_share() {
+    let task = Task::Ruler;
+    let obj = task.object();
+    let coms = box_centres(&obj);
+    let paper = origami_sim::env::Placement::for_task(task);
+    let mut near = paper;
+    near.near_goal_fraction = 0.5;
+    let range = std::f64::consts::PI;
+    let mut rng = origami_core::env::env_rng(9);
+    let mut num_near = 0;
+    for _ in 0..200 {
+        let ep = sample_episode(task, &obj, &coms, &near, &mut rng).unwrap();
+        let d = ep
+            .start_q
+            .iter()
+            .zip(&ep.goal_q)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        if d < paper.min_displacement * range {
+            num_near += 1;
+            assert!(d <= near.near_goal_displacement * range + 1e-12, "{d}");
+            // Unsolved at the start: some link's centre of mass beyond 2 cm of its target.
+            let start = obj.link_poses(&ep.root_pose, &ep.start_q).unwrap();
+            let worst = start
+                .iter()
+                .zip(&coms)
+                .zip(&ep.goal_link_coms)
+                .map(|((p, c), g)| (p * c - g).norm())
+                .fold(0.0, f64::max);
+            assert!(worst > 0.02, "{worst}");
+        }
+    }
+    // Far goals at 0.2 of the range or more are near ones at 0.05 at most: the count is the
+    // share's, within 4 standard deviations of 100.
+    assert!((72..=128).contains(&num_near), "{num_near} of 200 near");
+    let mut cfg = EnvConfig::new(task);
+    cfg.placement.near_goal_fraction = 1.5;
+    assert!(SimEnv::new(cfg, ObsMode::Gt).unwrap_err().is_bad_input());
 }
 
 /// `reset(Some(seed))` names one episode whatever ran before it in the same environment: what
@@ -532,4 +577,53 @@ fn the_vector_env_survives_parked_workers_and_reports_a_panicking_copy() {
     assert!(e.to_string().contains("env 4 panicked"), "{e}");
     assert!(v.step(&[0.0; 5]).is_err(), "a failed batch needs a reset");
     drop(v); // joins the workers
+}
+
+#[test]
+fn the_link_distance_reward_sums_the_links_distances_and_keeps_the_papers_in_info() {
+    use origami_sim::TrainingReward;
+    let mut cfg = EnvConfig::new(Task::Ruler);
+    cfg.training_reward = TrainingReward::LinkDistance;
+    let mut links = SimEnv::new(cfg, ObsMode::Gt).unwrap();
+    let mut paper = env(Task::Ruler);
+    links.reset(Some(3)).unwrap();
+    paper.reset(Some(3)).unwrap();
+    let goal = links.episode().unwrap().goal_link_coms.clone();
+    let mut expert = ScriptedPolicy::memoryless();
+    let mut rewards = Vec::new();
+    for _ in 0..300 {
+        let a = expert.act(&links);
+        let (s, p) = (links.step(&a).unwrap(), paper.step(&a).unwrap());
+        // The reward alone differs: the same physics, observations and success.
+        assert_eq!(s.obs, p.obs);
+        assert_eq!(s.info.success, p.info.success);
+        assert!((s.info.extra("task_reward").unwrap() - p.reward).abs() < 1e-12);
+        let sum: f64 = goal
+            .iter()
+            .enumerate()
+            .map(|(l, g)| {
+                let c = ["x", "y", "z"].map(|k| s.info.extra(&format!("link{l}_{k}_m")).unwrap());
+                ((c[0] - g.x).powi(2) + (c[1] - g.y).powi(2) + (c[2] - g.z).powi(2)).sqrt()
+            })
+            .sum();
+        let want = -sum + if s.info.success { 10.0 } else { 0.0 };
+        assert!((s.reward - want).abs() < 1e-9, "{} vs {want}", s.reward);
+        rewards.push(s.reward);
+        if s.done() {
+            break;
+        }
+    }
+    // The expert pushed the ruler: the links' distances changed by centimetres.
+    let (lo, hi) = rewards
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), &r| (a.min(r), b.max(r)));
+    assert!(hi - lo > 0.02, "rewards {lo}..{hi}");
+    for (name, kind) in [
+        ("paper", TrainingReward::Paper),
+        ("links", TrainingReward::LinkDistance),
+    ] {
+        assert_eq!(TrainingReward::parse(name).unwrap(), kind);
+        assert_eq!(kind.name(), name);
+    }
+    assert!(TrainingReward::parse("shaped").unwrap_err().is_bad_input());
 }

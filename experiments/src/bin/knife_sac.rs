@@ -39,17 +39,13 @@ fn main() {
         Knife::B => Task::KnifeB,
         Knife::C => Task::KnifeC,
     };
-    let settings = cli
-        .train
-        .obs_mode()
-        .and_then(|o| Ok((o, cli.train.env_options()?)));
-    let result = settings.and_then(|(obs, opts)| {
+    let result = cli.train.obs_mode().and_then(|obs| {
         let mut expert = ScriptedDemonstrator::new(cli.train.demo_policy);
         train_main(
             &cli.train,
             task.name(),
             sac_defaults(),
-            |_seed| make_env_with(task, obs.name(), opts),
+            |opts| make_env_with(task, obs.name(), opts),
             Some(&mut expert),
         )
     });

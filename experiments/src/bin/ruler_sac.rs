@@ -20,17 +20,13 @@ struct Cli {
 fn main() {
     experiments::process_setup();
     let cli = Cli::parse();
-    let settings = cli
-        .train
-        .obs_mode()
-        .and_then(|o| Ok((o, cli.train.env_options()?)));
-    let result = settings.and_then(|(obs, opts)| {
+    let result = cli.train.obs_mode().and_then(|obs| {
         let mut expert = ScriptedDemonstrator::new(cli.train.demo_policy);
         train_main(
             &cli.train,
             Task::Ruler.name(),
             sac_defaults(),
-            |_seed| make_env_with(Task::Ruler, obs.name(), opts),
+            |opts| make_env_with(Task::Ruler, obs.name(), opts),
             Some(&mut expert),
         )
     });

@@ -9,6 +9,7 @@ use clap::{Args, ValueEnum};
 use origami_core::env::Env;
 use origami_core::error::{OrigamiError, Result};
 use origami_rl::{Backend, Demonstrator, EvalResult, RunOptions, SacConfig, Summary};
+use origami_sim::TrainingReward;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -73,6 +74,18 @@ pub struct TrainArgs {
     /// with --resume, the run's own].
     #[arg(long)]
     pub root_pose: bool,
+    /// The reward learnt from: `paper` (§IV-A-c) or `links` (ours: minus the sum of every
+    /// link's centre-of-mass distance from its target, plus the success bonus; the knives'
+    /// paper reward, for the ruler too) [default: paper; with --resume, the run's own].
+    /// Evaluations always score the paper's reward.
+    #[arg(long, value_name = "paper|links", value_parser = parse_reward)]
+    pub reward: Option<TrainingReward>,
+    /// Share of training episodes whose goal lies near their start, each joint within 0.05
+    /// of its range (origami-sim's `Placement::near_goal_fraction`: a curriculum of goals
+    /// that random pushes can reach; ours) [default: 0; with --resume, the run's own].
+    /// Periodic and final evaluations, and `evaluate`, keep the paper's goals.
+    #[arg(long, value_name = "P")]
+    pub near_goals: Option<f64>,
     /// Environment steps at the start whose actions come from the scripted expert
     /// (`SacConfig::demo_steps`; ours, not the paper's) [default: 0].
     #[arg(long, value_name = "N")]
@@ -91,6 +104,10 @@ pub struct TrainArgs {
 
 fn parse_backend(s: &str) -> std::result::Result<Backend, String> {
     s.parse::<Backend>().map_err(|e| e.to_string())
+}
+
+fn parse_reward(s: &str) -> std::result::Result<TrainingReward, String> {
+    TrainingReward::parse(s).map_err(|e| e.to_string())
 }
 
 impl TrainArgs {
@@ -218,12 +235,72 @@ impl TrainArgs {
         Ok(saved)
     }
 
-    /// The run's departures from the paper's environment: [`Self::shaping`] and
-    /// [`Self::root_pose`].
+    /// The training reward of the run: `--reward`, else (with `--resume`) the run's own
+    /// (the paper's for runs from before the flag). A resumed run must keep it: its replay
+    /// buffer holds those rewards.
+    pub fn reward(&self) -> Result<TrainingReward> {
+        let Some(run) = self.resumed_run()? else {
+            return Ok(self.reward.unwrap_or_default());
+        };
+        let saved = match &run.json["extra"]["training_reward"] {
+            serde_json::Value::Null => TrainingReward::Paper,
+            v => v
+                .as_str()
+                .ok_or_else(|| {
+                    OrigamiError::bad_file(&run.path, Some("extra.training_reward"), "not a name")
+                })
+                .and_then(|name| {
+                    TrainingReward::parse(name).map_err(|e| {
+                        OrigamiError::bad_file(
+                            &run.path,
+                            Some("extra.training_reward"),
+                            e.to_string(),
+                        )
+                    })
+                })?,
+        };
+        match self.reward {
+            Some(given) if given != saved => Err(OrigamiError::invalid(format!(
+                "--reward {} cannot resume {}: that run learns from the {} reward",
+                given.name(),
+                run.dir.display(),
+                saved.name()
+            ))),
+            _ => Ok(saved),
+        }
+    }
+
+    /// The share of near goals of the run: `--near-goals`, else (with `--resume`) the
+    /// run's own, else none. A resumed run must keep it, as its curve was made with it.
+    pub fn near_goals(&self) -> Result<f64> {
+        if let Some(p) = self.near_goals
+            && !(0.0..=1.0).contains(&p)
+        {
+            return Err(OrigamiError::invalid(format!(
+                "--near-goals {p}: a share of episodes in [0, 1]"
+            )));
+        }
+        let Some(run) = self.resumed_run()? else {
+            return Ok(self.near_goals.unwrap_or(0.0));
+        };
+        let saved = run.number("near_goal_fraction", 0.0)?;
+        match self.near_goals {
+            Some(given) if given != saved => Err(OrigamiError::invalid(format!(
+                "--near-goals {given} cannot resume {}: that run has {saved}",
+                run.dir.display()
+            ))),
+            _ => Ok(saved),
+        }
+    }
+
+    /// The run's departures from the paper's environment: [`Self::shaping`],
+    /// [`Self::root_pose`], [`Self::reward`] and [`Self::near_goals`].
     pub fn env_options(&self) -> Result<EnvOptions> {
         Ok(EnvOptions {
             shaping: self.shaping()?,
             root_pose_obs: self.root_pose()?,
+            reward: self.reward()?,
+            near_goals: self.near_goals()?,
         })
     }
 
@@ -284,10 +361,11 @@ impl SavedRun {
     }
 }
 
-/// Trains on `task` with environments from `make_env` (see
-/// [`origami_rl::run_with_demonstrator`]), printing the final table on stdout;
-/// `summary.json` lands in the run directory.
-pub fn train_main<E: Env, F: Fn(u64) -> Result<E>>(
+/// Trains on `task` with environments from `make_env`, given the run's
+/// [`TrainArgs::env_options`] for the training environments and their
+/// [`EnvOptions::evaluated`] for the evaluation one (see [`origami_rl::run_with_envs`]),
+/// printing the final table on stdout; `summary.json` lands in the run directory.
+pub fn train_main<E: Env, F: Fn(EnvOptions) -> Result<E>>(
     args: &TrainArgs,
     task: &str,
     defaults: SacConfig,
@@ -321,13 +399,28 @@ pub fn train_main<E: Env, F: Fn(u64) -> Result<E>>(
         "root_pose_obs".to_owned(),
         serde_json::json!(env.root_pose_obs),
     );
+    extra.insert(
+        "training_reward".to_owned(),
+        serde_json::json!(env.reward.name()),
+    );
+    extra.insert(
+        "near_goal_fraction".to_owned(),
+        serde_json::json!(env.near_goals),
+    );
     let opts = RunOptions {
         resume: args.resume.is_some(),
         progress_bar: true,
         stop_after_steps: None,
         extra,
     };
-    let summary = origami_rl::run_with_demonstrator(make_env, &cfg, &dir, &opts, demonstrator)?;
+    let summary = origami_rl::run_with_envs(
+        &|_| make_env(env),
+        &|_| make_env(env.evaluated()),
+        &cfg,
+        &dir,
+        &opts,
+        demonstrator,
+    )?;
     print!("{}", final_table(task, obs.name(), &summary, &dir));
     Ok(summary)
 }

@@ -246,3 +246,70 @@ fn a_resumed_run_keeps_its_root_pose_observation() {
     let e = root_pose(&["--resume", r]).unwrap_err();
     assert!(e.to_string().contains("extra.root_pose_obs"), "{e}");
 }
+
+#[test]
+fn a_resumed_run_keeps_its_training_reward() {
+    use origami_sim::TrainingReward;
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    std::fs::create_dir(&run).unwrap();
+    let r = run.to_str().unwrap();
+    let reward = |args: &[&str]| parse(args).reward();
+    assert_eq!(reward(&[]).unwrap(), TrainingReward::Paper);
+    assert_eq!(
+        reward(&["--reward", "links"]).unwrap(),
+        TrainingReward::LinkDistance
+    );
+    let Err(e) = TrainCmd::try_parse_from(["x", "--reward", "shaped"]) else {
+        panic!("--reward shaped was accepted");
+    };
+    assert!(e.to_string().contains("paper, links"), "{e}");
+    // Runs from before the flag learnt from the paper's reward.
+    std::fs::write(run.join("run.json"), r#"{"extra": {"obs": "gt"}}"#).unwrap();
+    assert_eq!(reward(&["--resume", r]).unwrap(), TrainingReward::Paper);
+    let e = reward(&["--resume", r, "--reward", "links"]).unwrap_err();
+    assert!(e.is_bad_input() && e.to_string().contains("paper"), "{e}");
+    std::fs::write(
+        run.join("run.json"),
+        r#"{"extra": {"obs": "gt", "training_reward": "links"}}"#,
+    )
+    .unwrap();
+    let opts = parse(&["--resume", r]).env_options().unwrap();
+    assert_eq!(opts.reward, TrainingReward::LinkDistance);
+    std::fs::write(
+        run.join("run.json"),
+        r#"{"extra": {"obs": "gt", "training_reward": "fast"}}"#,
+    )
+    .unwrap();
+    let e = reward(&["--resume", r]).unwrap_err();
+    assert!(e.to_string().contains("extra.training_reward"), "{e}");
+}
+
+#[test]
+fn a_resumed_run_keeps_its_near_goals_and_evaluations_drop_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    std::fs::create_dir(&run).unwrap();
+    let r = run.to_str().unwrap();
+    let near = |args: &[&str]| parse(args).near_goals();
+    assert_eq!(near(&[]).unwrap(), 0.0);
+    assert_eq!(near(&["--near-goals", "0.5"]).unwrap(), 0.5);
+    for bad in ["1.5", "-0.1", "NaN"] {
+        let flag = format!("--near-goals={bad}");
+        assert!(near(&[flag.as_str()]).unwrap_err().is_bad_input());
+    }
+    std::fs::write(
+        run.join("run.json"),
+        r#"{"extra": {"obs": "gt", "near_goal_fraction": 0.5}}"#,
+    )
+    .unwrap();
+    let opts = parse(&["--resume", r]).env_options().unwrap();
+    assert_eq!(opts.near_goals, 0.5);
+    assert_eq!(opts.evaluated().near_goals, 0.0);
+    assert_eq!(opts.evaluated().reward, opts.reward);
+    let e = near(&["--resume", r, "--near-goals", "0.2"]).unwrap_err();
+    assert!(e.is_bad_input() && e.to_string().contains("0.5"), "{e}");
+    // Runs from before the flag had none.
+    std::fs::write(run.join("run.json"), r#"{"extra": {"obs": "gt"}}"#).unwrap();
+    assert_eq!(near(&["--resume", r]).unwrap(), 0.0);
+}

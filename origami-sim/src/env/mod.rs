@@ -14,7 +14,7 @@ pub mod task;
 pub mod vector;
 
 pub use observation::{GtSource, ObservationSource};
-pub use task::{Episode, Placement, SUCCESS_RADIUS_M, Score};
+pub use task::{Episode, Placement, SUCCESS_RADIUS_M, Score, TrainingReward};
 pub use vector::ParVecEnv;
 
 use crate::config::SceneConfig;
@@ -97,6 +97,10 @@ pub struct EnvConfig {
     /// (1 - γ) w per metre and step, at the price of the invariance. On knife-a at w = 50 the
     /// two did not differ at 100k steps (docs/results/knife-a-w50/).
     pub shaping_gamma: f64,
+    /// The reward the environment returns ([`TrainingReward::Paper`] by default); when it
+    /// is not the paper's, the paper's stays in `info` as `task_reward` (what evaluations
+    /// score), as with the approach shaping, which is added to it.
+    pub training_reward: TrainingReward,
     /// QP solves per IK step (origami-core's `IkConfig::iterations`): 2 by default, not the
     /// core's 3; the second solve already brings a 1 cm step within 0.05 mm of its command.
     pub ik_iterations: usize,
@@ -131,6 +135,7 @@ impl EnvConfig {
             ik_iterations: 2,
             approach_shaping: 0.0,
             shaping_gamma: SHAPING_GAMMA,
+            training_reward: TrainingReward::Paper,
         }
     }
 }
@@ -223,6 +228,16 @@ impl SimEnv {
             return Err(OrigamiError::invalid(format!(
                 "env: shaping_gamma = {} (a discount in [0, 1])",
                 cfg.shaping_gamma
+            )));
+        }
+        let p = &cfg.placement;
+        let share_ok = (0.0..=1.0).contains(&p.near_goal_fraction);
+        let displacement_ok = p.near_goal_displacement > 0.0 && p.near_goal_displacement <= 1.0;
+        if !(share_ok && displacement_ok) {
+            return Err(OrigamiError::invalid(format!(
+                "env: near_goal_fraction = {}, near_goal_displacement = {} (a share in [0, 1] \
+                 and a share of each joint's range in (0, 1])",
+                p.near_goal_fraction, p.near_goal_displacement
             )));
         }
         let object = cfg.task.object();
@@ -445,12 +460,15 @@ impl Env for SimEnv {
             let score = task::score(scene, episode);
             let mut info = self.info(&score, scene);
             let terminated = score.success && self.cfg.terminate_on_success;
-            let mut reward = score.reward;
+            let mut reward = score.reward_of(self.cfg.training_reward);
             if self.cfg.approach_shaping > 0.0 {
                 // A terminal state's potential is zero, so success is not taxed.
                 let next = if terminated { 0.0 } else { self.potential_of() };
                 reward += self.cfg.shaping_gamma * next - self.potential;
                 self.potential = next;
+            }
+            if self.cfg.approach_shaping > 0.0 || self.cfg.training_reward != TrainingReward::Paper
+            {
                 info.set_extra(origami_core::env::TASK_REWARD, score.reward);
             }
             let obs = self.observe()?;

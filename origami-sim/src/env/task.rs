@@ -46,6 +46,14 @@ pub struct Placement {
     pub max_abs_y_m: f64,
     /// Smallest |Δq|_inf between start and goal, in units of each joint's range.
     pub min_displacement: f64,
+    /// Share of episodes whose goal is near the start instead (ours, a curriculum for
+    /// training environments; 0, the default, is the paper's sampling): each joint's goal
+    /// within `near_goal_displacement` of its start (units of its range), the
+    /// `min_displacement` waived, and unsolved at the start (some link's centre of mass more
+    /// than twice the success radius from its target). Evaluations never use it.
+    pub near_goal_fraction: f64,
+    /// Largest |Δq| per joint of a near goal, in units of its range.
+    pub near_goal_displacement: f64,
 }
 
 impl Placement {
@@ -61,6 +69,9 @@ impl Placement {
                 max_abs_y_m: 0.28,
                 // 0.2 of pi: 0.63 rad, a link's centre 6 cm from its goal.
                 min_displacement: 0.2,
+                near_goal_fraction: 0.0,
+                // 0.05 of pi: 0.16 rad, the middle segment's centre 1.6 cm per joint.
+                near_goal_displacement: 0.05,
             },
             _ => Self {
                 x_m: [0.16, 0.26],
@@ -71,6 +82,8 @@ impl Placement {
                 max_abs_y_m: 0.22,
                 // Half the travel: 15 to 25 mm.
                 min_displacement: 0.5,
+                near_goal_fraction: 0.0,
+                near_goal_displacement: 0.1,
             },
         }
     }
@@ -100,6 +113,11 @@ pub fn sample_episode(
 ) -> Result<Episode> {
     let limits = object.q_limits();
     let ends: Vec<[Point3<f64>; 2]> = object.links.iter().map(link_ends).collect();
+    // Drawn once, before the draws that placement rejects (far goals more often than near
+    // ones), so that near goals are their share of episodes; and only for a curriculum, so
+    // that the paper's sampling keeps its random stream.
+    let near =
+        placement.near_goal_fraction > 0.0 && rng.random::<f64>() < placement.near_goal_fraction;
     for _ in 0..10_000 {
         let root_pose = Isometry3::from_parts(
             Translation3::new(
@@ -116,21 +134,41 @@ pub fn sample_episode(
             .iter()
             .map(|[a, b]| rng.random_range(*a..=*b))
             .collect();
-        let goal_q: Vec<f64> = limits
-            .iter()
-            .map(|[a, b]| rng.random_range(*a..=*b))
-            .collect();
+        let goal_q: Vec<f64> = if near {
+            let d = placement.near_goal_displacement;
+            start_q
+                .iter()
+                .zip(&limits)
+                .map(|(s, [a, b])| (s + (b - a) * rng.random_range(-d..=d)).clamp(*a, *b))
+                .collect()
+        } else {
+            limits
+                .iter()
+                .map(|[a, b]| rng.random_range(*a..=*b))
+                .collect()
+        };
         let disp = start_q
             .iter()
             .zip(&goal_q)
             .zip(&limits)
             .map(|((s, g), [a, b])| (s - g).abs() / (b - a))
             .fold(0.0, f64::max);
-        if disp < placement.min_displacement {
+        if !near && disp < placement.min_displacement {
             continue;
         }
         let start = object.link_poses(&root_pose, &start_q)?;
         let goal = object.link_poses(&root_pose, &goal_q)?;
+        if near {
+            let worst = start
+                .iter()
+                .zip(&goal)
+                .zip(local_coms)
+                .map(|((s, g), c)| ((s * c) - (g * c)).norm())
+                .fold(0.0, f64::max);
+            if worst <= 2.0 * SUCCESS_RADIUS_M {
+                continue;
+            }
+        }
         let ok = [&start, &goal].iter().all(|poses| {
             poses
                 .iter()
@@ -224,7 +262,60 @@ pub struct Score {
     pub root_angle_error_rad: f64,
     /// Sum of |q - q_goal| (rad or m).
     pub joint_error: f64,
+    /// Sum over the links of their centres of mass's distances from their targets, m.
+    pub link_error_sum_m: f64,
 }
+
+impl Score {
+    /// The reward `kind` gives this state: the paper's ([`Score::reward`]) or the links'
+    /// distances with the success bonus.
+    pub fn reward_of(&self, kind: TrainingReward) -> f64 {
+        match kind {
+            TrainingReward::Paper => self.reward,
+            TrainingReward::LinkDistance => {
+                -self.link_error_sum_m + if self.success { SUCCESS_BONUS } else { 0.0 }
+            }
+        }
+    }
+}
+
+/// The reward a training run learns from; evaluations always score the paper's.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum TrainingReward {
+    /// §IV-A-c for the task (the default).
+    #[default]
+    Paper,
+    /// Ours, for the ruler: -sum_i |p_i - p_i*| over every link's centre of mass + 10
+    /// [success], the knife's reward of §IV-A-c applied to the ruler's three links (for the
+    /// knives it is their paper reward). Every term is a distance the success test bounds, so
+    /// a root turned by a push costs what it moves the links, not 10 times its angle in
+    /// radians, which dwarfs the joint terms and makes touching the ruler a loss.
+    LinkDistance,
+}
+
+impl TrainingReward {
+    /// The name used on command lines and in run files: `paper` or `links`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Paper => "paper",
+            Self::LinkDistance => "links",
+        }
+    }
+
+    /// The reward called `name` ([`Self::name`]).
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "paper" => Ok(Self::Paper),
+            "links" => Ok(Self::LinkDistance),
+            other => Err(OrigamiError::invalid(format!(
+                "training reward {other:?} is not known (known: paper, links)"
+            ))),
+        }
+    }
+}
+
+/// The per-step reward of a solved state (§IV-A-c).
+pub const SUCCESS_BONUS: f64 = 10.0;
 
 /// Scores the scene's state against the episode (§IV-A-c): for the ruler
 /// -10 (|p_root - p*| + d_q) - sum |theta_i - theta_i*| + 10 [success]; for the knives
@@ -248,7 +339,7 @@ pub fn score(scene: &Scene, episode: &Episode) -> Score {
         .zip(&episode.goal_q)
         .map(|(a, b)| (a - b).abs())
         .sum();
-    let bonus = if success { 10.0 } else { 0.0 };
+    let bonus = if success { SUCCESS_BONUS } else { 0.0 };
     let reward = if episode.task.is_knife() {
         -errors.iter().sum::<f64>() + bonus
     } else {
@@ -261,6 +352,7 @@ pub fn score(scene: &Scene, episode: &Episode) -> Score {
         root_position_error_m: errors[root],
         root_angle_error_rad,
         joint_error,
+        link_error_sum_m: errors.iter().sum(),
     }
 }
 
