@@ -276,6 +276,15 @@ fn box_centres(obj: &origami_sim::ObjectSpec) -> Vec<nalgebra::Point3<f64>> {
         .collect()
 }
 
+/// The largest |goal - start| over the joints of `ep`, rad.
+fn largest_joint_step(ep: &origami_sim::env::Episode) -> f64 {
+    ep.start_q
+        .iter()
+        .zip(&ep.goal_q)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max)
+}
+
 #[test]
 fn episodes_respect_the_minimum_displacement_and_placement() {
     let task = Task::Ruler;
@@ -285,12 +294,7 @@ fn episodes_respect_the_minimum_displacement_and_placement() {
     let mut rng = origami_core::env::env_rng(5);
     for _ in 0..50 {
         let ep = sample_episode(task, &obj, &coms, &placement, &mut rng).unwrap();
-        let d = ep
-            .start_q
-            .iter()
-            .zip(&ep.goal_q)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
+        let d = largest_joint_step(&ep);
         assert!(d >= placement.min_displacement * std::f64::consts::PI - 1e-12);
         for c in &ep.goal_link_coms {
             let r = c.x.hypot(c.y);
@@ -312,12 +316,7 @@ fn near_goals_lie_within_their_displacement_unsolved_and_only_in_their_share() {
     let mut num_near = 0;
     for _ in 0..200 {
         let ep = sample_episode(task, &obj, &coms, &near, &mut rng).unwrap();
-        let d = ep
-            .start_q
-            .iter()
-            .zip(&ep.goal_q)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
+        let d = largest_joint_step(&ep);
         if d < paper.min_displacement * range {
             num_near += 1;
             assert!(d <= near.near_goal_displacement * range + 1e-12, "{d}");
