@@ -20,6 +20,7 @@
 use crate::arm::{JOINTS, NUM_JOINTS};
 use crate::error::Result;
 use crate::estimator::OnlineEstimator;
+use crate::estimator::online::PointMemo;
 use crate::estimator::rigid::kabsch;
 use crate::model::KinematicModel;
 use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
@@ -135,8 +136,7 @@ pub struct ObjectPose {
     ys: Vec<Vector3<f64>>,
     /// The frame `held` was computed from (each member's point bits and visibility, and the
     /// camera): a root lying still is not fitted again.
-    last_points: Vec<[u64; 3]>,
-    last_visible: Vec<bool>,
+    last_frame: PointMemo,
     last_camera: Option<Isometry3<f64>>,
 }
 
@@ -167,8 +167,7 @@ impl ObjectPose {
         Ok(Self {
             xs: Vec::with_capacity(members.len()),
             ys: Vec::with_capacity(members.len()),
-            last_points: vec![[0; 3]; members.len()],
-            last_visible: vec![false; members.len()],
+            last_frame: PointMemo::new(members.len()),
             last_camera: None,
             members,
             centroid,
@@ -192,11 +191,7 @@ impl ObjectPose {
     ) -> [f32; OBJECT_POSE_DIM] {
         let mut same = self.last_camera.as_ref() == Some(base_from_camera);
         for (k, (i, _)) in self.members.iter().enumerate() {
-            let bits = points[*i].map(f64::to_bits);
-            same &= visible[*i] == self.last_visible[k]
-                && (!visible[*i] || bits == self.last_points[k]);
-            self.last_points[k] = bits;
-            self.last_visible[k] = visible[*i];
+            same &= !self.last_frame.changed(k, &points[*i], visible[*i]);
         }
         if same {
             return self.held;

@@ -63,9 +63,8 @@ pub struct OnlineEstimator {
     keep: Vec<bool>,
     pairs: Vec<(Vector3<f64>, Vector3<f64>)>,
     median: Vec<f64>,
-    /// The last frame's points (bits) and visibility, what the memo compares against.
-    last_points: Vec<[u64; 3]>,
-    last_visible: Vec<bool>,
+    /// The last frame's keypoints, what the memo compares against.
+    last_frame: PointMemo,
     /// Links whose keypoints changed in this frame (all of them when `memo_ready` is false).
     link_changed: Vec<bool>,
     /// The last frame's q.
@@ -137,8 +136,7 @@ impl OnlineEstimator {
             keep: Vec::with_capacity(max_members),
             pairs: Vec::with_capacity(max_members),
             median: Vec::with_capacity(max_members),
-            last_points: vec![[0; 3]; model.num_keypoints],
-            last_visible: vec![false; model.num_keypoints],
+            last_frame: PointMemo::new(model.num_keypoints),
             link_changed: vec![true; model.num_links()],
             last_q: vec![f64::NAN; model.joints.len()],
             memo_ready: false,
@@ -255,11 +253,7 @@ impl OnlineEstimator {
         for (l, link) in self.links.iter().enumerate() {
             let mut changed = !self.memo_ready;
             for &i in &link.members {
-                let bits = points[i].map(f64::to_bits);
-                changed |= visible[i] != self.last_visible[i]
-                    || (visible[i] && bits != self.last_points[i]);
-                self.last_points[i] = bits;
-                self.last_visible[i] = visible[i];
+                changed |= self.last_frame.changed(i, &points[i], visible[i]);
             }
             self.link_changed[l] = changed;
         }
@@ -331,6 +325,35 @@ impl OnlineEstimator {
             vs.push(v);
         }
         Ok((qs, vs))
+    }
+}
+
+/// Keypoints of the last frame, bit for bit, in slots: what tells a still link (whose
+/// estimate can be kept) from a moved one.
+#[derive(Clone, Debug)]
+pub(crate) struct PointMemo {
+    bits: Vec<[u64; 3]>,
+    visible: Vec<bool>,
+}
+
+impl PointMemo {
+    /// `n` slots, none holding a frame yet (an invisible point each).
+    pub(crate) fn new(n: usize) -> Self {
+        Self {
+            bits: vec![[0; 3]; n],
+            visible: vec![false; n],
+        }
+    }
+
+    /// Whether this keypoint's visibility, or its point where visible, differs from what
+    /// slot `k` held; slot `k` holds it from now on.
+    #[inline]
+    pub(crate) fn changed(&mut self, k: usize, point: &[f64; 3], visible: bool) -> bool {
+        let bits = point.map(f64::to_bits);
+        let changed = visible != self.visible[k] || (visible && bits != self.bits[k]);
+        self.bits[k] = bits;
+        self.visible[k] = visible;
+        changed
     }
 }
 
