@@ -9,8 +9,14 @@
 //! those actions (the `Env` contract: same seed and actions, same episode).
 
 use crate::replay::ReplayBuffer;
-use origami_core::env::{Env, Observation};
+use origami_core::env::{Env, GoalRelabel, Observation, Step, relabel_observation};
 use origami_core::error::{OrigamiError, Result};
+use rand::{RngExt, SeedableRng};
+use std::sync::Arc;
+
+/// Mixed into an episode's seed for the generator that picks its hindsight goals, so that
+/// they are a function of the episode alone (nothing for a checkpoint to keep).
+const HINDSIGHT_SALT: u64 = 0x4845_525f_6675_7475;
 
 /// SplitMix64's finaliser: a bijective mix, so distinct inputs give distinct seeds.
 pub fn splitmix64(mut z: u64) -> u64 {
@@ -60,6 +66,111 @@ pub struct Collector<E> {
     obs: Vec<f32>,
     scratch: Vec<f32>,
     state: CollectorState,
+    hindsight: Option<Hindsight>,
+}
+
+/// Hindsight experience replay (Andrychowicz et al. 2017), the "future" strategy: when an
+/// episode ends, each of its transitions is stored `k` more times, each asking for the state
+/// reached at a step drawn uniformly from that transition's own to the episode's last, with
+/// the reward the environment's [`GoalRelabel::compute_reward`] gives it plus whatever the
+/// stored reward had beside the task's goal term (reward shaping).
+struct Hindsight {
+    k: usize,
+    goal: Arc<dyn GoalRelabel>,
+    episodes: Vec<EpisodeRows>,
+}
+
+/// The transitions of one episode in progress, kept for relabelling at its end.
+#[derive(Clone, Debug, Default)]
+struct EpisodeRows {
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+    next_obs: Vec<f32>,
+    /// The stored reward less the task's reward for the episode's own goal.
+    rest: Vec<f64>,
+    /// The goal-space state each transition reached, rows of `goal_dim`.
+    achieved: Vec<f64>,
+    goal_dim: usize,
+}
+
+impl Hindsight {
+    fn remember(
+        &mut self,
+        i: usize,
+        obs: &[f32],
+        action: &[f32],
+        next_obs: &[f32],
+        step: &Step,
+    ) -> Result<()> {
+        let goal = step.info.goal.as_ref().ok_or_else(|| {
+            OrigamiError::Env(
+                "hindsight relabelling: a step's info has no goal state (the environment offers relabelling but did not report one)".into(),
+            )
+        })?;
+        let rows = &mut self.episodes[i];
+        if rows.actions.is_empty() {
+            rows.goal_dim = goal.achieved.len();
+        }
+        if goal.achieved.len() != rows.goal_dim || goal.desired.len() != rows.goal_dim {
+            return Err(OrigamiError::Env(format!(
+                "hindsight relabelling: goal states of {} / {} values where the episode began with {}",
+                goal.achieved.len(),
+                goal.desired.len(),
+                rows.goal_dim
+            )));
+        }
+        let (task, _) = self.goal.compute_reward(&goal.achieved, &goal.desired);
+        rows.obs.extend_from_slice(obs);
+        rows.actions.extend_from_slice(action);
+        rows.next_obs.extend_from_slice(next_obs);
+        rows.rest.push(step.reward - task);
+        rows.achieved.extend_from_slice(&goal.achieved);
+        Ok(())
+    }
+
+    /// Stores `k` relabelled copies of every transition of environment `i`'s episode, whose
+    /// reset seed was `seed`, and forgets the episode.
+    fn relabel(&mut self, i: usize, seed: u64, replay: &mut ReplayBuffer) -> Result<()> {
+        let rows = std::mem::take(&mut self.episodes[i]);
+        let len = rows.rest.len();
+        let (o, a, g) = (
+            rows.obs.len() / len.max(1),
+            rows.actions.len() / len.max(1),
+            rows.goal_dim,
+        );
+        let slot = self.goal.goal_slot();
+        if len > 0 && slot.0 + slot.1 > o {
+            return Err(OrigamiError::invalid(format!(
+                "hindsight relabelling: goal slot {slot:?} does not fit {o}-value observations"
+            )));
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(splitmix64(seed ^ HINDSIGHT_SALT));
+        let (mut obs, mut next) = (Vec::with_capacity(o), Vec::with_capacity(o));
+        for t in 0..len {
+            for _ in 0..self.k {
+                let f = rng.random_range(t..len);
+                let future = &rows.next_obs[f * o..(f + 1) * o];
+                obs.clear();
+                obs.extend_from_slice(&rows.obs[t * o..(t + 1) * o]);
+                relabel_observation(&mut obs, future, slot);
+                next.clear();
+                next.extend_from_slice(&rows.next_obs[t * o..(t + 1) * o]);
+                relabel_observation(&mut next, future, slot);
+                let (task, success) = self.goal.compute_reward(
+                    &rows.achieved[t * g..(t + 1) * g],
+                    &rows.achieved[f * g..(f + 1) * g],
+                );
+                replay.push(
+                    &obs,
+                    &rows.actions[t * a..(t + 1) * a],
+                    (task + rows.rest[t]) as f32,
+                    &next,
+                    success && self.goal.terminates_on_success(),
+                )?;
+            }
+        }
+        Ok(())
+    }
 }
 
 fn flat(obs: &Observation, dim: usize, out: &mut Vec<f32>) -> Result<()> {
@@ -112,7 +223,29 @@ impl<E: Env> Collector<E> {
                 successes: vec![false; n],
                 obs: Vec::new(),
             },
+            hindsight: None,
         })
+    }
+
+    /// Turns on hindsight relabelling with `k` relabelled copies of every transition (see
+    /// [`Hindsight`]); the environments must offer [`Env::goal_relabel`]. Call it before the
+    /// first step or [`Self::restore`].
+    pub fn enable_hindsight(&mut self, k: usize) -> Result<()> {
+        if k == 0 {
+            self.hindsight = None;
+            return Ok(());
+        }
+        let goal = self.envs[0].goal_relabel().ok_or_else(|| {
+            OrigamiError::invalid(
+                "hindsight relabelling (her_future_goals > 0) needs an environment that can relabel its goals; this one cannot (its observation does not carry the goal as a displacement)",
+            )
+        })?;
+        self.hindsight = Some(Hindsight {
+            k,
+            goal,
+            episodes: vec![EpisodeRows::default(); self.envs.len()],
+        });
+        Ok(())
     }
 
     /// Number of environments.
@@ -185,6 +318,9 @@ impl<E: Env> Collector<E> {
                     &self.scratch,
                     step.terminated,
                 )?;
+                if let Some(h) = &mut self.hindsight {
+                    h.remember(i, &self.obs[i * o..(i + 1) * o], act, &self.scratch, &step)?;
+                }
             }
             let st = &mut self.state;
             st.returns[i] += step.reward;
@@ -197,6 +333,9 @@ impl<E: Env> Collector<E> {
                     success: st.successes[i],
                 });
                 let k = st.episodes_started[i];
+                if let Some(h) = &mut self.hindsight {
+                    h.relabel(i, episode_seed(self.base_seed, i, k - 1), replay)?;
+                }
                 st.episodes_started[i] += 1;
                 st.returns[i] = 0.0;
                 st.successes[i] = false;
@@ -243,7 +382,12 @@ impl<E: Env> Collector<E> {
             let k = state.episodes_started[i].checked_sub(1).ok_or_else(|| {
                 OrigamiError::invalid("checkpoint: an environment with no episode started")
             })?;
-            let (mut cur, _) = self.envs[i].reset(Some(episode_seed(self.base_seed, i, k)))?;
+            let (first, _) = self.envs[i].reset(Some(episode_seed(self.base_seed, i, k)))?;
+            let mut cur = Vec::with_capacity(o);
+            flat(&first, o, &mut cur)?;
+            if let Some(h) = &mut self.hindsight {
+                h.episodes[i] = EpisodeRows::default();
+            }
             for act in state.episode_actions[i].chunks(a.max(1)) {
                 let s = self.envs[i].step(act)?;
                 if s.done() {
@@ -251,9 +395,16 @@ impl<E: Env> Collector<E> {
                         "environment {i} ended its episode while replaying the checkpoint's actions: it is not deterministic under seed and actions"
                     )));
                 }
-                cur = s.obs;
+                let mut next = Vec::with_capacity(o);
+                flat(&s.obs, o, &mut next)?;
+                // The episode's transitions so far, for relabelling at its end as if the
+                // run had never stopped (a blow-up ends an episode, so none is replayed).
+                if let Some(h) = &mut self.hindsight {
+                    h.remember(i, &cur, act, &next, &s)?;
+                }
+                cur = next;
             }
-            flat(&cur, o, &mut obs)?;
+            obs.extend_from_slice(&cur);
         }
         if obs != state.obs {
             return Err(OrigamiError::Env(
@@ -266,5 +417,114 @@ impl<E: Env> Collector<E> {
             ..state
         };
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::point_mass::{GOAL_RADIUS_M, SUCCESS_BONUS, point_mass};
+    use origami_core::env::{BoxSpace, Info, Space};
+
+    /// Rows of the replay array called `name`, `width` values each.
+    fn rows(replay: &ReplayBuffer, name: &str, width: usize) -> Vec<Vec<f32>> {
+        let (_, v) = replay
+            .arrays()
+            .into_iter()
+            .find(|(k, _)| *k == name)
+            .unwrap();
+        v.chunks(width).map(<[f32]>::to_vec).collect()
+    }
+
+    fn one_episode(k: usize) -> ReplayBuffer {
+        let mut c = Collector::new(vec![point_mass(8).unwrap()], 11).unwrap();
+        c.enable_hindsight(k).unwrap();
+        let mut replay = ReplayBuffer::new(1000, 4, 2).unwrap();
+        for _ in 0..8 {
+            c.step(&[0.3, -0.2], &mut replay).unwrap();
+        }
+        replay
+    }
+
+    #[test]
+    fn hindsight_copies_ask_for_a_later_position_and_are_scored_there() {
+        let k = 3;
+        let replay = one_episode(k);
+        assert_eq!(
+            replay.len(),
+            8 + 8 * k,
+            "8 transitions and k copies of each"
+        );
+        let (obs, next) = (rows(&replay, "obs", 4), rows(&replay, "next_obs", 4));
+        let (rewards, term) = (rows(&replay, "rewards", 1), rows(&replay, "terminated", 1));
+        let actions = rows(&replay, "actions", 2);
+        assert!(
+            term[..8].iter().all(|t| t[0] == 0.0),
+            "the episode ran its 8 steps"
+        );
+        // Positions p_1..p_8 after each step, from the stored rows (obs = [g - p, p]).
+        let reached: Vec<[f32; 2]> = next[..8].iter().map(|o| [o[2], o[3]]).collect();
+        let mut last_step_copies = 0;
+        for r in 8..replay.len() {
+            let t = (r - 8) / k;
+            assert_eq!(actions[r], actions[t]);
+            assert_eq!(
+                obs[r][2..],
+                obs[t][2..],
+                "the position part is the transition's own"
+            );
+            assert_eq!(next[r][2..], next[t][2..]);
+            // The goal slot asks for some p_f with f >= t + 1: g' - p_t.
+            let p_t = [obs[t][2], obs[t][3]];
+            let f = (t..8)
+                .find(|&f| {
+                    (obs[r][0] - (reached[f][0] - p_t[0])).abs() < 1e-6
+                        && (obs[r][1] - (reached[f][1] - p_t[1])).abs() < 1e-6
+                })
+                .unwrap_or_else(|| panic!("row {r}: goal {:?} is no later position", &obs[r][..2]));
+            let g = reached[f];
+            let p = reached[t];
+            assert!((next[r][0] - (g[0] - p[0])).abs() < 1e-6);
+            let dist = (g[0] - p[0]).hypot(g[1] - p[1]);
+            let success = dist < GOAL_RADIUS_M;
+            let want = -f64::from(dist) + if success { SUCCESS_BONUS } else { 0.0 };
+            assert!((f64::from(rewards[r][0]) - want).abs() < 1e-5, "row {r}");
+            assert_eq!(term[r][0], if success { 1.0 } else { 0.0 });
+            if t == 7 {
+                // The last transition can only ask for its own end: reached, terminal.
+                assert!(success && f == 7);
+                last_step_copies += 1;
+            }
+        }
+        assert_eq!(last_step_copies, k);
+        // The same seed draws the same goals; no relabelling stores the episode once.
+        assert_eq!(one_episode(k), replay);
+        assert_eq!(one_episode(0).len(), 8);
+    }
+
+    /// The point mass without its goal relabelling.
+    struct NoGoal(origami_core::env::TimeLimit<crate::point_mass::PointMass>);
+
+    impl Env for NoGoal {
+        fn observation_space(&self) -> &Space {
+            self.0.observation_space()
+        }
+        fn action_space(&self) -> &BoxSpace {
+            self.0.action_space()
+        }
+        fn reset(&mut self, seed: Option<u64>) -> Result<(Observation, Info)> {
+            self.0.reset(seed)
+        }
+        fn step(&mut self, action: &[f32]) -> Result<Step> {
+            self.0.step(action)
+        }
+    }
+
+    #[test]
+    fn hindsight_needs_an_environment_that_relabels() {
+        let mut c = Collector::new(vec![NoGoal(point_mass(8).unwrap())], 1).unwrap();
+        let e = c.enable_hindsight(2).unwrap_err().to_string();
+        assert!(e.contains("relabel"), "{e}");
+        c.enable_hindsight(0).unwrap();
     }
 }

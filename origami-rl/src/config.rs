@@ -54,6 +54,12 @@ pub struct SacConfig {
     /// demonstration rows (`demo_ratio`), as TD3+BC adds to its actor (Fujimoto and Gu 2021,
     /// there scaled by the critic's size). Ours; 0 (the default): plain SAC.
     pub bc_weight: f64,
+    /// Hindsight goal relabelling (HER, Andrychowicz et al. 2017, the "future" strategy with
+    /// its k): each finished episode's transitions are stored this many more times, each
+    /// asking for a state the episode reached later, scored by the environment's
+    /// `GoalRelabel`. Ours; 0 (the default): plain SAC. Needs a goal-relabelling environment;
+    /// not with demonstrations or DAgger, whose labelled rows must be the buffer's first.
+    pub her_future_goals: usize,
     /// Actor learning rate (CleanRL: 3e-4).
     pub policy_lr: f64,
     /// Critic learning rate (CleanRL: 1e-3).
@@ -115,6 +121,7 @@ impl Default for SacConfig {
             dagger_steps: 0,
             demo_ratio: 0.0,
             bc_weight: 0.0,
+            her_future_goals: 0,
             policy_lr: 3e-4,
             q_lr: 1e-3,
             alpha_lr: 1e-3,
@@ -196,6 +203,18 @@ impl SacConfig {
             && self.log_std_min < self.log_std_max)
         {
             return bad("log_std_min/log_std_max", "need finite min < max");
+        }
+        if self.her_future_goals > 0 && (self.demo_steps > 0 || self.dagger_steps > 0) {
+            return bad(
+                "her_future_goals",
+                "cannot be combined with demo_steps or dagger_steps (their labelled rows must come first in the buffer)",
+            );
+        }
+        if self.her_future_goals > 64 {
+            return bad(
+                "her_future_goals",
+                "at most 64 relabelled copies per transition",
+            );
         }
         if !(self.demo_ratio.is_finite() && (0.0..=1.0).contains(&self.demo_ratio)) {
             return bad("demo_ratio", "must lie in [0, 1]");

@@ -11,9 +11,10 @@
 //! distance after every step is then the smallest reachable): [`PointMass::expert_action`].
 
 use origami_core::env::{BoxSpace, Env, EnvRng, EpisodeGuard, Info, Observation, Space, Step};
-use origami_core::env::{TimeLimit, env_rng};
+use origami_core::env::{GoalRelabel, GoalState, TimeLimit, env_rng};
 use origami_core::error::Result;
 use rand::RngExt;
+use std::sync::Arc;
 
 /// Distance moved by a full-scale action in one step (m).
 pub const STEP_M: f32 = 0.1;
@@ -64,7 +65,18 @@ impl PointMass {
     }
 
     fn dist(&self) -> f32 {
-        (self.goal[0] - self.pos[0]).hypot(self.goal[1] - self.pos[1])
+        PointGoal::distance(&self.pos, &self.goal)
+    }
+
+    fn info(&self, success: bool) -> Info {
+        Info {
+            success,
+            goal: Some(GoalState {
+                achieved: self.pos.iter().map(|&v| f64::from(v)).collect(),
+                desired: self.goal.iter().map(|&v| f64::from(v)).collect(),
+            }),
+            ..Info::default()
+        }
     }
 
     /// The optimal action for observation `obs` (`[g - p, p]`): each coordinate moves by its
@@ -105,11 +117,7 @@ impl Env for PointMass {
         self.pos = draw();
         self.goal = draw();
         self.guard.start();
-        let info = Info {
-            success: self.dist() < GOAL_RADIUS_M,
-            ..Info::default()
-        };
-        Ok((self.obs(), info))
+        Ok((self.obs(), self.info(self.dist() < GOAL_RADIUS_M)))
     }
 
     fn step(&mut self, action: &[f32]) -> Result<Step> {
@@ -118,20 +126,56 @@ impl Env for PointMass {
         for (p, a) in self.pos.iter_mut().zip(&a) {
             *p = (*p + STEP_M * a).clamp(-1.0, 1.0);
         }
-        let dist = self.dist();
-        let success = dist < GOAL_RADIUS_M;
-        let reward = -f64::from(dist) + if success { SUCCESS_BONUS } else { 0.0 };
+        let (reward, success) = PointGoal::score(&self.pos, &self.goal);
         self.guard.record(success, false);
         Ok(Step {
             obs: self.obs(),
             reward,
             terminated: success,
             truncated: false,
-            info: Info {
-                success,
-                ..Info::default()
-            },
+            info: self.info(success),
         })
+    }
+
+    fn goal_relabel(&self) -> Option<Arc<dyn GoalRelabel>> {
+        Some(Arc::new(PointGoal))
+    }
+}
+
+/// The point mass's goal: its position; the observation's first two values are `g - p`.
+#[derive(Clone, Copy, Debug)]
+pub struct PointGoal;
+
+impl PointGoal {
+    /// |g - p| in the environment's own f32 arithmetic.
+    fn distance(p: &[f32; 2], g: &[f32; 2]) -> f32 {
+        (g[0] - p[0]).hypot(g[1] - p[1])
+    }
+
+    /// The reward and success of being at `p` with goal `g`.
+    fn score(p: &[f32; 2], g: &[f32; 2]) -> (f64, bool) {
+        let dist = Self::distance(p, g);
+        let success = dist < GOAL_RADIUS_M;
+        (
+            -f64::from(dist) + if success { SUCCESS_BONUS } else { 0.0 },
+            success,
+        )
+    }
+}
+
+impl GoalRelabel for PointGoal {
+    fn goal_slot(&self) -> (usize, usize) {
+        (0, 2)
+    }
+
+    fn compute_reward(&self, achieved: &[f64], desired: &[f64]) -> (f64, bool) {
+        let p = [achieved[0] as f32, achieved[1] as f32];
+        let g = [desired[0] as f32, desired[1] as f32];
+        Self::score(&p, &g)
+    }
+
+    fn terminates_on_success(&self) -> bool {
+        true
     }
 }
 

@@ -160,6 +160,7 @@ pub fn run_with_envs<E: Env>(
         .collect::<Result<Vec<E>>>()?;
     let mut eval_env = make_eval_env(cfg.seed ^ EVAL_ENV_SALT)?;
     let mut collector = Collector::new(envs, cfg.seed)?;
+    collector.enable_hindsight(cfg.her_future_goals)?;
     let space = collector.env().action_space().clone();
     let (obs_dim, act_dim) = (collector.obs_dim(), space.dim());
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);

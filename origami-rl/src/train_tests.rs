@@ -87,15 +87,28 @@ fn sac_learns_the_point_mass_within_8000_steps() {
 
 #[test]
 fn a_run_stopped_and_resumed_writes_the_same_curves_as_one_never_stopped() {
+    stopped_and_resumed_runs_match(0, 50);
+}
+
+#[test]
+fn a_run_with_hindsight_goals_resumes_as_if_never_stopped() {
+    // The episodes in progress at the checkpoint are rebuilt by replay, so their relabelled
+    // copies enter the buffer at their end exactly as in the run that never stopped. Episodes
+    // of 45 steps are under way at the checkpoint (250 steps per environment).
+    stopped_and_resumed_runs_match(2, 45);
+}
+
+fn stopped_and_resumed_runs_match(her_future_goals: usize, max_steps: usize) {
     let cfg = SacConfig {
         total_steps: 3_000,
         env_steps_per_update: 4,
         eval_interval: 500,
         checkpoint_interval: 1_000,
         log_interval: 250,
+        her_future_goals,
         ..point_mass_config()
     };
-    let make = |_seed: u64| point_mass(50);
+    let make = |_seed: u64| point_mass(max_steps);
     let root = tempfile::tempdir().unwrap();
     let (a, b) = (root.path().join("a"), root.path().join("b"));
     let opts = RunOptions::default();
@@ -148,7 +161,7 @@ fn a_run_stopped_and_resumed_writes_the_same_curves_as_one_never_stopped() {
     // The final checkpoint's policy evaluates as the run did.
     let (policy, meta) = load_policy(&a).unwrap();
     assert_eq!(meta.progress.step, cfg.total_steps);
-    let mut env = point_mass(50).unwrap();
+    let mut env = point_mass(max_steps).unwrap();
     let again = evaluate(&policy, &mut env, cfg.final_eval_episodes, cfg.seed, 1_000).unwrap();
     assert_eq!(again.success_rate, full.success_rate);
     assert_eq!(again.return_mean, full.return_mean);

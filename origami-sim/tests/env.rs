@@ -626,3 +626,81 @@ fn the_link_distance_reward_sums_the_links_distances_and_keeps_the_papers_in_inf
     }
     assert!(TrainingReward::parse("shaped").unwrap_err().is_bad_input());
 }
+
+#[test]
+fn goal_states_score_as_the_steps_did_and_relabel_by_the_links_distances() {
+    use origami_sim::TrainingReward;
+    for task in [Task::Ruler, Task::KnifeA] {
+        let mut cfg = EnvConfig::new(task);
+        cfg.training_reward = TrainingReward::LinkDistance;
+        let mut e = SimEnv::new(cfg, ObsMode::Gt).unwrap();
+        let goal = e
+            .goal_relabel()
+            .expect("gt observations carry the goal as Δq");
+        let (start, len) = goal.goal_slot();
+        let dof = task.object().dof();
+        assert_eq!(len, dof);
+        let mut policy = ScriptedPolicy::memoryless();
+        let (_, info) = e.reset(Some(5)).unwrap();
+        let mut reached = vec![info.goal.unwrap().achieved];
+        for _ in 0..120 {
+            let a = policy.act(&e);
+            let s = e.step(&a).unwrap();
+            let g = s.info.goal.clone().unwrap();
+            let (r, success) = goal.compute_reward(&g.achieved, &g.desired);
+            assert!(
+                (r - s.reward).abs() < 1e-12,
+                "{task:?}: {r} vs {}",
+                s.reward
+            );
+            assert_eq!(success, s.info.success);
+            let obs = vector(&s.obs);
+            for j in 0..dof {
+                let dq = (g.desired[j] - g.achieved[j]) as f32;
+                assert!((obs[start + j] - dq).abs() < 1e-6, "Δq slot {j}");
+            }
+            // Asked for where it is, every state is solved: the bonus and nothing to pay.
+            assert_eq!(goal.compute_reward(&g.achieved, &g.achieved), (10.0, true));
+            reached.push(g.achieved);
+            if s.done() {
+                break;
+            }
+        }
+        // Any reached state as the goal of any other: the links' distances, by hand.
+        let links = task.object().links.len();
+        let com = |v: &[f64], l: usize| {
+            nalgebra::Point3::new(v[dof + 3 * l], v[dof + 3 * l + 1], v[dof + 3 * l + 2])
+        };
+        let mut moved = 0;
+        for (a, b) in reached
+            .iter()
+            .zip(reached.iter().skip(1))
+            .chain(reached.iter().skip(1).map(|b| (&reached[0], b)))
+        {
+            let d: Vec<f64> = (0..links).map(|l| (com(a, l) - com(b, l)).norm()).collect();
+            let success = d.iter().all(|&x| x <= 0.01);
+            let want = -d.iter().sum::<f64>() + if success { 10.0 } else { 0.0 };
+            let (r, s) = goal.compute_reward(a, b);
+            assert!(
+                (r - want).abs() < 1e-12 && s == success,
+                "{task:?}: {r} vs {want}"
+            );
+            moved += usize::from(!success);
+        }
+        assert!(moved > 0, "{task:?}: the scripted pushes moved the object");
+        assert!(
+            goal.compute_reward(&reached[0][1..], &reached[0])
+                .0
+                .is_infinite()
+        );
+    }
+    // Observations whose goal is not Δq alone offer no relabelling.
+    let mut cfg = EnvConfig::new(Task::Ruler);
+    cfg.root_pose_obs = true;
+    assert!(
+        SimEnv::new(cfg, ObsMode::Gt)
+            .unwrap()
+            .goal_relabel()
+            .is_none()
+    );
+}

@@ -1,10 +1,12 @@
 //! The single-environment contract (Gymnasium's `Env`) and helpers to keep it.
 
+use super::goal::GoalRelabel;
 use super::info::Info;
 use super::observation::Observation;
 use super::space::{BoxSpace, Space};
 use crate::error::{OrigamiError, Result};
 use rand::SeedableRng;
+use std::sync::Arc;
 
 /// The random generator environments draw from: ChaCha8 is portable and its algorithm is fixed,
 /// unlike `StdRng`, whose algorithm rand may change, so a seed keeps naming the same episode.
@@ -62,6 +64,12 @@ pub trait Env {
 
     /// Applies one action of `action_space().dim()` values.
     fn step(&mut self, action: &[f32]) -> Result<Step>;
+
+    /// How to relabel this environment's transitions with other goals, for a goal-conditioned
+    /// task whose infos carry [`Info::goal`]; None (the default) for any other.
+    fn goal_relabel(&self) -> Option<Arc<dyn GoalRelabel>> {
+        None
+    }
 }
 
 /// Boxed environments are environments, so heterogeneous ones can share one vector env.
@@ -80,6 +88,10 @@ impl<E: Env + ?Sized> Env for Box<E> {
 
     fn step(&mut self, action: &[f32]) -> Result<Step> {
         (**self).step(action)
+    }
+
+    fn goal_relabel(&self) -> Option<Arc<dyn GoalRelabel>> {
+        (**self).goal_relabel()
     }
 }
 

@@ -16,6 +16,10 @@ pub struct Info {
     pub blow_up: bool,
     /// Named scalars such as reward terms, logged as they are; sorted by name.
     pub extras: BTreeMap<String, f64>,
+    /// The goal-space state reached and asked for, where the task is goal-conditioned and
+    /// its environment offers [`GoalRelabel`](super::GoalRelabel).
+    #[serde(default)]
+    pub goal: Option<super::GoalState>,
 }
 
 /// The extra under which an environment whose training reward carries a training-only term
@@ -59,7 +63,7 @@ mod tests {
         assert_eq!(info.extra("missing"), None);
         let names: Vec<&str> = info.extras.keys().map(String::as_str).collect();
         assert_eq!(names, ["reward/ctrl", "reward/dist"]);
-        assert!(!info.success && !info.blow_up && info.true_q.is_none());
+        assert!(!info.success && !info.blow_up && info.true_q.is_none() && info.goal.is_none());
     }
 
     #[test]

@@ -6,6 +6,7 @@
 //! - [`observation`]: [`Observation`] values matching a [`Space`], [`ImageObs`],
 //!   [`FrameStacker`], and flattening to `Vec<f32>` for MLP policies.
 //! - [`info`]: the typed [`Info`] of every reset and step.
+//! - [`goal`]: [`GoalState`] and [`GoalRelabel`], for hindsight goal relabelling.
 //! - [`api`]: the [`Env`] trait, its [`Step`], [`EpisodeGuard`] and the seeded [`EnvRng`].
 //! - [`time_limit`]: [`TimeLimit`], which truncates episodes after a number of steps.
 //! - [`vector`]: the [`VecEnv`] trait with auto-reset and [`SyncVecEnv`].
@@ -15,6 +16,7 @@
 #![warn(missing_docs)]
 
 pub mod api;
+pub mod goal;
 pub mod info;
 pub mod observation;
 pub mod so101;
@@ -26,6 +28,7 @@ pub mod vector;
 mod tests;
 
 pub use api::{Env, EnvRng, EpisodeGuard, Step, env_rng};
+pub use goal::{GoalRelabel, GoalState, relabel_observation};
 pub use info::{Info, TASK_REWARD};
 pub use observation::{FrameStacker, ImageObs, Observation};
 pub use space::{BoxSpace, DictSpace, ImageSpace, Space};

@@ -93,4 +93,8 @@ impl<E: Env> Env for TimeLimit<E> {
         }
         Ok(step)
     }
+
+    fn goal_relabel(&self) -> Option<std::sync::Arc<dyn super::GoalRelabel>> {
+        self.env.goal_relabel()
+    }
 }

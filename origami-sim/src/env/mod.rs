@@ -14,7 +14,10 @@ pub mod task;
 pub mod vector;
 
 pub use observation::{GtSource, ObservationSource};
-pub use task::{Episode, Placement, SUCCESS_RADIUS_M, Score, TrainingReward};
+pub use task::{
+    Episode, ObjectGoal, ObjectState, Placement, SUCCESS_RADIUS_M, Score, TrainingReward,
+    score_state,
+};
 pub use vector::ParVecEnv;
 
 use crate::config::SceneConfig;
@@ -24,10 +27,11 @@ use crate::scene::Scene;
 use nalgebra::{Point3, Vector3};
 use origami_core::arm::{IkConfig, IkSolver, NUM_JOINTS, So101};
 use origami_core::env::{
-    BoxSpace, Env, EnvRng, EpisodeGuard, Info, Observation, Space, Step, env_rng, so101,
+    BoxSpace, Env, EnvRng, EpisodeGuard, GoalRelabel, GoalState, Info, Observation, Space, Step,
+    env_rng, so101,
 };
 use origami_core::{OrigamiError, Result};
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 
 /// Observation modes by name.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -179,6 +183,7 @@ pub struct SimEnv {
     last_obs: Vec<f32>,
     steps: usize,
     potential: f64,
+    goal: Option<Arc<dyn GoalRelabel>>,
 }
 
 impl std::fmt::Debug for SimEnv {
@@ -247,6 +252,17 @@ impl SimEnv {
         low.extend(slo);
         high.extend(shi);
         let obs_space = Space::Box(BoxSpace::new(low.clone(), high.clone())?);
+        let goal = source.goal_displacement_len(&object).map(|len| {
+            Arc::new(task::ObjectGoal {
+                task: cfg.task,
+                reward: cfg.training_reward,
+                root: object.root,
+                dof: object.dof(),
+                links: object.links.len(),
+                slot: (so101::ARM_OBS_LEN, len),
+                terminates: cfg.terminate_on_success,
+            }) as Arc<dyn GoalRelabel>
+        });
         let ik_cfg = IkConfig {
             max_step_m: cfg.max_step_m,
             iterations: cfg.ik_iterations,
@@ -265,6 +281,7 @@ impl SimEnv {
             last_obs: Vec::new(),
             steps: 0,
             potential: 0.0,
+            goal,
             source,
             cfg,
         })
@@ -338,17 +355,35 @@ impl SimEnv {
         -self.cfg.approach_shaping * (tool - target.coords).norm()
     }
 
-    fn info(&self, score: &Score, scene: &Scene) -> Info {
+    fn info(&self, score: &Score, scene: &Scene, episode: &Episode) -> Info {
+        let root = scene.object().root;
+        let q = scene.object_configuration();
+        let coms = scene.object_link_coms();
+        let goal = self.goal.is_some().then(|| GoalState {
+            achieved: task::ObjectState {
+                q: &q,
+                coms: &coms,
+                root_rotation: &scene.object_link_pose(root).rotation,
+            }
+            .to_goal_vector(),
+            desired: task::ObjectState {
+                q: &episode.goal_q,
+                coms: &episode.goal_link_coms,
+                root_rotation: &episode.goal_link_poses[root].rotation,
+            }
+            .to_goal_vector(),
+        });
         let mut info = Info {
             success: score.success,
-            true_q: Some(scene.object_configuration()),
+            true_q: Some(q),
+            goal,
             ..Info::default()
         };
         info.set_extra("max_link_error_m", score.max_link_error_m);
         info.set_extra("root_position_error_m", score.root_position_error_m);
         info.set_extra("root_angle_error_rad", score.root_angle_error_rad);
         info.set_extra("joint_error", score.joint_error);
-        for (l, c) in scene.object_link_coms().iter().enumerate() {
+        for (l, c) in coms.iter().enumerate() {
             info.set_extra(format!("link{l}_x_m"), c.x);
             info.set_extra(format!("link{l}_y_m"), c.y);
             info.set_extra(format!("link{l}_z_m"), c.z);
@@ -415,7 +450,7 @@ impl Env for SimEnv {
         scene.set_arm_q(&home)?;
         self.ik.hold_orientation(scene.tool_pose().rotation);
         let score = task::score(&scene, &episode);
-        let info = self.info(&score, &scene);
+        let info = self.info(&score, &scene, &episode);
         self.scene = Some(scene);
         self.episode = Some(episode);
         self.steps = 0;
@@ -458,7 +493,7 @@ impl Env for SimEnv {
             }
         } else {
             let score = task::score(scene, episode);
-            let mut info = self.info(&score, scene);
+            let mut info = self.info(&score, scene, episode);
             let terminated = score.success && self.cfg.terminate_on_success;
             let mut reward = score.reward_of(self.cfg.training_reward);
             if self.cfg.approach_shaping > 0.0 {
@@ -483,5 +518,9 @@ impl Env for SimEnv {
         };
         self.guard.record(step.terminated, step.truncated);
         Ok(step)
+    }
+
+    fn goal_relabel(&self) -> Option<Arc<dyn GoalRelabel>> {
+        self.goal.clone()
     }
 }

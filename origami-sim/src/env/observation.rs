@@ -21,6 +21,14 @@ pub trait ObservationSource: Send {
     /// their length is the number of values.
     fn bounds(&self, object: &ObjectSpec) -> (Vec<f32>, Vec<f32>);
 
+    /// How many values at the start of this source's part are the goal as a displacement
+    /// Δq = q_goal - q (in the source's own estimate of q), which goal relabelling rewrites;
+    /// None (the default) when the part carries the goal otherwise, or something else that
+    /// depends on it.
+    fn goal_displacement_len(&self, _object: &ObjectSpec) -> Option<usize> {
+        None
+    }
+
     /// Starts an episode. The scene shows the goal configuration (arm at its home pose); the
     /// environment poses the start configuration after this returns. `rng` is the episode's
     /// generator, for sensor noise.
@@ -72,6 +80,11 @@ impl ObservationSource for GtSource {
 
     fn bounds(&self, object: &ObjectSpec) -> (Vec<f32>, Vec<f32>) {
         displacement_bounds(object, self.root_pose, self.object_pose)
+    }
+
+    fn goal_displacement_len(&self, object: &ObjectSpec) -> Option<usize> {
+        // The root's displacement from its target is a goal term that is not Δq.
+        (!self.root_pose).then(|| object.dof())
     }
 
     fn reset(&mut self, _scene: &mut Scene, _episode: &Episode, _rng: &mut EnvRng) -> Result<()> {

@@ -3,7 +3,7 @@
 use crate::objects::Task;
 use crate::scene::Scene;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use origami_core::env::EnvRng;
+use origami_core::env::{EnvRng, GoalRelabel};
 use origami_core::{OrigamiError, Result};
 use rand::RngExt;
 
@@ -321,26 +321,64 @@ pub const SUCCESS_BONUS: f64 = 10.0;
 /// -10 (|p_root - p*| + d_q) - sum |theta_i - theta_i*| + 10 [success]; for the knives
 /// -(|p_blade - p*| + |p_handle - p*|) + 10 [success]. Link positions are centres of mass.
 pub fn score(scene: &Scene, episode: &Episode) -> Score {
-    let coms = scene.object_link_coms();
-    let errors: Vec<f64> = coms
+    let root = scene.object().root;
+    score_state(
+        episode.task,
+        root,
+        &ObjectState {
+            q: &scene.object_configuration(),
+            coms: &scene.object_link_coms(),
+            root_rotation: &scene.object_link_pose(root).rotation,
+        },
+        &ObjectState {
+            q: &episode.goal_q,
+            coms: &episode.goal_link_coms,
+            root_rotation: &episode.goal_link_poses[root].rotation,
+        },
+    )
+}
+
+/// What the score compares of an object: its joints, its links' centres of mass and its
+/// root's orientation, at a state or at a goal.
+#[derive(Clone, Copy, Debug)]
+pub struct ObjectState<'a> {
+    /// Joint positions (rad or m).
+    pub q: &'a [f64],
+    /// Every link's centre of mass, world, m.
+    pub coms: &'a [Point3<f64>],
+    /// The root link's orientation, world.
+    pub root_rotation: &'a UnitQuaternion<f64>,
+}
+
+impl ObjectState<'_> {
+    /// The state as one goal vector: q, then each centre of mass (x, y, z), then the root's
+    /// quaternion (i, j, k, w); [`ObjectGoal`]'s layout.
+    pub fn to_goal_vector(&self) -> Vec<f64> {
+        let mut v = Vec::with_capacity(self.q.len() + 3 * self.coms.len() + 4);
+        v.extend_from_slice(self.q);
+        for c in self.coms {
+            v.extend_from_slice(&[c.x, c.y, c.z]);
+        }
+        v.extend(self.root_rotation.coords.iter());
+        v
+    }
+}
+
+/// Scores an object's `state` against its `goal` (see [`score`]); `root` is the root link's
+/// index.
+pub fn score_state(task: Task, root: usize, state: &ObjectState, goal: &ObjectState) -> Score {
+    let errors: Vec<f64> = state
+        .coms
         .iter()
-        .zip(&episode.goal_link_coms)
+        .zip(goal.coms)
         .map(|(a, b)| (a - b).norm())
         .collect();
     let max_link_error_m = errors.iter().copied().fold(0.0, f64::max);
     let success = max_link_error_m <= SUCCESS_RADIUS_M;
-    let root = scene.object().root;
-    let root_pose = scene.object_link_pose(root);
-    let root_angle_error_rad =
-        quaternion_distance(&root_pose.rotation, &episode.goal_link_poses[root].rotation);
-    let q = scene.object_configuration();
-    let joint_error: f64 = q
-        .iter()
-        .zip(&episode.goal_q)
-        .map(|(a, b)| (a - b).abs())
-        .sum();
+    let root_angle_error_rad = quaternion_distance(state.root_rotation, goal.root_rotation);
+    let joint_error: f64 = state.q.iter().zip(goal.q).map(|(a, b)| (a - b).abs()).sum();
     let bonus = if success { SUCCESS_BONUS } else { 0.0 };
-    let reward = if episode.task.is_knife() {
+    let reward = if task.is_knife() {
         -errors.iter().sum::<f64>() + bonus
     } else {
         -10.0 * (errors[root] + root_angle_error_rad) - joint_error + bonus
@@ -353,6 +391,89 @@ pub fn score(scene: &Scene, episode: &Episode) -> Score {
         root_angle_error_rad,
         joint_error,
         link_error_sum_m: errors.iter().sum(),
+    }
+}
+
+/// Goal relabelling for the SO-101 tasks (origami-core's [`GoalRelabel`]): the goal is the
+/// whole object state of [`ObjectState::to_goal_vector`], and the observation carries it as Δq
+/// right after the arm's values. A relabelled goal asks for every link where it was at a
+/// later step, root included, so its success is the same test as the task's.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ObjectGoal {
+    /// The task (which reward of §IV-A-c).
+    pub task: Task,
+    /// The reward trained on.
+    pub reward: TrainingReward,
+    /// Index of the root link.
+    pub root: usize,
+    /// Joints.
+    pub dof: usize,
+    /// Links.
+    pub links: usize,
+    /// Where Δq sits in the observation and how many values it has.
+    pub slot: (usize, usize),
+    /// Success ends the episode.
+    pub terminates: bool,
+}
+
+impl ObjectGoal {
+    /// Splits a goal vector into q (borrowed), the centres of mass (into `coms`) and the
+    /// root's orientation; None when it is not of this object's length.
+    fn decode<'v>(
+        &self,
+        v: &'v [f64],
+        coms: &mut Vec<Point3<f64>>,
+    ) -> Option<(&'v [f64], UnitQuaternion<f64>)> {
+        let (n, l) = (self.dof, self.links);
+        if v.len() != n + 3 * l + 4 {
+            return None;
+        }
+        coms.clear();
+        coms.extend(
+            v[n..n + 3 * l]
+                .chunks(3)
+                .map(|c| Point3::new(c[0], c[1], c[2])),
+        );
+        let r = &v[n + 3 * l..];
+        let rotation =
+            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(r[3], r[0], r[1], r[2]));
+        Some((&v[..n], rotation))
+    }
+}
+
+impl GoalRelabel for ObjectGoal {
+    fn goal_slot(&self) -> (usize, usize) {
+        self.slot
+    }
+
+    fn compute_reward(&self, achieved: &[f64], desired: &[f64]) -> (f64, bool) {
+        let (mut a_coms, mut d_coms) = (Vec::new(), Vec::new());
+        let (Some((aq, ar)), Some((dq, dr))) = (
+            self.decode(achieved, &mut a_coms),
+            self.decode(desired, &mut d_coms),
+        ) else {
+            // Not a goal vector of this object: no success, and a reward no state earns.
+            return (f64::NEG_INFINITY, false);
+        };
+        let s = score_state(
+            self.task,
+            self.root,
+            &ObjectState {
+                q: aq,
+                coms: &a_coms,
+                root_rotation: &ar,
+            },
+            &ObjectState {
+                q: dq,
+                coms: &d_coms,
+                root_rotation: &dr,
+            },
+        );
+        (s.reward_of(self.reward), s.success)
+    }
+
+    fn terminates_on_success(&self) -> bool {
+        self.terminates
     }
 }
 

@@ -256,6 +256,12 @@ impl ObservationSource for CameraSource {
         }
     }
 
+    fn goal_displacement_len(&self, _object: &ObjectSpec) -> Option<usize> {
+        // Δq̂ = q̂_goal - q̂ held; the keypoints mode's goal is in every keypoint, and the
+        // root's displacement is a goal term that is not Δq̂.
+        (self.kind == CameraObs::Origami && !self.root_pose).then(|| self.delta_q.num_joints())
+    }
+
     fn reset(&mut self, scene: &mut Scene, episode: &Episode, rng: &mut EnvRng) -> Result<()> {
         let camera = SimCamera::of_scene(scene)?;
         self.tracker.set_config(TrackerConfig::from_randomisation(
