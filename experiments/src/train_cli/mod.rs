@@ -74,11 +74,12 @@ pub struct TrainArgs {
     /// with --resume, the run's own].
     #[arg(long)]
     pub root_pose: bool,
-    /// The reward learnt from: `paper` (§IV-A-c) or `links` (ours: minus the sum of every
+    /// The reward learnt from: `paper` (§IV-A-c), `links` (ours: minus the sum of every
     /// link's centre-of-mass distance from its target, plus the success bonus; the knives'
-    /// paper reward, for the ruler too) [default: paper; with --resume, the run's own].
+    /// paper reward, for the ruler too) or `sparse` (ours: -1 per unsolved step, 0 solved)
+    /// [default: paper; with --resume, the run's own].
     /// Evaluations always score the paper's reward.
-    #[arg(long, value_name = "paper|links", value_parser = parse_reward)]
+    #[arg(long, value_name = "paper|links|sparse", value_parser = parse_reward)]
     pub reward: Option<TrainingReward>,
     /// Share of training episodes whose goal lies near their start, each joint within 0.05
     /// of its range (origami-sim's `Placement::near_goal_fraction`: a curriculum of goals

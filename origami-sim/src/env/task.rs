@@ -275,6 +275,13 @@ impl Score {
             TrainingReward::LinkDistance => {
                 -self.link_error_sum_m + if self.success { SUCCESS_BONUS } else { 0.0 }
             }
+            TrainingReward::Sparse => {
+                if self.success {
+                    0.0
+                } else {
+                    -1.0
+                }
+            }
         }
     }
 }
@@ -291,14 +298,20 @@ pub enum TrainingReward {
     /// a root turned by a push costs what it moves the links, not 10 times its angle in
     /// radians, which dwarfs the joint terms and makes touching the ruler a loss.
     LinkDistance,
+    /// Ours: -1 for every step not solved, 0 for a solved one (the success test alone, as
+    /// Gymnasium-Robotics' Fetch tasks reward, for learning with hindsight goals). A push that
+    /// moves the object the wrong way then costs nothing more than staying away does, where
+    /// the dense rewards charge for it and make leaving the object alone the safest policy.
+    Sparse,
 }
 
 impl TrainingReward {
-    /// The name used on command lines and in run files: `paper` or `links`.
+    /// The name used on command lines and in run files: `paper`, `links` or `sparse`.
     pub fn name(self) -> &'static str {
         match self {
             Self::Paper => "paper",
             Self::LinkDistance => "links",
+            Self::Sparse => "sparse",
         }
     }
 
@@ -307,8 +320,9 @@ impl TrainingReward {
         match name {
             "paper" => Ok(Self::Paper),
             "links" => Ok(Self::LinkDistance),
+            "sparse" => Ok(Self::Sparse),
             other => Err(OrigamiError::invalid(format!(
-                "training reward {other:?} is not known (known: paper, links)"
+                "training reward {other:?} is not known (known: paper, links, sparse)"
             ))),
         }
     }
@@ -490,6 +504,41 @@ mod tests {
         let neg = UnitQuaternion::new_unchecked(-b.into_inner());
         assert!((quaternion_distance(&a, &neg) - 0.7).abs() < 1e-9);
         assert_eq!(quaternion_distance(&a, &a), 0.0);
+    }
+
+    #[test]
+    fn the_sparse_reward_is_the_success_test_alone_and_names_round_trip() {
+        let unsolved = Score {
+            reward: -3.0,
+            success: false,
+            max_link_error_m: 0.05,
+            root_position_error_m: 0.01,
+            root_angle_error_rad: 0.1,
+            joint_error: 1.0,
+            link_error_sum_m: 0.08,
+        };
+        let solved = Score {
+            success: true,
+            max_link_error_m: 0.005,
+            link_error_sum_m: 0.012,
+            ..unsolved
+        };
+        assert_eq!(unsolved.reward_of(TrainingReward::Sparse), -1.0);
+        assert_eq!(solved.reward_of(TrainingReward::Sparse), 0.0);
+        assert_eq!(unsolved.reward_of(TrainingReward::LinkDistance), -0.08);
+        assert_eq!(
+            solved.reward_of(TrainingReward::LinkDistance),
+            -0.012 + 10.0
+        );
+        assert_eq!(solved.reward_of(TrainingReward::Paper), -3.0);
+        for r in [
+            TrainingReward::Paper,
+            TrainingReward::LinkDistance,
+            TrainingReward::Sparse,
+        ] {
+            assert_eq!(TrainingReward::parse(r.name()).unwrap(), r);
+        }
+        assert!(TrainingReward::parse("dense").is_err());
     }
 
     #[test]
