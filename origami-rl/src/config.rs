@@ -58,7 +58,9 @@ pub struct SacConfig {
     /// its k): each finished episode's transitions are stored this many more times, each
     /// asking for a state the episode reached later, scored by the environment's
     /// `GoalRelabel`. Ours; 0 (the default): plain SAC. Needs a goal-relabelling environment;
-    /// not with demonstrations or DAgger, whose labelled rows must be the buffer's first.
+    /// demonstrations are relabelled like any episode, but then they can be neither sampled
+    /// apart (`demo_ratio`) nor cloned (`bc_weight`), and DAgger is refused: those need the
+    /// demonstration rows first in the buffer.
     pub her_future_goals: usize,
     /// Actor learning rate (CleanRL: 3e-4).
     pub policy_lr: f64,
@@ -204,10 +206,12 @@ impl SacConfig {
         {
             return bad("log_std_min/log_std_max", "need finite min < max");
         }
-        if self.her_future_goals > 0 && (self.demo_steps > 0 || self.dagger_steps > 0) {
+        let labels_needed = self.dagger_steps > 0
+            || (self.demo_steps > 0 && (self.demo_ratio > 0.0 || self.bc_weight > 0.0));
+        if self.her_future_goals > 0 && labels_needed {
             return bad(
                 "her_future_goals",
-                "cannot be combined with demo_steps or dagger_steps (their labelled rows must come first in the buffer)",
+                "cannot be combined with dagger_steps, nor with demo_steps sampled by demo_ratio or cloned by bc_weight (their rows must come first in the buffer, and relabelled copies interleave)",
             );
         }
         if self.her_future_goals > 64 {

@@ -212,7 +212,7 @@ pub fn run_with_envs<E: Env>(
                     "labels" => Ok(arrays.take_optional(k)),
                     _ => arrays.take(k, &path).map(Some),
                 })?;
-                if replay.labelled() == 0 {
+                if replay.labelled() == 0 && cfg.her_future_goals == 0 {
                     replay.label_with_actions(ck.meta.progress.demo_transitions as usize)?;
                 }
             }
@@ -275,8 +275,10 @@ pub fn run_with_envs<E: Env>(
         // stay the buffer's first rows (a checkpoint from before labels has none; the
         // sampler then falls back to the actions taken, the same thing).
         let labels = if demo_phase {
-            (replay.labelled() == replay.len() && replay.len() + n <= replay.capacity())
-                .then_some(&actions[..])
+            (cfg.her_future_goals == 0
+                && replay.labelled() == replay.len()
+                && replay.len() + n <= replay.capacity())
+            .then_some(&actions[..])
         } else {
             labels.as_deref()
         };

@@ -366,3 +366,44 @@ fn a_resume_sets_the_budget_up_or_down() {
     assert_eq!((s.steps, saved_total(dir.path())), (2_000, 600));
     assert_eq!(read(dir.path(), "progress.csv").lines().count(), rows);
 }
+
+#[test]
+fn demonstrations_are_relabelled_like_any_episode_unless_they_must_stay_apart() {
+    let cfg = SacConfig {
+        total_steps: 1_200,
+        demo_steps: 1_200,
+        learning_starts: 1_200,
+        her_future_goals: 2,
+        ..point_mass_config()
+    };
+    let (s, _, ck) = run_with_expert(&cfg);
+    let (len, _) = ck.meta.replay.unwrap();
+    let mut arrays = ck.replay.unwrap();
+    let terminated = arrays.take("terminated", Path::new("replay.bin")).unwrap();
+    // Every finished episode's steps come back twice more; the episodes still under way at
+    // the end have not been relabelled yet.
+    assert!(len > 1_200 + 2 * 900 && len <= 3 * 1_200, "{len} rows");
+    assert!(terminated.iter().filter(|&&t| t > 0.5).count() as u64 > s.episodes);
+    assert!(arrays.take_optional("labels").is_none_or(|l| l.is_empty()));
+    for bad in [
+        SacConfig {
+            demo_ratio: 0.5,
+            ..cfg.clone()
+        },
+        SacConfig {
+            bc_weight: 1.0,
+            ..cfg.clone()
+        },
+        SacConfig {
+            dagger_steps: 100,
+            ..cfg.clone()
+        },
+    ] {
+        assert!(
+            bad.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("her_future_goals")
+        );
+    }
+}
