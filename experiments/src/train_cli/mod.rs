@@ -69,6 +69,12 @@ pub struct TrainArgs {
     /// run's own]. `evaluate` always scores with the paper's reward.
     #[arg(long, value_name = "W")]
     pub shaping: Option<f64>,
+    /// γ_s of the approach shaping, the discount of its potential difference (origami-sim's
+    /// `EnvConfig::shaping_gamma`) [default: 0.99, SAC's γ, which leaves the optimal policies
+    /// unchanged; 1 rewards plain progress toward the contact point, which a learner with
+    /// γ < 1 values as a standing preference for being near it; with --resume, the run's own].
+    #[arg(long, value_name = "G")]
+    pub shaping_gamma: Option<f64>,
     /// Observe the root's planar displacement (dx, dy, dyaw) from its target besides the
     /// paper's observation (origami-sim's `EnvConfig::root_pose_obs`; ours) [default: off;
     /// with --resume, the run's own].
@@ -199,21 +205,33 @@ impl TrainArgs {
                 "--shaping {w}: a weight >= 0 per metre"
             )));
         }
+        if let Some(g) = self.shaping_gamma
+            && !(0.0..=1.0).contains(&g)
+        {
+            return Err(OrigamiError::invalid(format!(
+                "--shaping-gamma {g}: a discount in [0, 1]"
+            )));
+        }
         let Some(run) = self.resumed_run()? else {
             return Ok(Shaping {
                 weight: self.shaping.unwrap_or(0.0),
-                ..Shaping::OFF
+                gamma: self.shaping_gamma.unwrap_or(Shaping::OFF.gamma),
             });
         };
         let saved = Shaping {
             weight: run.number("approach_shaping", 0.0)?,
             gamma: run.number("shaping_gamma", Shaping::LEGACY_GAMMA)?,
         };
-        match self.shaping {
-            Some(given) if given != saved.weight => Err(OrigamiError::invalid(format!(
+        match (self.shaping, self.shaping_gamma) {
+            (Some(given), _) if given != saved.weight => Err(OrigamiError::invalid(format!(
                 "--shaping {given} cannot resume {}: that run was shaped with {}",
                 run.dir.display(),
                 saved.weight
+            ))),
+            (_, Some(given)) if given != saved.gamma => Err(OrigamiError::invalid(format!(
+                "--shaping-gamma {given} cannot resume {}: that run's shaping discount is {}",
+                run.dir.display(),
+                saved.gamma
             ))),
             _ => Ok(saved),
         }

@@ -210,6 +210,34 @@ fn a_resumed_run_keeps_its_shaping_and_bad_weights_are_refused() {
             .unwrap_err()
             .is_bad_input()
     );
+    // The discount: given, kept by a resume, refused when it would change or is no discount.
+    let plain = parse(&["--shaping", "50", "--shaping-gamma", "1"])
+        .shaping()
+        .unwrap();
+    assert_eq!((plain.weight, plain.gamma), (50.0, 1.0));
+    std::fs::write(
+        run.join("run.json"),
+        r#"{"extra": {"obs": "gt", "approach_shaping": 50, "shaping_gamma": 1.0}}"#,
+    )
+    .unwrap();
+    assert_eq!(parse(&["--resume", r]).shaping().unwrap(), plain);
+    assert_eq!(
+        parse(&["--resume", r, "--shaping-gamma", "1"])
+            .shaping()
+            .unwrap(),
+        plain
+    );
+    let e = parse(&["--resume", r, "--shaping-gamma", "0.99"])
+        .shaping()
+        .unwrap_err();
+    assert!(
+        e.is_bad_input() && e.to_string().contains("discount is 1"),
+        "{e}"
+    );
+    for bad in ["1.5", "-0.1", "NaN"] {
+        let e = parse(&["--shaping-gamma", bad]).shaping().unwrap_err();
+        assert!(e.is_bad_input(), "{bad}: {e}");
+    }
 }
 
 #[test]
