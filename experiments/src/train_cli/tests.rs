@@ -235,7 +235,8 @@ fn a_resumed_run_keeps_its_shaping_and_bad_weights_are_refused() {
         "{e}"
     );
     for bad in ["1.5", "-0.1", "NaN"] {
-        let e = parse(&["--shaping-gamma", bad]).shaping().unwrap_err();
+        let flag = format!("--shaping-gamma={bad}");
+        let e = parse(&[&flag]).shaping().unwrap_err();
         assert!(e.is_bad_input(), "{bad}: {e}");
     }
 }
