@@ -424,7 +424,6 @@ impl<E: Env> Collector<E> {
 mod tests {
     use super::*;
     use crate::point_mass::{GOAL_RADIUS_M, SUCCESS_BONUS, point_mass};
-    use origami_core::env::{BoxSpace, Info, Space};
 
     /// Rows of the replay array called `name`, `width` values each.
     fn rows(replay: &ReplayBuffer, name: &str, width: usize) -> Vec<Vec<f32>> {
@@ -502,27 +501,10 @@ mod tests {
         assert_eq!(one_episode(0).len(), 8);
     }
 
-    /// The point mass without its goal relabelling.
-    struct NoGoal(origami_core::env::TimeLimit<crate::point_mass::PointMass>);
-
-    impl Env for NoGoal {
-        fn observation_space(&self) -> &Space {
-            self.0.observation_space()
-        }
-        fn action_space(&self) -> &BoxSpace {
-            self.0.action_space()
-        }
-        fn reset(&mut self, seed: Option<u64>) -> Result<(Observation, Info)> {
-            self.0.reset(seed)
-        }
-        fn step(&mut self, action: &[f32]) -> Result<Step> {
-            self.0.step(action)
-        }
-    }
-
     #[test]
     fn hindsight_needs_an_environment_that_relabels() {
-        let mut c = Collector::new(vec![NoGoal(point_mass(8).unwrap())], 1).unwrap();
+        let no_goal = crate::point_mass::MapStep(point_mass(8).unwrap(), |_| {});
+        let mut c = Collector::new(vec![no_goal], 1).unwrap();
         let e = c.enable_hindsight(2).unwrap_err().to_string();
         assert!(e.contains("relabel"), "{e}");
         c.enable_hindsight(0).unwrap();

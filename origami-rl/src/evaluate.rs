@@ -114,30 +114,16 @@ pub fn evaluate<E: Env>(
 mod tests {
     use super::*;
     use crate::SacConfig;
+    use crate::point_mass::MapStep;
     use crate::point_mass::point_mass;
-    use origami_core::env::{BoxSpace, Info, Observation, Space, Step, TASK_REWARD};
+    use origami_core::env::{Step, TASK_REWARD};
     use rand::SeedableRng;
 
     /// The point mass with a training-only bonus of 1 per step on top of its reward, which
     /// it reports as the task reward the way a shaped environment does.
-    struct Shaped<E>(E);
-
-    impl<E: Env> Env for Shaped<E> {
-        fn observation_space(&self) -> &Space {
-            self.0.observation_space()
-        }
-        fn action_space(&self) -> &BoxSpace {
-            self.0.action_space()
-        }
-        fn reset(&mut self, seed: Option<u64>) -> Result<(Observation, Info)> {
-            self.0.reset(seed)
-        }
-        fn step(&mut self, action: &[f32]) -> Result<Step> {
-            let mut s = self.0.step(action)?;
-            s.info.set_extra(TASK_REWARD, s.reward);
-            s.reward += 1.0;
-            Ok(s)
-        }
+    fn shaped(s: &mut Step) {
+        s.info.set_extra(TASK_REWARD, s.reward);
+        s.reward += 1.0;
     }
 
     #[test]
@@ -152,7 +138,14 @@ mod tests {
         let dev = cfg.backend.device().unwrap();
         let sac = Sac::new(&cfg, 4, &space, &dev, &mut rng).unwrap();
         let a = evaluate(&sac, &mut plain, 3, 9, 100).unwrap();
-        let b = evaluate(&sac, &mut Shaped(point_mass(30).unwrap()), 3, 9, 100).unwrap();
+        let b = evaluate(
+            &sac,
+            &mut MapStep(point_mass(30).unwrap(), shaped),
+            3,
+            9,
+            100,
+        )
+        .unwrap();
         assert_eq!(a, b);
         // Without the extra the bonus would count: +1 for every step taken.
         assert!(a.episodes.iter().all(|e| e.steps > 0));

@@ -179,6 +179,29 @@ impl GoalRelabel for PointGoal {
     }
 }
 
+/// A test environment: `E` with every step passed through a function, and no goal
+/// relabelling whatever `E` offers.
+#[cfg(test)]
+pub(crate) struct MapStep<E>(pub E, pub fn(&mut Step));
+
+#[cfg(test)]
+impl<E: Env> Env for MapStep<E> {
+    fn observation_space(&self) -> &Space {
+        self.0.observation_space()
+    }
+    fn action_space(&self) -> &BoxSpace {
+        self.0.action_space()
+    }
+    fn reset(&mut self, seed: Option<u64>) -> Result<(Observation, Info)> {
+        self.0.reset(seed)
+    }
+    fn step(&mut self, action: &[f32]) -> Result<Step> {
+        let mut s = self.0.step(action)?;
+        (self.1)(&mut s);
+        Ok(s)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
