@@ -27,6 +27,31 @@ fn parse(argv: &[&str]) -> TrainArgs {
         .args
 }
 
+/// A temporary run directory for the resume tests, whose `run.json` each test rewrites.
+struct RunDir {
+    _tmp: tempfile::TempDir,
+    path: PathBuf,
+}
+
+impl RunDir {
+    fn new() -> Self {
+        let tmp = tempfile::tempdir().unwrap();
+        let path = tmp.path().join("run");
+        std::fs::create_dir(&path).unwrap();
+        Self { _tmp: tmp, path }
+    }
+
+    /// The directory as `--resume` takes it.
+    fn arg(&self) -> &str {
+        self.path.to_str().unwrap()
+    }
+
+    /// Writes `json` as the run's `run.json`.
+    fn save(&self, json: &str) {
+        std::fs::write(self.path.join("run.json"), json).unwrap();
+    }
+}
+
 #[test]
 fn flags_override_the_config_file_which_overrides_the_defaults() {
     let dir = tempfile::tempdir().unwrap();
@@ -164,16 +189,10 @@ fn train_main_writes_a_run_that_evaluate_and_plot_curves_read() {
 
 #[test]
 fn a_resumed_run_keeps_its_shaping_and_bad_weights_are_refused() {
-    let dir = tempfile::tempdir().unwrap();
-    let run = dir.path().join("run");
-    std::fs::create_dir(&run).unwrap();
-    let r = run.to_str().unwrap();
+    let run = RunDir::new();
+    let r = run.arg();
     let weight = |args: &[&str]| parse(args).shaping().unwrap().weight;
-    std::fs::write(
-        run.join("run.json"),
-        r#"{"extra": {"obs": "gt", "approach_shaping": 1.5, "shaping_gamma": 0.9}}"#,
-    )
-    .unwrap();
+    run.save(r#"{"extra": {"obs": "gt", "approach_shaping": 1.5, "shaping_gamma": 0.9}}"#);
     let saved = parse(&["--resume", r]).shaping().unwrap();
     assert_eq!((saved.weight, saved.gamma), (1.5, 0.9));
     assert_eq!(weight(&["--resume", r, "--shaping", "1.5"]), 1.5);
@@ -182,15 +201,11 @@ fn a_resumed_run_keeps_its_shaping_and_bad_weights_are_refused() {
         .unwrap_err();
     assert!(e.is_bad_input() && e.to_string().contains("1.5"), "{e}");
     // Shaped runs from before the discount was saved used SAC's.
-    std::fs::write(
-        run.join("run.json"),
-        r#"{"extra": {"obs": "gt", "approach_shaping": 50}}"#,
-    )
-    .unwrap();
+    run.save(r#"{"extra": {"obs": "gt", "approach_shaping": 50}}"#);
     let legacy = parse(&["--resume", r]).shaping().unwrap();
     assert_eq!((legacy.weight, legacy.gamma), (50.0, Shaping::LEGACY_GAMMA));
     // Runs from before the flag existed were not shaped.
-    std::fs::write(run.join("run.json"), r#"{"extra": {"obs": "gt"}}"#).unwrap();
+    run.save(r#"{"extra": {"obs": "gt"}}"#);
     assert_eq!(weight(&["--resume", r]), 0.0);
     assert_eq!(parse(&[]).shaping().unwrap(), Shaping::OFF);
     let new = parse(&["--shaping", "50"]).shaping().unwrap();
@@ -215,11 +230,7 @@ fn a_resumed_run_keeps_its_shaping_and_bad_weights_are_refused() {
         .shaping()
         .unwrap();
     assert_eq!((plain.weight, plain.gamma), (50.0, 1.0));
-    std::fs::write(
-        run.join("run.json"),
-        r#"{"extra": {"obs": "gt", "approach_shaping": 50, "shaping_gamma": 1.0}}"#,
-    )
-    .unwrap();
+    run.save(r#"{"extra": {"obs": "gt", "approach_shaping": 50, "shaping_gamma": 1.0}}"#);
     assert_eq!(parse(&["--resume", r]).shaping().unwrap(), plain);
     assert_eq!(
         parse(&["--resume", r, "--shaping-gamma", "1"])
@@ -243,35 +254,25 @@ fn a_resumed_run_keeps_its_shaping_and_bad_weights_are_refused() {
 
 #[test]
 fn a_resumed_run_keeps_its_root_pose_observation() {
-    let dir = tempfile::tempdir().unwrap();
-    let run = dir.path().join("run");
-    std::fs::create_dir(&run).unwrap();
-    let r = run.to_str().unwrap();
+    let run = RunDir::new();
+    let r = run.arg();
     let root_pose = |args: &[&str]| parse(args).root_pose();
     assert!(!root_pose(&[]).unwrap());
     assert!(root_pose(&["--root-pose"]).unwrap());
     // Runs from before the flag did not observe it; a flag cannot widen their networks.
-    std::fs::write(run.join("run.json"), r#"{"extra": {"obs": "gt"}}"#).unwrap();
+    run.save(r#"{"extra": {"obs": "gt"}}"#);
     assert!(!root_pose(&["--resume", r]).unwrap());
     let e = root_pose(&["--resume", r, "--root-pose"]).unwrap_err();
     assert!(
         e.is_bad_input() && e.to_string().contains("--root-pose"),
         "{e}"
     );
-    std::fs::write(
-        run.join("run.json"),
-        r#"{"extra": {"obs": "gt", "root_pose_obs": true, "approach_shaping": 50}}"#,
-    )
-    .unwrap();
+    run.save(r#"{"extra": {"obs": "gt", "root_pose_obs": true, "approach_shaping": 50}}"#);
     let opts = parse(&["--resume", r]).env_options().unwrap();
     assert!(opts.root_pose_obs);
     assert_eq!(opts.shaping.weight, 50.0);
     assert!(root_pose(&["--resume", r, "--root-pose"]).unwrap());
-    std::fs::write(
-        run.join("run.json"),
-        r#"{"extra": {"obs": "gt", "root_pose_obs": "yes"}}"#,
-    )
-    .unwrap();
+    run.save(r#"{"extra": {"obs": "gt", "root_pose_obs": "yes"}}"#);
     let e = root_pose(&["--resume", r]).unwrap_err();
     assert!(e.to_string().contains("extra.root_pose_obs"), "{e}");
 }
@@ -279,10 +280,8 @@ fn a_resumed_run_keeps_its_root_pose_observation() {
 #[test]
 fn a_resumed_run_keeps_its_training_reward() {
     use origami_sim::TrainingReward;
-    let dir = tempfile::tempdir().unwrap();
-    let run = dir.path().join("run");
-    std::fs::create_dir(&run).unwrap();
-    let r = run.to_str().unwrap();
+    let run = RunDir::new();
+    let r = run.arg();
     let reward = |args: &[&str]| parse(args).reward();
     assert_eq!(reward(&[]).unwrap(), TrainingReward::Paper);
     assert_eq!(
@@ -294,32 +293,22 @@ fn a_resumed_run_keeps_its_training_reward() {
     };
     assert!(e.to_string().contains("paper, links"), "{e}");
     // Runs from before the flag learnt from the paper's reward.
-    std::fs::write(run.join("run.json"), r#"{"extra": {"obs": "gt"}}"#).unwrap();
+    run.save(r#"{"extra": {"obs": "gt"}}"#);
     assert_eq!(reward(&["--resume", r]).unwrap(), TrainingReward::Paper);
     let e = reward(&["--resume", r, "--reward", "links"]).unwrap_err();
     assert!(e.is_bad_input() && e.to_string().contains("paper"), "{e}");
-    std::fs::write(
-        run.join("run.json"),
-        r#"{"extra": {"obs": "gt", "training_reward": "links"}}"#,
-    )
-    .unwrap();
+    run.save(r#"{"extra": {"obs": "gt", "training_reward": "links"}}"#);
     let opts = parse(&["--resume", r]).env_options().unwrap();
     assert_eq!(opts.reward, TrainingReward::LinkDistance);
-    std::fs::write(
-        run.join("run.json"),
-        r#"{"extra": {"obs": "gt", "training_reward": "fast"}}"#,
-    )
-    .unwrap();
+    run.save(r#"{"extra": {"obs": "gt", "training_reward": "fast"}}"#);
     let e = reward(&["--resume", r]).unwrap_err();
     assert!(e.to_string().contains("extra.training_reward"), "{e}");
 }
 
 #[test]
 fn a_resumed_run_keeps_its_near_goals_and_evaluations_drop_them() {
-    let dir = tempfile::tempdir().unwrap();
-    let run = dir.path().join("run");
-    std::fs::create_dir(&run).unwrap();
-    let r = run.to_str().unwrap();
+    let run = RunDir::new();
+    let r = run.arg();
     let near = |args: &[&str]| parse(args).near_goals();
     assert_eq!(near(&[]).unwrap(), 0.0);
     assert_eq!(near(&["--near-goals", "0.5"]).unwrap(), 0.5);
@@ -327,11 +316,7 @@ fn a_resumed_run_keeps_its_near_goals_and_evaluations_drop_them() {
         let flag = format!("--near-goals={bad}");
         assert!(near(&[flag.as_str()]).unwrap_err().is_bad_input());
     }
-    std::fs::write(
-        run.join("run.json"),
-        r#"{"extra": {"obs": "gt", "near_goal_fraction": 0.5}}"#,
-    )
-    .unwrap();
+    run.save(r#"{"extra": {"obs": "gt", "near_goal_fraction": 0.5}}"#);
     let opts = parse(&["--resume", r]).env_options().unwrap();
     assert_eq!(opts.near_goals, 0.5);
     assert_eq!(opts.evaluated().near_goals, 0.0);
@@ -339,6 +324,6 @@ fn a_resumed_run_keeps_its_near_goals_and_evaluations_drop_them() {
     let e = near(&["--resume", r, "--near-goals", "0.2"]).unwrap_err();
     assert!(e.is_bad_input() && e.to_string().contains("0.5"), "{e}");
     // Runs from before the flag had none.
-    std::fs::write(run.join("run.json"), r#"{"extra": {"obs": "gt"}}"#).unwrap();
+    run.save(r#"{"extra": {"obs": "gt"}}"#);
     assert_eq!(near(&["--resume", r]).unwrap(), 0.0);
 }
