@@ -273,6 +273,11 @@ impl<E: Env> Collector<E> {
         &self.envs
     }
 
+    /// The reset seed of environment `i`'s current episode.
+    pub fn episode_seed(&self, i: usize) -> u64 {
+        episode_seed(self.base_seed, i, self.state.episodes_started[i] - 1)
+    }
+
     /// Steps taken so far in environment `i`'s current episode (0 right after a reset).
     pub fn episode_len(&self, i: usize) -> usize {
         self.state.episode_actions[i].len() / self.act_dim.max(1)

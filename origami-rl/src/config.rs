@@ -62,6 +62,17 @@ pub struct SacConfig {
     /// apart (`demo_ratio`) nor cloned (`bc_weight`), and DAgger is refused: those need the
     /// demonstration rows first in the buffer.
     pub her_future_goals: usize,
+    /// Jump-start roll-ins (JSRL, Uchendu et al. 2023, its "random" switching with a
+    /// linearly shrinking horizon): a training episode's first h steps are acted by the
+    /// run's demonstrator and the rest by the learner, with h drawn uniformly from 0 to a
+    /// cap that falls linearly from `guide_horizon` at step 0 to 0 at `guide_steps`, so the
+    /// learner first acts in states the expert has brought near success and then from ever
+    /// earlier ones. The roll-in steps enter the replay buffer like any others (unlabelled).
+    /// Evaluations never have them. Ours; 0 (the default): none.
+    pub guide_horizon: usize,
+    /// Environment steps over which the roll-in cap of `guide_horizon` falls to 0; episodes
+    /// reset after it are the learner's alone. Needs `guide_horizon > 0` and a demonstrator.
+    pub guide_steps: u64,
     /// Actor learning rate (CleanRL: 3e-4).
     pub policy_lr: f64,
     /// Critic learning rate (CleanRL: 1e-3).
@@ -124,6 +135,8 @@ impl Default for SacConfig {
             demo_ratio: 0.0,
             bc_weight: 0.0,
             her_future_goals: 0,
+            guide_horizon: 0,
+            guide_steps: 0,
             policy_lr: 3e-4,
             q_lr: 1e-3,
             alpha_lr: 1e-3,
@@ -218,6 +231,18 @@ impl SacConfig {
             return bad(
                 "her_future_goals",
                 "at most 64 relabelled copies per transition",
+            );
+        }
+        if (self.guide_horizon > 0) != (self.guide_steps > 0) {
+            return bad(
+                "guide_horizon/guide_steps",
+                "set both (the roll-in cap and the steps over which it falls to 0) or neither",
+            );
+        }
+        if self.guide_horizon > 0 && self.dagger_steps > 0 {
+            return bad(
+                "guide_horizon",
+                "cannot be combined with dagger_steps (the DAgger phase's policy acts and the expert only labels)",
             );
         }
         if !(self.demo_ratio.is_finite() && (0.0..=1.0).contains(&self.demo_ratio)) {

@@ -142,10 +142,11 @@ pub fn run_with_envs<E: Env>(
     mut demonstrator: Option<&mut dyn Demonstrator<E>>,
 ) -> Result<Summary> {
     let needs_demonstrator = |c: &SacConfig| {
-        if (c.demo_steps > 0 || c.dagger_steps > 0) && demonstrator.is_none() {
+        if (c.demo_steps > 0 || c.dagger_steps > 0 || c.guide_horizon > 0) && demonstrator.is_none()
+        {
             Err(OrigamiError::invalid(format!(
-                "config demo_steps = {}, dagger_steps = {}: this run has no demonstrator to act or label for them (set both to 0)",
-                c.demo_steps, c.dagger_steps
+                "config demo_steps = {}, dagger_steps = {}, guide_horizon = {}: this run has no demonstrator to act or label for them (set them to 0)",
+                c.demo_steps, c.dagger_steps, c.guide_horizon
             )))
         } else {
             Ok(())
@@ -271,6 +272,21 @@ pub fn run_with_envs<E: Env>(
             normals(&mut rng, n * act_dim, &mut noise);
             sac.act(collector.obs(), n, Some(&noise))?
         };
+        let mut actions = actions;
+        if let Some(d) = demonstrator.as_deref_mut().filter(|_| !demo_phase) {
+            for i in 0..n {
+                let h = guide_len(&cfg, progress.step, collector.episode_seed(i));
+                if collector.episode_len(i) < h {
+                    demo_action(
+                        d,
+                        &collector,
+                        i,
+                        &space,
+                        &mut actions[i * act_dim..][..act_dim],
+                    )?;
+                }
+            }
+        }
         // A demonstration is labelled by its own action, stored only while the labels can
         // stay the buffer's first rows (a checkpoint from before labels has none; the
         // sampler then falls back to the actions taken, the same thing).
@@ -315,6 +331,10 @@ pub fn run_with_envs<E: Env>(
         let sps =
             (progress.step - session_start_step) as f64 / session.elapsed().as_secs_f64().max(1e-9);
         if progress.step >= progress.next_log {
+            if cfg.guide_horizon > 0 {
+                let cap = guide_cap(&cfg, progress.step) as f64;
+                logs.tb.scalar("charts/guide_cap", cap, progress.step)?;
+            }
             log_progress(&mut logs, &progress, sac.updates(), sps)?;
             progress.next_log = next_boundary(progress.step, cfg.log_interval);
         }
@@ -367,19 +387,61 @@ fn demo_actions<E: Env>(
     collector: &Collector<E>,
     space: &origami_core::env::BoxSpace,
 ) -> Result<Vec<f32>> {
-    let (low, high) = (space.low(), space.high());
-    let mut out = Vec::with_capacity(collector.num_envs() * space.dim());
-    for (i, env) in collector.envs().iter().enumerate() {
-        let a = d.act(i, env, collector.episode_len(i) == 0)?;
-        if a.len() != space.dim() || a.iter().any(|v| !v.is_finite()) {
-            return Err(OrigamiError::Env(format!(
-                "demonstrator gave environment {i} the action {a:?}: expected {} finite values",
-                space.dim()
-            )));
-        }
-        out.extend(a.iter().enumerate().map(|(k, v)| v.clamp(low[k], high[k])));
+    let dim = space.dim();
+    let mut out = vec![0.0; collector.num_envs() * dim];
+    for (i, row) in out.chunks_mut(dim.max(1)).enumerate() {
+        demo_action(d, collector, i, space, row)?;
     }
     Ok(out)
+}
+
+/// Writes the demonstrator's action for environment `i`, clamped into the action space, to
+/// `out`.
+fn demo_action<E: Env>(
+    d: &mut dyn Demonstrator<E>,
+    collector: &Collector<E>,
+    i: usize,
+    space: &origami_core::env::BoxSpace,
+    out: &mut [f32],
+) -> Result<()> {
+    let (low, high) = (space.low(), space.high());
+    let a = d.act(i, &collector.envs()[i], collector.episode_len(i) == 0)?;
+    if a.len() != space.dim() || a.iter().any(|v| !v.is_finite()) {
+        return Err(OrigamiError::Env(format!(
+            "demonstrator gave environment {i} the action {a:?}: expected {} finite values",
+            space.dim()
+        )));
+    }
+    for (k, (o, v)) in out.iter_mut().zip(&a).enumerate() {
+        *o = v.clamp(low[k], high[k]);
+    }
+    Ok(())
+}
+
+/// Mixed into an episode's seed for its jump-start draw, so that the roll-in length is a
+/// function of the episode and the run's step alone (nothing for a checkpoint to keep).
+const GUIDE_SALT: u64 = 0x4a53_524c_5f68_6f72;
+
+/// The jump-start roll-in cap at run step `step`: [`SacConfig::guide_horizon`] at 0, falling
+/// linearly to 0 at [`SacConfig::guide_steps`].
+fn guide_cap(cfg: &SacConfig, step: u64) -> usize {
+    if step >= cfg.guide_steps {
+        return 0;
+    }
+    let left = u128::from(cfg.guide_steps - step);
+    (cfg.guide_horizon as u128 * left / u128::from(cfg.guide_steps)) as usize
+}
+
+/// How many first steps of the episode reset with `episode_seed` the demonstrator acts, asked
+/// at run step `step`: a uniform draw from 0 to [`guide_cap`] fixed by the episode's seed.
+/// It never grows as the cap falls, so the roll-in stays one unbroken prefix of the episode.
+fn guide_len(cfg: &SacConfig, step: u64, episode_seed: u64) -> usize {
+    let cap = guide_cap(cfg, step) as u128;
+    if cap == 0 {
+        return 0;
+    }
+    let u = u128::from(crate::collector::splitmix64(episode_seed ^ GUIDE_SALT));
+    ((u * (cap + 1)) >> 64) as usize
 }
 
 /// The config of the run: the caller's for a new run (into an empty or new folder), the saved

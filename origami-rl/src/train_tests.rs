@@ -98,7 +98,23 @@ fn a_run_with_hindsight_goals_resumes_as_if_never_stopped() {
     stopped_and_resumed_runs_match(2, 45);
 }
 
+#[test]
+fn a_run_with_jump_start_roll_ins_resumes_as_if_never_stopped() {
+    // Roll-in lengths follow from the episode's seed and the run's step, and the
+    // demonstrator is memoryless, so nothing beyond the usual checkpoint is needed.
+    stopped_and_resumed_runs_match_with(0, 45, 30, 2_000);
+}
+
 fn stopped_and_resumed_runs_match(her_future_goals: usize, max_steps: usize) {
+    stopped_and_resumed_runs_match_with(her_future_goals, max_steps, 0, 0);
+}
+
+fn stopped_and_resumed_runs_match_with(
+    her_future_goals: usize,
+    max_steps: usize,
+    guide_horizon: usize,
+    guide_steps: u64,
+) {
     let cfg = SacConfig {
         total_steps: 3_000,
         env_steps_per_update: 4,
@@ -106,9 +122,16 @@ fn stopped_and_resumed_runs_match(her_future_goals: usize, max_steps: usize) {
         checkpoint_interval: 1_000,
         log_interval: 250,
         her_future_goals,
+        guide_horizon,
+        guide_steps,
         ..point_mass_config()
     };
     let make = |_seed: u64| point_mass(max_steps);
+    let mut expert = Expert { first_steps: 0 };
+    let mut run = |make, cfg: &SacConfig, dir: &Path, opts: &RunOptions| {
+        let d: Option<&mut dyn Demonstrator<_>> = (guide_horizon > 0).then_some(&mut expert);
+        run_with_demonstrator(make, cfg, dir, opts, d)
+    };
     let root = tempfile::tempdir().unwrap();
     let (a, b) = (root.path().join("a"), root.path().join("b"));
     let opts = RunOptions::default();
@@ -310,6 +333,93 @@ fn demonstration_steps_without_a_demonstrator_are_refused_before_anything_is_wri
     let e = run(|_| point_mass(50), &cfg, &dir, &RunOptions::default()).unwrap_err();
     assert!(e.to_string().contains("dagger_steps"), "{e}");
     assert!(!dir.exists());
+    let cfg = SacConfig {
+        guide_horizon: 10,
+        guide_steps: 1_000,
+        ..point_mass_config()
+    };
+    let e = run(|_| point_mass(50), &cfg, &dir, &RunOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("guide_horizon"), "{e}");
+    assert!(!dir.exists());
+    // A horizon with no steps to shrink over, and roll-ins in a DAgger phase, cannot work.
+    for bad in [
+        SacConfig {
+            guide_horizon: 10,
+            ..point_mass_config()
+        },
+        SacConfig {
+            guide_horizon: 10,
+            guide_steps: 1_000,
+            dagger_steps: 100,
+            ..point_mass_config()
+        },
+    ] {
+        let e = bad.validate().unwrap_err().to_string();
+        assert!(e.contains("guide_horizon"), "{e}");
+    }
+}
+
+#[test]
+fn jump_start_roll_ins_act_with_the_demonstrator_for_a_prefix_that_shrinks_to_nothing() {
+    // One environment, random learner actions (learning never starts), so row r of the
+    // buffer is run step r, and a row acted by the expert is one whose action is the
+    // expert's for its observation (a uniform action is that with probability 0).
+    let (horizon, guide_steps) = (20usize, 2_000u64);
+    let cfg = SacConfig {
+        total_steps: 3_000,
+        num_envs: 1,
+        learning_starts: 3_000,
+        guide_horizon: horizon,
+        guide_steps,
+        eval_interval: 0,
+        final_eval_episodes: 1,
+        ..point_mass_config()
+    };
+    let (s, expert, ck) = run_with_expert(&cfg);
+    assert_eq!(s.updates, 0);
+    let mut arrays = ck.replay.unwrap();
+    let path = Path::new("replay.bin");
+    let obs = arrays.take("obs", path).unwrap();
+    let next = arrays.take("next_obs", path).unwrap();
+    let actions = arrays.take("actions", path).unwrap();
+    assert_eq!(actions.len(), 2 * 3_000);
+    let guided: Vec<bool> = obs
+        .chunks(4)
+        .zip(actions.chunks(2))
+        .map(|(o, a)| a == &PointMass::expert_action(o)[..])
+        .collect();
+    // Episodes start where a row does not continue the one before it.
+    let mut starts = vec![0];
+    starts.extend((1..3_000).filter(|&r| obs[4 * r..4 * r + 4] != next[4 * (r - 1)..4 * r]));
+    starts.push(3_000);
+    let mut prefixes = Vec::new();
+    for w in starts.windows(2) {
+        let (t0, t1) = (w[0], w[1]);
+        let g = guided[t0..t1].iter().take_while(|&&g| g).count();
+        assert!(
+            guided[t0 + g..t1].iter().all(|&g| !g),
+            "episode at step {t0}: the expert acted again after the learner"
+        );
+        // The cap at the episode's first step: the horizon, shrinking linearly to 0.
+        let cap = horizon as f64 * (1.0 - t0 as f64 / guide_steps as f64);
+        assert!(
+            g as f64 <= cap.max(0.0),
+            "episode at step {t0}: {g} roll-in steps, cap {cap}"
+        );
+        prefixes.push((t0, g));
+    }
+    let early: Vec<usize> = prefixes
+        .iter()
+        .filter(|p| p.0 < 1_000)
+        .map(|p| p.1)
+        .collect();
+    assert!(
+        early.contains(&0) && early.iter().any(|&g| g >= 8),
+        "roll-ins of the first 1000 steps are not spread over 0..cap: {early:?}"
+    );
+    // The expert's first steps are the guided episodes' first steps.
+    let with_roll_in = prefixes.iter().filter(|p| p.1 > 0).count() as u64;
+    assert_eq!(expert.first_steps, with_roll_in);
 }
 
 #[test]
@@ -406,4 +516,36 @@ fn demonstrations_are_relabelled_like_any_episode_unless_they_must_stay_apart() 
                 .contains("her_future_goals")
         );
     }
+}
+
+#[test]
+fn roll_in_lengths_are_uniform_up_to_the_cap_and_never_grow_within_an_episode() {
+    let cfg = SacConfig {
+        guide_horizon: 9,
+        guide_steps: 1_000,
+        ..point_mass_config()
+    };
+    assert_eq!(guide_cap(&cfg, 0), 9);
+    assert_eq!(guide_cap(&cfg, 500), 4);
+    assert_eq!(guide_cap(&cfg, 1_000), 0);
+    let mut counts = [0usize; 10];
+    for seed in 0..10_000u64 {
+        let h0 = guide_len(&cfg, 0, seed);
+        counts[h0] += 1;
+        let mut last = h0;
+        for step in (0..=1_000).step_by(10) {
+            let h = guide_len(&cfg, step, seed);
+            assert!(
+                h <= last && h <= guide_cap(&cfg, step),
+                "seed {seed} step {step}"
+            );
+            last = h;
+        }
+        assert_eq!(last, 0);
+    }
+    // 1000 expected per value; 4 standard deviations is about 120.
+    assert!(
+        counts.iter().all(|&c| (880..=1_120).contains(&c)),
+        "{counts:?}"
+    );
 }

@@ -102,7 +102,17 @@ pub struct TrainArgs {
     /// ours) [default: 0].
     #[arg(long, value_name = "N")]
     pub dagger_steps: Option<u64>,
-    /// The scripted expert of `--demo-steps` and `--dagger-steps`: memoryless (imitable: its
+    /// Jump-start roll-ins (`SacConfig::guide_horizon`, JSRL; ours): each training episode's
+    /// first h steps are acted by the scripted expert, h uniform from 0 to a cap that falls
+    /// linearly from H to 0 over `--guide-steps` [default: 0, none]. Evaluations never
+    /// have them.
+    #[arg(long, value_name = "H")]
+    pub guide_horizon: Option<usize>,
+    /// Environment steps over which the roll-in cap of `--guide-horizon` falls to 0
+    /// (`SacConfig::guide_steps`) [default: 0].
+    #[arg(long, value_name = "N")]
+    pub guide_steps: Option<u64>,
+    /// The scripted expert of `--demo-steps`, `--dagger-steps` and `--guide-horizon`: memoryless (imitable: its
     /// action is a function of the state) or scripted (phased, with timers; the runs before
     /// this flag).
     #[arg(long, value_enum, default_value_t = crate::tasks::DemoPolicy::Memoryless)]
@@ -155,6 +165,12 @@ impl TrainArgs {
         }
         if let Some(v) = self.dagger_steps {
             cfg.dagger_steps = v;
+        }
+        if let Some(v) = self.guide_horizon {
+            cfg.guide_horizon = v;
+        }
+        if let Some(v) = self.guide_steps {
+            cfg.guide_steps = v;
         }
         cfg.validate()?;
         Ok(cfg)
