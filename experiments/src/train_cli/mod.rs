@@ -183,26 +183,20 @@ impl TrainArgs {
         let Some(run) = self.resumed_run()? else {
             return Ok(self.obs.unwrap_or(ObsMode::Origami));
         };
-        let (dir, path) = (&run.dir, &run.path);
-        let saved = run.json["extra"]["obs"].as_str().ok_or_else(|| {
-            OrigamiError::bad_file(
-                path,
-                Some("extra.obs"),
-                "the run does not name its observation mode",
-            )
-        })?;
-        let saved = <ObsMode as ValueEnum>::from_str(saved, false).map_err(|e| {
-            OrigamiError::bad_file(
-                path,
-                Some("extra.obs"),
-                format!("unknown mode {saved:?}: {e}"),
-            )
-        })?;
+        let saved = run
+            .named("obs", |name| <ObsMode as ValueEnum>::from_str(name, false))?
+            .ok_or_else(|| {
+                OrigamiError::bad_file(
+                    &run.path,
+                    Some("extra.obs"),
+                    "the run does not name its observation mode",
+                )
+            })?;
         match self.obs {
             Some(given) if given != saved => Err(OrigamiError::invalid(format!(
                 "--obs {} cannot resume {}: that run observes {}",
                 given.name(),
-                dir.display(),
+                run.dir.display(),
                 saved.name()
             ))),
             _ => Ok(saved),
@@ -277,23 +271,9 @@ impl TrainArgs {
         let Some(run) = self.resumed_run()? else {
             return Ok(self.reward.unwrap_or_default());
         };
-        let saved = match &run.json["extra"]["training_reward"] {
-            serde_json::Value::Null => TrainingReward::Paper,
-            v => v
-                .as_str()
-                .ok_or_else(|| {
-                    OrigamiError::bad_file(&run.path, Some("extra.training_reward"), "not a name")
-                })
-                .and_then(|name| {
-                    TrainingReward::parse(name).map_err(|e| {
-                        OrigamiError::bad_file(
-                            &run.path,
-                            Some("extra.training_reward"),
-                            e.to_string(),
-                        )
-                    })
-                })?,
-        };
+        let saved = run
+            .named("training_reward", TrainingReward::parse)?
+            .unwrap_or(TrainingReward::Paper);
         match self.reward {
             Some(given) if given != saved => Err(OrigamiError::invalid(format!(
                 "--reward {} cannot resume {}: that run learns from the {} reward",
@@ -387,6 +367,30 @@ impl SavedRun {
             v => v.as_f64().ok_or_else(|| {
                 OrigamiError::bad_file(&self.path, Some(&format!("extra.{key}")), "not a number")
             }),
+        }
+    }
+
+    /// `extra.KEY` as a name read by `parse`, None when the run has no such key.
+    fn named<T, D: std::fmt::Display>(
+        &self,
+        key: &str,
+        parse: impl FnOnce(&str) -> std::result::Result<T, D>,
+    ) -> Result<Option<T>> {
+        let at = format!("extra.{key}");
+        match &self.json["extra"][key] {
+            serde_json::Value::Null => Ok(None),
+            v => {
+                let name = v
+                    .as_str()
+                    .ok_or_else(|| OrigamiError::bad_file(&self.path, Some(&at), "not a name"))?;
+                parse(name).map(Some).map_err(|e| {
+                    OrigamiError::bad_file(
+                        &self.path,
+                        Some(&at),
+                        format!("unknown name {name:?}: {e}"),
+                    )
+                })
+            }
         }
     }
 

@@ -308,6 +308,19 @@ fn a_resumed_run_keeps_its_training_reward() {
     run.save(r#"{"extra": {"obs": "gt", "training_reward": "fast"}}"#);
     let e = reward(&["--resume", r]).unwrap_err();
     assert!(e.to_string().contains("extra.training_reward"), "{e}");
+    // The observation mode is read the same way, and a run must name it.
+    for (json, says) in [
+        (r#"{"extra": {"obs": "lidar"}}"#, "unknown name \"lidar\""),
+        (r#"{"extra": {"obs": 3}}"#, "not a name"),
+        (r#"{"extra": {}}"#, "does not name its observation mode"),
+    ] {
+        run.save(json);
+        let e = parse(&["--resume", r]).obs_mode().unwrap_err();
+        assert!(
+            e.is_bad_input() && e.to_string().contains("extra.obs") && e.to_string().contains(says),
+            "{json}: {e}"
+        );
+    }
 }
 
 #[test]
