@@ -271,13 +271,14 @@ fn frame_rays_answer_what_rapiers_query_pipeline_answers() {
 
 #[test]
 fn a_tracker_reusing_its_last_frame_sees_what_a_fresh_one_sees() {
-    // Random actions swing the arm over the ruler, hiding points of links that lie still, and
-    // now and then push a link: every frame, the tracker that reuses the hits of unmoved links
-    // must report bit for bit what a tracker with no past reports.
+    // Random actions swing the arm over the ruler, hiding and uncovering points of links that
+    // lie still, and now and then push a link: every frame, the tracker that reuses the hits
+    // (and, away from anything that moved, the answers) of unmoved links must report bit for
+    // bit what a tracker with no past reports.
     let mut env = SimEnv::new(EnvConfig::new(Task::Ruler), ObsMode::Gt).unwrap();
     let mut actions = ChaCha8Rng::seed_from_u64(7);
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let (mut still, mut moved, mut hidden_while_still) = (0, 0, 0);
+    let (mut still, mut moved, mut hidden_while_still, mut shown_while_still) = (0, 0, 0, 0);
     for seed in 0..3 {
         env.reset(Some(seed)).unwrap();
         let scene = env.scene().unwrap();
@@ -299,6 +300,10 @@ fn a_tracker_reusing_its_last_frame_sees_what_a_fresh_one_sees() {
                 t.points().iter().flatten().map(|v| v.to_bits()).collect()
             };
             assert_eq!(bits(&kept), bits(&fresh));
+            let uv_bits = |t: &Tracker| -> Vec<u64> {
+                t.uv().iter().flatten().map(|v| v.to_bits()).collect()
+            };
+            assert_eq!(uv_bits(&kept), uv_bits(&fresh));
             let unchanged = kept.links_unchanged();
             still += unchanged.iter().filter(|&&u| u).count();
             moved += unchanged.iter().filter(|&&u| !u).count();
@@ -306,6 +311,11 @@ fn a_tracker_reusing_its_last_frame_sees_what_a_fresh_one_sees() {
                 .iter()
                 .enumerate()
                 .filter(|(i, k)| unchanged[k.link] && last_visible[*i] && !kept.visible()[*i])
+                .count();
+            shown_while_still += kps
+                .iter()
+                .enumerate()
+                .filter(|(i, k)| unchanged[k.link] && !last_visible[*i] && kept.visible()[*i])
                 .count();
             last_visible.copy_from_slice(kept.visible());
         }
@@ -315,7 +325,7 @@ fn a_tracker_reusing_its_last_frame_sees_what_a_fresh_one_sees() {
         "{still} still, {moved} moved link-frames"
     );
     assert!(
-        hidden_while_still > 0,
-        "the arm never hid a point of a link lying still"
+        hidden_while_still > 0 && shown_while_still > 0,
+        "the arm hid {hidden_while_still} and uncovered {shown_while_still} points of links lying still"
     );
 }

@@ -36,6 +36,36 @@ pub struct CameraHit {
 /// the same first hit (the same shape tests, on every shape whose box the pixel falls in).
 pub struct FrameRays<'s> {
     boxes: Vec<RayBox<'s>>,
+    /// Pixel bounds, this frame's and the last one's, of every collider that moved since the
+    /// frame of the [`ColliderHistory`] the rays were built with (everything, without one).
+    moved_px: Vec<[f64; 4]>,
+}
+
+/// The colliders' poses and pixel bounds in a tracker's last frame, which tell the next frame
+/// which colliders moved ([`SimCamera::frame_rays_since`]).
+#[derive(Clone, Debug, Default)]
+pub struct ColliderHistory {
+    last: Vec<([u32; 7], [f64; 4])>,
+}
+
+impl ColliderHistory {
+    /// Forgets the last frame (a new scene or camera): every collider counts as moved.
+    pub fn clear(&mut self) {
+        self.last.clear();
+    }
+}
+
+/// Pixel bounds that cover every pixel.
+const ALL_PX: [f64; 4] = [
+    f64::NEG_INFINITY,
+    f64::NEG_INFINITY,
+    f64::INFINITY,
+    f64::INFINITY,
+];
+
+#[inline]
+fn px_covers(px: &[f64; 4], uv: [f64; 2]) -> bool {
+    uv[0] >= px[0] && uv[0] <= px[2] && uv[1] >= px[1] && uv[1] <= px[3]
 }
 
 /// One collider of a frame, with what culls rays against it.
@@ -53,7 +83,7 @@ struct RayBox<'s> {
 impl RayBox<'_> {
     #[inline]
     fn covers(&self, uv: [f64; 2]) -> bool {
-        uv[0] >= self.px[0] && uv[0] <= self.px[2] && uv[1] >= self.px[1] && uv[1] <= self.px[3]
+        px_covers(&self.px, uv)
     }
 }
 
@@ -61,6 +91,14 @@ impl RayBox<'_> {
 const CULL_SLACK_M: f64 = 1e-4;
 
 impl FrameRays<'_> {
+    /// Whether a collider that moved since the history's frame covers pixel `uv` now or
+    /// covered it then: only then can what the ray through `uv` meets have changed, for a
+    /// ray whose own target did not move (false for a NaN pixel).
+    #[inline]
+    pub fn moved_over(&self, uv: [f64; 2]) -> bool {
+        self.moved_px.iter().any(|px| px_covers(px, uv))
+    }
+
     /// The nearest collider the world-frame `ray` through pixel `uv` meets within
     /// [`MAX_RAY_M`], and where.
     fn first_hit(&self, ray: &Ray, uv: [f64; 2]) -> Option<(&RayBox<'_>, RayIntersection)> {
@@ -212,6 +250,44 @@ impl SimCamera {
 
     /// The ray casts of one frame of `scene` (build it once per frame, after the scene moved).
     pub fn frame_rays<'s>(&self, scene: &'s Scene) -> FrameRays<'s> {
+        let mut rays = self.frame_boxes(scene);
+        rays.moved_px.push(ALL_PX);
+        rays
+    }
+
+    /// [`Self::frame_rays`], telling which colliders moved since the frame of `history`
+    /// (every one when it is empty or holds another number of colliders), and updating it
+    /// to this frame. A camera that moved must clear it.
+    pub fn frame_rays_since<'s>(
+        &self,
+        scene: &'s Scene,
+        history: &mut ColliderHistory,
+    ) -> FrameRays<'s> {
+        let mut rays = self.frame_boxes(scene);
+        let same_scene = history.last.len() == rays.boxes.len();
+        if !same_scene {
+            rays.moved_px.push(ALL_PX);
+            history.last.clear();
+        }
+        for (j, b) in rays.boxes.iter().enumerate() {
+            let p = b.collider.position();
+            let (t, r) = (p.translation, p.rotation);
+            let bits = [t.x, t.y, t.z, r.x, r.y, r.z, r.w].map(f32::to_bits);
+            if same_scene {
+                let (last_bits, last_px) = history.last[j];
+                if last_bits != bits {
+                    rays.moved_px.push(last_px);
+                    rays.moved_px.push(b.px);
+                }
+                history.last[j] = (bits, b.px);
+            } else {
+                history.last.push((bits, b.px));
+            }
+        }
+        rays
+    }
+
+    fn frame_boxes<'s>(&self, scene: &'s Scene) -> FrameRays<'s> {
         let k = &self.intrinsics;
         let colliders = &scene.world().colliders;
         let mut boxes = Vec::with_capacity(colliders.len());
@@ -261,7 +337,10 @@ impl SimCamera {
                 top_z_m: hi.z,
             });
         }
-        FrameRays { boxes }
+        FrameRays {
+            boxes,
+            moved_px: Vec::new(),
+        }
     }
 
     /// The first thing the ray through pixel `uv` meets in the frame of `rays`.

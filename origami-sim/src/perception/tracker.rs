@@ -19,7 +19,7 @@
 //! are drawn only for the noise sources that are switched on, so a noise-free tracker leaves
 //! the caller's generator untouched.
 
-use super::camera::{CameraHit, OwnHitMemo, SimCamera};
+use super::camera::{CameraHit, ColliderHistory, OwnHitMemo, SimCamera};
 use crate::config::Randomisation;
 use crate::scene::{Scene, SceneBody};
 use nalgebra::{Isometry3, Point3};
@@ -323,6 +323,10 @@ pub struct Tracker {
     link_poses: Vec<Isometry3<f64>>,
     /// Each point's ray and own-link hit of the last frame.
     memos: Vec<OwnHitMemo>,
+    /// Which colliders moved since the last frame.
+    history: ColliderHistory,
+    /// Points whose last-frame pixel, point and visibility a noise-free frame may keep.
+    reusable: Vec<bool>,
     /// The last frame's camera and link poses (exact bits), and which links kept theirs.
     last_camera: Option<Isometry3<f64>>,
     last_pose_bits: Vec<[u32; 7]>,
@@ -346,6 +350,8 @@ impl Tracker {
             visible: vec![false; n],
             link_poses: Vec::new(),
             memos: vec![OwnHitMemo::default(); n],
+            history: ColliderHistory::default(),
+            reusable: vec![false; n],
             last_camera: None,
             last_pose_bits: Vec::new(),
             unchanged: Vec::new(),
@@ -366,6 +372,8 @@ impl Tracker {
     pub fn set_config(&mut self, cfg: TrackerConfig) -> Result<()> {
         cfg.validate()?;
         self.cfg = cfg;
+        // The last frame's points were made with the old noise.
+        self.forget_last_frame();
         Ok(())
     }
 
@@ -377,6 +385,8 @@ impl Tracker {
 
     fn forget_last_frame(&mut self) {
         self.memos.iter_mut().for_each(OwnHitMemo::clear);
+        self.history.clear();
+        self.reusable.fill(false);
         self.last_camera = None;
         self.last_pose_bits.clear();
     }
@@ -442,11 +452,27 @@ impl Tracker {
             }
         }
         self.last_pose_bits.truncate(num_links);
-        let qp = camera.frame_rays(scene);
+        let qp = camera.frame_rays_since(scene, &mut self.history);
         let k = *camera.intrinsics();
         let f = 0.5 * (k.fx + k.fy);
         let c = self.cfg;
+        // Without noise a point of a link that kept its pose (the camera its) projects to
+        // the same pixel, and its ray meets the same things unless a moved collider covers
+        // that pixel now or did in the last frame: the last frame's answer stands, bit for
+        // bit.
+        let noise_free = c.pixel_noise_px == 0.0
+            && c.drift_px == 0.0
+            && c.dropout == 0.0
+            && c.depth_noise_m == 0.0;
         for (i, kp) in self.keypoints.iter().enumerate() {
+            if noise_free
+                && self.reusable[i]
+                && self.unchanged[kp.link]
+                && !qp.moved_over(self.uv[i])
+            {
+                continue;
+            }
+            self.reusable[i] = noise_free;
             let world = self.link_poses[kp.link] * Point3::from(kp.local_m);
             if c.drift_px > 0.0 {
                 for a in 0..2 {
