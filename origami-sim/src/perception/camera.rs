@@ -39,13 +39,24 @@ pub struct FrameRays<'s> {
     /// Pixel bounds, this frame's and the last one's, of every collider that moved since the
     /// frame of the [`ColliderHistory`] the rays were built with (everything, without one).
     moved_px: Vec<[f64; 4]>,
+    /// The bounds of all of `moved_px` (a quick test for pixels far from anything moved).
+    moved_union: [f64; 4],
 }
 
 /// The colliders' poses and pixel bounds in a tracker's last frame, which tell the next frame
 /// which colliders moved ([`SimCamera::frame_rays_since`]).
 #[derive(Clone, Debug, Default)]
 pub struct ColliderHistory {
-    last: Vec<([u32; 7], [f64; 4])>,
+    last: Vec<KeptBox>,
+}
+
+/// A collider's pose bits in the last frame and what its box projected to then.
+#[derive(Clone, Copy, Debug)]
+struct KeptBox {
+    bits: [u32; 7],
+    px: [f64; 4],
+    near_depth_m: f64,
+    top_z_m: f64,
 }
 
 impl ColliderHistory {
@@ -90,13 +101,37 @@ impl RayBox<'_> {
 /// Slack of the culling tests for the f32 shapes against the f64 camera, m.
 const CULL_SLACK_M: f64 = 1e-4;
 
+impl<'s> FrameRays<'s> {
+    fn new(boxes: Vec<RayBox<'s>>, moved_px: Vec<[f64; 4]>) -> Self {
+        let empty = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        let moved_union = moved_px.iter().fold(empty, |u, b| {
+            [
+                u[0].min(b[0]),
+                u[1].min(b[1]),
+                u[2].max(b[2]),
+                u[3].max(b[3]),
+            ]
+        });
+        Self {
+            boxes,
+            moved_px,
+            moved_union,
+        }
+    }
+}
+
 impl FrameRays<'_> {
     /// Whether a collider that moved since the history's frame covers pixel `uv` now or
     /// covered it then: only then can what the ray through `uv` meets have changed, for a
     /// ray whose own target did not move (false for a NaN pixel).
     #[inline]
     pub fn moved_over(&self, uv: [f64; 2]) -> bool {
-        self.moved_px.iter().any(|px| px_covers(px, uv))
+        px_covers(&self.moved_union, uv) && self.moved_px.iter().any(|px| px_covers(px, uv))
     }
 
     /// The nearest collider the world-frame `ray` through pixel `uv` meets within
@@ -250,96 +285,107 @@ impl SimCamera {
 
     /// The ray casts of one frame of `scene` (build it once per frame, after the scene moved).
     pub fn frame_rays<'s>(&self, scene: &'s Scene) -> FrameRays<'s> {
-        let mut rays = self.frame_boxes(scene);
-        rays.moved_px.push(ALL_PX);
-        rays
+        let boxes = scene
+            .world()
+            .colliders
+            .iter()
+            .map(|(_, co)| self.ray_box(co))
+            .collect();
+        FrameRays::new(boxes, vec![ALL_PX])
     }
 
     /// [`Self::frame_rays`], telling which colliders moved since the frame of `history`
     /// (every one when it is empty or holds another number of colliders), and updating it
-    /// to this frame. A camera that moved must clear it.
+    /// to this frame; a collider that kept its pose keeps its box without recomputing it. A
+    /// camera that moved must clear the history.
     pub fn frame_rays_since<'s>(
         &self,
         scene: &'s Scene,
         history: &mut ColliderHistory,
     ) -> FrameRays<'s> {
-        let mut rays = self.frame_boxes(scene);
-        let same_scene = history.last.len() == rays.boxes.len();
+        let colliders = &scene.world().colliders;
+        let same_scene = history.last.len() == colliders.len();
+        let mut moved_px = Vec::new();
         if !same_scene {
-            rays.moved_px.push(ALL_PX);
+            moved_px.push(ALL_PX);
             history.last.clear();
         }
-        for (j, b) in rays.boxes.iter().enumerate() {
-            let p = b.collider.position();
+        let mut boxes = Vec::with_capacity(colliders.len());
+        for (j, (_, co)) in colliders.iter().enumerate() {
+            let p = co.position();
             let (t, r) = (p.translation, p.rotation);
             let bits = [t.x, t.y, t.z, r.x, r.y, r.z, r.w].map(f32::to_bits);
-            if same_scene {
-                let (last_bits, last_px) = history.last[j];
-                if last_bits != bits {
-                    rays.moved_px.push(last_px);
-                    rays.moved_px.push(b.px);
+            match history.last.get_mut(j) {
+                Some(last) if last.bits == bits => boxes.push(RayBox {
+                    body: SceneBody::from_user_data(co.user_data),
+                    collider: co,
+                    px: last.px,
+                    near_depth_m: last.near_depth_m,
+                    top_z_m: last.top_z_m,
+                }),
+                kept => {
+                    let b = self.ray_box(co);
+                    let now = KeptBox {
+                        bits,
+                        px: b.px,
+                        near_depth_m: b.near_depth_m,
+                        top_z_m: b.top_z_m,
+                    };
+                    match kept {
+                        Some(last) => {
+                            moved_px.push(last.px);
+                            moved_px.push(b.px);
+                            *last = now;
+                        }
+                        None => history.last.push(now),
+                    }
+                    boxes.push(b);
                 }
-                history.last[j] = (bits, b.px);
-            } else {
-                history.last.push((bits, b.px));
             }
         }
-        rays
+        FrameRays::new(boxes, moved_px)
     }
 
-    fn frame_boxes<'s>(&self, scene: &'s Scene) -> FrameRays<'s> {
+    /// Collider `co` with the pixel bounds and depth its bounding box projects to.
+    fn ray_box<'s>(&self, co: &'s Collider) -> RayBox<'s> {
         let k = &self.intrinsics;
-        let colliders = &scene.world().colliders;
-        let mut boxes = Vec::with_capacity(colliders.len());
-        for (_, co) in colliders.iter() {
-            let aabb = co.compute_aabb();
-            let (lo, hi) = (
-                convert::point_from_rapier(aabb.mins),
-                convert::point_from_rapier(aabb.maxs),
+        let aabb = co.compute_aabb();
+        let (lo, hi) = (
+            convert::point_from_rapier(aabb.mins),
+            convert::point_from_rapier(aabb.maxs),
+        );
+        // The projection of a box wholly in front of the camera lies within the bounds of
+        // its corners' projections; a box reaching behind the camera may be hit anywhere.
+        let mut b = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        let mut near = f64::INFINITY;
+        for i in 0..8 {
+            let corner = Point3::new(
+                if i & 1 == 0 { lo.x } else { hi.x },
+                if i & 2 == 0 { lo.y } else { hi.y },
+                if i & 4 == 0 { lo.z } else { hi.z },
             );
-            // The projection of a box wholly in front of the camera lies within the bounds
-            // of its corners' projections; a box reaching behind the camera may be hit
-            // anywhere.
-            let mut b = [
-                f64::INFINITY,
-                f64::INFINITY,
-                f64::NEG_INFINITY,
-                f64::NEG_INFINITY,
-            ];
-            let mut near = f64::INFINITY;
-            for i in 0..8 {
-                let corner = Point3::new(
-                    if i & 1 == 0 { lo.x } else { hi.x },
-                    if i & 2 == 0 { lo.y } else { hi.y },
-                    if i & 4 == 0 { lo.z } else { hi.z },
-                );
-                let c = self.camera_from_world * corner;
-                near = near.min(c.z);
-                if c.z <= 1e-6 {
-                    b = [
-                        f64::NEG_INFINITY,
-                        f64::NEG_INFINITY,
-                        f64::INFINITY,
-                        f64::INFINITY,
-                    ];
-                    near = f64::NEG_INFINITY;
-                    break;
-                }
-                let (u, v) = (k.fx * c.x / c.z + k.cx, k.fy * c.y / c.z + k.cy);
-                b = [b[0].min(u), b[1].min(v), b[2].max(u), b[3].max(v)];
+            let c = self.camera_from_world * corner;
+            near = near.min(c.z);
+            if c.z <= 1e-6 {
+                b = ALL_PX;
+                near = f64::NEG_INFINITY;
+                break;
             }
-            boxes.push(RayBox {
-                body: SceneBody::from_user_data(co.user_data),
-                collider: co,
-                // Half a pixel of slack for the f32 shapes against the f64 projection.
-                px: [b[0] - 0.5, b[1] - 0.5, b[2] + 0.5, b[3] + 0.5],
-                near_depth_m: near,
-                top_z_m: hi.z,
-            });
+            let (u, v) = (k.fx * c.x / c.z + k.cx, k.fy * c.y / c.z + k.cy);
+            b = [b[0].min(u), b[1].min(v), b[2].max(u), b[3].max(v)];
         }
-        FrameRays {
-            boxes,
-            moved_px: Vec::new(),
+        RayBox {
+            body: SceneBody::from_user_data(co.user_data),
+            collider: co,
+            // Half a pixel of slack for the f32 shapes against the f64 projection.
+            px: [b[0] - 0.5, b[1] - 0.5, b[2] + 0.5, b[3] + 0.5],
+            near_depth_m: near,
+            top_z_m: hi.z,
         }
     }
 
