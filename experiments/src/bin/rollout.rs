@@ -49,6 +49,10 @@ struct Args {
     /// Sample a SAC policy's actions (seeded by --seed) instead of the deterministic mean.
     #[arg(long)]
     stochastic: bool,
+    /// The memoryless scripted expert acts the first N steps of every episode, then the
+    /// policy (what a jump-start roll-in hands a learner; `guide_horizon` in a SAC config).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    roll_in: usize,
 }
 
 /// Columns of `--trace`: positions in the arm base frame, m; `contact_*` is NaN when nothing
@@ -158,6 +162,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
                 .then(|| Box::new(rand_chacha::ChaCha8Rng::seed_from_u64(args.seed))),
         ),
     };
+    let mut guide = ScriptedPolicy::memoryless();
     let mut trace = args.trace.as_ref().map(|_| format!("{TRACE_HEADER}\n"));
     let mut episodes = Vec::with_capacity(args.episodes);
     let (mut total_steps, mut successes, mut blow_ups) = (0usize, 0usize, 0usize);
@@ -172,6 +177,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
         let mut closest_m = contact_distance_m(&env);
         let last = loop {
             let action: Vec<f32> = match &mut policy {
+                _ if steps < args.roll_in => guide.act(&env).to_vec(),
                 Policy::Random(rng) => (0..3).map(|_| rng.random_range(-1.0f32..=1.0)).collect(),
                 Policy::Scripted(p) => p.act(&env).to_vec(),
                 Policy::Sac(sac, None) => sac.act(&obs.flatten()?, 1, None)?,
@@ -219,6 +225,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
         "obs": args.obs,
         "policy": args.policy,
         "seed": args.seed,
+        "roll_in": args.roll_in,
         "episodes": episodes,
         "success_rate": successes as f64 / args.episodes as f64,
         "blow_ups": blow_ups,
@@ -269,7 +276,21 @@ mod tests {
             json: true,
             trace: None,
             stochastic: false,
+            roll_in: 0,
         }
+    }
+
+    #[test]
+    fn a_roll_in_longer_than_the_episodes_is_the_memoryless_expert_throughout() {
+        let expert = run(&args("knife-b", "gt", "memoryless")).unwrap();
+        let mut a = args("knife-b", "gt", "random");
+        a.roll_in = 1_000;
+        let guided = run(&a).unwrap();
+        assert_eq!(guided["episodes"], expert["episodes"]);
+        assert_eq!(guided["roll_in"], 1_000);
+        // After a one-step roll-in the random policy acts: other episodes.
+        a.roll_in = 1;
+        assert_ne!(run(&a).unwrap()["episodes"], expert["episodes"]);
     }
 
     #[test]
