@@ -49,6 +49,13 @@ pub struct Progress {
     /// (`SacConfig::demo_steps`; 0 in checkpoints from before it).
     #[serde(default)]
     pub demo_transitions: u64,
+    /// The jump-start roll-in cap of a success-paced schedule (`SacConfig::guide_success`),
+    /// None before it first falls (it starts at `guide_horizon`).
+    #[serde(default)]
+    pub guide_cap: Option<usize>,
+    /// Training episodes finished since the success-paced cap last fell (or the run began).
+    #[serde(default)]
+    pub guide_episodes: u64,
 }
 
 /// The part of a checkpoint that is JSON.

@@ -73,6 +73,11 @@ pub struct SacConfig {
     /// Environment steps over which the roll-in cap of `guide_horizon` falls to 0; episodes
     /// reset after it are the learner's alone. Needs `guide_horizon > 0` and a demonstrator.
     pub guide_steps: u64,
+    /// Pace the roll-in cap by success instead (JSRL's curriculum): it starts at
+    /// `guide_horizon` and falls by a tenth of it (rounded up) whenever the last 100 training
+    /// episodes, all finished since it last fell, succeeded at least this often; it is 0 from
+    /// `guide_steps` on all the same. Ours; 0 (the default): the linear schedule.
+    pub guide_success: f64,
     /// Actor learning rate (CleanRL: 3e-4).
     pub policy_lr: f64,
     /// Critic learning rate (CleanRL: 1e-3).
@@ -137,6 +142,7 @@ impl Default for SacConfig {
             her_future_goals: 0,
             guide_horizon: 0,
             guide_steps: 0,
+            guide_success: 0.0,
             policy_lr: 3e-4,
             q_lr: 1e-3,
             alpha_lr: 1e-3,
@@ -238,6 +244,9 @@ impl SacConfig {
                 "guide_horizon/guide_steps",
                 "set both (the roll-in cap and the steps over which it falls to 0) or neither",
             );
+        }
+        if !(self.guide_success.is_finite() && (0.0..=1.0).contains(&self.guide_success)) {
+            return bad("guide_success", "must lie in [0, 1]");
         }
         if self.guide_horizon > 0 && self.dagger_steps > 0 {
             return bad(

@@ -275,7 +275,7 @@ pub fn run_with_envs<E: Env>(
         let mut actions = actions;
         if let Some(d) = demonstrator.as_deref_mut().filter(|_| !demo_phase) {
             for i in 0..n {
-                let h = guide_len(&cfg, progress.step, collector.episode_seed(i));
+                let h = guide_len(&cfg, &progress, collector.episode_seed(i));
                 if collector.episode_len(i) < h {
                     demo_action(
                         d,
@@ -307,6 +307,7 @@ pub fn run_with_envs<E: Env>(
             progress.episodes += 1;
             push_window(&mut windows.0, f.episode_return);
             push_window(&mut windows.1, f.success);
+            pace_guide(&cfg, &mut progress, &windows.1);
             logs.tb
                 .scalar("charts/episodic_return", f.episode_return, progress.step)?;
             logs.tb
@@ -332,7 +333,7 @@ pub fn run_with_envs<E: Env>(
             (progress.step - session_start_step) as f64 / session.elapsed().as_secs_f64().max(1e-9);
         if progress.step >= progress.next_log {
             if cfg.guide_horizon > 0 {
-                let cap = guide_cap(&cfg, progress.step) as f64;
+                let cap = guide_cap(&cfg, &progress) as f64;
                 logs.tb.scalar("charts/guide_cap", cap, progress.step)?;
             }
             log_progress(&mut logs, &progress, sac.updates(), sps)?;
@@ -422,21 +423,41 @@ fn demo_action<E: Env>(
 /// function of the episode and the run's step alone (nothing for a checkpoint to keep).
 const GUIDE_SALT: u64 = 0x4a53_524c_5f68_6f72;
 
-/// The jump-start roll-in cap at run step `step`: [`SacConfig::guide_horizon`] at 0, falling
-/// linearly to 0 at [`SacConfig::guide_steps`].
-fn guide_cap(cfg: &SacConfig, step: u64) -> usize {
-    if step >= cfg.guide_steps {
+/// The jump-start roll-in cap at the run's step: [`SacConfig::guide_horizon`] at 0,
+/// falling linearly to 0 at [`SacConfig::guide_steps`], or with
+/// [`SacConfig::guide_success`] the success-paced cap, until `guide_steps`.
+fn guide_cap(cfg: &SacConfig, progress: &Progress) -> usize {
+    if progress.step >= cfg.guide_steps {
         return 0;
     }
-    let left = u128::from(cfg.guide_steps - step);
+    if cfg.guide_success > 0.0 {
+        return progress.guide_cap.unwrap_or(cfg.guide_horizon);
+    }
+    let left = u128::from(cfg.guide_steps - progress.step);
     (cfg.guide_horizon as u128 * left / u128::from(cfg.guide_steps)) as usize
 }
 
+/// Counts a finished training episode toward the success-paced cap and lowers the cap by a
+/// tenth of the horizon once a full window of episodes since it last fell met
+/// [`SacConfig::guide_success`].
+fn pace_guide(cfg: &SacConfig, progress: &mut Progress, successes: &VecDeque<bool>) {
+    if cfg.guide_success <= 0.0 || cfg.guide_horizon == 0 {
+        return;
+    }
+    progress.guide_episodes += 1;
+    let rate = mean(successes.iter().map(|&s| f64::from(u8::from(s)))).unwrap_or(0.0);
+    if progress.guide_episodes >= WINDOW as u64 && rate >= cfg.guide_success {
+        let cap = progress.guide_cap.unwrap_or(cfg.guide_horizon);
+        progress.guide_cap = Some(cap.saturating_sub(cfg.guide_horizon.div_ceil(10)));
+        progress.guide_episodes = 0;
+    }
+}
+
 /// How many first steps of the episode reset with `episode_seed` the demonstrator acts, asked
-/// at run step `step`: a uniform draw from 0 to [`guide_cap`] fixed by the episode's seed.
+/// at the run's step: a uniform draw from 0 to [`guide_cap`] fixed by the episode's seed.
 /// It never grows as the cap falls, so the roll-in stays one unbroken prefix of the episode.
-fn guide_len(cfg: &SacConfig, step: u64, episode_seed: u64) -> usize {
-    let cap = guide_cap(cfg, step) as u128;
+fn guide_len(cfg: &SacConfig, progress: &Progress, episode_seed: u64) -> usize {
+    let cap = guide_cap(cfg, progress) as u128;
     if cap == 0 {
         return 0;
     }

@@ -102,30 +102,59 @@ fn a_run_with_hindsight_goals_resumes_as_if_never_stopped() {
 fn a_run_with_jump_start_roll_ins_resumes_as_if_never_stopped() {
     // Roll-in lengths follow from the episode's seed and the run's step, and the
     // demonstrator is memoryless, so nothing beyond the usual checkpoint is needed.
-    stopped_and_resumed_runs_match_with(0, 45, 30, 2_000);
+    check_resume(
+        SacConfig {
+            guide_horizon: 30,
+            guide_steps: 2_000,
+            ..resume_config()
+        },
+        45,
+    );
 }
 
-fn stopped_and_resumed_runs_match(her_future_goals: usize, max_steps: usize) {
-    stopped_and_resumed_runs_match_with(her_future_goals, max_steps, 0, 0);
-}
-
-fn stopped_and_resumed_runs_match_with(
-    her_future_goals: usize,
-    max_steps: usize,
-    guide_horizon: usize,
-    guide_steps: u64,
-) {
+#[test]
+fn a_run_with_a_success_paced_roll_in_cap_resumes_as_if_never_stopped() {
+    // Episodes of at most 8 steps: the 100th ends before the checkpoint at 1000 steps and
+    // lowers the cap (as the 200th does after it), so the checkpoint must carry the cap and
+    // the count of episodes since it fell.
     let cfg = SacConfig {
+        guide_horizon: 20,
+        guide_steps: 1_000_000,
+        guide_success: 0.01,
+        ..resume_config()
+    };
+    let meta = check_resume(cfg, 8);
+    let cap = meta.progress.guide_cap.unwrap();
+    assert!(cap <= 16, "the cap fell twice at least: {cap}");
+}
+
+/// The run the resume tests stop after its checkpoint at 1000 steps and continue.
+fn resume_config() -> SacConfig {
+    SacConfig {
         total_steps: 3_000,
         env_steps_per_update: 4,
         eval_interval: 500,
         checkpoint_interval: 1_000,
         log_interval: 250,
-        her_future_goals,
-        guide_horizon,
-        guide_steps,
         ..point_mass_config()
-    };
+    }
+}
+
+fn stopped_and_resumed_runs_match(her_future_goals: usize, max_steps: usize) {
+    check_resume(
+        SacConfig {
+            her_future_goals,
+            ..resume_config()
+        },
+        max_steps,
+    );
+}
+
+/// Runs `cfg` on point masses of `max_steps` once straight through and once stopped at 1500
+/// steps and resumed, checks that they wrote the same, and returns the final checkpoint's
+/// metadata.
+fn check_resume(cfg: SacConfig, max_steps: usize) -> Meta {
+    let guide_horizon = cfg.guide_horizon;
     let make = |_seed: u64| point_mass(max_steps);
     let mut expert = Expert { first_steps: 0 };
     let mut run = |make, cfg: &SacConfig, dir: &Path, opts: &RunOptions| {
@@ -195,6 +224,7 @@ fn stopped_and_resumed_runs_match_with(
         ..opts
     };
     assert!(run(make, &cfg, &root.path().join("c"), &none).is_err());
+    meta
 }
 
 /// The point mass's closed-form expert as a demonstrator, counting the episodes it starts.
@@ -525,18 +555,22 @@ fn roll_in_lengths_are_uniform_up_to_the_cap_and_never_grow_within_an_episode() 
         guide_steps: 1_000,
         ..point_mass_config()
     };
-    assert_eq!(guide_cap(&cfg, 0), 9);
-    assert_eq!(guide_cap(&cfg, 500), 4);
-    assert_eq!(guide_cap(&cfg, 1_000), 0);
+    let at = |step: u64| Progress {
+        step,
+        ..Progress::default()
+    };
+    assert_eq!(guide_cap(&cfg, &at(0)), 9);
+    assert_eq!(guide_cap(&cfg, &at(500)), 4);
+    assert_eq!(guide_cap(&cfg, &at(1_000)), 0);
     let mut counts = [0usize; 10];
     for seed in 0..10_000u64 {
-        let h0 = guide_len(&cfg, 0, seed);
+        let h0 = guide_len(&cfg, &at(0), seed);
         counts[h0] += 1;
         let mut last = h0;
         for step in (0..=1_000).step_by(10) {
-            let h = guide_len(&cfg, step, seed);
+            let h = guide_len(&cfg, &at(step), seed);
             assert!(
-                h <= last && h <= guide_cap(&cfg, step),
+                h <= last && h <= guide_cap(&cfg, &at(step)),
                 "seed {seed} step {step}"
             );
             last = h;
@@ -547,5 +581,49 @@ fn roll_in_lengths_are_uniform_up_to_the_cap_and_never_grow_within_an_episode() 
     assert!(
         counts.iter().all(|&c| (880..=1_120).contains(&c)),
         "{counts:?}"
+    );
+}
+
+#[test]
+fn a_success_paced_cap_falls_a_tenth_per_full_window_that_met_the_rate() {
+    let cfg = SacConfig {
+        guide_horizon: 25,
+        guide_steps: 1_000_000,
+        guide_success: 0.6,
+        ..point_mass_config()
+    };
+    let mut p = Progress::default();
+    assert_eq!(guide_cap(&cfg, &p), 25);
+    let mut window = VecDeque::new();
+    // 99 successes: the window is not yet full of episodes since the start.
+    for _ in 0..99 {
+        push_window(&mut window, true);
+        pace_guide(&cfg, &mut p, &window);
+    }
+    assert_eq!(guide_cap(&cfg, &p), 25);
+    push_window(&mut window, true);
+    pace_guide(&cfg, &mut p, &window);
+    assert_eq!(guide_cap(&cfg, &p), 22, "down by ceil(25 / 10) = 3");
+    // 59 of the next 100 succeed: below 0.6, the cap holds; 60 of the 100 after: it falls.
+    for k in 0..100 {
+        push_window(&mut window, k < 59);
+        pace_guide(&cfg, &mut p, &window);
+    }
+    assert_eq!(guide_cap(&cfg, &p), 22);
+    for k in 0..100 {
+        push_window(&mut window, k < 60);
+        pace_guide(&cfg, &mut p, &window);
+    }
+    assert_eq!(guide_cap(&cfg, &p), 19);
+    // Past guide_steps the cap is 0 whatever the pace.
+    p.step = cfg.guide_steps;
+    assert_eq!(guide_cap(&cfg, &p), 0);
+    assert!(
+        SacConfig {
+            guide_success: 1.5,
+            ..cfg
+        }
+        .validate()
+        .is_err()
     );
 }

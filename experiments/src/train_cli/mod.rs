@@ -112,6 +112,11 @@ pub struct TrainArgs {
     /// (`SacConfig::guide_steps`) [default: 0].
     #[arg(long, value_name = "N")]
     pub guide_steps: Option<u64>,
+    /// Pace the roll-in cap by success (`SacConfig::guide_success`, JSRL's curriculum): it
+    /// falls by a tenth of H each time 100 training episodes since it last fell succeeded at
+    /// least this often [default: 0, the linear schedule].
+    #[arg(long, value_name = "RATE")]
+    pub guide_success: Option<f64>,
     /// The scripted expert of `--demo-steps`, `--dagger-steps` and `--guide-horizon`: memoryless (imitable: its
     /// action is a function of the state) or scripted (phased, with timers; the runs before
     /// this flag).
@@ -171,6 +176,9 @@ impl TrainArgs {
         }
         if let Some(v) = self.guide_steps {
             cfg.guide_steps = v;
+        }
+        if let Some(v) = self.guide_success {
+            cfg.guide_success = v;
         }
         cfg.validate()?;
         Ok(cfg)

@@ -81,9 +81,19 @@ fn flags_override_the_config_file_which_overrides_the_defaults() {
         a.run_dir("ruler", ObsMode::Gt, cfg.seed),
         PathBuf::from("runs/ruler-gt-s9")
     );
-    let guided = parse(&["--guide-horizon", "200", "--guide-steps", "300000"]);
+    let guided = parse(&[
+        "--guide-horizon",
+        "200",
+        "--guide-steps",
+        "300000",
+        "--guide-success",
+        "0.5",
+    ]);
     let cfg = guided.resolve_config(defaults.clone()).unwrap();
-    assert_eq!((cfg.guide_horizon, cfg.guide_steps), (200, 300_000));
+    assert_eq!(
+        (cfg.guide_horizon, cfg.guide_steps, cfg.guide_success),
+        (200, 300_000, 0.5)
+    );
     let e = parse(&["--guide-horizon", "200"]).resolve_config(defaults.clone());
     assert!(e.unwrap_err().to_string().contains("guide_steps"));
     let none = parse(&[]);
