@@ -273,6 +273,7 @@ pub fn run_with_envs<E: Env>(
             sac.act(collector.obs(), n, Some(&noise))?
         };
         let mut actions = actions;
+        // Jump-start roll-ins: the demonstrator takes over each episode's first steps.
         if let Some(d) = demonstrator.as_deref_mut().filter(|_| !demo_phase) {
             for i in 0..n {
                 let h = guide_len(&cfg, &progress, collector.episode_seed(i));
@@ -420,7 +421,8 @@ fn demo_action<E: Env>(
 }
 
 /// Mixed into an episode's seed for its jump-start draw, so that the roll-in length is a
-/// function of the episode and the run's step alone (nothing for a checkpoint to keep).
+/// function of the episode and the run's progress alone (nothing more for a checkpoint to
+/// keep).
 const GUIDE_SALT: u64 = 0x4a53_524c_5f68_6f72;
 
 /// The jump-start roll-in cap at the run's step: [`SacConfig::guide_horizon`] at 0,
