@@ -259,7 +259,7 @@ pub fn run_with_envs<E: Env>(
         let dagger_phase =
             !demo_phase && progress.step < cfg.demo_steps.saturating_add(cfg.dagger_steps);
         let mut labels = None;
-        let actions = if let Some(d) = demonstrator.as_deref_mut().filter(|_| demo_phase) {
+        let mut actions = if let Some(d) = demonstrator.as_deref_mut().filter(|_| demo_phase) {
             demo_actions(d, &collector, &space)?
         } else if let Some(d) = demonstrator.as_deref_mut().filter(|_| dagger_phase) {
             labels = Some(demo_actions(d, &collector, &space)?);
@@ -272,7 +272,6 @@ pub fn run_with_envs<E: Env>(
             normals(&mut rng, n * act_dim, &mut noise);
             sac.act(collector.obs(), n, Some(&noise))?
         };
-        let mut actions = actions;
         // Jump-start roll-ins: the demonstrator takes over each episode's first steps.
         if let Some(d) = demonstrator.as_deref_mut().filter(|_| !demo_phase) {
             for i in 0..n {

@@ -54,6 +54,13 @@ pub fn pose_from_rapier(p: &Pose) -> Isometry3<f64> {
     )
 }
 
+/// The exact bits of a Rapier pose (f32 translation and rotation), for telling whether a body
+/// or collider moved at all between two frames.
+pub fn pose_bits(p: &Pose) -> [u32; 7] {
+    let (t, r) = (p.translation, p.rotation);
+    [t.x, t.y, t.z, r.x, r.y, r.z, r.w].map(f32::to_bits)
+}
+
 /// True when every component of a Rapier vector is finite.
 pub fn is_finite(v: Vector) -> bool {
     v.x.is_finite() && v.y.is_finite() && v.z.is_finite()

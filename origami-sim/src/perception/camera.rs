@@ -312,9 +312,7 @@ impl SimCamera {
         }
         let mut boxes = Vec::with_capacity(colliders.len());
         for (j, (_, co)) in colliders.iter().enumerate() {
-            let p = co.position();
-            let (t, r) = (p.translation, p.rotation);
-            let bits = [t.x, t.y, t.z, r.x, r.y, r.z, r.w].map(f32::to_bits);
+            let bits = convert::pose_bits(co.position());
             match history.last.get_mut(j) {
                 Some(last) if last.bits == bits => boxes.push(RayBox {
                     body: SceneBody::from_user_data(co.user_data),

@@ -404,9 +404,7 @@ impl Scene {
     /// The exact bits of object link `l`'s pose as the physics holds it (f32 translation and
     /// rotation), for telling whether the link moved at all between two frames.
     pub(crate) fn object_link_pose_bits(&self, l: usize) -> [u32; 7] {
-        let p = self.world.bodies[self.object_bodies[l]].position();
-        let (t, r) = (p.translation, p.rotation);
-        [t.x, t.y, t.z, r.x, r.y, r.z, r.w].map(f32::to_bits)
+        convert::pose_bits(self.world.bodies[self.object_bodies[l]].position())
     }
 
     /// The frames of all object links in the world.
