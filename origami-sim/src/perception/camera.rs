@@ -54,9 +54,7 @@ pub struct ColliderHistory {
 #[derive(Clone, Copy, Debug)]
 struct KeptBox {
     bits: [u32; 7],
-    px: [f64; 4],
-    near_depth_m: f64,
-    top_z_m: f64,
+    view: BoxView,
 }
 
 impl ColliderHistory {
@@ -65,6 +63,14 @@ impl ColliderHistory {
         self.last.clear();
     }
 }
+
+/// Pixel bounds that cover no pixel (the start of a union).
+const NO_PX: [f64; 4] = [
+    f64::INFINITY,
+    f64::INFINITY,
+    f64::NEG_INFINITY,
+    f64::NEG_INFINITY,
+];
 
 /// Pixel bounds that cover every pixel.
 const ALL_PX: [f64; 4] = [
@@ -83,18 +89,24 @@ fn px_covers(px: &[f64; 4], uv: [f64; 2]) -> bool {
 struct RayBox<'s> {
     body: Option<SceneBody>,
     collider: &'s Collider,
-    /// Pixel bounds (u0, v0, u1, v1) of its projected bounding box.
+    view: BoxView,
+}
+
+/// What a collider's bounding box looks like from the camera in one pose.
+#[derive(Clone, Copy, Debug)]
+struct BoxView {
+    /// Pixel bounds (u0, v0, u1, v1) of its projection.
     px: [f64; 4],
-    /// Nearest depth (camera z) of its bounding box, m.
+    /// Its nearest depth (camera z), m.
     near_depth_m: f64,
-    /// Top of its bounding box (world z), m.
+    /// Its top (world z), m.
     top_z_m: f64,
 }
 
 impl RayBox<'_> {
     #[inline]
     fn covers(&self, uv: [f64; 2]) -> bool {
-        px_covers(&self.px, uv)
+        px_covers(&self.view.px, uv)
     }
 }
 
@@ -103,13 +115,7 @@ const CULL_SLACK_M: f64 = 1e-4;
 
 impl<'s> FrameRays<'s> {
     fn new(boxes: Vec<RayBox<'s>>, moved_px: Vec<[f64; 4]>) -> Self {
-        let empty = [
-            f64::INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::NEG_INFINITY,
-        ];
-        let moved_union = moved_px.iter().fold(empty, |u, b| {
+        let moved_union = moved_px.iter().fold(NO_PX, |u, b| {
             [
                 u[0].min(b[0]),
                 u[1].min(b[1]),
@@ -171,8 +177,8 @@ impl FrameRays<'_> {
         let depth = toi * depth_per_toi + CULL_SLACK_M;
         self.boxes.iter().any(|b| {
             b.body != Some(body)
-                && b.top_z_m >= low_z
-                && b.near_depth_m <= depth
+                && b.view.top_z_m >= low_z
+                && b.view.near_depth_m <= depth
                 && b.covers(uv)
                 && b.collider
                     .shape()
@@ -317,22 +323,15 @@ impl SimCamera {
                 Some(last) if last.bits == bits => boxes.push(RayBox {
                     body: SceneBody::from_user_data(co.user_data),
                     collider: co,
-                    px: last.px,
-                    near_depth_m: last.near_depth_m,
-                    top_z_m: last.top_z_m,
+                    view: last.view,
                 }),
                 kept => {
                     let b = self.ray_box(co);
-                    let now = KeptBox {
-                        bits,
-                        px: b.px,
-                        near_depth_m: b.near_depth_m,
-                        top_z_m: b.top_z_m,
-                    };
+                    let now = KeptBox { bits, view: b.view };
                     match kept {
                         Some(last) => {
-                            moved_px.push(last.px);
-                            moved_px.push(b.px);
+                            moved_px.push(last.view.px);
+                            moved_px.push(b.view.px);
                             *last = now;
                         }
                         None => history.last.push(now),
@@ -354,12 +353,7 @@ impl SimCamera {
         );
         // The projection of a box wholly in front of the camera lies within the bounds of
         // its corners' projections; a box reaching behind the camera may be hit anywhere.
-        let mut b = [
-            f64::INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::NEG_INFINITY,
-        ];
+        let mut b = NO_PX;
         let mut near = f64::INFINITY;
         for i in 0..8 {
             let corner = Point3::new(
@@ -380,10 +374,12 @@ impl SimCamera {
         RayBox {
             body: SceneBody::from_user_data(co.user_data),
             collider: co,
-            // Half a pixel of slack for the f32 shapes against the f64 projection.
-            px: [b[0] - 0.5, b[1] - 0.5, b[2] + 0.5, b[3] + 0.5],
-            near_depth_m: near,
-            top_z_m: hi.z,
+            view: BoxView {
+                // Half a pixel of slack for the f32 shapes against the f64 projection.
+                px: [b[0] - 0.5, b[1] - 0.5, b[2] + 0.5, b[3] + 0.5],
+                near_depth_m: near,
+                top_z_m: hi.z,
+            },
         }
     }
 
