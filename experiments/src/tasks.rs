@@ -97,6 +97,9 @@ pub enum DemoPolicy {
     /// `ScriptedPolicy::new`: the phased policy with timers and held choices (ruler 62%); the
     /// demonstrator of the runs before `--demo-policy` existed.
     Scripted,
+    /// `ScriptedPolicy::smooth`: the memoryless pushes with an approach continuous in the
+    /// state, so a regression does not blur phase switches into opposing actions.
+    Smooth,
 }
 
 /// origami-sim's scripted policy (ground truth and IK) as the demonstrator of a SAC run's
@@ -123,6 +126,7 @@ impl Demonstrator<SimEnv> for ScriptedDemonstrator {
         let make = match self.kind {
             DemoPolicy::Memoryless => ScriptedPolicy::memoryless,
             DemoPolicy::Scripted => ScriptedPolicy::new,
+            DemoPolicy::Smooth => ScriptedPolicy::smooth,
         };
         if self.policies.len() <= env_index {
             self.policies.resize_with(env_index + 1, make);

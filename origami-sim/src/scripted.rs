@@ -40,6 +40,8 @@ pub struct ScriptedPolicy {
     attempts: usize,
     /// Memoryless: the phase re-derived from the state at every step ([`Self::memoryless`]).
     memoryless: bool,
+    /// Memoryless with a continuous approach ([`Self::smooth`]).
+    smooth: bool,
 }
 
 impl Default for ScriptedPolicy {
@@ -89,6 +91,7 @@ impl ScriptedPolicy {
             root_at_push: Point3::origin(),
             attempts: 0,
             memoryless: false,
+            smooth: false,
         }
     }
 
@@ -106,10 +109,26 @@ impl ScriptedPolicy {
         }
     }
 
+    /// The memoryless pushes with an approach that is continuous in the state: the fingertip
+    /// heads for the point beside the contact while it rises to a height that grows with its
+    /// horizontal distance from there (a funnel), and moves sideways only as fast as it has
+    /// risen to that height. The memoryless policy's three approach phases (straight up,
+    /// across at 5 cm, straight down within 3 mm) switch on thresholds that a regression
+    /// blurs into opposing actions: a clone trained on them parked where "down" and "up"
+    /// labels meet (README, DAgger). Here the only switch left is the push itself.
+    pub fn smooth() -> Self {
+        Self {
+            memoryless: true,
+            smooth: true,
+            ..Self::new()
+        }
+    }
+
     /// Forgets the current push (call at every reset).
     pub fn reset(&mut self) {
         *self = Self {
             memoryless: self.memoryless,
+            smooth: self.smooth,
             ..Self::new()
         };
     }
@@ -280,8 +299,30 @@ fn push_speed(left_m: f64) -> f32 {
 /// the gap it descends beside the part plus slack for the part moving away.
 const PUSHING_WITHIN_M: f64 = 0.016;
 
-/// [`ScriptedPolicy::memoryless`]'s action.
-fn memoryless_act(env: &SimEnv) -> [f32; 3] {
+/// Height gained per metre of horizontal distance from the approach point in
+/// [`ScriptedPolicy::smooth`]'s funnel: 1 crosses a segment (a 12 mm gap plus half its width
+/// and the fingertip's radius away) about 2 cm above it.
+const FUNNEL_SLOPE: f64 = 1.0;
+/// Within this of the approach point horizontally the funnel's height is the push height, m.
+const FUNNEL_FLOOR_M: f64 = 0.003;
+
+/// [`ScriptedPolicy::smooth`]'s approach toward `pre` (the point beside the contact at push
+/// height) from `tool`: continuous in both.
+fn funnel(tool: &Point3<f64>, step: f64, pre: &Point3<f64>) -> [f32; 3] {
+    let d_xy = (pre.xy() - tool.xy()).norm();
+    let rise = (FUNNEL_SLOPE * (d_xy - FUNNEL_FLOOR_M).max(0.0)).min(SAFE_Z_M - pre.z);
+    let target = Point3::new(pre.x, pre.y, pre.z + rise.max(0.0));
+    // Sideways at the fraction of the funnel's height already gained, so a fingertip low
+    // beside a segment rises before it crosses it.
+    let gained = ((tool.z - pre.z + FUNNEL_FLOOR_M) / (rise.max(0.0) + FUNNEL_FLOOR_M))
+        .clamp(0.0, 1.0) as f32;
+    let a = toward(tool, step, target);
+    [a[0] * gained, a[1] * gained, a[2]]
+}
+
+/// [`ScriptedPolicy::memoryless`]'s action (with [`ScriptedPolicy::smooth`]'s approach when
+/// `smooth`).
+fn memoryless_act(env: &SimEnv, smooth: bool) -> [f32; 3] {
     let (Some(scene), Some(episode)) = (env.scene(), env.episode()) else {
         return [0.0; 3];
     };
@@ -302,6 +343,9 @@ fn memoryless_act(env: &SimEnv) -> [f32; 3] {
         let e = episode.goal_q[j] - scene.object_configuration()[j];
         let speed = push_speed(e.abs() * lever(env, j, false));
         return toward(plan.push).map(|v| v * speed);
+    }
+    if smooth {
+        return funnel(&tool, step, &plan.pre);
     }
     if (plan.pre.xy() - tool.xy()).norm() < 0.003 {
         return toward(plan.pre);
@@ -378,7 +422,7 @@ impl ScriptedPolicy {
     /// The action for the env's current state: a tool displacement in units of 1 cm.
     pub fn act(&mut self, env: &SimEnv) -> [f32; 3] {
         if self.memoryless {
-            return memoryless_act(env);
+            return memoryless_act(env, self.smooth);
         }
         let (Some(scene), Some(episode)) = (env.scene(), env.episode()) else {
             return [0.0; 3];
@@ -492,5 +536,68 @@ impl ScriptedPolicy {
     fn enter(&mut self, phase: Phase) {
         self.phase = phase;
         self.timer = 0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const STEP_M: f64 = 0.01;
+
+    #[test]
+    fn funnel_rests_at_its_point_and_rises_before_it_crosses() {
+        let pre = Point3::new(0.2, 0.0, 0.003);
+        assert_eq!(funnel(&pre, STEP_M, &pre), [0.0; 3]);
+        // Low and 4 cm away: straight up at full speed, sideways at a tenth of it at most.
+        let low = Point3::new(0.24, 0.0, 0.003);
+        let a = funnel(&low, STEP_M, &pre);
+        assert_eq!(a[2], 1.0);
+        assert!(a[0] < 0.0 && a[0] > -0.1 && a[1] == 0.0, "{a:?}");
+        // At the travel height far away: across at full speed, no change of height.
+        let high = Point3::new(0.35, 0.0, SAFE_Z_M);
+        assert_eq!(funnel(&high, STEP_M, &pre), [-1.0, 0.0, 0.0]);
+        // On the funnel's surface the fingertip heads down and in together.
+        let on = Point3::new(0.22, 0.0, pre.z + FUNNEL_SLOPE * (0.02 - FUNNEL_FLOOR_M));
+        let a = funnel(&on, STEP_M, &pre);
+        assert!(a[0] == -1.0 && a[2].abs() < 1e-6, "{a:?}");
+        let inside = Point3::new(0.21, 0.0, 0.01);
+        let a = funnel(&inside, STEP_M, &pre);
+        assert!(a[0] < -0.5 && a[2] < 0.0, "{a:?}");
+    }
+
+    #[test]
+    fn funnel_is_continuous_where_the_memoryless_approach_jumps() {
+        // Half a millimetre anywhere within 10 cm of the approach point moves no action
+        // component by more than 0.2 (a tool gain of 100 per metre gives 0.05; the
+        // sideways fraction near the point adds the rest). The memoryless policy's approach
+        // flips from straight up to straight down across its 3 mm circle.
+        let pre = Point3::new(0.2, 0.05, 0.003);
+        let mut worst = 0.0f32;
+        let mut s = 0x9e37_79b9_7f4a_7c15u64;
+        let mut uniform = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..20_000 {
+            let p = pre
+                + Vector3::new(
+                    (uniform() - 0.5) * 0.2,
+                    (uniform() - 0.5) * 0.2,
+                    uniform() * 0.06 - 0.002,
+                );
+            let dir = Vector3::new(uniform() - 0.5, uniform() - 0.5, uniform() - 0.5).normalize();
+            let (a, b) = (
+                funnel(&p, STEP_M, &pre),
+                funnel(&(p + dir * 5e-4), STEP_M, &pre),
+            );
+            for k in 0..3 {
+                worst = worst.max((a[k] - b[k]).abs());
+            }
+        }
+        assert!(worst <= 0.2, "largest change {worst}");
+        assert!(worst > 0.0);
     }
 }

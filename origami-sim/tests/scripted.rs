@@ -72,3 +72,34 @@ fn memoryless_policy_acts_on_the_state_alone() {
     }
     assert!(moved > 10.0, "the policy hardly moved: {moved}");
 }
+
+#[test]
+fn smooth_policy_solves_the_knives_and_most_ruler_episodes() {
+    for task in [Task::KnifeA, Task::KnifeB, Task::KnifeC] {
+        assert_eq!(
+            solved_by(task, 1000..1005, ScriptedPolicy::smooth()),
+            5,
+            "{}",
+            task.name()
+        );
+    }
+    let n = solved_by(Task::Ruler, 1000..1008, ScriptedPolicy::smooth());
+    assert!(n >= 4, "{n} of 8");
+}
+
+#[test]
+fn smooth_policy_acts_on_the_state_alone() {
+    let mut env = SimEnv::new(EnvConfig::new(Task::Ruler), ObsMode::Gt).unwrap();
+    env.reset(Some(1001)).unwrap();
+    let mut policy = ScriptedPolicy::smooth();
+    let mut moved = 0.0f32;
+    for _ in 0..150 {
+        let a = policy.act(&env);
+        assert_eq!(a, ScriptedPolicy::smooth().act(&env));
+        moved += a.iter().map(|v| v.abs()).sum::<f32>();
+        if env.step(&a).unwrap().done() {
+            break;
+        }
+    }
+    assert!(moved > 10.0, "the policy hardly moved: {moved}");
+}

@@ -27,6 +27,7 @@ struct Args {
     #[arg(long, default_value = "gt")]
     obs: String,
     /// Policy: random, scripted, memoryless (the scripted pushes without a state of their own),
+    /// smooth (memoryless with a continuous approach),
     /// or a SAC checkpoint / run directory trained on this task and observation mode (its
     /// deterministic action).
     #[arg(long, default_value = "scripted")]
@@ -138,7 +139,12 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
     if args.episodes == 0 {
         return Err(OrigamiError::invalid("--episodes must be at least 1"));
     }
-    if args.stochastic && matches!(args.policy.as_str(), "random" | "scripted" | "memoryless") {
+    if args.stochastic
+        && matches!(
+            args.policy.as_str(),
+            "random" | "scripted" | "memoryless" | "smooth"
+        )
+    {
         return Err(OrigamiError::invalid(format!(
             "--stochastic samples a SAC policy; --policy {} has nothing to sample",
             args.policy
@@ -151,6 +157,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
         "random" => Policy::Random(Box::new(rand_chacha::ChaCha8Rng::seed_from_u64(args.seed))),
         "scripted" => Policy::Scripted(ScriptedPolicy::new()),
         "memoryless" => Policy::Scripted(ScriptedPolicy::memoryless()),
+        "smooth" => Policy::Scripted(ScriptedPolicy::smooth()),
         path => Policy::Sac(
             Box::new(experiments::tasks::load_task_policy(
                 std::path::Path::new(path),
