@@ -43,8 +43,9 @@ const EVAL_ENV_SALT: u64 = 0x0e7a_1e7a_1e7a_1e7a;
 pub struct RunOptions {
     /// Continue the run in the directory from its checkpoint; the saved config is used, except
     /// `total_steps`, which the caller's config sets (raised to run on, lowered to stop
-    /// earlier; at or below the checkpoint's step the run only evaluates and saves). The
-    /// saved `config.toml` is rewritten with it.
+    /// earlier; at or below the checkpoint's step the run only evaluates and saves), and a
+    /// success-paced roll-in cap's rate `guide_success` (a paced run stays paced, a linear one
+    /// linear). The saved `config.toml` is rewritten with them.
     pub resume: bool,
     /// Draw a progress bar on stderr (never when stderr is not a terminal).
     pub progress_bar: bool,
@@ -467,14 +468,33 @@ fn guide_len(cfg: &SacConfig, progress: &Progress, episode_seed: u64) -> usize {
 }
 
 /// The config of the run: the caller's for a new run (into an empty or new folder), the saved
-/// one for a resume (with the caller's `total_steps`, written back when it changed).
+/// one for a resume, with the caller's `total_steps` and `guide_success` (written back when
+/// they changed). The success-paced cap's rate may change mid-run (e.g. lowered where the cap
+/// stalled: the cap and its episode count carry on), not whether the cap is paced at all,
+/// which would restart a linear run's cap at the horizon.
 fn settle_config(cfg: &SacConfig, run_dir: &Path, resume: bool) -> Result<SacConfig> {
     cfg.validate()?;
     let path = run_dir.join("config.toml");
     if resume {
         let mut saved = SacConfig::from_toml_file(&path)?;
-        if saved.total_steps != cfg.total_steps {
+        if (saved.guide_success > 0.0) != (cfg.guide_success > 0.0) {
+            return Err(OrigamiError::invalid(format!(
+                "guide_success = {} cannot resume {}: its roll-in cap is {} (guide_success = {}); \
+                 a resumed run may change a paced rate, not the schedule",
+                cfg.guide_success,
+                run_dir.display(),
+                if saved.guide_success > 0.0 {
+                    "paced by success"
+                } else {
+                    "linear"
+                },
+                saved.guide_success
+            )));
+        }
+        if (saved.total_steps, saved.guide_success) != (cfg.total_steps, cfg.guide_success) {
             saved.total_steps = cfg.total_steps;
+            saved.guide_success = cfg.guide_success;
+            saved.validate()?;
             origami_core::fsutil::write_atomic(&path, saved.to_toml()?.as_bytes())?;
         }
         return Ok(saved);

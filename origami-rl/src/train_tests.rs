@@ -128,6 +128,51 @@ fn a_run_with_a_success_paced_roll_in_cap_resumes_as_if_never_stopped() {
     assert!(cap <= 16, "the cap fell twice at least: {cap}");
 }
 
+#[test]
+fn a_resumed_run_may_change_its_paced_rate_but_not_its_schedule() {
+    let cfg = SacConfig {
+        guide_horizon: 20,
+        guide_steps: 1_000_000,
+        guide_success: 0.01,
+        ..resume_config()
+    };
+    let make = |_seed: u64| point_mass(8);
+    let mut expert = Expert { first_steps: 0 };
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("run");
+    let stop = RunOptions {
+        stop_after_steps: Some(1_500),
+        ..RunOptions::default()
+    };
+    run_with_demonstrator(make, &cfg, &dir, &stop, Some(&mut expert)).unwrap();
+    let (_, at_stop) = load_policy(&dir).unwrap();
+    let cap = at_stop.progress.guide_cap.unwrap();
+    assert!(cap < 20, "the cap fell before the checkpoint: {cap}");
+    let resume = RunOptions {
+        resume: true,
+        ..RunOptions::default()
+    };
+    // A linear schedule instead would restart the cap at the horizon: refused, nothing run.
+    let linear = SacConfig {
+        guide_success: 0.0,
+        ..cfg.clone()
+    };
+    let e = run_with_demonstrator(make, &linear, &dir, &resume, Some(&mut expert)).unwrap_err();
+    assert!(e.to_string().contains("not the schedule"), "{e}");
+    assert!(read(&dir, "config.toml").contains("guide_success = 0.01"));
+    // A rate no window of these episodes reaches: the cap carries on from the checkpoint
+    // and falls no further, and the saved config says so.
+    let strict = SacConfig {
+        guide_success: 0.99,
+        ..cfg.clone()
+    };
+    run_with_demonstrator(make, &strict, &dir, &resume, Some(&mut expert)).unwrap();
+    let (_, end) = load_policy(&dir).unwrap();
+    assert_eq!(end.progress.guide_cap, Some(cap));
+    assert!(read(&dir, "config.toml").contains("guide_success = 0.99"));
+    assert_eq!(end.config.guide_success, 0.99);
+}
+
 /// The run the resume tests stop after its checkpoint at 1000 steps and continue.
 fn resume_config() -> SacConfig {
     SacConfig {

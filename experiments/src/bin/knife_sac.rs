@@ -40,7 +40,7 @@ fn main() {
         Knife::C => Task::KnifeC,
     };
     let result = cli.train.obs_mode().and_then(|obs| {
-        let mut expert = ScriptedDemonstrator::new(cli.train.demo_policy);
+        let mut expert = ScriptedDemonstrator::new(cli.train.demo_policy()?);
         train_main(
             &cli.train,
             task.name(),

@@ -21,7 +21,7 @@ fn main() {
     experiments::process_setup();
     let cli = Cli::parse();
     let result = cli.train.obs_mode().and_then(|obs| {
-        let mut expert = ScriptedDemonstrator::new(cli.train.demo_policy);
+        let mut expert = ScriptedDemonstrator::new(cli.train.demo_policy()?);
         train_main(
             &cli.train,
             Task::Ruler.name(),

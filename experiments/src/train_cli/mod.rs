@@ -114,14 +114,16 @@ pub struct TrainArgs {
     pub guide_steps: Option<u64>,
     /// Pace the roll-in cap by success (`SacConfig::guide_success`, JSRL's curriculum): it
     /// falls by a tenth of H each time 100 training episodes since it last fell succeeded at
-    /// least this often [default: 0, the linear schedule].
+    /// least this often [default: 0, the linear schedule; with --resume, the run's own, and
+    /// a paced run's new rate when given (the cap carries on)].
     #[arg(long, value_name = "RATE")]
     pub guide_success: Option<f64>,
-    /// The scripted expert of `--demo-steps`, `--dagger-steps` and `--guide-horizon`: memoryless (imitable: its
-    /// action is a function of the state) or scripted (phased, with timers; the runs before
-    /// this flag).
-    #[arg(long, value_enum, default_value_t = crate::tasks::DemoPolicy::Memoryless)]
-    pub demo_policy: crate::tasks::DemoPolicy,
+    /// The scripted expert of `--demo-steps`, `--dagger-steps` and `--guide-horizon`:
+    /// memoryless (imitable: its action is a function of the state), smooth (memoryless with
+    /// a continuous approach) or scripted (phased, with timers; the runs before this flag)
+    /// [default: memoryless; with --resume, the run's own].
+    #[arg(long, value_enum)]
+    pub demo_policy: Option<crate::tasks::DemoPolicy>,
 }
 
 fn parse_backend(s: &str) -> std::result::Result<Backend, String> {
@@ -182,6 +184,55 @@ impl TrainArgs {
         }
         cfg.validate()?;
         Ok(cfg)
+    }
+
+    /// The config to train with: [`Self::resolve_config`] for a new run; for `--resume` the
+    /// run's saved config with `--steps` (else its own budget) and `--guide-success` (a
+    /// paced cap's new rate) applied. Any other flag or `--config` key that would change the
+    /// saved config is refused: the run would go on with its own and ignore it.
+    pub fn run_config(&self, defaults: SacConfig) -> Result<SacConfig> {
+        let Some(dir) = &self.resume else {
+            return self.resolve_config(defaults);
+        };
+        let path = dir.join("config.toml");
+        if !path.exists() {
+            // The run itself refuses a folder with no run, with its own message.
+            return self.resolve_config(defaults);
+        }
+        let saved = SacConfig::from_toml_file(&path)?;
+        let asked = self.resolve_config(saved.clone())?;
+        let kept = SacConfig {
+            total_steps: asked.total_steps,
+            guide_success: asked.guide_success,
+            ..saved.clone()
+        };
+        if asked != kept {
+            let table = |c: &SacConfig| -> Result<toml::Table> {
+                toml::from_str(&c.to_toml()?)
+                    .map_err(|e| OrigamiError::Numerical(format!("config as TOML: {e}")))
+            };
+            let (asked_t, saved_t) = (table(&asked)?, table(&saved)?);
+            let changed: Vec<String> = asked_t
+                .iter()
+                .filter(|(k, v)| {
+                    saved_t.get(*k) != Some(v)
+                        && !["total_steps", "guide_success"].contains(&k.as_str())
+                })
+                .map(|(k, v)| {
+                    format!(
+                        "{k} = {v} (the run's: {})",
+                        saved_t.get(k).map_or("none".to_owned(), |s| s.to_string())
+                    )
+                })
+                .collect();
+            return Err(OrigamiError::invalid(format!(
+                "--resume {} keeps the run's config ({}); only --steps and --guide-success change it on resume, not {}",
+                dir.display(),
+                path.display(),
+                changed.join(", ")
+            )));
+        }
+        Ok(kept)
     }
 
     /// The observation mode of the run: `--obs`, else (with `--resume`) the mode the run was
@@ -288,6 +339,34 @@ impl TrainArgs {
                 given.name(),
                 run.dir.display(),
                 saved.name()
+            ))),
+            _ => Ok(saved),
+        }
+    }
+
+    /// The run's scripted expert: `--demo-policy`, else (with `--resume`) the run's own, else
+    /// the memoryless one (also for runs from before it was saved). A resumed run must keep
+    /// it: its roll-ins and labels came from it.
+    pub fn demo_policy(&self) -> Result<crate::tasks::DemoPolicy> {
+        use clap::ValueEnum;
+        let name = |p: crate::tasks::DemoPolicy| {
+            p.to_possible_value()
+                .map_or_else(String::new, |v| v.get_name().to_owned())
+        };
+        let Some(run) = self.resumed_run()? else {
+            return Ok(self.demo_policy.unwrap_or_default());
+        };
+        let saved = run
+            .named("demo_policy", |s| {
+                crate::tasks::DemoPolicy::from_str(s, false)
+            })?
+            .unwrap_or_default();
+        match self.demo_policy {
+            Some(given) if given != saved => Err(OrigamiError::invalid(format!(
+                "--demo-policy {} cannot resume {}: that run's expert is {}",
+                name(given),
+                run.dir.display(),
+                name(saved)
             ))),
             _ => Ok(saved),
         }
@@ -419,15 +498,7 @@ pub fn train_main<E: Env, F: Fn(EnvOptions) -> Result<E>>(
     make_env: F,
     demonstrator: Option<&mut dyn Demonstrator<E>>,
 ) -> Result<Summary> {
-    let mut cfg = args.resolve_config(defaults)?;
-    if let (Some(dir), None) = (&args.resume, args.steps) {
-        // Resumed without --steps: the run's own budget, not the binary's default (a folder
-        // with no run is refused by the run itself, with its own message).
-        let saved = dir.join("config.toml");
-        if saved.exists() {
-            cfg.total_steps = SacConfig::from_toml_file(&saved)?.total_steps;
-        }
-    }
+    let cfg = args.run_config(defaults)?;
     let obs = args.obs_mode()?;
     let dir = args.run_dir(task, obs, cfg.seed);
     let mut extra = BTreeMap::new();
@@ -454,6 +525,15 @@ pub fn train_main<E: Env, F: Fn(EnvOptions) -> Result<E>>(
         "near_goal_fraction".to_owned(),
         serde_json::json!(env.near_goals),
     );
+    if demonstrator.is_some()
+        && (cfg.demo_steps > 0 || cfg.dagger_steps > 0 || cfg.guide_horizon > 0)
+    {
+        use clap::ValueEnum;
+        let kind = args.demo_policy()?;
+        if let Some(v) = kind.to_possible_value() {
+            extra.insert("demo_policy".to_owned(), serde_json::json!(v.get_name()));
+        }
+    }
     let opts = RunOptions {
         resume: args.resume.is_some(),
         progress_bar: true,

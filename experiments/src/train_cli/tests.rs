@@ -355,3 +355,98 @@ fn a_resumed_run_keeps_its_near_goals_and_evaluations_drop_them() {
     run.save(r#"{"extra": {"obs": "gt"}}"#);
     assert_eq!(near(&["--resume", r]).unwrap(), 0.0);
 }
+
+#[test]
+fn a_resumed_run_keeps_its_config_except_the_budget_and_the_paced_rate() {
+    let run = RunDir::new();
+    let r = run.arg();
+    let saved = SacConfig {
+        total_steps: 400_000,
+        num_envs: 4,
+        guide_horizon: 250,
+        guide_steps: 5_000_000,
+        guide_success: 0.5,
+        ..SacConfig::default()
+    };
+    std::fs::write(run.path.join("config.toml"), saved.to_toml().unwrap()).unwrap();
+    // The binary's defaults differ from the saved run's; a resume keeps the run's.
+    let defaults = SacConfig {
+        num_envs: 8,
+        ..SacConfig::default()
+    };
+    let plain = parse(&["--resume", r])
+        .run_config(defaults.clone())
+        .unwrap();
+    assert_eq!(plain, saved);
+    let changed = parse(&["--resume", r, "--steps", "900000", "--guide-success", "0.3"])
+        .run_config(defaults.clone())
+        .unwrap();
+    assert_eq!(
+        changed,
+        SacConfig {
+            total_steps: 900_000,
+            guide_success: 0.3,
+            ..saved.clone()
+        }
+    );
+    // Flags equal to the run's own are no change.
+    let same =
+        parse(&["--resume", r, "--num-envs", "4", "--seed", "1"]).run_config(defaults.clone());
+    assert_eq!(same.unwrap(), saved);
+    // Anything else would be ignored by the run: refused, naming what and where.
+    for (argv, key) in [
+        (vec!["--num-envs", "8"], "num_envs = 8"),
+        (vec!["--seed", "2"], "seed = 2"),
+        (vec!["--guide-horizon", "100"], "guide_horizon = 100"),
+    ] {
+        let mut all = vec!["--resume", r];
+        all.extend(argv);
+        let e = parse(&all)
+            .run_config(defaults.clone())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(key) && e.contains("config.toml"), "{e}");
+    }
+    let file = run.path.join("other.toml");
+    std::fs::write(&file, "batch_size = 64\n").unwrap();
+    let e = parse(&["--resume", r, "--config", file.to_str().unwrap()])
+        .run_config(defaults.clone())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("batch_size = 64"), "{e}");
+    // A new run resolves as before.
+    let fresh = parse(&["--num-envs", "2"]).run_config(defaults).unwrap();
+    assert_eq!(fresh.num_envs, 2);
+}
+
+#[test]
+fn a_resumed_run_keeps_its_scripted_expert() {
+    use crate::tasks::DemoPolicy;
+    let run = RunDir::new();
+    let r = run.arg();
+    assert_eq!(parse(&[]).demo_policy().unwrap(), DemoPolicy::Memoryless);
+    let given = parse(&["--demo-policy", "smooth"]).demo_policy().unwrap();
+    assert_eq!(given, DemoPolicy::Smooth);
+    run.save(r#"{"extra": {"obs": "gt", "demo_policy": "smooth"}}"#);
+    assert_eq!(
+        parse(&["--resume", r]).demo_policy().unwrap(),
+        DemoPolicy::Smooth
+    );
+    let e = parse(&["--resume", r, "--demo-policy", "scripted"])
+        .demo_policy()
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("that run's expert is smooth"), "{e}");
+    // Runs from before the key was saved: the memoryless expert, the flag's default then.
+    run.save(r#"{"extra": {"obs": "gt"}}"#);
+    assert_eq!(
+        parse(&["--resume", r]).demo_policy().unwrap(),
+        DemoPolicy::Memoryless
+    );
+    run.save(r#"{"extra": {"obs": "gt", "demo_policy": "oracle"}}"#);
+    let e = parse(&["--resume", r])
+        .demo_policy()
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("extra.demo_policy"), "{e}");
+}
