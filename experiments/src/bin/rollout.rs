@@ -218,6 +218,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
             "steps": steps,
             "blow_up": last.info.blow_up,
             "max_link_error_m": last.info.extra("max_link_error_m"),
+            "root_position_error_m": last.info.extra("root_position_error_m"),
             "closest_contact_m": closest_m,
             "joint_error_start": start_error,
             "joint_error_end": end_error,
