@@ -152,10 +152,10 @@ impl Hindsight {
                 let future = &rows.next_obs[f * o..(f + 1) * o];
                 obs.clear();
                 obs.extend_from_slice(&rows.obs[t * o..(t + 1) * o]);
-                relabel_observation(&mut obs, future, slot);
+                relabel_observation(&mut obs, future, slot, self.goal.goal_angles());
                 next.clear();
                 next.extend_from_slice(&rows.next_obs[t * o..(t + 1) * o]);
-                relabel_observation(&mut next, future, slot);
+                relabel_observation(&mut next, future, slot, self.goal.goal_angles());
                 let (task, success) = self.goal.compute_reward(
                     &rows.achieved[t * g..(t + 1) * g],
                     &rows.achieved[f * g..(f + 1) * g],

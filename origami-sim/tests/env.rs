@@ -694,13 +694,69 @@ fn goal_states_score_as_the_steps_did_and_relabel_by_the_links_distances() {
                 .is_infinite()
         );
     }
-    // Observations whose goal is not Δq alone offer no relabelling.
+}
+
+#[test]
+fn an_observed_root_displacement_relabels_as_the_roots_motion_between_the_steps() {
+    // With the root's displacement observed, the goal slot is Δq and (dx, dy, dyaw); asking
+    // step t for the state of a later step t' must read q_t' - q_t and the root's motion from
+    // t to t' (its pose's translation and heading change, the heading the short way round),
+    // what the environment would observe had t' been the goal.
     let mut cfg = EnvConfig::new(Task::Ruler);
     cfg.root_pose_obs = true;
-    assert!(
-        SimEnv::new(cfg, ObsMode::Gt)
-            .unwrap()
-            .goal_relabel()
-            .is_none()
-    );
+    let mut e = SimEnv::new(cfg, ObsMode::Gt).unwrap();
+    let goal = e.goal_relabel().expect("Δq and the root's displacement");
+    let dof = Task::Ruler.object().dof();
+    let (start, len) = goal.goal_slot();
+    assert_eq!((len, goal.goal_angles()), (dof + 3, &[dof + 2][..]));
+    let heading = |p: &nalgebra::Isometry3<f64>| {
+        let m = p.rotation.to_rotation_matrix();
+        m[(1, 0)].atan2(m[(0, 0)])
+    };
+    let mut policy = ScriptedPolicy::memoryless();
+    // (observation, q, root pose) along an episode in which the pushes move the root.
+    let mut states = Vec::new();
+    let (mut obs, _) = e.reset(Some(1)).unwrap();
+    for _ in 0..200 {
+        let scene = e.scene().unwrap();
+        let root = scene.object_link_pose(scene.object().root);
+        states.push((vector(&obs), scene.object_configuration(), root));
+        let s = e.step(&policy.act(&e)).unwrap();
+        if s.done() {
+            break;
+        }
+        obs = s.obs;
+    }
+    let mut root_moved = 0.0f64;
+    for t in (0..states.len()).step_by(7) {
+        for f in (t..states.len()).step_by(11) {
+            let (obs_t, q_t, p_t) = &states[t];
+            let (obs_f, q_f, p_f) = &states[f];
+            let mut relabelled = obs_t.clone();
+            origami_core::env::relabel_observation(
+                &mut relabelled,
+                obs_f,
+                (start, len),
+                goal.goal_angles(),
+            );
+            let d = p_f.translation.vector - p_t.translation.vector;
+            let turn = (heading(p_f) - heading(p_t) + std::f64::consts::PI)
+                .rem_euclid(std::f64::consts::TAU)
+                - std::f64::consts::PI;
+            let mut want: Vec<f64> = (0..dof).map(|j| q_f[j] - q_t[j]).collect();
+            want.extend([d.x, d.y, turn]);
+            for (k, w) in want.iter().enumerate() {
+                let got = f64::from(relabelled[start + k]);
+                assert!(
+                    (got - w).abs() < 1e-5,
+                    "t {t} -> {f}, slot {k}: {got} vs {w}"
+                );
+            }
+            root_moved = root_moved.max(d.xy().norm());
+            // Everything outside the slot is the step's own.
+            assert_eq!(relabelled[..start], obs_t[..start]);
+            assert_eq!(relabelled[start + len..], obs_t[start + len..]);
+        }
+    }
+    assert!(root_moved > 5e-3, "the root hardly moved: {root_moved} m");
 }

@@ -13,7 +13,7 @@ pub mod observation;
 pub mod task;
 pub mod vector;
 
-pub use observation::{GtSource, ObservationSource};
+pub use observation::{GoalDisplacement, GtSource, ObservationSource};
 pub use task::{
     Episode, ObjectGoal, ObjectState, Placement, SUCCESS_RADIUS_M, Score, TrainingReward,
     score_state,
@@ -252,14 +252,15 @@ impl SimEnv {
         low.extend(slo);
         high.extend(shi);
         let obs_space = Space::Box(BoxSpace::new(low.clone(), high.clone())?);
-        let goal = source.goal_displacement_len(&object).map(|len| {
+        let goal = source.goal_displacement(&object).map(|slot| {
             Arc::new(task::ObjectGoal {
                 task: cfg.task,
                 reward: cfg.training_reward,
                 root: object.root,
                 dof: object.dof(),
                 links: object.links.len(),
-                slot: (so101::ARM_OBS_LEN, len),
+                slot: (so101::ARM_OBS_LEN, slot.len),
+                angles: slot.angles,
                 terminates: cfg.terminate_on_success,
             }) as Arc<dyn GoalRelabel>
         });

@@ -21,11 +21,12 @@ pub trait ObservationSource: Send {
     /// their length is the number of values.
     fn bounds(&self, object: &ObjectSpec) -> (Vec<f32>, Vec<f32>);
 
-    /// How many values at the start of this source's part are the goal as a displacement
-    /// Δq = q_goal - q (in the source's own estimate of q), which goal relabelling rewrites;
-    /// None (the default) when the part carries the goal otherwise, or something else that
+    /// The values at the start of this source's part that are the goal as a displacement
+    /// from the state now, which goal relabelling rewrites: Δq = q_goal - q (in the source's
+    /// own estimate of q), and with the root's displacement its (dx, dy, dyaw) after it; None
+    /// (the default) when the part carries the goal otherwise, or something else that
     /// depends on it.
-    fn goal_displacement_len(&self, _object: &ObjectSpec) -> Option<usize> {
+    fn goal_displacement(&self, _object: &ObjectSpec) -> Option<GoalDisplacement> {
         None
     }
 
@@ -60,6 +61,33 @@ pub use origami_core::env::so101::{
     OBJECT_POSE_DIM, ROOT_DISPLACEMENT_BOUND_M, object_pose_bounds, planar_pose_features, yaw_of,
 };
 
+/// Where an observation part carries its goal as a displacement from the state now
+/// ([`ObservationSource::goal_displacement`]).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct GoalDisplacement {
+    /// Values, from the start of the part.
+    pub len: usize,
+    /// Offsets among them that are angles, rad, wrapped into (-pi, pi].
+    pub angles: Vec<usize>,
+}
+
+impl GoalDisplacement {
+    /// Δq of `dof` joints, then with `root_pose` the root's (dx, dy, dyaw).
+    pub fn new(dof: usize, root_pose: bool) -> Self {
+        if root_pose {
+            Self {
+                len: dof + 3,
+                angles: vec![dof + 2],
+            }
+        } else {
+            Self {
+                len: dof,
+                angles: Vec::new(),
+            }
+        }
+    }
+}
+
 /// Bounds of Δq for `object` (the widest difference its limits allow), when `root_pose` of
 /// the root displacement, and when `object_pose` of the object's pose: what every source
 /// writes in these parts (origami-core's
@@ -82,9 +110,10 @@ impl ObservationSource for GtSource {
         displacement_bounds(object, self.root_pose, self.object_pose)
     }
 
-    fn goal_displacement_len(&self, object: &ObjectSpec) -> Option<usize> {
-        // The root's displacement from its target is a goal term that is not Δq.
-        (!self.root_pose).then(|| object.dof())
+    fn goal_displacement(&self, object: &ObjectSpec) -> Option<GoalDisplacement> {
+        // The root's displacement target - pose (base frame, yaw wrapped) is a difference
+        // of states like Δq: relabelled as the root's motion between the two steps.
+        Some(GoalDisplacement::new(object.dof(), self.root_pose))
     }
 
     fn reset(&mut self, _scene: &mut Scene, _episode: &Episode, _rng: &mut EnvRng) -> Result<()> {

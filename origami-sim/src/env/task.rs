@@ -412,7 +412,7 @@ pub fn score_state(task: Task, root: usize, state: &ObjectState, goal: &ObjectSt
 /// whole object state of [`ObjectState::to_goal_vector`], and the observation carries it as Δq
 /// right after the arm's values. A relabelled goal asks for every link where it was at a
 /// later step, root included, so its success is the same test as the task's.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct ObjectGoal {
     /// The task (which reward of §IV-A-c).
     pub task: Task,
@@ -424,8 +424,11 @@ pub struct ObjectGoal {
     pub dof: usize,
     /// Links.
     pub links: usize,
-    /// Where Δq sits in the observation and how many values it has.
+    /// Where Δq (and the root's displacement, when observed) sits in the observation and
+    /// how many values it has.
     pub slot: (usize, usize),
+    /// Offsets in the slot that are angles (the root's heading change).
+    pub angles: Vec<usize>,
     /// Success ends the episode.
     pub terminates: bool,
 }
@@ -458,6 +461,10 @@ impl ObjectGoal {
 impl GoalRelabel for ObjectGoal {
     fn goal_slot(&self) -> (usize, usize) {
         self.slot
+    }
+
+    fn goal_angles(&self) -> &[usize] {
+        &self.angles
     }
 
     fn compute_reward(&self, achieved: &[f64], desired: &[f64]) -> (f64, bool) {

@@ -18,7 +18,7 @@
 use super::camera::SimCamera;
 use super::recorder::{RecordConfig, goal_view, record};
 use super::tracker::{Keypoint, Tracker, TrackerConfig};
-use crate::env::observation::displacement_bounds;
+use crate::env::observation::{GoalDisplacement, displacement_bounds};
 use crate::env::{EnvConfig, Episode, ObsMode, ObservationSource, SimEnv};
 use crate::object::ObjectSpec;
 use crate::scene::Scene;
@@ -256,10 +256,13 @@ impl ObservationSource for CameraSource {
         }
     }
 
-    fn goal_displacement_len(&self, _object: &ObjectSpec) -> Option<usize> {
-        // Δq̂ = q̂_goal - q̂ held; the keypoints mode's goal is in every keypoint, and the
-        // root's displacement is a goal term that is not Δq̂.
-        (self.kind == CameraObs::Origami && !self.root_pose).then(|| self.delta_q.num_joints())
+    fn goal_displacement(&self, _object: &ObjectSpec) -> Option<GoalDisplacement> {
+        // Δq̂ = q̂_goal - q̂ held; the keypoints mode's goal is in every keypoint. The root's
+        // displacement is the goal keypoints' centroid minus today's and the heading's
+        // change, for the root keypoints seen in both: a difference of states too while the
+        // same ones stay in view.
+        (self.kind == CameraObs::Origami)
+            .then(|| GoalDisplacement::new(self.delta_q.num_joints(), self.root_pose))
     }
 
     fn reset(&mut self, scene: &mut Scene, episode: &Episode, rng: &mut EnvRng) -> Result<()> {
