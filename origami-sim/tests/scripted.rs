@@ -40,66 +40,45 @@ fn scripted_policy_solves_most_ruler_episodes() {
     assert!(n >= 4, "{n} of 8");
 }
 
+/// The memoryless policy and its smooth variant, whose actions are functions of the state.
+const MEMORYLESS: [(&str, fn() -> ScriptedPolicy); 2] = [
+    ("memoryless", ScriptedPolicy::memoryless),
+    ("smooth", ScriptedPolicy::smooth),
+];
+
 #[test]
-fn memoryless_policy_solves_the_knives_and_most_ruler_episodes() {
-    for task in [Task::KnifeA, Task::KnifeB, Task::KnifeC] {
-        assert_eq!(
-            solved_by(task, 1000..1005, ScriptedPolicy::memoryless()),
-            5,
-            "{}",
-            task.name()
-        );
+fn memoryless_policies_solve_the_knives_and_most_ruler_episodes() {
+    for (name, make) in MEMORYLESS {
+        for task in [Task::KnifeA, Task::KnifeB, Task::KnifeC] {
+            assert_eq!(
+                solved_by(task, 1000..1005, make()),
+                5,
+                "{name}: {}",
+                task.name()
+            );
+        }
+        let n = solved_by(Task::Ruler, 1000..1008, make());
+        assert!(n >= 4, "{name}: {n} of 8");
     }
-    let n = solved_by(Task::Ruler, 1000..1008, ScriptedPolicy::memoryless());
-    assert!(n >= 4, "{n} of 8");
 }
 
 #[test]
-fn memoryless_policy_acts_on_the_state_alone() {
+fn memoryless_policies_act_on_the_state_alone() {
     // Along an episode it drives, a fresh copy asked at every step answers the same action:
     // nothing it did before enters (what lets a policy without memory imitate it).
-    let mut env = SimEnv::new(EnvConfig::new(Task::Ruler), ObsMode::Gt).unwrap();
-    env.reset(Some(1001)).unwrap();
-    let mut policy = ScriptedPolicy::memoryless();
-    let mut moved = 0.0f32;
-    for _ in 0..150 {
-        let a = policy.act(&env);
-        assert_eq!(a, ScriptedPolicy::memoryless().act(&env));
-        moved += a.iter().map(|v| v.abs()).sum::<f32>();
-        if env.step(&a).unwrap().done() {
-            break;
+    for (name, make) in MEMORYLESS {
+        let mut env = SimEnv::new(EnvConfig::new(Task::Ruler), ObsMode::Gt).unwrap();
+        env.reset(Some(1001)).unwrap();
+        let mut policy = make();
+        let mut moved = 0.0f32;
+        for _ in 0..150 {
+            let a = policy.act(&env);
+            assert_eq!(a, make().act(&env), "{name}");
+            moved += a.iter().map(|v| v.abs()).sum::<f32>();
+            if env.step(&a).unwrap().done() {
+                break;
+            }
         }
+        assert!(moved > 10.0, "{name} hardly moved: {moved}");
     }
-    assert!(moved > 10.0, "the policy hardly moved: {moved}");
-}
-
-#[test]
-fn smooth_policy_solves_the_knives_and_most_ruler_episodes() {
-    for task in [Task::KnifeA, Task::KnifeB, Task::KnifeC] {
-        assert_eq!(
-            solved_by(task, 1000..1005, ScriptedPolicy::smooth()),
-            5,
-            "{}",
-            task.name()
-        );
-    }
-    let n = solved_by(Task::Ruler, 1000..1008, ScriptedPolicy::smooth());
-    assert!(n >= 4, "{n} of 8");
-}
-
-#[test]
-fn smooth_policy_acts_on_the_state_alone() {
-    let mut env = SimEnv::new(EnvConfig::new(Task::Ruler), ObsMode::Gt).unwrap();
-    env.reset(Some(1001)).unwrap();
-    let mut policy = ScriptedPolicy::smooth();
-    let mut moved = 0.0f32;
-    for _ in 0..150 {
-        let a = policy.act(&env);
-        assert_eq!(a, ScriptedPolicy::smooth().act(&env));
-        moved += a.iter().map(|v| v.abs()).sum::<f32>();
-        if env.step(&a).unwrap().done() {
-            break;
-        }
-    }
-    assert!(moved > 10.0, "the policy hardly moved: {moved}");
 }
