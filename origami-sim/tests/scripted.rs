@@ -40,8 +40,11 @@ fn scripted_policy_solves_most_ruler_episodes() {
     assert!(n >= 4, "{n} of 8");
 }
 
+/// A named constructor of a scripted policy.
+type Make = (&'static str, fn() -> ScriptedPolicy);
+
 /// The memoryless policy and its smooth variant, whose actions are functions of the state.
-const MEMORYLESS: [(&str, fn() -> ScriptedPolicy); 2] = [
+const MEMORYLESS: [Make; 2] = [
     ("memoryless", ScriptedPolicy::memoryless),
     ("smooth", ScriptedPolicy::smooth),
 ];
