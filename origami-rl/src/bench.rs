@@ -43,6 +43,7 @@ pub fn random_batch(seed: u64) -> (Batch, Vec<f32>) {
             terminated,
             demo_rows: 0,
             labels: Vec::new(),
+            guided: Vec::new(),
         },
         noise,
     )

@@ -286,15 +286,18 @@ impl<E: Env> Collector<E> {
     /// Steps every environment with its row of `actions`, stores the transitions (truncation
     /// bootstraps: only `terminated` is stored as terminal) and resets finished episodes.
     pub fn step(&mut self, actions: &[f32], replay: &mut ReplayBuffer) -> Result<Vec<Finished>> {
-        self.step_labelled(actions, None, replay)
+        self.step_labelled(actions, None, &[], replay)
     }
 
     /// [`Self::step`], storing `labels` (the expert's actions, one row per environment) with
-    /// the transitions when given (see [`ReplayBuffer::push_labelled`]).
+    /// the transitions when given (see [`ReplayBuffer::push_labelled`]), and marking as
+    /// guided the transitions of the environments `guided` flags (the demonstrator acted
+    /// them; [`ReplayBuffer::push_guided`]; empty: none).
     pub fn step_labelled(
         &mut self,
         actions: &[f32],
         labels: Option<&[f32]>,
+        guided: &[bool],
         replay: &mut ReplayBuffer,
     ) -> Result<Vec<Finished>> {
         let (o, a) = (self.obs_dim, self.act_dim);
@@ -315,14 +318,20 @@ impl<E: Env> Collector<E> {
             // A physics blow-up ends the episode as truncated; its transition says nothing
             // about the task, so it is left out of the buffer rather than ending the run.
             if !step.info.blow_up {
-                replay.push_labelled(
-                    &self.obs[i * o..(i + 1) * o],
-                    act,
-                    labels.map(|l| &l[i * a..(i + 1) * a]),
-                    step.reward as f32,
-                    &self.scratch,
-                    step.terminated,
-                )?;
+                let obs = &self.obs[i * o..(i + 1) * o];
+                let reward = step.reward as f32;
+                if guided.get(i).copied().unwrap_or(false) {
+                    replay.push_guided(obs, act, reward, &self.scratch, step.terminated)?;
+                } else {
+                    replay.push_labelled(
+                        obs,
+                        act,
+                        labels.map(|l| &l[i * a..(i + 1) * a]),
+                        reward,
+                        &self.scratch,
+                        step.terminated,
+                    )?;
+                }
                 if let Some(h) = &mut self.hindsight {
                     h.remember(i, &self.obs[i * o..(i + 1) * o], act, &self.scratch, &step)?;
                 }

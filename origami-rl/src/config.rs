@@ -78,6 +78,15 @@ pub struct SacConfig {
     /// episodes, all finished since it last fell, succeeded at least this often; it is 0 from
     /// `guide_steps` on all the same. Ours; 0 (the default): the linear schedule.
     pub guide_success: f64,
+    /// Weight of a behaviour-cloning term on the roll-in rows (the expert's own actions in
+    /// the replay buffer, `guide_horizon`), kept only where both critics' minimum values the
+    /// expert's action above the policy's deterministic one: the Q-filter of Nair et al.
+    /// 2018, whose demonstrations, hindsight goals and resets to demonstration states this
+    /// completes. The learner then imitates the expert's early moves where its own critic
+    /// agrees they lead further, which the roll-ins alone teach only as far back as its own
+    /// competence reaches. The term is the mean squared distance over the rows kept. Ours;
+    /// 0 (the default): none.
+    pub guide_bc_weight: f64,
     /// Actor learning rate (CleanRL: 3e-4).
     pub policy_lr: f64,
     /// Critic learning rate (CleanRL: 1e-3).
@@ -139,6 +148,7 @@ impl Default for SacConfig {
             dagger_steps: 0,
             demo_ratio: 0.0,
             bc_weight: 0.0,
+            guide_bc_weight: 0.0,
             her_future_goals: 0,
             guide_horizon: 0,
             guide_steps: 0,
@@ -271,6 +281,15 @@ impl SacConfig {
         }
         if !(self.bc_weight.is_finite() && self.bc_weight >= 0.0) {
             return bad("bc_weight", "must be a finite number >= 0");
+        }
+        if !(self.guide_bc_weight.is_finite() && self.guide_bc_weight >= 0.0) {
+            return bad("guide_bc_weight", "must be a finite number >= 0");
+        }
+        if self.guide_bc_weight > 0.0 && self.guide_horizon == 0 {
+            return bad(
+                "guide_bc_weight",
+                "clones the roll-in rows: needs guide_horizon > 0",
+            );
         }
         if self.env_steps_per_update == 0 {
             return bad("env_steps_per_update", "must be at least 1");

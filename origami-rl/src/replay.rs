@@ -22,6 +22,9 @@ pub struct ReplayBuffer {
     /// demonstrations (the action taken) and DAgger's relabelled states (not the action
     /// taken). Only a prefix of the buffer before it wraps, so it grows as rows are labelled.
     labels: Vec<f32>,
+    /// 1 for a row the run's demonstrator acted (a jump-start roll-in step,
+    /// `SacConfig::guide_bc_weight` clones it where the critics agree), else 0.
+    guided: Vec<f32>,
 }
 
 impl ReplayBuffer {
@@ -44,6 +47,7 @@ impl ReplayBuffer {
             next_obs: vec![0.0; capacity * obs_dim],
             terminated: vec![0.0; capacity],
             labels: Vec::new(),
+            guided: vec![0.0; capacity],
         })
     }
 
@@ -73,6 +77,22 @@ impl ReplayBuffer {
         terminated: bool,
     ) -> Result<()> {
         self.push_labelled(obs, action, None, reward, next_obs, terminated)
+    }
+
+    /// [`Self::push`] of a transition the run's demonstrator acted (a roll-in step), marked
+    /// so that sampled batches say so (`Batch::guided`).
+    pub fn push_guided(
+        &mut self,
+        obs: &[f32],
+        action: &[f32],
+        reward: f32,
+        next_obs: &[f32],
+        terminated: bool,
+    ) -> Result<()> {
+        let at = self.pos;
+        self.push_labelled(obs, action, None, reward, next_obs, terminated)?;
+        self.guided[at] = 1.0;
+        Ok(())
     }
 
     /// Expert-labelled rows stored: the first rows of the buffer.
@@ -152,6 +172,7 @@ impl ReplayBuffer {
         self.actions[i * a..(i + 1) * a].copy_from_slice(action);
         self.rewards[i] = reward;
         self.terminated[i] = if terminated { 1.0 } else { 0.0 };
+        self.guided[i] = 0.0;
         if let Some(l) = label {
             self.labels.extend_from_slice(l);
         }
@@ -201,6 +222,7 @@ impl ReplayBuffer {
             &mut batch.next_obs,
             &mut batch.terminated,
             &mut batch.labels,
+            &mut batch.guided,
         ] {
             v.clear();
         }
@@ -215,6 +237,7 @@ impl ReplayBuffer {
                 .next_obs
                 .extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
             batch.terminated.push(self.terminated[i]);
+            batch.guided.push(self.guided[i]);
             if row < from_head {
                 let src = if i < self.labelled() {
                     &self.labels
@@ -229,7 +252,7 @@ impl ReplayBuffer {
 
     /// The stored arrays (first `len` rows of each, the labelled rows of `labels`) and the
     /// write position, for checkpoints.
-    pub fn arrays(&self) -> [(&'static str, &[f32]); 6] {
+    pub fn arrays(&self) -> [(&'static str, &[f32]); 7] {
         let (n, o, a) = (self.len, self.obs_dim, self.act_dim);
         [
             ("obs", &self.obs[..n * o]),
@@ -238,6 +261,7 @@ impl ReplayBuffer {
             ("next_obs", &self.next_obs[..n * o]),
             ("terminated", &self.terminated[..n]),
             ("labels", &self.labels),
+            ("guided", &self.guided[..n]),
         ]
     }
 
@@ -247,8 +271,9 @@ impl ReplayBuffer {
     }
 
     /// Rebuilds the content written by [`arrays`](Self::arrays) and [`position`](Self::position);
-    /// `get` answers None for an array the checkpoint lacks (only `labels` may be missing:
-    /// checkpoints from before labels existed).
+    /// `get` answers None for an array the checkpoint lacks (only `labels` and `guided` may
+    /// be missing: checkpoints from before they existed, whose rows are then unlabelled and
+    /// unguided).
     pub fn restore(
         &mut self,
         len: usize,
@@ -289,6 +314,15 @@ impl ReplayBuffer {
             )));
         }
         self.labels = labels;
+        let guided = get("guided")?.unwrap_or_else(|| vec![0.0; len]);
+        if guided.len() != len || guided.iter().any(|&g| g != 0.0 && g != 1.0) {
+            return Err(OrigamiError::invalid(format!(
+                "replay buffer: guided flags hold {} values (0 or 1), expected {len}",
+                guided.len()
+            )));
+        }
+        self.guided[..len].copy_from_slice(&guided);
+        self.guided[len..].fill(0.0);
         self.len = len;
         self.pos = pos;
         Ok(())
@@ -468,5 +502,64 @@ mod tests {
             )
             .is_err()
         );
+    }
+
+    #[test]
+    fn guided_flags_follow_their_rows_through_sampling_wrapping_and_checkpoints() {
+        // Capacity 8: rows x = 0..12, the demonstrator's where x % 3 == 0; the last 8 stay.
+        let mut b = ReplayBuffer::new(8, 1, 1).unwrap();
+        for i in 0..12 {
+            let x = i as f32;
+            if i % 3 == 0 {
+                b.push_guided(&[x], &[0.5], 0.0, &[x], false).unwrap();
+            } else {
+                b.push(&[x], &[0.5], 0.0, &[x], false).unwrap();
+            }
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut batch = Batch::default();
+        b.sample_into(200, &mut rng, &mut batch).unwrap();
+        assert_eq!(batch.guided.len(), 200);
+        for (o, g) in batch.obs.iter().zip(&batch.guided) {
+            assert!(*o >= 4.0, "overwritten row {o} sampled");
+            assert_eq!(*g == 1.0, (*o as usize).is_multiple_of(3), "row {o}");
+        }
+        // Plain rows 12..16 replace 4..8, the guided 6 among them: of the guided rows only 9
+        // is left.
+        for i in 12..16 {
+            let x = i as f32;
+            b.push(&[x], &[0.5], 0.0, &[x], false).unwrap();
+        }
+        let arrays: std::collections::BTreeMap<&str, Vec<f32>> =
+            b.arrays().iter().map(|(k, v)| (*k, v.to_vec())).collect();
+        let by_row: Vec<(f32, f32)> = arrays["obs"]
+            .iter()
+            .copied()
+            .zip(arrays["guided"].iter().copied())
+            .collect();
+        for (o, g) in &by_row {
+            assert_eq!(*g == 1.0, *o == 9.0, "row {o}");
+        }
+        let mut c = ReplayBuffer::new(8, 1, 1).unwrap();
+        c.restore(b.len(), b.position(), |k| Ok(arrays.get(k).cloned()))
+            .unwrap();
+        assert_eq!(b, c);
+        // A checkpoint from before the flags: nothing guided.
+        let mut old = ReplayBuffer::new(8, 1, 1).unwrap();
+        old.restore(b.len(), b.position(), |k| {
+            Ok(arrays.get(k).filter(|_| k != "guided").cloned())
+        })
+        .unwrap();
+        assert!(old.arrays()[6].1.iter().all(|&g| g == 0.0));
+        let mut bad = ReplayBuffer::new(8, 1, 1).unwrap();
+        let e = bad
+            .restore(b.len(), b.position(), |k| {
+                Ok(match k {
+                    "guided" => Some(vec![0.5; 8]),
+                    _ => arrays.get(k).cloned(),
+                })
+            })
+            .unwrap_err();
+        assert!(e.to_string().contains("guided"), "{e}");
     }
 }

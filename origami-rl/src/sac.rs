@@ -42,6 +42,9 @@ pub struct Batch {
     /// The expert's actions for the first `demo_rows` rows, `demo_rows x act_dim`: the
     /// actions taken for demonstrations, the expert's answer for DAgger's relabelled states.
     pub labels: Vec<f32>,
+    /// Per row, 1 where the run's demonstrator acted (a roll-in step), else 0; empty means
+    /// none.
+    pub guided: Vec<f32>,
 }
 
 /// The scalars of one update, with CleanRL's meaning.
@@ -413,6 +416,50 @@ impl Sac {
         Ok(())
     }
 
+    /// The Q-filtered cloning term of the batch's roll-in rows (`SacConfig::guide_bc_weight`):
+    /// `w * sum_i m_i |mu_i - a_i|^2 / (act_dim * sum_i m_i)`, mu the policy's deterministic
+    /// action, a the expert's, m_i = 1 for a roll-in row whose expert action the updated
+    /// critics' minimum values above mu (no gradient through the filter). None when off or
+    /// no row is kept.
+    fn guided_bc(
+        &self,
+        batch: &Batch,
+        obs: &Tensor<3>,
+        mean: &Tensor<3>,
+        scale: &Tensor<3>,
+        bias: &Tensor<3>,
+    ) -> Result<Option<Tensor<1>>> {
+        let w = self.cfg.guide_bc_weight;
+        if w <= 0.0 || !batch.guided.iter().any(|&g| g > 0.0) {
+            return Ok(None);
+        }
+        let (n, a_dim) = (batch.len, self.act_dim);
+        let det = mean.clone().tanh() * scale.clone() + bias.clone();
+        let obs = obs.clone().inner();
+        let expert = self.tensor(&batch.actions, n, a_dim);
+        let min_q = |act: Tensor<3>| -> Result<Vec<f32>> {
+            let q = self.critic.forward(Tensor::cat(vec![obs.clone(), act], 2));
+            tensor_to_vec(&q.clone().narrow(0, 0, 1).min_pair(q.narrow(0, 1, 1)))
+        };
+        let (q_expert, q_policy) = (min_q(expert.clone())?, min_q(det.clone().inner())?);
+        let keep: Vec<f32> = (0..n)
+            .map(|i| f32::from(u8::from(batch.guided[i] > 0.0 && q_expert[i] > q_policy[i])))
+            .collect();
+        let kept: f32 = keep.iter().sum();
+        if kept == 0.0 {
+            return Ok(None);
+        }
+        let mask: Vec<f32> = keep
+            .iter()
+            .flat_map(|&k| std::iter::repeat_n(k, a_dim))
+            .collect();
+        let mask = self.tensor(&mask, n, a_dim).autodiff();
+        let sq = (det - expert.autodiff()).square() * mask;
+        Ok(Some(
+            sq.sum().mul_scalar(w / (f64::from(kept) * a_dim as f64)),
+        ))
+    }
+
     fn check_batch(&self, b: &Batch, noise: &[f32]) -> Result<()> {
         let n = b.len;
         self.check_rows(&b.obs, n, self.obs_dim, "batch observation")?;
@@ -420,6 +467,9 @@ impl Sac {
         self.check_rows(&b.actions, n, self.act_dim, "batch action")?;
         self.check_rows(&b.rewards, n, 1, "batch reward")?;
         self.check_rows(&b.terminated, n, 1, "batch terminated")?;
+        if !b.guided.is_empty() {
+            self.check_rows(&b.guided, n, 1, "batch guided flag")?;
+        }
         self.check_rows(noise, 2 * n, self.act_dim, "update noise")
     }
 
@@ -492,6 +542,7 @@ impl Sac {
                 .autodiff();
             (det - demo).square().mean().mul_scalar(self.cfg.bc_weight)
         });
+        let guided_bc = self.guided_bc(batch, &obs, &mean, &scale, &bias)?;
         let noise = self.tensor(&noise[half..], n, self.act_dim).autodiff();
         let (a, log_pi) = squashed_sample(mean, log_std, noise, &scale, &bias, self.log_scale_sum);
         let consts: Vec<Tensor<3>> = self
@@ -504,6 +555,9 @@ impl Sac {
         let min_q = q.clone().narrow(0, 0, 1).min_pair(q.narrow(0, 1, 1));
         let mut actor_loss = (log_pi.clone().mul_scalar(alpha) - min_q).mean();
         if let Some(bc) = bc {
+            actor_loss = actor_loss + bc;
+        }
+        if let Some(bc) = guided_bc {
             actor_loss = actor_loss + bc;
         }
         let grads = actor_loss.backward();

@@ -188,6 +188,7 @@ fn small_batch() -> (Batch, Vec<f32>) {
         terminated: vec![0.0, 1.0],
         demo_rows: 0,
         labels: Vec::new(),
+        guided: Vec::new(),
     };
     (batch, vec![0.3, -1.1, 0.8, 0.05, -0.4, 1.3, 0.2, -0.9])
 }
@@ -365,4 +366,89 @@ fn observations_are_normalised_by_their_bounds_and_only_when_asked() {
         plain.act(&raw, 2, None).unwrap()
     );
     assert!(off.obs_bounds().0.is_empty());
+}
+
+#[test]
+fn roll_in_rows_are_cloned_only_where_the_critics_prefer_the_expert() {
+    // 16 rows, the first 10 the demonstrator's; two learners alike but for
+    // guide_bc_weight take the same update, so their actor losses differ by the filtered
+    // cloning term alone, recomputed here from the policy's actions before the update and
+    // the updated critics' values of both actions.
+    let n = 16;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+    let mut uniform = |lo: f32, hi: f32, k: usize| -> Vec<f32> {
+        (0..k)
+            .map(|_| rand::RngExt::random_range(&mut rng, lo..hi))
+            .collect()
+    };
+    let actions: Vec<f32> = uniform(-1.0, 1.0, 2 * n)
+        .chunks(2)
+        .flat_map(|c| [c[0], 2.0 + 2.0 * c[1]])
+        .collect();
+    let batch = Batch {
+        len: n,
+        obs: uniform(-1.0, 1.0, 3 * n),
+        actions,
+        rewards: uniform(-1.0, 0.0, n),
+        next_obs: uniform(-1.0, 1.0, 3 * n),
+        terminated: vec![0.0; n],
+        demo_rows: 0,
+        labels: Vec::new(),
+        guided: (0..n).map(|i| if i < 10 { 1.0 } else { 0.0 }).collect(),
+    };
+    let noise = uniform(-1.5, 1.5, 2 * n * 2);
+    let w = 5.0;
+    let make = |weight: f64| {
+        small_sac_with(4, |c| {
+            c.guide_horizon = 10;
+            c.guide_steps = 1_000;
+            c.guide_bc_weight = weight;
+        })
+        .0
+    };
+    let (mut plain, mut cloning) = (make(0.0), make(w));
+    let det = plain.act(&batch.obs, n, None).unwrap();
+    let base = plain.update(&batch, &noise).unwrap().actor_loss;
+    let with = cloning.update(&batch, &noise).unwrap().actor_loss;
+    let min_q = |acts: &[f32]| -> Vec<f32> {
+        let x = Tensor::cat(
+            vec![plain.obs_tensor(&batch.obs, n), plain.tensor(acts, n, 2)],
+            2,
+        );
+        let q = tensor_to_vec(&plain.critic.forward(x)).unwrap();
+        (0..n).map(|i| q[i].min(q[n + i])).collect()
+    };
+    let (q_expert, q_policy) = (min_q(&batch.actions), min_q(&det));
+    let keep: Vec<bool> = (0..n)
+        .map(|i| batch.guided[i] > 0.0 && q_expert[i] > q_policy[i])
+        .collect();
+    let kept = keep.iter().filter(|&&k| k).count();
+    assert!(
+        kept > 0 && kept < 10,
+        "the filter should keep some roll-in rows and drop others: {kept}"
+    );
+    let sq: f64 = (0..n)
+        .filter(|&i| keep[i])
+        .flat_map(|i| (0..2).map(move |d| (i, d)))
+        .map(|(i, d)| f64::from(det[2 * i + d] - batch.actions[2 * i + d]).powi(2))
+        .sum();
+    let want = w * sq / (kept as f64 * 2.0);
+    assert!(
+        ((with - base) - want).abs() < 1e-4 * want.max(1.0),
+        "cloning term {} vs {want}",
+        with - base
+    );
+    // The critics are the same in both: only the actor's step differs.
+    let (a, b) = (plain.state().unwrap(), cloning.state().unwrap());
+    assert_eq!(a.critic, b.critic);
+    assert_ne!(a.actor, b.actor);
+    // No roll-in rows: the term is absent, the update plain SAC's.
+    let unguided = Batch {
+        guided: vec![0.0; n],
+        ..batch.clone()
+    };
+    let (mut p2, mut c2) = (make(0.0), make(w));
+    p2.update(&unguided, &noise).unwrap();
+    c2.update(&unguided, &noise).unwrap();
+    assert_eq!(p2.state().unwrap(), c2.state().unwrap());
 }

@@ -249,6 +249,7 @@ pub fn run_with_envs<E: Env>(
     let n = collector.num_envs();
     let mut batch = Batch::default();
     let mut noise = Vec::new();
+    let mut guided = Vec::with_capacity(n);
     let demo_rows = (cfg.demo_ratio * cfg.batch_size as f64).round() as usize;
     while progress.step < cfg.total_steps {
         if opts.stop_after_steps.is_some_and(|s| progress.step >= s) {
@@ -274,10 +275,13 @@ pub fn run_with_envs<E: Env>(
             sac.act(collector.obs(), n, Some(&noise))?
         };
         // Jump-start roll-ins: the demonstrator takes over each episode's first steps.
+        guided.clear();
+        guided.resize(n, false);
         if let Some(d) = demonstrator.as_deref_mut().filter(|_| !demo_phase) {
             for i in 0..n {
                 let h = guide_len(&cfg, &progress, collector.episode_seed(i));
                 if collector.episode_len(i) < h {
+                    guided[i] = true;
                     demo_action(
                         d,
                         &collector,
@@ -299,7 +303,7 @@ pub fn run_with_envs<E: Env>(
         } else {
             labels.as_deref()
         };
-        let finished = collector.step_labelled(&actions, labels, &mut replay)?;
+        let finished = collector.step_labelled(&actions, labels, &guided, &mut replay)?;
         if demo_phase || dagger_phase {
             progress.demo_transitions = replay.len() as u64;
         }

@@ -428,6 +428,10 @@ fn demonstration_steps_without_a_demonstrator_are_refused_before_anything_is_wri
             dagger_steps: 100,
             ..point_mass_config()
         },
+        SacConfig {
+            guide_bc_weight: 1.0,
+            ..point_mass_config()
+        },
     ] {
         let e = bad.validate().unwrap_err().to_string();
         assert!(e.contains("guide_horizon"), "{e}");
@@ -463,6 +467,11 @@ fn jump_start_roll_ins_act_with_the_demonstrator_for_a_prefix_that_shrinks_to_no
         .zip(actions.chunks(2))
         .map(|(o, a)| a == &PointMass::expert_action(o)[..])
         .collect();
+    // The buffer marks exactly those rows as the demonstrator's (what guide_bc_weight clones).
+    let flags = arrays.take("guided", path).unwrap();
+    let marked: Vec<bool> = flags.iter().map(|&f| f == 1.0).collect();
+    assert_eq!(marked, guided);
+    assert!(guided.iter().any(|&g| g) && guided.iter().any(|&g| !g));
     // Episodes start where a row does not continue the one before it.
     let mut starts = vec![0];
     starts.extend((1..3_000).filter(|&r| obs[4 * r..4 * r + 4] != next[4 * (r - 1)..4 * r]));

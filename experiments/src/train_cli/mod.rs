@@ -118,6 +118,10 @@ pub struct TrainArgs {
     /// a paced run's new rate when given (the cap carries on)].
     #[arg(long, value_name = "RATE")]
     pub guide_success: Option<f64>,
+    /// Behaviour cloning of the roll-in rows where the critics prefer the expert's action
+    /// (`SacConfig::guide_bc_weight`, the Q-filter of Nair et al. 2018; ours) [default: 0].
+    #[arg(long, value_name = "W")]
+    pub guide_bc_weight: Option<f64>,
     /// The scripted expert of `--demo-steps`, `--dagger-steps` and `--guide-horizon`:
     /// memoryless (imitable: its action is a function of the state), smooth (memoryless with
     /// a continuous approach) or scripted (phased, with timers; the runs before this flag)
@@ -181,6 +185,9 @@ impl TrainArgs {
         }
         if let Some(v) = self.guide_success {
             cfg.guide_success = v;
+        }
+        if let Some(v) = self.guide_bc_weight {
+            cfg.guide_bc_weight = v;
         }
         cfg.validate()?;
         Ok(cfg)

@@ -88,14 +88,23 @@ fn flags_override_the_config_file_which_overrides_the_defaults() {
         "300000",
         "--guide-success",
         "0.5",
+        "--guide-bc-weight",
+        "2.5",
     ]);
     let cfg = guided.resolve_config(defaults.clone()).unwrap();
     assert_eq!(
-        (cfg.guide_horizon, cfg.guide_steps, cfg.guide_success),
-        (200, 300_000, 0.5)
+        (
+            cfg.guide_horizon,
+            cfg.guide_steps,
+            cfg.guide_success,
+            cfg.guide_bc_weight
+        ),
+        (200, 300_000, 0.5, 2.5)
     );
     let e = parse(&["--guide-horizon", "200"]).resolve_config(defaults.clone());
     assert!(e.unwrap_err().to_string().contains("guide_steps"));
+    let e = parse(&["--guide-bc-weight", "1"]).resolve_config(defaults.clone());
+    assert!(e.unwrap_err().to_string().contains("guide_horizon"));
     let none = parse(&[]);
     assert_eq!(none.obs_mode().unwrap(), ObsMode::Origami);
     assert_eq!(none.resolve_config(defaults.clone()).unwrap(), defaults);
