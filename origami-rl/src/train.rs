@@ -209,9 +209,10 @@ pub fn run_with_envs<E: Env>(
             (Some((len, pos)), Some(mut arrays)) => {
                 let path = dir.join("replay.bin");
                 // Checkpoints from before expert labels have none (their demonstration rows
-                // are labelled by their own actions).
+                // are labelled by their own actions), and those from before roll-in marks
+                // none (their rows read as unmarked).
                 replay.restore(len, pos, |k| match k {
-                    "labels" => Ok(arrays.take_optional(k)),
+                    "labels" | "guided" => Ok(arrays.take_optional(k)),
                     _ => arrays.take(k, &path).map(Some),
                 })?;
                 if replay.labelled() == 0 && cfg.her_future_goals == 0 {

@@ -173,6 +173,46 @@ fn a_resumed_run_may_change_its_paced_rate_but_not_its_schedule() {
     assert_eq!(end.config.guide_success, 0.99);
 }
 
+#[test]
+fn a_checkpoint_without_roll_in_marks_resumes_with_its_rows_unmarked() {
+    // A run from before the marks: its replay.bin has no `guided` array. It resumes (with
+    // cloning of the roll-ins switched on, as one would) and marks the roll-ins from then.
+    let cfg = SacConfig {
+        guide_horizon: 20,
+        guide_steps: 1_000_000,
+        ..resume_config()
+    };
+    let make = |_seed: u64| point_mass(8);
+    let mut expert = Expert { first_steps: 0 };
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("run");
+    let stop = RunOptions {
+        stop_after_steps: Some(1_500),
+        ..RunOptions::default()
+    };
+    run_with_demonstrator(make, &cfg, &dir, &stop, Some(&mut expert)).unwrap();
+    let ck_dir = checkpoint::find(&dir).unwrap();
+    let replay = ck_dir.join("replay.bin");
+    let mut arrays = crate::arrays::Arrays::read(&replay).unwrap();
+    let marks = arrays.take("guided", &replay).unwrap();
+    assert!(marks.contains(&1.0) && marks.contains(&0.0));
+    arrays.write(&replay).unwrap();
+    let saved = dir.join("config.toml");
+    let mut on = SacConfig::from_toml_file(&saved).unwrap();
+    on.guide_bc_weight = 1.0;
+    std::fs::write(&saved, on.to_toml().unwrap()).unwrap();
+    let resume = RunOptions {
+        resume: true,
+        ..RunOptions::default()
+    };
+    let s = run_with_demonstrator(make, &on, &dir, &resume, Some(&mut expert)).unwrap();
+    assert!(s.completed);
+    let ck = Checkpoint::read(&checkpoint::find(&dir).unwrap(), true).unwrap();
+    let mut arrays = ck.replay.unwrap();
+    let marks = arrays.take("guided", &replay).unwrap();
+    assert!(marks.contains(&1.0), "roll-ins after the resume are marked");
+}
+
 /// The run the resume tests stop after its checkpoint at 1000 steps and continue.
 fn resume_config() -> SacConfig {
     SacConfig {
