@@ -292,7 +292,7 @@ impl<E: Env> Collector<E> {
     /// [`Self::step`], storing `labels` (the expert's actions, one row per environment) with
     /// the transitions when given (see [`ReplayBuffer::push_labelled`]), and marking as
     /// guided the transitions of the environments `guided` flags (the demonstrator acted
-    /// them; [`ReplayBuffer::push_guided`]; empty: none).
+    /// them; [`ReplayBuffer::mark_last_guided`]; empty: none).
     pub fn step_labelled(
         &mut self,
         actions: &[f32],
@@ -318,19 +318,16 @@ impl<E: Env> Collector<E> {
             // A physics blow-up ends the episode as truncated; its transition says nothing
             // about the task, so it is left out of the buffer rather than ending the run.
             if !step.info.blow_up {
-                let obs = &self.obs[i * o..(i + 1) * o];
-                let reward = step.reward as f32;
+                replay.push_labelled(
+                    &self.obs[i * o..(i + 1) * o],
+                    act,
+                    labels.map(|l| &l[i * a..(i + 1) * a]),
+                    step.reward as f32,
+                    &self.scratch,
+                    step.terminated,
+                )?;
                 if guided.get(i).copied().unwrap_or(false) {
-                    replay.push_guided(obs, act, reward, &self.scratch, step.terminated)?;
-                } else {
-                    replay.push_labelled(
-                        obs,
-                        act,
-                        labels.map(|l| &l[i * a..(i + 1) * a]),
-                        reward,
-                        &self.scratch,
-                        step.terminated,
-                    )?;
+                    replay.mark_last_guided();
                 }
                 if let Some(h) = &mut self.hindsight {
                     h.remember(i, &self.obs[i * o..(i + 1) * o], act, &self.scratch, &step)?;

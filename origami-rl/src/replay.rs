@@ -79,20 +79,14 @@ impl ReplayBuffer {
         self.push_labelled(obs, action, None, reward, next_obs, terminated)
     }
 
-    /// [`Self::push`] of a transition the run's demonstrator acted (a roll-in step), marked
-    /// so that sampled batches say so (`Batch::guided`).
-    pub fn push_guided(
-        &mut self,
-        obs: &[f32],
-        action: &[f32],
-        reward: f32,
-        next_obs: &[f32],
-        terminated: bool,
-    ) -> Result<()> {
-        let at = self.pos;
-        self.push_labelled(obs, action, None, reward, next_obs, terminated)?;
-        self.guided[at] = 1.0;
-        Ok(())
+    /// Marks the transition stored last as one the run's demonstrator acted (a roll-in
+    /// step), so that sampled batches say so (`Batch::guided`); a row's mark is cleared when
+    /// it is written over.
+    pub fn mark_last_guided(&mut self) {
+        if self.len > 0 {
+            let last = (self.pos + self.capacity - 1) % self.capacity;
+            self.guided[last] = 1.0;
+        }
     }
 
     /// Expert-labelled rows stored: the first rows of the buffer.
@@ -447,17 +441,9 @@ mod tests {
             assert_eq!(batch.labels[r], want);
         }
         // Labels round-trip through the checkpoint arrays; an old checkpoint has none.
-        let arrays: std::collections::BTreeMap<&str, Vec<f32>> =
-            b.arrays().iter().map(|(k, v)| (*k, v.to_vec())).collect();
-        let mut c = ReplayBuffer::new(16, 2, 1).unwrap();
-        c.restore(b.len(), b.position(), |k| Ok(arrays.get(k).cloned()))
-            .unwrap();
-        assert_eq!(b, c);
-        let mut old = ReplayBuffer::new(16, 2, 1).unwrap();
-        old.restore(b.len(), b.position(), |k| {
-            Ok(arrays.get(k).filter(|_| k != "labels").cloned())
-        })
-        .unwrap();
+        let arrays = saved(&b);
+        assert_eq!(restored(&b, &arrays, None), b);
+        let mut old = restored(&b, &arrays, Some("labels"));
         assert_eq!(old.labelled(), 0);
         old.label_with_actions(4).unwrap();
         assert_eq!((old.labelled(), &old.labels[..]), (4, &old.actions[..4]));
@@ -504,16 +490,34 @@ mod tests {
         );
     }
 
+    /// The checkpoint arrays of `b` by name.
+    fn saved(b: &ReplayBuffer) -> std::collections::BTreeMap<&'static str, Vec<f32>> {
+        b.arrays().iter().map(|(k, v)| (*k, v.to_vec())).collect()
+    }
+
+    /// A buffer shaped like `b` restored from `arrays`, as a checkpoint without `missing`.
+    fn restored(
+        b: &ReplayBuffer,
+        arrays: &std::collections::BTreeMap<&str, Vec<f32>>,
+        missing: Option<&str>,
+    ) -> ReplayBuffer {
+        let mut c = ReplayBuffer::new(b.capacity(), b.obs_dim, b.act_dim).unwrap();
+        c.restore(b.len(), b.position(), |k| {
+            Ok(arrays.get(k).filter(|_| Some(k) != missing).cloned())
+        })
+        .unwrap();
+        c
+    }
+
     #[test]
     fn guided_flags_follow_their_rows_through_sampling_wrapping_and_checkpoints() {
         // Capacity 8: rows x = 0..12, the demonstrator's where x % 3 == 0; the last 8 stay.
         let mut b = ReplayBuffer::new(8, 1, 1).unwrap();
         for i in 0..12 {
             let x = i as f32;
+            b.push(&[x], &[0.5], 0.0, &[x], false).unwrap();
             if i % 3 == 0 {
-                b.push_guided(&[x], &[0.5], 0.0, &[x], false).unwrap();
-            } else {
-                b.push(&[x], &[0.5], 0.0, &[x], false).unwrap();
+                b.mark_last_guided();
             }
         }
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
@@ -530,8 +534,7 @@ mod tests {
             let x = i as f32;
             b.push(&[x], &[0.5], 0.0, &[x], false).unwrap();
         }
-        let arrays: std::collections::BTreeMap<&str, Vec<f32>> =
-            b.arrays().iter().map(|(k, v)| (*k, v.to_vec())).collect();
+        let arrays = saved(&b);
         let by_row: Vec<(f32, f32)> = arrays["obs"]
             .iter()
             .copied()
@@ -540,16 +543,9 @@ mod tests {
         for (o, g) in &by_row {
             assert_eq!(*g == 1.0, *o == 9.0, "row {o}");
         }
-        let mut c = ReplayBuffer::new(8, 1, 1).unwrap();
-        c.restore(b.len(), b.position(), |k| Ok(arrays.get(k).cloned()))
-            .unwrap();
-        assert_eq!(b, c);
+        assert_eq!(restored(&b, &arrays, None), b);
         // A checkpoint from before the flags: nothing guided.
-        let mut old = ReplayBuffer::new(8, 1, 1).unwrap();
-        old.restore(b.len(), b.position(), |k| {
-            Ok(arrays.get(k).filter(|_| k != "guided").cloned())
-        })
-        .unwrap();
+        let old = restored(&b, &arrays, Some("guided"));
         assert!(old.arrays()[6].1.iter().all(|&g| g == 0.0));
         let mut bad = ReplayBuffer::new(8, 1, 1).unwrap();
         let e = bad

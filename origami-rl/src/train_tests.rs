@@ -128,6 +128,30 @@ fn a_run_with_a_success_paced_roll_in_cap_resumes_as_if_never_stopped() {
     assert!(cap <= 16, "the cap fell twice at least: {cap}");
 }
 
+/// Runs `cfg` with the point mass's expert (episodes of at most 8 steps) into a new folder,
+/// stopped after its checkpoint at 1000 steps; the folder lives as long as the guard.
+fn stopped_guided_run(cfg: &SacConfig) -> (tempfile::TempDir, std::path::PathBuf) {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("run");
+    let stop = RunOptions {
+        stop_after_steps: Some(1_500),
+        ..RunOptions::default()
+    };
+    let mut expert = Expert { first_steps: 0 };
+    run_with_demonstrator(|_| point_mass(8), cfg, &dir, &stop, Some(&mut expert)).unwrap();
+    (root, dir)
+}
+
+/// Resumes the run in `dir` with `cfg` to its end.
+fn resume_guided_run(cfg: &SacConfig, dir: &Path) -> Result<Summary> {
+    let resume = RunOptions {
+        resume: true,
+        ..RunOptions::default()
+    };
+    let mut expert = Expert { first_steps: 0 };
+    run_with_demonstrator(|_| point_mass(8), cfg, dir, &resume, Some(&mut expert))
+}
+
 #[test]
 fn a_resumed_run_may_change_its_paced_rate_but_not_its_schedule() {
     let cfg = SacConfig {
@@ -136,28 +160,16 @@ fn a_resumed_run_may_change_its_paced_rate_but_not_its_schedule() {
         guide_success: 0.01,
         ..resume_config()
     };
-    let make = |_seed: u64| point_mass(8);
-    let mut expert = Expert { first_steps: 0 };
-    let root = tempfile::tempdir().unwrap();
-    let dir = root.path().join("run");
-    let stop = RunOptions {
-        stop_after_steps: Some(1_500),
-        ..RunOptions::default()
-    };
-    run_with_demonstrator(make, &cfg, &dir, &stop, Some(&mut expert)).unwrap();
+    let (_root, dir) = stopped_guided_run(&cfg);
     let (_, at_stop) = load_policy(&dir).unwrap();
     let cap = at_stop.progress.guide_cap.unwrap();
     assert!(cap < 20, "the cap fell before the checkpoint: {cap}");
-    let resume = RunOptions {
-        resume: true,
-        ..RunOptions::default()
-    };
     // A linear schedule instead would restart the cap at the horizon: refused, nothing run.
     let linear = SacConfig {
         guide_success: 0.0,
         ..cfg.clone()
     };
-    let e = run_with_demonstrator(make, &linear, &dir, &resume, Some(&mut expert)).unwrap_err();
+    let e = resume_guided_run(&linear, &dir).unwrap_err();
     assert!(e.to_string().contains("not the schedule"), "{e}");
     assert!(read(&dir, "config.toml").contains("guide_success = 0.01"));
     // A rate no window of these episodes reaches: the cap carries on from the checkpoint
@@ -166,7 +178,7 @@ fn a_resumed_run_may_change_its_paced_rate_but_not_its_schedule() {
         guide_success: 0.99,
         ..cfg.clone()
     };
-    run_with_demonstrator(make, &strict, &dir, &resume, Some(&mut expert)).unwrap();
+    resume_guided_run(&strict, &dir).unwrap();
     let (_, end) = load_policy(&dir).unwrap();
     assert_eq!(end.progress.guide_cap, Some(cap));
     assert!(read(&dir, "config.toml").contains("guide_success = 0.99"));
@@ -182,15 +194,7 @@ fn a_checkpoint_without_roll_in_marks_resumes_with_its_rows_unmarked() {
         guide_steps: 1_000_000,
         ..resume_config()
     };
-    let make = |_seed: u64| point_mass(8);
-    let mut expert = Expert { first_steps: 0 };
-    let root = tempfile::tempdir().unwrap();
-    let dir = root.path().join("run");
-    let stop = RunOptions {
-        stop_after_steps: Some(1_500),
-        ..RunOptions::default()
-    };
-    run_with_demonstrator(make, &cfg, &dir, &stop, Some(&mut expert)).unwrap();
+    let (_root, dir) = stopped_guided_run(&cfg);
     let ck_dir = checkpoint::find(&dir).unwrap();
     let replay = ck_dir.join("replay.bin");
     let mut arrays = crate::arrays::Arrays::read(&replay).unwrap();
@@ -201,11 +205,7 @@ fn a_checkpoint_without_roll_in_marks_resumes_with_its_rows_unmarked() {
     let mut on = SacConfig::from_toml_file(&saved).unwrap();
     on.guide_bc_weight = 1.0;
     std::fs::write(&saved, on.to_toml().unwrap()).unwrap();
-    let resume = RunOptions {
-        resume: true,
-        ..RunOptions::default()
-    };
-    let s = run_with_demonstrator(make, &on, &dir, &resume, Some(&mut expert)).unwrap();
+    let s = resume_guided_run(&on, &dir).unwrap();
     assert!(s.completed);
     let ck = Checkpoint::read(&checkpoint::find(&dir).unwrap(), true).unwrap();
     let mut arrays = ck.replay.unwrap();

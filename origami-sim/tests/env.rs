@@ -696,42 +696,42 @@ fn goal_states_score_as_the_steps_did_and_relabel_by_the_links_distances() {
     }
 }
 
-#[test]
-fn an_observed_root_displacement_relabels_as_the_roots_motion_between_the_steps() {
-    // With the root's displacement observed, the goal slot is Δq and (dx, dy, dyaw); asking
-    // step t for the state of a later step t' must read q_t' - q_t and the root's motion from
-    // t to t' (its pose's translation and heading change, the heading the short way round),
-    // what the environment would observe had t' been the goal.
-    let mut cfg = EnvConfig::new(Task::Ruler);
-    cfg.root_pose_obs = true;
-    let mut e = SimEnv::new(cfg, ObsMode::Gt).unwrap();
+/// How far relabelled goal slots stray from the true motion between two steps, with the
+/// root's displacement observed: along the memoryless expert's ruler episode 1 (its pushes
+/// move the root by more than 5 mm), each step t asked for the state of later steps t' has
+/// its slot rewritten; the largest gaps to q_t' - q_t (rad), to the motion of the root's
+/// point `at` in the table plane (m) and to its heading change the short way round (rad),
+/// and how far that point moved (m).
+fn relabel_gaps(e: &mut SimEnv, at: fn(&Scene, usize) -> nalgebra::Point3<f64>) -> [f64; 4] {
     let goal = e.goal_relabel().expect("Δq and the root's displacement");
     let dof = Task::Ruler.object().dof();
     let (start, len) = goal.goal_slot();
     assert_eq!((len, goal.goal_angles()), (dof + 3, &[dof + 2][..]));
-    let heading = |p: &nalgebra::Isometry3<f64>| {
-        let m = p.rotation.to_rotation_matrix();
-        m[(1, 0)].atan2(m[(0, 0)])
-    };
     let mut policy = ScriptedPolicy::memoryless();
-    // (observation, q, root pose) along an episode in which the pushes move the root.
     let mut states = Vec::new();
     let (mut obs, _) = e.reset(Some(1)).unwrap();
     for _ in 0..200 {
         let scene = e.scene().unwrap();
-        let root = scene.object_link_pose(scene.object().root);
-        states.push((vector(&obs), scene.object_configuration(), root));
-        let s = e.step(&policy.act(&e)).unwrap();
+        let root = scene.object().root;
+        let m = scene.object_link_pose(root).rotation.to_rotation_matrix();
+        let heading = m[(1, 0)].atan2(m[(0, 0)]);
+        states.push((
+            vector(&obs),
+            scene.object_configuration(),
+            at(scene, root),
+            heading,
+        ));
+        let s = e.step(&policy.act(e)).unwrap();
         if s.done() {
             break;
         }
         obs = s.obs;
     }
-    let mut root_moved = 0.0f64;
-    for t in (0..states.len()).step_by(7) {
-        for f in (t..states.len()).step_by(11) {
-            let (obs_t, q_t, p_t) = &states[t];
-            let (obs_f, q_f, p_f) = &states[f];
+    let mut gaps = [0.0f64; 4];
+    for t in (0..states.len()).step_by(5) {
+        for f in (t..states.len()).step_by(9) {
+            let (obs_t, q_t, p_t, y_t) = &states[t];
+            let (obs_f, q_f, p_f, y_f) = &states[f];
             let mut relabelled = obs_t.clone();
             origami_core::env::relabel_observation(
                 &mut relabelled,
@@ -739,24 +739,59 @@ fn an_observed_root_displacement_relabels_as_the_roots_motion_between_the_steps(
                 (start, len),
                 goal.goal_angles(),
             );
-            let d = p_f.translation.vector - p_t.translation.vector;
-            let turn = (heading(p_f) - heading(p_t) + std::f64::consts::PI)
-                .rem_euclid(std::f64::consts::TAU)
-                - std::f64::consts::PI;
-            let mut want: Vec<f64> = (0..dof).map(|j| q_f[j] - q_t[j]).collect();
-            want.extend([d.x, d.y, turn]);
-            for (k, w) in want.iter().enumerate() {
-                let got = f64::from(relabelled[start + k]);
-                assert!(
-                    (got - w).abs() < 1e-5,
-                    "t {t} -> {f}, slot {k}: {got} vs {w}"
-                );
-            }
-            root_moved = root_moved.max(d.xy().norm());
             // Everything outside the slot is the step's own.
             assert_eq!(relabelled[..start], obs_t[..start]);
             assert_eq!(relabelled[start + len..], obs_t[start + len..]);
+            let slot: Vec<f64> = relabelled[start..start + len]
+                .iter()
+                .map(|&v| f64::from(v))
+                .collect();
+            for j in 0..dof {
+                gaps[0] = gaps[0].max((slot[j] - (q_f[j] - q_t[j])).abs());
+            }
+            let d = p_f - p_t;
+            gaps[1] = gaps[1].max((slot[dof] - d.x).hypot(slot[dof + 1] - d.y));
+            let turn = (y_f - y_t + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                - std::f64::consts::PI;
+            gaps[2] = gaps[2].max((slot[dof + 2] - turn).abs());
+            gaps[3] = gaps[3].max(d.xy().norm());
         }
     }
-    assert!(root_moved > 5e-3, "the root hardly moved: {root_moved} m");
+    gaps
+}
+
+#[test]
+fn an_observed_root_displacement_relabels_as_the_roots_motion_between_the_steps() {
+    // `gt`: the slot holds Δq and the root pose's target - now (translation, heading), so a
+    // relabelled one is exactly what the environment would observe had t' been the goal.
+    let mut cfg = EnvConfig::new(Task::Ruler);
+    cfg.root_pose_obs = true;
+    let mut e = SimEnv::new(cfg, ObsMode::Gt).unwrap();
+    let [q, m, rad, moved] = relabel_gaps(&mut e, |scene, root| {
+        scene.object_link_pose(root).translation.vector.into()
+    });
+    assert!(moved > 5e-3, "the root hardly moved: {moved} m");
+    assert!(
+        q < 1e-5 && m < 1e-5 && rad < 1e-5,
+        "{q} rad, {m} m, {rad} rad"
+    );
+}
+
+#[test]
+fn origami_relabels_follow_the_true_motion_between_the_frames() {
+    // `origami`: Δq̂ and the root keypoints' fit onto the goal's, so a relabelled slot is the
+    // change between two frames' estimates. Measured: off by at most 0.005 rad, 0.4 mm (the
+    // centre of mass's motion) and 0.001 rad; the bounds leave room for the camera's noise,
+    // not for a sign or a frame.
+    let mut cfg = EnvConfig::new(Task::Ruler);
+    cfg.root_pose_obs = true;
+    let mut e = origami_sim::perception::make_env(cfg, "origami", 0).unwrap();
+    let [q, m, rad, moved] = relabel_gaps(&mut e, |scene, root| scene.object_link_com(root));
+    assert!(moved > 5e-3, "the root hardly moved: {moved} m");
+    assert!(q < 0.02, "Δq̂ off the joints' change by {q} rad");
+    assert!(
+        m < 0.002,
+        "root displacement off the centre of mass's motion by {m} m"
+    );
+    assert!(rad < 0.01, "heading change off by {rad} rad");
 }
