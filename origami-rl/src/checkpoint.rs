@@ -99,6 +99,9 @@ pub struct Meta {
     pub episode_returns: Vec<f64>,
     /// Success so far of the episodes in progress.
     pub episode_successes: Vec<bool>,
+    /// Roll-in steps of the episodes in progress (none in checkpoints from before them).
+    #[serde(default)]
+    pub episode_guided_steps: Vec<usize>,
     /// Replay length and write position, when the buffer was saved.
     pub replay: Option<(usize, usize)>,
     /// The caller's extra keys (task, observation mode), so a checkpoint says what it is for.
@@ -203,6 +206,11 @@ impl Checkpoint {
             episode_actions,
             returns: meta.episode_returns.clone(),
             successes: meta.episode_successes.clone(),
+            guided_steps: {
+                let mut g = meta.episode_guided_steps.clone();
+                g.resize(n, 0);
+                g
+            },
             obs: a.take("obs", &arrays_path)?,
         };
         let replay_path = dir.join("replay.bin");

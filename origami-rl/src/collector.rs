@@ -53,6 +53,9 @@ pub struct CollectorState {
     pub returns: Vec<f64>,
     /// Success seen so far in each current episode.
     pub successes: Vec<bool>,
+    /// Steps of each current episode that the run's demonstrator acted (a roll-in prefix),
+    /// so that a resume marks their hindsight copies as the run that never stopped does.
+    pub guided_steps: Vec<usize>,
     /// Current observations, flat, to check the replay against.
     pub obs: Vec<f32>,
 }
@@ -91,6 +94,9 @@ struct EpisodeRows {
     /// The goal-space state each transition reached, rows of `goal_dim`.
     achieved: Vec<f64>,
     goal_dim: usize,
+    /// Which transitions the run's demonstrator acted: their copies are marked too (the
+    /// expert's action did lead to the later state asked for).
+    guided: Vec<bool>,
 }
 
 impl Hindsight {
@@ -101,6 +107,7 @@ impl Hindsight {
         action: &[f32],
         next_obs: &[f32],
         step: &Step,
+        guided: bool,
     ) -> Result<()> {
         let goal = step.info.goal.as_ref().ok_or_else(|| {
             OrigamiError::Env(
@@ -125,6 +132,7 @@ impl Hindsight {
         rows.next_obs.extend_from_slice(next_obs);
         rows.rest.push(step.reward - task);
         rows.achieved.extend_from_slice(&goal.achieved);
+        rows.guided.push(guided);
         Ok(())
     }
 
@@ -167,6 +175,9 @@ impl Hindsight {
                     &next,
                     success && self.goal.terminates_on_success(),
                 )?;
+                if rows.guided[t] {
+                    replay.mark_last_guided();
+                }
             }
         }
         Ok(())
@@ -221,6 +232,7 @@ impl<E: Env> Collector<E> {
                 episode_actions: vec![Vec::new(); n],
                 returns: vec![0.0; n],
                 successes: vec![false; n],
+                guided_steps: vec![0; n],
                 obs: Vec::new(),
             },
             hindsight: None,
@@ -317,6 +329,7 @@ impl<E: Env> Collector<E> {
             flat(&step.obs, o, &mut self.scratch)?;
             // A physics blow-up ends the episode as truncated; its transition says nothing
             // about the task, so it is left out of the buffer rather than ending the run.
+            let guided_now = guided.get(i).copied().unwrap_or(false);
             if !step.info.blow_up {
                 replay.push_labelled(
                     &self.obs[i * o..(i + 1) * o],
@@ -326,17 +339,19 @@ impl<E: Env> Collector<E> {
                     &self.scratch,
                     step.terminated,
                 )?;
-                if guided.get(i).copied().unwrap_or(false) {
+                if guided_now {
                     replay.mark_last_guided();
                 }
                 if let Some(h) = &mut self.hindsight {
-                    h.remember(i, &self.obs[i * o..(i + 1) * o], act, &self.scratch, &step)?;
+                    let obs = &self.obs[i * o..(i + 1) * o];
+                    h.remember(i, obs, act, &self.scratch, &step, guided_now)?;
                 }
             }
             let st = &mut self.state;
             st.returns[i] += step.reward;
             st.successes[i] |= step.info.success;
             st.episode_actions[i].extend_from_slice(act);
+            st.guided_steps[i] += usize::from(guided_now);
             if step.done() {
                 finished.push(Finished {
                     episode_return: st.returns[i],
@@ -350,6 +365,7 @@ impl<E: Env> Collector<E> {
                 st.episodes_started[i] += 1;
                 st.returns[i] = 0.0;
                 st.successes[i] = false;
+                st.guided_steps[i] = 0;
                 st.episode_actions[i].clear();
                 let (next, _) = self.envs[i].reset(Some(episode_seed(self.base_seed, i, k)))?;
                 self.scratch.clear();
@@ -379,6 +395,7 @@ impl<E: Env> Collector<E> {
             state.episode_actions.len(),
             state.returns.len(),
             state.successes.len(),
+            state.guided_steps.len(),
         ]
         .iter()
         .any(|&l| l != n)
@@ -399,7 +416,7 @@ impl<E: Env> Collector<E> {
             if let Some(h) = &mut self.hindsight {
                 h.episodes[i] = EpisodeRows::default();
             }
-            for act in state.episode_actions[i].chunks(a.max(1)) {
+            for (t, act) in state.episode_actions[i].chunks(a.max(1)).enumerate() {
                 let s = self.envs[i].step(act)?;
                 if s.done() {
                     return Err(OrigamiError::Env(format!(
@@ -411,7 +428,7 @@ impl<E: Env> Collector<E> {
                 // The episode's transitions so far, for relabelling at its end as if the
                 // run had never stopped (a blow-up ends an episode, so none is replayed).
                 if let Some(h) = &mut self.hindsight {
-                    h.remember(i, &cur, act, &next, &s)?;
+                    h.remember(i, &cur, act, &next, &s, t < state.guided_steps[i])?;
                 }
                 cur = next;
             }
@@ -454,6 +471,37 @@ mod tests {
             c.step(&[0.3, -0.2], &mut replay).unwrap();
         }
         replay
+    }
+
+    #[test]
+    fn hindsight_copies_of_roll_in_steps_are_marked_as_theirs_are() {
+        // Steps 0..3 of the 8-step episode acted by the demonstrator: those rows and their
+        // k copies each are marked, no other.
+        let k = 2;
+        let mut c = Collector::new(vec![point_mass(8).unwrap()], 11).unwrap();
+        c.enable_hindsight(k).unwrap();
+        let mut replay = ReplayBuffer::new(1000, 4, 2).unwrap();
+        for t in 0..8 {
+            c.step_labelled(&[0.3, -0.2], None, &[t < 3], &mut replay)
+                .unwrap();
+            if t < 7 {
+                assert_eq!(c.state().guided_steps, vec![(t + 1).min(3)]);
+            }
+        }
+        assert_eq!(
+            c.state().guided_steps,
+            vec![0],
+            "a new episode has no roll-in yet"
+        );
+        let marks: Vec<bool> = rows(&replay, "guided", 1)
+            .iter()
+            .map(|g| g[0] == 1.0)
+            .collect();
+        assert_eq!(marks.len(), 8 + 8 * k);
+        for (r, &m) in marks.iter().enumerate() {
+            let t = if r < 8 { r } else { (r - 8) / k };
+            assert_eq!(m, t < 3, "row {r} (step {t})");
+        }
     }
 
     #[test]

@@ -665,6 +665,7 @@ fn save<E: Env>(
         episodes_started: col.episodes_started.clone(),
         episode_returns: col.returns.clone(),
         episode_successes: col.successes.clone(),
+        episode_guided_steps: col.guided_steps.clone(),
         replay: cfg
             .save_replay_buffer
             .then(|| (replay.len(), replay.position())),

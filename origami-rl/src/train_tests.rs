@@ -113,6 +113,23 @@ fn a_run_with_jump_start_roll_ins_resumes_as_if_never_stopped() {
 }
 
 #[test]
+fn a_run_cloning_its_roll_ins_with_hindsight_goals_resumes_as_if_never_stopped() {
+    // Episodes of 45 steps with roll-ins of up to 30 are under way at the checkpoint: their
+    // hindsight copies, made after the resume, must be marked as in the run that never
+    // stopped, or the cloning term sees other rows and the curves part.
+    check_resume(
+        SacConfig {
+            guide_horizon: 30,
+            guide_steps: 2_000,
+            guide_bc_weight: 1.0,
+            her_future_goals: 2,
+            ..resume_config()
+        },
+        45,
+    );
+}
+
+#[test]
 fn a_run_with_a_success_paced_roll_in_cap_resumes_as_if_never_stopped() {
     // Episodes of at most 8 steps: the 100th ends before the checkpoint at 1000 steps and
     // lowers the cap (as the 200th does after it), so the checkpoint must carry the cap and
