@@ -84,10 +84,7 @@ pub fn soft_td_target(
     alpha: f64,
     gamma: f64,
 ) -> Tensor<3> {
-    let min_q = next_q
-        .clone()
-        .narrow(0, 0, 1)
-        .min_pair(next_q.narrow(0, 1, 1));
+    let min_q = twin_min(next_q);
     let soft_v = min_q - next_log_pi.mul_scalar(alpha);
     let not_done = terminated.neg().add_scalar(1.0);
     rewards + (not_done * soft_v).mul_scalar(gamma)
@@ -99,6 +96,17 @@ fn log_one_minus_tanh_sq(u: Tensor<3>) -> Tensor<3> {
     // softplus(x) = max(x, 0) + log1p(exp(-|x|)), finite for every x.
     let softplus = x.clone().clamp_min(0.0) + x.abs().neg().exp().log1p();
     (u.neg().add_scalar(std::f64::consts::LN_2) - softplus).mul_scalar(2.0)
+}
+
+/// The smaller of the twin critics' values, `[1, B, 1]` from their `[2, B, 1]`.
+fn twin_min(q: Tensor<3>) -> Tensor<3> {
+    q.clone().narrow(0, 0, 1).min_pair(q.narrow(0, 1, 1))
+}
+
+/// The action box's point for pre-squash values `u`: `tanh(u) * scale + bias` (the
+/// deterministic action when `u` is the policy's mean).
+fn squash(u: Tensor<3>, scale: &Tensor<3>, bias: &Tensor<3>) -> Tensor<3> {
+    u.tanh() * scale.clone() + bias.clone()
 }
 
 /// The squashed Gaussian policy's actions and log-probabilities.
@@ -115,7 +123,7 @@ pub fn squashed_sample(
     log_scale_sum: f64,
 ) -> (Tensor<3>, Tensor<3>) {
     let u = mean + log_std.clone().exp() * noise.clone();
-    let action = u.clone().tanh() * scale.clone() + bias.clone();
+    let action = squash(u.clone(), scale, bias);
     let gauss = noise.square().mul_scalar(-0.5) - log_std;
     let log_pi = (gauss - log_one_minus_tanh_sq(u)).sum_dim(2);
     let a = action.dims()[2] as f64;
@@ -386,7 +394,7 @@ impl Sac {
                 let noise = self.tensor(n, rows, self.act_dim);
                 squashed_sample(mean, log_std, noise, &self.scale, &self.bias, 0.0).0
             }
-            None => mean.tanh() * self.scale.clone() + self.bias.clone(),
+            None => squash(mean, &self.scale, &self.bias),
         };
         let mut out = tensor_to_vec(&action)?;
         // tanh can reach +-1 in f32, so clamp what scale and bias make of it into the box.
@@ -434,12 +442,12 @@ impl Sac {
             return Ok(None);
         }
         let (n, a_dim) = (batch.len, self.act_dim);
-        let det = mean.clone().tanh() * scale.clone() + bias.clone();
+        let det = squash(mean.clone(), scale, bias);
         let obs = obs.clone().inner();
         let expert = self.tensor(&batch.actions, n, a_dim);
         let min_q = |act: Tensor<3>| -> Result<Vec<f32>> {
             let q = self.critic.forward(Tensor::cat(vec![obs.clone(), act], 2));
-            tensor_to_vec(&q.clone().narrow(0, 0, 1).min_pair(q.narrow(0, 1, 1)))
+            tensor_to_vec(&twin_min(q))
         };
         let (q_expert, q_policy) = (min_q(expert.clone())?, min_q(det.clone().inner())?);
         let keep: Vec<f32> = (0..n)
@@ -536,7 +544,7 @@ impl Sac {
             // Behaviour cloning of the demonstration rows: the squared distance of the
             // policy's deterministic action from the expert's, per row and axis.
             let k = batch.demo_rows.min(n);
-            let det = mean.clone().narrow(1, 0, k).tanh() * scale.clone() + bias.clone();
+            let det = squash(mean.clone().narrow(1, 0, k), &scale, &bias);
             let demo = self
                 .tensor(&batch.labels[..k * self.act_dim], k, self.act_dim)
                 .autodiff();
@@ -552,7 +560,7 @@ impl Sac {
             .map(|p| p.clone().autodiff())
             .collect();
         let q = EnsembleMlp::forward_with(&consts, Tensor::cat(vec![obs, a], 2));
-        let min_q = q.clone().narrow(0, 0, 1).min_pair(q.narrow(0, 1, 1));
+        let min_q = twin_min(q);
         let mut actor_loss = (log_pi.clone().mul_scalar(alpha) - min_q).mean();
         if let Some(bc) = bc {
             actor_loss = actor_loss + bc;
