@@ -4,7 +4,8 @@
 use origami_core::env::Env;
 use origami_core::{OrigamiError, Result};
 use origami_rl::{Demonstrator, Sac, SacConfig};
-use origami_sim::{EnvConfig, ScriptedPolicy, SimEnv, Task, TrainingReward};
+use origami_sim::env::Placement;
+use origami_sim::{EnvConfig, PlacementKind, ScriptedPolicy, SimEnv, Task, TrainingReward};
 use std::path::Path;
 
 /// Seed of the demonstration every camera-based model is discovered from: one recording per
@@ -54,15 +55,20 @@ pub struct EnvOptions {
     /// origami-sim's `Placement::near_goal_fraction`: the share of training episodes with a
     /// goal near their start (a curriculum; evaluations never have it).
     pub near_goals: f64,
+    /// Where the object's root lies on each reset (origami-sim's [`PlacementKind`]): random
+    /// (ours, the default) or fixed (the paper's setting). Evaluations keep it: it is the
+    /// task, not a curriculum.
+    pub placement: PlacementKind,
 }
 
 impl EnvOptions {
-    /// The paper's reward and observation.
+    /// The paper's reward and observation, on our random placement (the default).
     pub const PAPER: EnvOptions = EnvOptions {
         shaping: Shaping::OFF,
         root_pose_obs: false,
         reward: TrainingReward::Paper,
         near_goals: 0.0,
+        placement: PlacementKind::Random,
     };
 
     /// The environment a run with these options is evaluated on: the same observation, the
@@ -83,6 +89,7 @@ pub fn make_env_with(task: Task, obs: &str, opts: EnvOptions) -> Result<SimEnv> 
     cfg.shaping_gamma = opts.shaping.gamma;
     cfg.root_pose_obs = opts.root_pose_obs;
     cfg.training_reward = opts.reward;
+    cfg.placement = Placement::of_kind(task, opts.placement);
     cfg.placement.near_goal_fraction = opts.near_goals;
     origami_sim::perception::make_env(cfg, obs, DEMO_SEED)
 }
@@ -178,6 +185,15 @@ pub fn load_task_policy(path: &Path, task: Task, obs: &str, env: &SimEnv) -> Res
             field("obs")
         )));
     }
+    let placement = saved_placement(&meta.extra, path)?;
+    if env.config().placement != Placement::of_kind(task, placement) {
+        return Err(OrigamiError::invalid(format!(
+            "checkpoint {} was trained with its object's root placed {}: pass --placement {}",
+            path.display(),
+            placement.name(),
+            placement.name()
+        )));
+    }
     let dim = env.observation_space().flat_dim().unwrap_or(0);
     if dim != sac.obs_dim() || sac.act_dim() != env.action_space().dim() {
         return Err(OrigamiError::invalid(format!(
@@ -190,6 +206,24 @@ pub fn load_task_policy(path: &Path, task: Task, obs: &str, env: &SimEnv) -> Res
         )));
     }
     Ok(sac)
+}
+
+/// The root placement a run was trained with, from its `run.json` or checkpoint extras
+/// (`file` names it in errors): random when absent (runs from before the key).
+pub fn saved_placement(
+    extra: &std::collections::BTreeMap<String, serde_json::Value>,
+    file: &Path,
+) -> Result<PlacementKind> {
+    match extra.get("placement") {
+        None => Ok(PlacementKind::Random),
+        Some(v) => {
+            let name = v.as_str().ok_or_else(|| {
+                OrigamiError::bad_file(file, Some("extra.placement"), "not a name")
+            })?;
+            PlacementKind::parse(name)
+                .map_err(|e| OrigamiError::bad_file(file, Some("extra.placement"), e.to_string()))
+        }
+    }
 }
 
 /// A few hundred steps of SAC on `task` observed through `obs` (unshaped), written to `dir`:

@@ -86,13 +86,29 @@ fn knife_sac_runs_and_bad_input_exits_2() {
     run(
         bin,
         &[
-            "--knife", "b", "--obs", "gt", "--steps", "600", "--config", c, "--out", r,
+            "--knife",
+            "b",
+            "--obs",
+            "gt",
+            "--steps",
+            "600",
+            "--config",
+            c,
+            "--out",
+            r,
+            "--placement",
+            "fixed",
         ],
     );
     assert_eq!(json(&run_dir.join("summary.json"))["task"], "knife-b");
+    assert_eq!(
+        json(&run_dir.join("run.json"))["extra"]["placement"],
+        "fixed"
+    );
 
-    // rollout plays the trained policy, with what it did per episode; a policy of another
-    // task or observation mode is refused with exit 2.
+    // rollout plays the trained policy, with what it did per episode, on the placement it was
+    // trained on; a policy of another task, observation mode or placement is refused with
+    // exit 2.
     let rollout = env!("CARGO_BIN_EXE_rollout");
     let out = run(
         rollout,
@@ -105,6 +121,8 @@ fn knife_sac_runs_and_bad_input_exits_2() {
             r,
             "--episodes",
             "2",
+            "--placement",
+            "fixed",
             "--json",
         ],
     );
@@ -117,7 +135,11 @@ fn knife_sac_runs_and_bad_input_exits_2() {
         assert!(e["joint_error_start"].as_f64().unwrap() > 0.0, "{e}");
         assert!(e["joint_error_end"].as_f64().unwrap() >= 0.0, "{e}");
     }
-    for (task, obs) in [("knife-a", "gt"), ("knife-b", "origami")] {
+    for (task, obs, placement) in [
+        ("knife-a", "gt", "fixed"),
+        ("knife-b", "origami", "fixed"),
+        ("knife-b", "gt", "random"),
+    ] {
         let out = Command::new(rollout)
             .args([
                 "--task",
@@ -128,10 +150,16 @@ fn knife_sac_runs_and_bad_input_exits_2() {
                 r,
                 "--episodes",
                 "1",
+                "--placement",
+                placement,
             ])
             .output()
             .unwrap();
-        assert_eq!(out.status.code(), Some(2), "{task} {obs}");
+        assert_eq!(out.status.code(), Some(2), "{task} {obs} {placement}");
+        if placement == "random" {
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert!(err.contains("--placement fixed"), "{err}");
+        }
     }
 
     let missing = dir.path().join("nothing-here");

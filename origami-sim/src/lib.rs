@@ -26,7 +26,9 @@ pub mod scripted;
 pub mod urdf;
 
 pub use config::{CONTROL_DT_S, CameraConfig, PhysicsConfig, Randomisation, SceneConfig};
-pub use env::{EnvConfig, ObsMode, ObservationSource, ParVecEnv, SimEnv, TrainingReward};
+pub use env::{
+    EnvConfig, ObsMode, ObservationSource, ParVecEnv, PlacementKind, SimEnv, TrainingReward,
+};
 pub use object::{JointKind, JointSpec, LinkSpec, ObjectSpec, ShapeSpec};
 pub use objects::Task;
 pub use scene::{BlowUp, Scene, SceneBody};

@@ -304,6 +304,52 @@ fn episodes_respect_the_minimum_displacement_and_placement() {
 }
 
 #[test]
+fn a_fixed_placement_keeps_the_root_at_its_pose_and_draws_the_configurations() {
+    use origami_sim::PlacementKind;
+    use origami_sim::env::Placement;
+    use origami_sim::env::task::fixed_root_pose;
+    for task in [Task::Ruler, Task::KnifeA] {
+        let obj = task.object();
+        let coms = box_centres(&obj);
+        let placement = Placement::of_kind(task, PlacementKind::Fixed);
+        assert_eq!(placement, Placement::fixed_root(task));
+        assert_eq!(
+            Placement::of_kind(task, PlacementKind::Random),
+            Placement::for_task(task)
+        );
+        let [x, y, yaw] = fixed_root_pose(task);
+        let mut rng = origami_core::env::env_rng(3);
+        let mut starts = Vec::new();
+        for _ in 0..20 {
+            let ep = sample_episode(task, &obj, &coms, &placement, &mut rng).unwrap();
+            let t = ep.root_pose.translation.vector;
+            assert_eq!([t.x, t.y, t.z], [x, y, 0.0], "{task:?}");
+            let (_, _, heading) = ep.root_pose.rotation.euler_angles();
+            assert!(
+                (heading - yaw).abs() < 1e-12,
+                "{task:?}: {heading} vs {yaw}"
+            );
+            let d = (ep.start_q.iter().zip(&ep.goal_q).zip(obj.q_limits()))
+                .map(|((s, g), [lo, hi])| (s - g).abs() / (hi - lo))
+                .fold(0.0, f64::max);
+            assert!(d >= placement.min_displacement - 1e-12, "{task:?}: {d}");
+            for c in &ep.goal_link_coms {
+                let r = c.x.hypot(c.y);
+                assert!(r >= placement.min_radius_m && r <= placement.max_radius_m);
+            }
+            starts.push(ep.start_q[0]);
+        }
+        starts.sort_by(f64::total_cmp);
+        starts.dedup();
+        assert_eq!(starts.len(), 20, "{task:?}: start configurations repeat");
+    }
+    for name in ["random", "fixed"] {
+        assert_eq!(PlacementKind::parse(name).unwrap().name(), name);
+    }
+    assert!(PlacementKind::parse("anywhere").unwrap_err().is_bad_input());
+}
+
+#[test]
 fn near_goals_lie_within_their_displacement_unsolved_and_only_in_their_share() {
     let task = Task::Ruler;
     let obj = task.object();

@@ -2,7 +2,7 @@
 //! (deterministic policy, fresh seeded episodes) on a saved SAC policy, on its own.
 
 use clap::Parser;
-use experiments::tasks::{EnvOptions, make_env_with};
+use experiments::tasks::{EnvOptions, make_env_with, saved_placement};
 use experiments::train_cli::{EvaluateArgs, evaluate_main, exit_code, extra_flag};
 use origami_core::OrigamiError;
 use origami_sim::Task;
@@ -29,14 +29,17 @@ fn main() {
             })
         };
         let task = Task::parse(field("task")?)?;
-        // The paper's reward always; the observation the policy was trained on.
+        // The paper's reward always; the observation and root placement the policy was
+        // trained on.
         let root_pose_obs = extra_flag(
             extra.get("root_pose_obs"),
             &cli.eval.checkpoint,
             "root_pose_obs",
         )?;
+        let placement = saved_placement(extra, &cli.eval.checkpoint)?;
         let opts = EnvOptions {
             root_pose_obs,
+            placement,
             ..EnvOptions::PAPER
         };
         make_env_with(task, field("obs")?, opts)

@@ -9,10 +9,10 @@ use experiments::train_cli::exit_code;
 use origami_core::env::Env;
 use origami_core::image::RgbImage;
 use origami_core::{OrigamiError, Result};
-use origami_sim::env::home_q;
+use origami_sim::env::{Placement, home_q};
 use origami_sim::pixels::SceneRenderer;
 use origami_sim::render::{RgbdFrame, write_gif};
-use origami_sim::{EnvConfig, ObsMode, Scene, ScriptedPolicy, SimEnv, Task};
+use origami_sim::{EnvConfig, ObsMode, PlacementKind, Scene, ScriptedPolicy, SimEnv, Task};
 use rand::{RngExt, SeedableRng};
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -40,6 +40,10 @@ struct Args {
     /// Stop after this many steps (default: the task's episode length).
     #[arg(long)]
     max_steps: Option<usize>,
+    /// Where the object's root lies: random (the default) or fixed (the paper's setting);
+    /// a checkpoint's own.
+    #[arg(long, default_value = "random")]
+    placement: PlacementKind,
     /// GIF frame rate, frames/s (20: real time at the 20 Hz control rate).
     #[arg(long, default_value_t = 20.0)]
     fps: f64,
@@ -85,7 +89,9 @@ fn run(args: &Args) -> Result<serde_json::Value> {
             args.fps
         )));
     }
-    let mut env = SimEnv::new(EnvConfig::new(task), ObsMode::Gt)?;
+    let mut cfg = EnvConfig::new(task);
+    cfg.placement = Placement::of_kind(task, args.placement);
+    let mut env = SimEnv::new(cfg, ObsMode::Gt)?;
     let mut policy = policy(args, task, &env)?;
     let mut view = SceneRenderer::new(args.size)?;
     let (mut obs, _) = env.reset(Some(args.seed))?;

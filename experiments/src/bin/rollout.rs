@@ -10,7 +10,8 @@
 use clap::Parser;
 use origami_core::OrigamiError;
 use origami_core::env::Env;
-use origami_sim::{EnvConfig, ScriptedPolicy, Task};
+use origami_sim::env::Placement;
+use origami_sim::{EnvConfig, PlacementKind, ScriptedPolicy, Task};
 use rand::{RngExt, SeedableRng};
 use serde_json::json;
 use std::process::ExitCode;
@@ -41,6 +42,10 @@ struct Args {
     /// Append the root's planar displacement to the observation.
     #[arg(long)]
     root_pose: bool,
+    /// Where the object's root lies: random (anywhere, any heading; the default) or fixed
+    /// (one pose, the paper's setting).
+    #[arg(long, default_value = "random")]
+    placement: PlacementKind,
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
@@ -152,6 +157,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
     }
     let mut cfg = EnvConfig::new(task);
     cfg.root_pose_obs = args.root_pose;
+    cfg.placement = Placement::of_kind(task, args.placement);
     let mut env = origami_sim::perception::make_env(cfg, &args.obs, experiments::tasks::DEMO_SEED)?;
     let mut policy = match args.policy.as_str() {
         "random" => Policy::Random(Box::new(rand_chacha::ChaCha8Rng::seed_from_u64(args.seed))),
@@ -281,6 +287,7 @@ mod tests {
             episodes: 2,
             seed: 3,
             root_pose: false,
+            placement: PlacementKind::Random,
             json: true,
             trace: None,
             stochastic: false,

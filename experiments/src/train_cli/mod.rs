@@ -9,7 +9,7 @@ use clap::{Args, ValueEnum};
 use origami_core::env::Env;
 use origami_core::error::{OrigamiError, Result};
 use origami_rl::{Backend, Demonstrator, EvalResult, RunOptions, SacConfig, Summary};
-use origami_sim::TrainingReward;
+use origami_sim::{PlacementKind, TrainingReward};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -93,6 +93,12 @@ pub struct TrainArgs {
     /// Periodic and final evaluations, and `evaluate`, keep the paper's goals.
     #[arg(long, value_name = "P")]
     pub near_goals: Option<f64>,
+    /// Where the object's root lies on each reset: `random` (anywhere in reach, any heading;
+    /// the observation carries its pose; ours) or `fixed` (always one pose, the paper's
+    /// setting: its observation says nothing of where the object is) [default: random; with
+    /// --resume, the run's own]. Evaluations, and `evaluate`, keep the run's.
+    #[arg(long, value_name = "random|fixed")]
+    pub placement: Option<PlacementKind>,
     /// Environment steps at the start whose actions come from the scripted expert
     /// (`SacConfig::demo_steps`; ours, not the paper's) [default: 0].
     #[arg(long, value_name = "N")]
@@ -402,6 +408,27 @@ impl TrainArgs {
         }
     }
 
+    /// The root placement of the run: `--placement`, else (with `--resume`) the run's own
+    /// (random for runs from before the flag). A resumed run must keep it: its replay buffer
+    /// and curve were made on that task.
+    pub fn placement(&self) -> Result<PlacementKind> {
+        let Some(run) = self.resumed_run()? else {
+            return Ok(self.placement.unwrap_or_default());
+        };
+        let saved = run
+            .named("placement", PlacementKind::parse)?
+            .unwrap_or_default();
+        match self.placement {
+            Some(given) if given != saved => Err(OrigamiError::invalid(format!(
+                "--placement {} cannot resume {}: that run's root placement is {}",
+                given.name(),
+                run.dir.display(),
+                saved.name()
+            ))),
+            _ => Ok(saved),
+        }
+    }
+
     /// The run's departures from the paper's environment: [`Self::shaping`],
     /// [`Self::root_pose`], [`Self::reward`] and [`Self::near_goals`].
     pub fn env_options(&self) -> Result<EnvOptions> {
@@ -410,6 +437,7 @@ impl TrainArgs {
             root_pose_obs: self.root_pose()?,
             reward: self.reward()?,
             near_goals: self.near_goals()?,
+            placement: self.placement()?,
         })
     }
 
@@ -531,6 +559,10 @@ pub fn train_main<E: Env, F: Fn(EnvOptions) -> Result<E>>(
     extra.insert(
         "near_goal_fraction".to_owned(),
         serde_json::json!(env.near_goals),
+    );
+    extra.insert(
+        "placement".to_owned(),
+        serde_json::json!(env.placement.name()),
     );
     if demonstrator.is_some()
         && (cfg.demo_steps > 0 || cfg.dagger_steps > 0 || cfg.guide_horizon > 0)

@@ -366,6 +366,36 @@ fn a_resumed_run_keeps_its_near_goals_and_evaluations_drop_them() {
 }
 
 #[test]
+fn a_resumed_run_keeps_its_placement_and_evaluations_keep_it_too() {
+    use origami_sim::PlacementKind;
+    let run = RunDir::new();
+    let r = run.arg();
+    let placement = |args: &[&str]| parse(args).placement();
+    assert_eq!(placement(&[]).unwrap(), PlacementKind::Random);
+    assert_eq!(
+        placement(&["--placement", "fixed"]).unwrap(),
+        PlacementKind::Fixed
+    );
+    let Err(e) = TrainCmd::try_parse_from(["x", "--placement", "anywhere"]) else {
+        panic!("--placement anywhere was accepted");
+    };
+    assert!(e.to_string().contains("random, fixed"), "{e}");
+    run.save(r#"{"extra": {"obs": "gt", "placement": "fixed"}}"#);
+    let opts = parse(&["--resume", r]).env_options().unwrap();
+    assert_eq!(opts.placement, PlacementKind::Fixed);
+    // Unlike near goals, the placement is the task: evaluations are on the same one.
+    assert_eq!(opts.evaluated().placement, PlacementKind::Fixed);
+    let e = placement(&["--resume", r, "--placement", "random"]).unwrap_err();
+    assert!(e.is_bad_input() && e.to_string().contains("fixed"), "{e}");
+    run.save(r#"{"extra": {"obs": "gt", "placement": true}}"#);
+    let e = placement(&["--resume", r]).unwrap_err();
+    assert!(e.to_string().contains("extra.placement"), "{e}");
+    // Runs from before the flag placed their roots at random.
+    run.save(r#"{"extra": {"obs": "gt"}}"#);
+    assert_eq!(placement(&["--resume", r]).unwrap(), PlacementKind::Random);
+}
+
+#[test]
 fn a_resumed_run_keeps_its_config_except_the_budget_and_the_paced_rate() {
     let run = RunDir::new();
     let r = run.arg();

@@ -15,8 +15,8 @@ pub mod vector;
 
 pub use observation::{GoalDisplacement, GtSource, ObservationSource};
 pub use task::{
-    Episode, ObjectGoal, ObjectState, Placement, SUCCESS_RADIUS_M, Score, TrainingReward,
-    score_state,
+    Episode, ObjectGoal, ObjectState, Placement, PlacementKind, SUCCESS_RADIUS_M, Score,
+    TrainingReward, score_state,
 };
 pub use vector::ParVecEnv;
 

@@ -88,6 +88,28 @@ impl Placement {
         }
     }
 
+    /// `task`'s placement with the root always at one pose, [`fixed_root_pose`]: the
+    /// paper's setting as its observation implies (§IV-A-b: proprioception and Δq, nothing
+    /// that says where the object lies, so a policy can only find an object that stays put);
+    /// start and goal configurations are still drawn as [`Self::for_task`]'s.
+    pub fn fixed_root(task: Task) -> Self {
+        let [x, y, yaw] = fixed_root_pose(task);
+        Self {
+            x_m: [x, x],
+            y_m: [y, y],
+            yaw_rad: [yaw, yaw],
+            ..Self::for_task(task)
+        }
+    }
+
+    /// `task`'s placement of `kind`.
+    pub fn of_kind(task: Task, kind: PlacementKind) -> Self {
+        match kind {
+            PlacementKind::Random => Self::for_task(task),
+            PlacementKind::Fixed => Self::fixed_root(task),
+        }
+    }
+
     fn reachable(&self, p: &Point3<f64>) -> bool {
         let r = p.x.hypot(p.y);
         p.x > 0.05
@@ -99,6 +121,60 @@ impl Placement {
     /// Clear of the arm's base (its 9 cm foot) with a margin, and over the table.
     fn clear(p: &Point3<f64>) -> bool {
         p.x.hypot(p.y) >= 0.1 && p.x > -0.15 && p.y.abs() < 0.45
+    }
+}
+
+/// Where the root of [`Placement::fixed_root`] lies: (x m, y m, yaw rad) in the arm base
+/// frame. For the ruler the pose that lets the most joint configurations be reached (31% of
+/// uniform draws have every centre of mass in the annulus and every end clear of the base,
+/// against at most 30% at the other poses of a 2 cm, 15 degree grid): the root to the right
+/// of the base, the chain running across in front of it (the scripted expert solves 65 of
+/// the 100 episodes of seeds 0..99 there, 71 with random placement). The knife lies in the middle of its
+/// range, across in front of the base (the expert solves every one of 30).
+pub fn fixed_root_pose(task: Task) -> [f64; 3] {
+    match task {
+        Task::Ruler => [0.16, -0.24, 7.0 * std::f64::consts::PI / 12.0],
+        _ => [0.21, 0.0, std::f64::consts::FRAC_PI_2],
+    }
+}
+
+/// How the root is placed on each reset (a run's `--placement`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum PlacementKind {
+    /// Anywhere in [`Placement::for_task`]'s ranges, any heading (ours, the default; the
+    /// observation then carries the object's pose).
+    #[default]
+    Random,
+    /// Always at [`fixed_root_pose`] ([`Placement::fixed_root`], the paper's setting).
+    Fixed,
+}
+
+impl PlacementKind {
+    /// The name used on command lines and in run files: `random` or `fixed`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Random => "random",
+            Self::Fixed => "fixed",
+        }
+    }
+
+    /// The kind called `name` ([`Self::name`]).
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "random" => Ok(Self::Random),
+            "fixed" => Ok(Self::Fixed),
+            other => Err(OrigamiError::invalid(format!(
+                "placement {other:?} is not known (known: random, fixed)"
+            ))),
+        }
+    }
+}
+
+impl std::str::FromStr for PlacementKind {
+    type Err = OrigamiError;
+
+    fn from_str(s: &str) -> Result<Self> {
+        Self::parse(s)
     }
 }
 
