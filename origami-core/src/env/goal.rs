@@ -61,13 +61,7 @@ pub fn relabel_observation(
         *o -= f;
     }
     for &k in angles.iter().filter(|&&k| k < len) {
-        let v = &mut obs[start + k];
-        let pi = std::f32::consts::PI;
-        if *v > pi {
-            *v -= 2.0 * pi;
-        } else if *v <= -pi {
-            *v += 2.0 * pi;
-        }
+        obs[start + k] = crate::wrap_angle(obs[start + k]);
     }
 }
 
@@ -90,24 +84,16 @@ mod tests {
         // Goal heading 0, heading -3.0 rad now and 3.0 later: the slots hold 3.0 and -3.0,
         // whose difference 6.0 is the turn from now to later the long way round.
         let pi = std::f32::consts::PI;
-        let wrap = |v: f32| {
-            if v > pi {
-                v - 2.0 * pi
-            } else if v <= -pi {
-                v + 2.0 * pi
-            } else {
-                v
-            }
-        };
         let (g, x_t, x_f) = (0.0f32, -3.0f32, 3.0f32);
-        let mut obs = vec![0.5, wrap(g - x_t)];
-        let future = vec![0.25, wrap(g - x_f)];
+        let mut obs = vec![0.5, g - x_t];
+        let future = vec![0.25, g - x_f];
         relabel_observation(&mut obs, &future, (0, 2), &[1]);
         assert_eq!(obs[0], 0.25);
-        assert!((obs[1] - wrap(x_f - x_t)).abs() < 1e-5, "{obs:?}");
+        // The short way from -3.0 to 3.0 rad: 6.0 - 2 pi.
+        assert!((obs[1] - (6.0 - 2.0 * pi)).abs() < 1e-5, "{obs:?}");
         assert!(obs[1] > -pi && obs[1] <= pi);
         // Unwrapped, the same numbers leave the range.
-        let mut raw = vec![0.5, wrap(g - x_t)];
+        let mut raw = vec![0.5, g - x_t];
         relabel_observation(&mut raw, &future, (0, 2), &[]);
         assert!(raw[1] > pi, "{raw:?}");
     }

@@ -101,11 +101,6 @@ pub struct QScores {
     pub disp_error: Vec<DispBin>,
 }
 
-/// Wraps an angle into [-π, π].
-fn wrap(x: f64) -> f64 {
-    x - TAU * (x / TAU).round()
-}
-
 /// Removes 2π jumps from angles without looking at the truth: the angles are cut at the
 /// largest gap around the circle. Where the samples already span less than π they are
 /// returned unchanged (the wrap-around gap is then necessarily the largest).
@@ -118,7 +113,7 @@ fn unwrap_circular(v: &[f64]) -> Vec<f64> {
     if hi - lo <= PI {
         return v.to_vec();
     }
-    let w: Vec<f64> = v.iter().map(|&x| wrap(x)).collect();
+    let w: Vec<f64> = v.iter().map(|&x| crate::wrap_angle(x)).collect();
     let mut s = w.clone();
     s.sort_by(f64::total_cmp);
     let (mut cut, mut widest) = (None, s[0] + TAU - s[s.len() - 1]);
@@ -171,7 +166,8 @@ fn residual(est: &[f64], truth: &[f64], revolute: bool) -> (i8, Vec<f64>) {
         // Any 2π jump the truth-free unwrapping missed shows as a jump of the residual:
         // re-centre every residual within ±π of their circular mean.
         let c = mean(r.iter().map(|x| x.sin())).atan2(mean(r.iter().map(|x| x.cos())));
-        r.iter_mut().for_each(|x| *x = c + wrap(*x - c));
+        r.iter_mut()
+            .for_each(|x| *x = c + crate::wrap_angle(*x - c));
     }
     (sign, r)
 }

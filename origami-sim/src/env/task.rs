@@ -313,14 +313,7 @@ pub fn planar_displacement(pose: &Isometry3<f64>, target: &Isometry3<f64>) -> [f
         origami_core::env::so101::yaw_of(p.rotation.to_rotation_matrix().matrix())
     };
     let d = target.translation.vector - pose.translation.vector;
-    let mut dyaw = yaw(target) - yaw(pose);
-    while dyaw > std::f64::consts::PI {
-        dyaw -= std::f64::consts::TAU;
-    }
-    while dyaw <= -std::f64::consts::PI {
-        dyaw += std::f64::consts::TAU;
-    }
-    [d.x, d.y, dyaw]
+    [d.x, d.y, origami_core::wrap_angle(yaw(target) - yaw(pose))]
 }
 
 /// The reward terms and success of one state.
