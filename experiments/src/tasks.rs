@@ -50,6 +50,9 @@ pub struct EnvOptions {
     /// origami-sim's `EnvConfig::root_pose_obs`: the root's planar displacement (dx, dy,
     /// dyaw) from its target in the observation.
     pub root_pose_obs: bool,
+    /// origami-sim's `EnvConfig::link_obs`: every link relative to the fingertip in the
+    /// observation.
+    pub link_obs: bool,
     /// origami-sim's `EnvConfig::training_reward`: the reward learnt from, before shaping.
     pub reward: TrainingReward,
     /// origami-sim's `Placement::near_goal_fraction`: the share of training episodes with a
@@ -66,6 +69,7 @@ impl EnvOptions {
     pub const PAPER: EnvOptions = EnvOptions {
         shaping: Shaping::OFF,
         root_pose_obs: false,
+        link_obs: false,
         reward: TrainingReward::Paper,
         near_goals: 0.0,
         placement: PlacementKind::Random,
@@ -88,6 +92,7 @@ pub fn make_env_with(task: Task, obs: &str, opts: EnvOptions) -> Result<SimEnv> 
     cfg.approach_shaping = opts.shaping.weight;
     cfg.shaping_gamma = opts.shaping.gamma;
     cfg.root_pose_obs = opts.root_pose_obs;
+    cfg.link_obs = opts.link_obs;
     cfg.training_reward = opts.reward;
     cfg.placement = Placement::of_kind(task, opts.placement);
     cfg.placement.near_goal_fraction = opts.near_goals;
@@ -197,7 +202,7 @@ pub fn load_task_policy(path: &Path, task: Task, obs: &str, env: &SimEnv) -> Res
     let dim = env.observation_space().flat_dim().unwrap_or(0);
     if dim != sac.obs_dim() || sac.act_dim() != env.action_space().dim() {
         return Err(OrigamiError::invalid(format!(
-            "checkpoint {}: a policy of {} -> {} values cannot act in {} {obs} (-> {} values; trained with --root-pose, or before the observation changed?)",
+            "checkpoint {}: a policy of {} -> {} values cannot act in {} {obs} (-> {} values; trained with --root-pose or --link-obs, or before the observation changed?)",
             path.display(),
             sac.obs_dim(),
             sac.act_dim(),

@@ -40,7 +40,17 @@ fn ruler_sac_trains_resumes_and_its_policy_evaluates() {
     let out = run(
         bin,
         &[
-            "--obs", "gt", "--steps", "1000", "--config", c, "--out", r, "--seed", "3",
+            "--obs",
+            "gt",
+            "--steps",
+            "1000",
+            "--config",
+            c,
+            "--out",
+            r,
+            "--seed",
+            "3",
+            "--link-obs",
         ],
     );
     let table = String::from_utf8_lossy(&out.stdout);
@@ -63,9 +73,11 @@ fn ruler_sac_trains_resumes_and_its_policy_evaluates() {
     assert_eq!(s["task"], "ruler");
     assert_eq!(s["config"]["seed"], 3);
 
-    // Raise the budget and continue the same run from its checkpoint.
+    // Raise the budget and continue the same run from its checkpoint; evaluate rebuilds
+    // the observation it was trained on (with the links: 12 values more).
     run(bin, &["--steps", "2000", "--resume", r]);
     assert_eq!(json(&run_dir.join("summary.json"))["steps"], 2000);
+    assert_eq!(json(&run_dir.join("run.json"))["obs_dim"], 35);
 
     let out = run(
         env!("CARGO_BIN_EXE_evaluate"),

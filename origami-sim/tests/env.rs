@@ -349,6 +349,60 @@ fn a_fixed_placement_keeps_the_root_at_its_pose_and_draws_the_configurations() {
     assert!(PlacementKind::parse("anywhere").unwrap_err().is_bad_input());
 }
 
+/// `link_obs` ends the observation with every link's centre of mass relative to the
+/// fingertip and its heading: at reset, the episode's start configuration posed by the
+/// object's own kinematics (box centres, the root's yaw plus the hinge angles) against the
+/// home tool point, and after steps the same from the scene's tool pose.
+#[test]
+fn link_features_place_every_link_relative_to_the_fingertip() {
+    let task = Task::Ruler;
+    let plain = env(task);
+    let mut cfg = EnvConfig::new(task);
+    cfg.link_obs = true;
+    let mut e = SimEnv::new(cfg.clone(), ObsMode::Gt).unwrap();
+    let base = plain.observation_space().flat_dim().unwrap();
+    assert_eq!(e.observation_space().flat_dim().unwrap(), base + 12);
+    let obj = task.object();
+    let coms = box_centres(&obj);
+    let (obs, _) = e.reset(Some(4)).unwrap();
+    let ep = e.episode().unwrap().clone();
+    let poses = obj.link_poses(&ep.root_pose, &ep.start_q).unwrap();
+    let root_yaw = ep.root_pose.rotation.euler_angles().2;
+    let tool = origami_sim::env::HOME_TOOL_M;
+    let o = vector(&obs);
+    for (l, (pose, c)) in poses.iter().zip(&coms).enumerate() {
+        let p = pose * c;
+        let yaw = root_yaw + ep.start_q[..l].iter().sum::<f64>();
+        let f = &o[base + 4 * l..base + 4 * l + 4];
+        for (got, want) in f
+            .iter()
+            .zip([p.x - tool[0], p.y - tool[1], yaw.cos(), yaw.sin()])
+        {
+            // The scene settles the object for a moment at reset: well under a millimetre.
+            assert!((f64::from(*got) - want).abs() < 2e-3, "link {l}: {f:?}");
+        }
+    }
+    for a in actions(2, 5) {
+        let step = e.step(&a).unwrap();
+        let o = vector(&step.obs);
+        let scene = e.scene().unwrap();
+        let tool = scene.tool_pose().translation.vector;
+        for l in 0..3 {
+            let c = scene.object_link_com(l);
+            assert!((f64::from(o[base + 4 * l]) - (c.x - tool.x)).abs() < 1e-6);
+            assert!((f64::from(o[base + 4 * l + 1]) - (c.y - tool.y)).abs() < 1e-6);
+        }
+        // Everything before the link part is the plain observation's.
+        assert_eq!(o.len(), base + 12);
+    }
+    // The camera modes have no such part yet: refused by name.
+    let err = origami_sim::perception::make_env(cfg, "origami", 0).unwrap_err();
+    assert!(
+        err.is_bad_input() && err.to_string().contains("link_obs"),
+        "{err}"
+    );
+}
+
 #[test]
 fn near_goals_lie_within_their_displacement_unsolved_and_only_in_their_share() {
     let task = Task::Ruler;

@@ -36,9 +36,11 @@ fn main() {
             &cli.eval.checkpoint,
             "root_pose_obs",
         )?;
+        let link_obs = extra_flag(extra.get("link_obs"), &cli.eval.checkpoint, "link_obs")?;
         let placement = saved_placement(extra, &cli.eval.checkpoint)?;
         let opts = EnvOptions {
             root_pose_obs,
+            link_obs,
             placement,
             ..EnvOptions::PAPER
         };

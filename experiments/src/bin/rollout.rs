@@ -42,6 +42,9 @@ struct Args {
     /// Append the root's planar displacement to the observation.
     #[arg(long)]
     root_pose: bool,
+    /// Append every link relative to the fingertip to the observation (`gt` only).
+    #[arg(long)]
+    link_obs: bool,
     /// Where the object's root lies: random (anywhere, any heading; the default) or fixed
     /// (one pose, the paper's setting).
     #[arg(long, default_value = "random")]
@@ -157,6 +160,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
     }
     let mut cfg = EnvConfig::new(task);
     cfg.root_pose_obs = args.root_pose;
+    cfg.link_obs = args.link_obs;
     cfg.placement = Placement::of_kind(task, args.placement);
     let mut env = origami_sim::perception::make_env(cfg, &args.obs, experiments::tasks::DEMO_SEED)?;
     let mut policy = match args.policy.as_str() {
@@ -287,6 +291,7 @@ mod tests {
             episodes: 2,
             seed: 3,
             root_pose: false,
+            link_obs: false,
             placement: PlacementKind::Random,
             json: true,
             trace: None,

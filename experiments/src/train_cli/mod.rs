@@ -80,6 +80,11 @@ pub struct TrainArgs {
     /// with --resume, the run's own].
     #[arg(long)]
     pub root_pose: bool,
+    /// Observe every link's centre of mass relative to the fingertip and its heading
+    /// (origami-sim's `EnvConfig::link_obs`; ours, `--obs gt` only for now) [default: off;
+    /// with --resume, the run's own].
+    #[arg(long)]
+    pub link_obs: bool,
     /// The reward learnt from: `paper` (§IV-A-c), `links` (ours: minus the sum of every
     /// link's centre-of-mass distance from its target, plus the success bonus; the knives'
     /// paper reward, for the ruler too) or `sparse` (ours: -1 per unsolved step, 0 solved)
@@ -323,13 +328,36 @@ impl TrainArgs {
     /// `--resume`) the run's own (off for runs from before the flag). A resumed run must keep
     /// it: its networks take the observation's width.
     pub fn root_pose(&self) -> Result<bool> {
+        self.observation_switch(
+            self.root_pose,
+            "root_pose_obs",
+            "--root-pose",
+            "the root's displacement",
+        )
+    }
+
+    /// Whether the run observes every link relative to the fingertip: `--link-obs`, else
+    /// (with `--resume`) the run's own (off for runs from before the flag). A resumed run
+    /// must keep it, as [`Self::root_pose`].
+    pub fn link_obs(&self) -> Result<bool> {
+        self.observation_switch(
+            self.link_obs,
+            "link_obs",
+            "--link-obs",
+            "its links relative to the fingertip",
+        )
+    }
+
+    /// An observation part switched on by `flag` (`given`): the flag for a new run; the
+    /// run's `extra.KEY` on resume, which the flag may repeat but not add.
+    fn observation_switch(&self, given: bool, key: &str, flag: &str, what: &str) -> Result<bool> {
         let Some(run) = self.resumed_run()? else {
-            return Ok(self.root_pose);
+            return Ok(given);
         };
-        let saved = run.flag("root_pose_obs")?;
-        if self.root_pose && !saved {
+        let saved = run.flag(key)?;
+        if given && !saved {
             return Err(OrigamiError::invalid(format!(
-                "--root-pose cannot resume {}: that run does not observe the root's displacement",
+                "{flag} cannot resume {}: that run does not observe {what}",
                 run.dir.display()
             )));
         }
@@ -435,6 +463,7 @@ impl TrainArgs {
         Ok(EnvOptions {
             shaping: self.shaping()?,
             root_pose_obs: self.root_pose()?,
+            link_obs: self.link_obs()?,
             reward: self.reward()?,
             near_goals: self.near_goals()?,
             placement: self.placement()?,
@@ -552,6 +581,7 @@ pub fn train_main<E: Env, F: Fn(EnvOptions) -> Result<E>>(
         "root_pose_obs".to_owned(),
         serde_json::json!(env.root_pose_obs),
     );
+    extra.insert("link_obs".to_owned(), serde_json::json!(env.link_obs));
     extra.insert(
         "training_reward".to_owned(),
         serde_json::json!(env.reward.name()),

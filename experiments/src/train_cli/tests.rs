@@ -277,28 +277,37 @@ fn a_resumed_run_keeps_its_shaping_and_bad_weights_are_refused() {
 }
 
 #[test]
-fn a_resumed_run_keeps_its_root_pose_observation() {
+fn a_resumed_run_keeps_its_root_pose_and_link_observations() {
     let run = RunDir::new();
     let r = run.arg();
-    let root_pose = |args: &[&str]| parse(args).root_pose();
-    assert!(!root_pose(&[]).unwrap());
-    assert!(root_pose(&["--root-pose"]).unwrap());
-    // Runs from before the flag did not observe it; a flag cannot widen their networks.
-    run.save(r#"{"extra": {"obs": "gt"}}"#);
-    assert!(!root_pose(&["--resume", r]).unwrap());
-    let e = root_pose(&["--resume", r, "--root-pose"]).unwrap_err();
-    assert!(
-        e.is_bad_input() && e.to_string().contains("--root-pose"),
-        "{e}"
-    );
-    run.save(r#"{"extra": {"obs": "gt", "root_pose_obs": true, "approach_shaping": 50}}"#);
-    let opts = parse(&["--resume", r]).env_options().unwrap();
-    assert!(opts.root_pose_obs);
-    assert_eq!(opts.shaping.weight, 50.0);
-    assert!(root_pose(&["--resume", r, "--root-pose"]).unwrap());
-    run.save(r#"{"extra": {"obs": "gt", "root_pose_obs": "yes"}}"#);
-    let e = root_pose(&["--resume", r]).unwrap_err();
-    assert!(e.to_string().contains("extra.root_pose_obs"), "{e}");
+    type Switch = fn(&TrainArgs) -> origami_core::Result<bool>;
+    let switches: [(&str, &str, Switch); 2] = [
+        ("--root-pose", "root_pose_obs", TrainArgs::root_pose),
+        ("--link-obs", "link_obs", TrainArgs::link_obs),
+    ];
+    for (flag, key, switch) in switches {
+        let on = |args: &[&str]| switch(&parse(args));
+        assert!(!on(&[]).unwrap());
+        assert!(on(&[flag]).unwrap());
+        // Runs from before the flag did not observe it; a flag cannot widen their networks.
+        run.save(r#"{"extra": {"obs": "gt"}}"#);
+        assert!(!on(&["--resume", r]).unwrap());
+        let e = on(&["--resume", r, flag]).unwrap_err();
+        assert!(e.is_bad_input() && e.to_string().contains(flag), "{e}");
+        run.save(&format!(
+            r#"{{"extra": {{"obs": "gt", "{key}": true, "approach_shaping": 50}}}}"#
+        ));
+        let opts = parse(&["--resume", r]).env_options().unwrap();
+        assert_eq!(
+            (opts.root_pose_obs, opts.link_obs),
+            (key == "root_pose_obs", key == "link_obs")
+        );
+        assert_eq!(opts.shaping.weight, 50.0);
+        assert!(on(&["--resume", r, flag]).unwrap());
+        run.save(&format!(r#"{{"extra": {{"obs": "gt", "{key}": "yes"}}}}"#));
+        let e = on(&["--resume", r]).unwrap_err();
+        assert!(e.to_string().contains(&format!("extra.{key}")), "{e}");
+    }
 }
 
 #[test]

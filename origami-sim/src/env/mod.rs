@@ -67,6 +67,9 @@ pub struct EnvConfig {
     /// location at all, which a policy can only do without when the object always lies in
     /// the same place; here its root is placed at random on every reset.
     pub object_pose_obs: bool,
+    /// Append every link's centre of mass relative to the tool point and its heading (ours,
+    /// off by default; [`observation::link_features`]); `gt` only for now.
+    pub link_obs: bool,
     /// Control steps after which an episode is truncated.
     pub max_episode_steps: usize,
     /// End the episode (terminated) when the task is solved.
@@ -129,6 +132,7 @@ impl EnvConfig {
             scene: SceneConfig::default(),
             root_pose_obs: false,
             object_pose_obs: true,
+            link_obs: false,
             max_episode_steps: if task.is_knife() { 100 } else { 300 },
             terminate_on_success: true,
             max_step_m: 0.01,
@@ -203,6 +207,7 @@ impl SimEnv {
             ObsMode::Gt => Box::new(GtSource {
                 root_pose: cfg.root_pose_obs,
                 object_pose: cfg.object_pose_obs,
+                links: cfg.link_obs,
             }),
         };
         Self::with_source(cfg, source)

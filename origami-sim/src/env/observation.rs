@@ -55,6 +55,37 @@ pub struct GtSource {
     pub root_pose: bool,
     /// Append the root's planar pose in the world (arm base) frame.
     pub object_pose: bool,
+    /// Append every link's place relative to the fingertip ([`link_features`]).
+    pub links: bool,
+}
+
+/// Values per link of [`link_features`].
+pub const LINK_FEATURE_DIM: usize = 4;
+
+/// Where every link of the object lies relative to the fingertip, ours
+/// (`EnvConfig::link_obs`): per link, its centre of mass minus the tool point (x, y, m, base
+/// frame) and its heading as (cos, sin). What to push, and from where, is then a difference the
+/// policy reads instead of the object's forward kinematics it would have to learn from q.
+/// Independent of the goal, so hindsight relabelling leaves it as it is.
+pub fn link_features(scene: &Scene, out: &mut Vec<f32>) {
+    let tool = scene.tool_pose().translation.vector;
+    for l in 0..scene.object().links.len() {
+        let com = scene.object_link_com(l);
+        let r = scene.object_link_pose(l).rotation.to_rotation_matrix();
+        out.extend(planar_pose_features(
+            com.x - tool.x,
+            com.y - tool.y,
+            yaw_of(r.matrix()),
+        ));
+    }
+}
+
+/// Bounds of [`link_features`] for `object`: [`object_pose_bounds`]' for every link (offsets
+/// within the table's extent).
+pub fn link_feature_bounds(object: &ObjectSpec) -> (Vec<f32>, Vec<f32>) {
+    let (lo, hi) = object_pose_bounds();
+    let n = object.links.len();
+    (lo.repeat(n), hi.repeat(n))
 }
 
 pub use origami_core::env::so101::{
@@ -107,7 +138,13 @@ impl ObservationSource for GtSource {
     }
 
     fn bounds(&self, object: &ObjectSpec) -> (Vec<f32>, Vec<f32>) {
-        displacement_bounds(object, self.root_pose, self.object_pose)
+        let (mut lo, mut hi) = displacement_bounds(object, self.root_pose, self.object_pose);
+        if self.links {
+            let (l, h) = link_feature_bounds(object);
+            lo.extend(l);
+            hi.extend(h);
+        }
+        (lo, hi)
     }
 
     fn goal_displacement(&self, object: &ObjectSpec) -> Option<GoalDisplacement> {
@@ -141,6 +178,9 @@ impl ObservationSource for GtSource {
             let r = scene.object_link_pose(root).rotation.to_rotation_matrix();
             out.extend(planar_pose_features(com.x, com.y, yaw_of(r.matrix())));
             out.extend(q.iter().map(|&v| v as f32));
+        }
+        if self.links {
+            link_features(scene, out);
         }
         Ok(())
     }

@@ -361,6 +361,11 @@ pub fn make_env(cfg: EnvConfig, obs: &str, demo_seed: u64) -> Result<SimEnv> {
         "keypoints" => CameraObs::Keypoints,
         other => return SimEnv::new(cfg, ObsMode::parse(other)?),
     };
+    if cfg.link_obs {
+        return Err(OrigamiError::invalid(format!(
+            "link_obs (--link-obs) is built for the gt observation only, not {obs}"
+        )));
+    }
     let model = model_for(&cfg, demo_seed)?;
     let root_pose = cfg.root_pose_obs && kind == CameraObs::Origami;
     let object_pose = cfg.object_pose_obs;
