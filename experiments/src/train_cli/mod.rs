@@ -269,15 +269,13 @@ impl TrainArgs {
                     "the run does not name its observation mode",
                 )
             })?;
-        match self.obs {
-            Some(given) if given != saved => Err(OrigamiError::invalid(format!(
-                "--obs {} cannot resume {}: that run observes {}",
-                given.name(),
-                run.dir.display(),
-                saved.name()
-            ))),
-            _ => Ok(saved),
-        }
+        run.keep(
+            self.obs,
+            saved,
+            "--obs",
+            |m| m.name().to_owned(),
+            "observes",
+        )
     }
 
     /// The approach shaping of the run: `--shaping` (with the current default discount),
@@ -374,15 +372,13 @@ impl TrainArgs {
         let saved = run
             .named("training_reward", TrainingReward::parse)?
             .unwrap_or(TrainingReward::Paper);
-        match self.reward {
-            Some(given) if given != saved => Err(OrigamiError::invalid(format!(
-                "--reward {} cannot resume {}: that run learns from the {} reward",
-                given.name(),
-                run.dir.display(),
-                saved.name()
-            ))),
-            _ => Ok(saved),
-        }
+        run.keep(
+            self.reward,
+            saved,
+            "--reward",
+            |r| r.name().to_owned(),
+            "learns from the reward",
+        )
     }
 
     /// The run's scripted expert: `--demo-policy`, else (with `--resume`) the run's own, else
@@ -402,15 +398,13 @@ impl TrainArgs {
                 crate::tasks::DemoPolicy::from_str(s, false)
             })?
             .unwrap_or_default();
-        match self.demo_policy {
-            Some(given) if given != saved => Err(OrigamiError::invalid(format!(
-                "--demo-policy {} cannot resume {}: that run's expert is {}",
-                name(given),
-                run.dir.display(),
-                name(saved)
-            ))),
-            _ => Ok(saved),
-        }
+        run.keep(
+            self.demo_policy,
+            saved,
+            "--demo-policy",
+            name,
+            "'s expert is",
+        )
     }
 
     /// The share of near goals of the run: `--near-goals`, else (with `--resume`) the
@@ -427,13 +421,13 @@ impl TrainArgs {
             return Ok(self.near_goals.unwrap_or(0.0));
         };
         let saved = run.number("near_goal_fraction", 0.0)?;
-        match self.near_goals {
-            Some(given) if given != saved => Err(OrigamiError::invalid(format!(
-                "--near-goals {given} cannot resume {}: that run has {saved}",
-                run.dir.display()
-            ))),
-            _ => Ok(saved),
-        }
+        run.keep(
+            self.near_goals,
+            saved,
+            "--near-goals",
+            |p| p.to_string(),
+            "has",
+        )
     }
 
     /// The root placement of the run: `--placement`, else (with `--resume`) the run's own
@@ -446,15 +440,13 @@ impl TrainArgs {
         let saved = run
             .named("placement", PlacementKind::parse)?
             .unwrap_or_default();
-        match self.placement {
-            Some(given) if given != saved => Err(OrigamiError::invalid(format!(
-                "--placement {} cannot resume {}: that run's root placement is {}",
-                given.name(),
-                run.dir.display(),
-                saved.name()
-            ))),
-            _ => Ok(saved),
-        }
+        run.keep(
+            self.placement,
+            saved,
+            "--placement",
+            |p| p.name().to_owned(),
+            "'s root placement is",
+        )
     }
 
     /// The run's departures from the paper's environment: [`Self::shaping`],
@@ -542,6 +534,31 @@ impl SavedRun {
                     )
                 })
             }
+        }
+    }
+
+    /// What a resumed run keeps: its `saved` value, which `given` (the flag `flag`) may
+    /// repeat; another value is refused as "FLAG V cannot resume DIR: that run WHAT SAVED"
+    /// (no space before a `what` that begins with 's).
+    fn keep<T: PartialEq + Copy>(
+        &self,
+        given: Option<T>,
+        saved: T,
+        flag: &str,
+        name: impl Fn(T) -> String,
+        what: &str,
+    ) -> Result<T> {
+        match given {
+            Some(g) if g != saved => {
+                let sep = if what.starts_with('\'') { "" } else { " " };
+                Err(OrigamiError::invalid(format!(
+                    "{flag} {} cannot resume {}: that run{sep}{what} {}",
+                    name(g),
+                    self.dir.display(),
+                    name(saved)
+                )))
+            }
+            _ => Ok(saved),
         }
     }
 
