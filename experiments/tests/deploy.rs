@@ -30,6 +30,11 @@ struct Setup {
 }
 
 fn setup(obs: &str) -> Setup {
+    setup_with(&["--obs", obs])
+}
+
+/// [`setup`] with a policy trained with these `ruler_sac` flags.
+fn setup_with(flags: &[&str]) -> Setup {
     let dir = tempfile::tempdir().unwrap();
     let cal = dir.path().join("calibration.json");
     ArmCalibration::nominal().write(&cal).unwrap();
@@ -40,7 +45,8 @@ fn setup(obs: &str) -> Setup {
     std::fs::write(&cfg, SMALL).unwrap();
     let policy = dir.path().join("run");
     let out = Command::new(env!("CARGO_BIN_EXE_ruler_sac"))
-        .args(["--obs", obs, "--steps", "400", "--config"])
+        .args(flags)
+        .args(["--steps", "400", "--config"])
         .arg(&cfg)
         .arg("--out")
         .arg(&policy)
@@ -421,6 +427,7 @@ fn bad_frames_are_skipped_or_stop_the_run_and_bad_input_exits_2() {
     let npz = s.path("not.npz");
     std::fs::write(&npz, b"nope").unwrap();
     let gt = setup("gt");
+    let linked = setup_with(&["--obs", "origami", "--link-obs"]);
     let cases: Vec<(Vec<String>, &str)> = vec![
         (vec!["--goal".into(), npz.display().to_string()], "not.npz"),
         (
@@ -458,6 +465,15 @@ fn bad_frames_are_skipped_or_stop_the_run_and_bad_input_exits_2() {
                 gt.policy.display().to_string(),
             ],
             "observes gt",
+        ),
+        (
+            vec![
+                "--goal".into(),
+                g.into(),
+                "--policy".into(),
+                linked.policy.display().to_string(),
+            ],
+            "extra.link_obs",
         ),
         (
             vec![

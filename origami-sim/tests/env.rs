@@ -392,15 +392,9 @@ fn link_features_place_every_link_relative_to_the_fingertip() {
             assert!((f64::from(o[base + 4 * l]) - (c.x - tool.x)).abs() < 1e-6);
             assert!((f64::from(o[base + 4 * l + 1]) - (c.y - tool.y)).abs() < 1e-6);
         }
-        // Everything before the link part is the plain observation's.
+        // The link part ends the observation.
         assert_eq!(o.len(), base + 12);
     }
-    // The camera modes have no such part yet: refused by name.
-    let err = origami_sim::perception::make_env(cfg, "origami", 0).unwrap_err();
-    assert!(
-        err.is_bad_input() && err.to_string().contains("link_obs"),
-        "{err}"
-    );
 }
 
 #[test]

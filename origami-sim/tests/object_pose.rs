@@ -118,3 +118,81 @@ fn origami_and_keypoints_locate_the_knife_handle_up_to_a_fixed_offset() {
     check(Task::KnifeA, "origami");
     check(Task::KnifeA, "keypoints");
 }
+
+/// With `link_obs` the `origami` mode ends its observation with every discovered link
+/// relative to the fingertip; each discovered link is one of the simulator's, located up to
+/// a fixed offset in that link's frame (its keypoints' centroid against the centre of mass),
+/// the same on every episode.
+#[test]
+fn origami_locates_every_ruler_link_relative_to_the_fingertip_up_to_a_fixed_offset() {
+    let task = Task::Ruler;
+    let mut cfg = EnvConfig::new(task);
+    cfg.link_obs = true;
+    let mut e = make_env(cfg, "origami", 0).unwrap();
+    let n = task.object().links.len();
+    // Per episode, per discovered link k, per true link l: (offset in l's frame, heading offset).
+    let mut seen = Vec::new();
+    for s in 0..8 {
+        e.reset(Some(40 + s)).unwrap();
+        // Move the fingertip up and aside, a different way each episode, so that the
+        // offsets from it are checked where it is, not only at home.
+        let a = [
+            -0.3 * (s % 3) as f32,
+            if s % 2 == 0 { 0.4 } else { -0.4 },
+            0.5,
+        ];
+        let mut obs = None;
+        for _ in 0..8 {
+            obs = Some(e.step(&a).unwrap().obs);
+        }
+        let v = vector(&obs.unwrap());
+        let part = &v[v.len() - 4 * n..];
+        let scene = e.scene().unwrap();
+        let tool = scene.tool_pose().translation.vector;
+        let per_link: Vec<Vec<(Vector2<f64>, f64)>> = (0..n)
+            .map(|k| {
+                let f = &part[4 * k..4 * k + 4];
+                let at = Vector2::new(f64::from(f[0]) + tool.x, f64::from(f[1]) + tool.y);
+                let heading = f64::from(f[3]).atan2(f64::from(f[2]));
+                (0..n)
+                    .map(|l| {
+                        let com = scene.object_link_com(l);
+                        let x = scene.object_link_pose(l).rotation * nalgebra::Vector3::x();
+                        let yaw = x.y.atan2(x.x);
+                        let d = at - Vector2::new(com.x, com.y);
+                        (
+                            Rotation2::new(-yaw) * d,
+                            Rotation2::new(heading - yaw).angle(),
+                        )
+                    })
+                    .collect()
+            })
+            .collect();
+        seen.push(per_link);
+    }
+    let mut matched = Vec::new();
+    for k in 0..n {
+        let consistent: Vec<usize> = (0..n)
+            .filter(|&l| {
+                let (p0, y0) = seen[0][k][l];
+                seen.iter().all(|ep| {
+                    let (p, y) = ep[k][l];
+                    (p - p0).norm() < 0.004
+                        && Rotation2::new(y - y0).angle().abs() < 2f64.to_radians()
+                })
+            })
+            .collect();
+        assert_eq!(consistent.len(), 1, "discovered link {k}: {consistent:?}");
+        matched.push(consistent[0]);
+    }
+    matched.sort();
+    assert_eq!(matched, (0..n).collect::<Vec<_>>(), "one true link each");
+    // Keypoints mode has no estimator to go with it: refused by name.
+    let mut cfg = EnvConfig::new(task);
+    cfg.link_obs = true;
+    let err = make_env(cfg, "keypoints", 0).unwrap_err();
+    assert!(
+        err.is_bad_input() && err.to_string().contains("link_obs"),
+        "{err}"
+    );
+}

@@ -32,7 +32,7 @@ fn ruler_model() -> Arc<PerceptionModel> {
 fn keypoints_env(model: &Arc<PerceptionModel>, depth_noise_m: f64) -> SimEnv {
     let mut cfg = EnvConfig::new(Task::Ruler);
     cfg.scene.randomisation.depth_noise_m = depth_noise_m;
-    let src = CameraSource::new(CameraObs::Keypoints, model.clone(), false, false).unwrap();
+    let src = CameraSource::new(CameraObs::Keypoints, model.clone(), false, false, false).unwrap();
     SimEnv::with_source(cfg, Box::new(src)).unwrap()
 }
 

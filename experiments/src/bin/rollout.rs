@@ -42,7 +42,7 @@ struct Args {
     /// Append the root's planar displacement to the observation.
     #[arg(long)]
     root_pose: bool,
-    /// Append every link relative to the fingertip to the observation (`gt` only).
+    /// Append every link relative to the fingertip to the observation (`gt`, `origami`).
     #[arg(long)]
     link_obs: bool,
     /// Where the object's root lies: random (anywhere, any heading; the default) or fixed

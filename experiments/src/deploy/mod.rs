@@ -350,6 +350,12 @@ fn read_inputs(args: &Args) -> Result<Inputs, DeployError> {
         origami_core::env::so101::ARM_OBS_LEN
             + origami_core::env::so101::object_part_len(j, root, pose)
     };
+    if meta.extra.get("link_obs").and_then(|v| v.as_bool()) == Some(true) {
+        return Err(DeployError::bad(format!(
+            "{}: key \"extra.link_obs\": the policy observes every link relative to the fingertip (--link-obs), which deploy does not compute yet",
+            args.policy.display()
+        )));
+    }
     let Some((root_pose, object_pose)) =
         [(false, false), (true, false), (false, true), (true, true)]
             .into_iter()

@@ -81,7 +81,7 @@ pub struct TrainArgs {
     #[arg(long)]
     pub root_pose: bool,
     /// Observe every link's centre of mass relative to the fingertip and its heading
-    /// (origami-sim's `EnvConfig::link_obs`; ours, `--obs gt` only for now) [default: off;
+    /// (origami-sim's `EnvConfig::link_obs`; ours; gt and origami, not keypoints) [default: off;
     /// with --resume, the run's own].
     #[arg(long)]
     pub link_obs: bool,

@@ -144,9 +144,15 @@ impl ObjectPose {
     /// For the root link of `model`; fails when fewer than 3 of its keypoints have a
     /// reference position.
     pub fn new(model: &KinematicModel) -> Result<Self> {
-        let root = model.root as i64;
+        Self::for_link(model, model.root)
+    }
+
+    /// For link `link` of `model` (its keypoints' reference centroid and heading); fails
+    /// when fewer than 3 of its keypoints have a reference position.
+    pub fn for_link(model: &KinematicModel, link: usize) -> Result<Self> {
+        let label = link as i64;
         let members: Vec<(usize, Vector3<f64>)> = (0..model.labels.len())
-            .filter(|&i| model.labels[i] == root)
+            .filter(|&i| model.labels[i] == label)
             .filter_map(|i| {
                 model
                     .reference_points
@@ -158,8 +164,8 @@ impl ObjectPose {
             .collect();
         if members.len() < 3 {
             return Err(crate::OrigamiError::invalid(format!(
-                "model: {} root keypoints with a reference position, 3 are needed to locate \
-                 the object",
+                "model: {} keypoints of link {link} with a reference position, 3 are needed \
+                 to locate it",
                 members.len()
             )));
         }
@@ -535,8 +541,12 @@ mod tests {
         assert_eq!(held, f);
         pose.reset();
         assert_eq!(pose.compute(&seen, &[false; 5], &cam), [0.0; 4]);
+        // Another link, by its own keypoints: one of them only here, too few.
+        let e = ObjectPose::for_link(&model, 1).unwrap_err();
+        assert!(e.is_bad_input() && e.to_string().contains("link 1"), "{e}");
         model.labels = vec![0, 0, 1, 1, 1];
         assert!(ObjectPose::new(&model).unwrap_err().is_bad_input());
+        assert!(ObjectPose::for_link(&model, 1).is_ok());
     }
 
     #[test]

@@ -68,7 +68,7 @@ pub struct EnvConfig {
     /// the same place; here its root is placed at random on every reset.
     pub object_pose_obs: bool,
     /// Append every link's centre of mass relative to the tool point and its heading (ours,
-    /// off by default; [`observation::link_features`]); `gt` only for now.
+    /// off by default; [`observation::link_features`]); `gt` and `origami`.
     pub link_obs: bool,
     /// Control steps after which an episode is truncated.
     pub max_episode_steps: usize,

@@ -167,6 +167,8 @@ pub struct CameraSource {
     delta_q: DeltaQ,
     root: RootDisplacement,
     object_pose: Option<ObjectPose>,
+    /// Every discovered link's pose (`origami` with `link_obs`), in the model's link order.
+    links: Vec<ObjectPose>,
     tracker: Tracker,
     camera: Option<SimCamera>,
     goal_points: Vec<[f64; 3]>,
@@ -186,13 +188,21 @@ impl CameraSource {
     /// A source on `model` (see [`model_for`]); `root_pose` appends the root's planar
     /// displacement (`origami` only), `object_pose` where the object is (both modes: the root's
     /// planar pose in the world from its keypoints, origami-core's
-    /// [`ObjectPose`]).
+    /// [`ObjectPose`]), `links` every discovered link relative to the fingertip (`origami`
+    /// only: the gt mode's [`link_features`](crate::env::observation::link_features) from
+    /// each link's keypoints).
     pub fn new(
         kind: CameraObs,
         model: Arc<PerceptionModel>,
         root_pose: bool,
         object_pose: bool,
+        links: bool,
     ) -> Result<Self> {
+        if links && kind != CameraObs::Origami {
+            return Err(OrigamiError::invalid(
+                "link_obs (--link-obs) needs the gt or origami observation, not keypoints",
+            ));
+        }
         let delta_q = DeltaQ::new(&model.model)?;
         if model.keypoints.len() != model.model.num_keypoints {
             return Err(OrigamiError::invalid(format!(
@@ -212,6 +222,13 @@ impl CameraSource {
             object_pose: object_pose
                 .then(|| ObjectPose::new(&model.model))
                 .transpose()?,
+            links: if links {
+                (0..model.model.num_links())
+                    .map(|l| ObjectPose::for_link(&model.model, l))
+                    .collect::<Result<_>>()?
+            } else {
+                Vec::new()
+            },
             tracker,
             camera: None,
             goal_points: vec![[f64::NAN; 3]; n],
@@ -237,7 +254,14 @@ impl ObservationSource for CameraSource {
     fn bounds(&self, object: &ObjectSpec) -> (Vec<f32>, Vec<f32>) {
         match self.kind {
             CameraObs::Origami => {
-                displacement_bounds(object, self.root_pose, self.object_pose.is_some())
+                let (mut lo, mut hi) =
+                    displacement_bounds(object, self.root_pose, self.object_pose.is_some());
+                let (l, h) = object_pose_bounds();
+                for _ in &self.links {
+                    lo.extend(l);
+                    hi.extend(h);
+                }
+                (lo, hi)
             }
             CameraObs::Keypoints => {
                 let n = self.model.keypoints.len();
@@ -289,6 +313,8 @@ impl ObservationSource for CameraSource {
                 camera.world_from_camera(),
             );
         }
+        // The other links lie elsewhere at the goal: nothing of theirs to hold yet.
+        self.links.iter_mut().for_each(ObjectPose::reset);
         self.tracker.reset();
         self.camera = Some(camera);
         Ok(())
@@ -349,6 +375,18 @@ impl ObservationSource for CameraSource {
                 self.delta_q.push_q(out);
             }
         }
+        if !self.links.is_empty() {
+            // The fingertip from the arm's own kinematics, as the arm part has it.
+            let tool = scene.tool_pose().translation.vector;
+            for p in &mut self.links {
+                let [x, y, c, s] = p.compute(
+                    self.tracker.points(),
+                    self.tracker.visible(),
+                    camera.world_from_camera(),
+                );
+                out.extend([x - tool.x as f32, y - tool.y as f32, c, s]);
+            }
+        }
         Ok(())
     }
 }
@@ -361,16 +399,18 @@ pub fn make_env(cfg: EnvConfig, obs: &str, demo_seed: u64) -> Result<SimEnv> {
         "keypoints" => CameraObs::Keypoints,
         other => return SimEnv::new(cfg, ObsMode::parse(other)?),
     };
-    if cfg.link_obs {
-        return Err(OrigamiError::invalid(format!(
-            "link_obs (--link-obs) is built for the gt observation only, not {obs}"
-        )));
-    }
     let model = model_for(&cfg, demo_seed)?;
     let root_pose = cfg.root_pose_obs && kind == CameraObs::Origami;
     let object_pose = cfg.object_pose_obs;
+    let links = cfg.link_obs;
     SimEnv::with_source(
         cfg,
-        Box::new(CameraSource::new(kind, model, root_pose, object_pose)?),
+        Box::new(CameraSource::new(
+            kind,
+            model,
+            root_pose,
+            object_pose,
+            links,
+        )?),
     )
 }
