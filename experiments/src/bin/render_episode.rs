@@ -40,8 +40,8 @@ struct Args {
     /// Stop after this many steps (default: the task's episode length).
     #[arg(long)]
     max_steps: Option<usize>,
-    /// Where the object's root lies: random (the default) or fixed (the paper's setting);
-    /// a checkpoint's own.
+    /// Where the object's root lies: random (the default) or fixed (the paper's setting); a
+    /// checkpoint is refused on any but the one it was trained on.
     #[arg(long, default_value = "random")]
     placement: PlacementKind,
     /// GIF frame rate, frames/s (20: real time at the 20 Hz control rate).

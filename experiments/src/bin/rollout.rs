@@ -46,7 +46,7 @@ struct Args {
     #[arg(long)]
     link_obs: bool,
     /// Where the object's root lies: random (anywhere, any heading; the default) or fixed
-    /// (one pose, the paper's setting).
+    /// (one pose, the paper's setting); a checkpoint is refused on any but its own.
     #[arg(long, default_value = "random")]
     placement: PlacementKind,
     /// Print one JSON object.

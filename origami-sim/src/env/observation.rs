@@ -59,12 +59,10 @@ pub struct GtSource {
     pub links: bool,
 }
 
-/// Values per link of [`link_features`].
-pub const LINK_FEATURE_DIM: usize = 4;
-
 /// Where every link of the object lies relative to the fingertip, ours
 /// (`EnvConfig::link_obs`): per link, its centre of mass minus the tool point (x, y, m, base
-/// frame) and its heading as (cos, sin). What to push, and from where, is then a difference the
+/// frame) and its heading as (cos, sin) ([`planar_pose_features`], OBJECT_POSE_DIM values
+/// a link). What to push, and from where, is then a difference the
 /// policy reads instead of the object's forward kinematics it would have to learn from q.
 /// Independent of the goal, so hindsight relabelling leaves it as it is.
 pub fn link_features(scene: &Scene, out: &mut Vec<f32>) {

@@ -129,8 +129,8 @@ impl Placement {
 /// uniform draws have every centre of mass in the annulus and every end clear of the base,
 /// against at most 30% at the other poses of a 2 cm, 15 degree grid): the root to the right
 /// of the base, the chain running across in front of it (the scripted expert solves 65 of
-/// the 100 episodes of seeds 0..99 there, 71 with random placement). The knife lies in the middle of its
-/// range, across in front of the base (the expert solves every one of 30).
+/// the 100 episodes of seeds 0..99 there, 71 with random placement). The knife lies in the
+/// middle of its range, across in front of the base (the expert solves every one of 30).
 pub fn fixed_root_pose(task: Task) -> [f64; 3] {
     match task {
         Task::Ruler => [0.16, -0.24, 7.0 * std::f64::consts::PI / 12.0],
