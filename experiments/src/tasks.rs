@@ -191,7 +191,8 @@ pub fn load_task_policy(path: &Path, task: Task, obs: &str, env: &SimEnv) -> Res
         )));
     }
     let placement = saved_placement(&meta.extra, path)?;
-    if env.config().placement != Placement::of_kind(task, placement) {
+    let (have, want) = (&env.config().placement, Placement::of_kind(task, placement));
+    if (have.x_m, have.y_m, have.yaw_rad) != (want.x_m, want.y_m, want.yaw_rad) {
         return Err(OrigamiError::invalid(format!(
             "checkpoint {} was trained with its object's root placed {}: pass --placement {}",
             path.display(),
@@ -219,8 +220,9 @@ pub fn saved_placement(
     extra: &std::collections::BTreeMap<String, serde_json::Value>,
     file: &Path,
 ) -> Result<PlacementKind> {
+    // Absent and null alike mean a run from before the key, as on resume.
     match extra.get("placement") {
-        None => Ok(PlacementKind::Random),
+        None | Some(serde_json::Value::Null) => Ok(PlacementKind::Random),
         Some(v) => {
             let name = v.as_str().ok_or_else(|| {
                 OrigamiError::bad_file(file, Some("extra.placement"), "not a name")

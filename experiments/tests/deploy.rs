@@ -273,7 +273,15 @@ impl Policy for PushThrough {
 fn the_simulated_object_responds_to_the_arm_the_loop_drives() {
     let m = model_for(&EnvConfig::new(Task::Ruler), DEMO_SEED).unwrap();
     let cal = ArmCalibration::nominal();
-    let mut world = DryRunWorld::new(Task::Ruler, 2, &cal, m.keypoints.clone(), vec![]).unwrap();
+    let mut world = DryRunWorld::new(
+        Task::Ruler,
+        origami_sim::PlacementKind::Random,
+        2,
+        &cal,
+        m.keypoints.clone(),
+        vec![],
+    )
+    .unwrap();
     let coms = world.scene().object_link_coms();
     let target = [coms[0].x, coms[0].y];
     let (gp, gv) = world.goal_view();
@@ -609,7 +617,15 @@ fn the_arm_path_runs_over_a_pty_with_keypoints_from_a_socket_and_stdin() {
     let m = model_for(&EnvConfig::new(Task::Ruler), DEMO_SEED).unwrap();
     let cal = ArmCalibration::nominal();
     // The goal view itself as the live stream: Δq̂ = 0 every frame.
-    let world = DryRunWorld::new(Task::Ruler, 0, &cal, m.keypoints.clone(), vec![]).unwrap();
+    let world = DryRunWorld::new(
+        Task::Ruler,
+        origami_sim::PlacementKind::Random,
+        0,
+        &cal,
+        m.keypoints.clone(),
+        vec![],
+    )
+    .unwrap();
     let (gp, gv) = world.goal_view();
     let frames: Vec<String> = (0..30)
         .map(|k| format_frame(0.05 * f64::from(k), gp, gv))

@@ -386,11 +386,29 @@ fn link_features_place_every_link_relative_to_the_fingertip() {
         let step = e.step(&a).unwrap();
         let o = vector(&step.obs);
         let scene = e.scene().unwrap();
-        let tool = scene.tool_pose().translation.vector;
-        for l in 0..3 {
-            let c = scene.object_link_com(l);
-            assert!((f64::from(o[base + 4 * l]) - (c.x - tool.x)).abs() < 1e-6);
-            assert!((f64::from(o[base + 4 * l + 1]) - (c.y - tool.y)).abs() < 1e-6);
+        // The links posed from the root's frame and the joint positions now, against the
+        // fingertip from the arm's joint angles through the kinematic model.
+        let root = scene.object_link_pose(0);
+        let q = scene.object_configuration();
+        let poses = obj.link_poses(&root, &q).unwrap();
+        let arm_q: [f64; 6] = std::array::from_fn(|j| f64::from(o[j]));
+        let tool = origami_core::arm::So101::new()
+            .tool_pose(&arm_q)
+            .unwrap()
+            .translation
+            .vector;
+        let root_yaw = root.rotation.euler_angles().2;
+        for (l, (pose, c)) in poses.iter().zip(&coms).enumerate() {
+            let p = pose * c;
+            let yaw = root_yaw + q[..l].iter().sum::<f64>();
+            let f = &o[base + 4 * l..base + 4 * l + 4];
+            for (got, want) in f
+                .iter()
+                .zip([p.x - tool.x, p.y - tool.y, yaw.cos(), yaw.sin()])
+            {
+                // f32 joint angles in the observation: well under a millimetre.
+                assert!((f64::from(*got) - want).abs() < 1e-4, "link {l}: {f:?}");
+            }
         }
         // The link part ends the observation.
         assert_eq!(o.len(), base + 12);

@@ -98,17 +98,20 @@ pub struct DryRunWorld {
 }
 
 impl DryRunWorld {
-    /// The episode of `task` drawn with `seed` (as `SimEnv::reset` draws it, default scene),
-    /// tracked at `keypoints`, and six emulated servos configured like an arm calibrated with
-    /// `calibration`, standing at the simulator's home pose.
+    /// The episode of `task` drawn with `seed` (as `SimEnv::reset` draws it, default scene,
+    /// the root placed as `placement`), tracked at `keypoints`, and six emulated servos
+    /// configured like an arm calibrated with `calibration`, standing at the simulator's home
+    /// pose.
     pub fn new(
         task: Task,
+        placement: origami_sim::PlacementKind,
         seed: u64,
         calibration: &ArmCalibration,
         keypoints: Vec<Keypoint>,
         injections: Vec<(Injection, u64)>,
     ) -> Result<Self, DeployError> {
-        let cfg = EnvConfig::new(task);
+        let mut cfg = EnvConfig::new(task);
+        cfg.placement = origami_sim::env::Placement::of_kind(task, placement);
         let object = task.object();
         let mut rng = env_rng(seed);
         let home = home_q();

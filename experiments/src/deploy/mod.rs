@@ -276,6 +276,8 @@ struct Inputs {
     task: Task,
     root_pose: bool,
     object_pose: bool,
+    /// Where the policy was trained to find the object's root (the dry run's episodes).
+    placement: origami_sim::PlacementKind,
     goal_tracks: Option<Tracks>,
     hand_eye: Option<HandEye>,
     injections: Vec<(Injection, u64)>,
@@ -350,7 +352,7 @@ fn read_inputs(args: &Args) -> Result<Inputs, DeployError> {
         origami_core::env::so101::ARM_OBS_LEN
             + origami_core::env::so101::object_part_len(j, root, pose)
     };
-    if meta.extra.get("link_obs").and_then(|v| v.as_bool()) == Some(true) {
+    if crate::train_cli::extra_flag(meta.extra.get("link_obs"), &args.policy, "link_obs")? {
         return Err(DeployError::bad(format!(
             "{}: key \"extra.link_obs\": the policy observes every link relative to the fingertip (--link-obs), which deploy does not compute yet",
             args.policy.display()
@@ -412,6 +414,15 @@ fn read_inputs(args: &Args) -> Result<Inputs, DeployError> {
             s.display()
         )));
     }
+    let placement = crate::tasks::saved_placement(&meta.extra, &args.policy)?;
+    if placement == origami_sim::PlacementKind::Fixed && !args.dry_run {
+        let [x, y, yaw] = origami_sim::env::task::fixed_root_pose(task);
+        eprintln!(
+            "deploy: the policy was trained with the {} always at ({x:.3}, {y:.3}) m, heading {:.0} degrees in the arm's base frame: place it there",
+            task.name(),
+            yaw.to_degrees()
+        );
+    }
     Ok(Inputs {
         calibration,
         model,
@@ -419,6 +430,7 @@ fn read_inputs(args: &Args) -> Result<Inputs, DeployError> {
         task,
         root_pose,
         object_pose,
+        placement,
         goal_tracks,
         hand_eye,
         injections,
@@ -449,6 +461,7 @@ pub fn main_with(args: &Args) -> Result<(), DeployError> {
         };
         Some(DryRunWorld::new(
             inputs.task,
+            inputs.placement,
             args.seed,
             &inputs.calibration,
             keypoints,
@@ -686,7 +699,15 @@ mod tests {
     fn with_the_root_pose_the_observation_ends_with_the_roots_displacement() {
         let m = model_for(&EnvConfig::new(Task::Ruler), crate::tasks::DEMO_SEED).unwrap();
         let cal = ArmCalibration::nominal();
-        let world = DryRunWorld::new(Task::Ruler, 0, &cal, m.keypoints.clone(), vec![]).unwrap();
+        let world = DryRunWorld::new(
+            Task::Ruler,
+            origami_sim::PlacementKind::Random,
+            0,
+            &cal,
+            m.keypoints.clone(),
+            vec![],
+        )
+        .unwrap();
         let (gp, gv) = world.goal_view();
         let w = world.base_from_camera();
         let iface = task_interface(Task::Ruler);

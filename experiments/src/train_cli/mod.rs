@@ -99,9 +99,9 @@ pub struct TrainArgs {
     #[arg(long, value_name = "P")]
     pub near_goals: Option<f64>,
     /// Where the object's root lies on each reset: `random` (anywhere in reach, any heading;
-    /// the observation carries its pose; ours) or `fixed` (always one pose, the paper's
-    /// setting: its observation says nothing of where the object is) [default: random; with
-    /// --resume, the run's own]. Evaluations, and `evaluate`, keep the run's.
+    /// ours) or `fixed` (always one pose, the paper's setting, whose observation has no
+    /// object location to find it by) [default: random; with --resume, the run's own].
+    /// Evaluations, and `evaluate`, keep the run's.
     #[arg(long, value_name = "random|fixed")]
     pub placement: Option<PlacementKind>,
     /// Environment steps at the start whose actions come from the scripted expert
@@ -274,7 +274,7 @@ impl TrainArgs {
             saved,
             "--obs",
             |m| m.name().to_owned(),
-            "observes",
+            |n| format!("that run observes {n}"),
         )
     }
 
@@ -377,7 +377,7 @@ impl TrainArgs {
             saved,
             "--reward",
             |r| r.name().to_owned(),
-            "learns from the reward",
+            |n| format!("that run learns from the {n} reward"),
         )
     }
 
@@ -398,13 +398,9 @@ impl TrainArgs {
                 crate::tasks::DemoPolicy::from_str(s, false)
             })?
             .unwrap_or_default();
-        run.keep(
-            self.demo_policy,
-            saved,
-            "--demo-policy",
-            name,
-            "'s expert is",
-        )
+        run.keep(self.demo_policy, saved, "--demo-policy", name, |n| {
+            format!("that run's expert is {n}")
+        })
     }
 
     /// The share of near goals of the run: `--near-goals`, else (with `--resume`) the
@@ -426,7 +422,7 @@ impl TrainArgs {
             saved,
             "--near-goals",
             |p| p.to_string(),
-            "has",
+            |n| format!("that run has {n}"),
         )
     }
 
@@ -445,7 +441,7 @@ impl TrainArgs {
             saved,
             "--placement",
             |p| p.name().to_owned(),
-            "'s root placement is",
+            |n| format!("that run's root placement is {n}"),
         )
     }
 
@@ -538,26 +534,23 @@ impl SavedRun {
     }
 
     /// What a resumed run keeps: its `saved` value, which `given` (the flag `flag`) may
-    /// repeat; another value is refused as "FLAG V cannot resume DIR: that run WHAT SAVED"
-    /// (no space before a `what` that begins with 's).
+    /// repeat; another value is refused as "FLAG V cannot resume DIR: " followed by what
+    /// `says` makes of the saved value's name ("that run observes gt").
     fn keep<T: PartialEq + Copy>(
         &self,
         given: Option<T>,
         saved: T,
         flag: &str,
         name: impl Fn(T) -> String,
-        what: &str,
+        says: impl Fn(&str) -> String,
     ) -> Result<T> {
         match given {
-            Some(g) if g != saved => {
-                let sep = if what.starts_with('\'') { "" } else { " " };
-                Err(OrigamiError::invalid(format!(
-                    "{flag} {} cannot resume {}: that run{sep}{what} {}",
-                    name(g),
-                    self.dir.display(),
-                    name(saved)
-                )))
-            }
+            Some(g) if g != saved => Err(OrigamiError::invalid(format!(
+                "{flag} {} cannot resume {}: {}",
+                name(g),
+                self.dir.display(),
+                says(&name(saved))
+            ))),
             _ => Ok(saved),
         }
     }

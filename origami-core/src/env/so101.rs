@@ -122,9 +122,10 @@ pub fn yaw_of(rotation: &Matrix3<f64>) -> f64 {
     rotation[(1, 0)].atan2(rotation[(0, 0)])
 }
 
-/// Where the object is, from its keypoints: the motion (in the base frame) that carries the
-/// root's keypoints from the model's reference frame to where they are seen now, a Kabsch fit
-/// over the root keypoints visible, applied to their reference centroid, and that motion's yaw
+/// Where the object (or one of its links, [`Self::for_link`]) is, from its keypoints: the
+/// motion (in the base frame) that carries the root's keypoints from the model's reference
+/// frame to where they are seen now, a Kabsch fit over the root keypoints visible, applied to
+/// their reference centroid, and that motion's yaw
 /// (so the heading is relative to the demonstration's, a constant per object). With fewer
 /// than 3 usable keypoints the last pose is held (zeros before any).
 #[derive(Clone, Debug)]
@@ -132,6 +133,7 @@ pub struct ObjectPose {
     members: Vec<(usize, Vector3<f64>)>,
     centroid: Vector3<f64>,
     held: [f32; OBJECT_POSE_DIM],
+    fitted: bool,
     xs: Vec<Vector3<f64>>,
     ys: Vec<Vector3<f64>>,
     /// The frame `held` was computed from (each member's point bits and visibility, and the
@@ -178,12 +180,20 @@ impl ObjectPose {
             members,
             centroid,
             held: [0.0; OBJECT_POSE_DIM],
+            fitted: false,
         })
+    }
+
+    /// Whether a pose has been fitted since construction or the last [`Self::reset`] (before
+    /// that [`Self::compute`] holds zeros, which locate nothing).
+    pub fn fitted(&self) -> bool {
+        self.fitted
     }
 
     /// Forgets the held pose (a new episode).
     pub fn reset(&mut self) {
         self.held = [0.0; OBJECT_POSE_DIM];
+        self.fitted = false;
         self.last_camera = None;
     }
 
@@ -220,6 +230,7 @@ impl ObjectPose {
             let r = wr * p.r * wr.transpose();
             let c = w * Point3::from(p.apply(&self.centroid));
             self.held = planar_pose_features(c.x, c.y, yaw_of(&r));
+            self.fitted = true;
         }
         self.held
     }
@@ -539,9 +550,12 @@ mod tests {
         // Two root keypoints seen: the last pose is held.
         let held = pose.compute(&seen, &[true, true, false, false, false], &cam);
         assert_eq!(held, f);
+        assert!(pose.fitted());
         pose.reset();
+        assert!(!pose.fitted());
         assert_eq!(pose.compute(&seen, &[false; 5], &cam), [0.0; 4]);
-        // Another link, by its own keypoints: one of them only here, too few.
+        assert!(!pose.fitted());
+        // Link 1 by its own keypoints: it has one, fewer than the 3 a fit needs.
         let e = ObjectPose::for_link(&model, 1).unwrap_err();
         assert!(e.is_bad_input() && e.to_string().contains("link 1"), "{e}");
         model.labels = vec![0, 0, 1, 1, 1];

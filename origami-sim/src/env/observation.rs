@@ -48,7 +48,8 @@ pub trait ObservationSource: Send {
 /// Ground truth (`gt`): Δq = q_goal - q (the simulator's joint positions); when
 /// `root_pose` is set, the root's planar pose displacement (x, y, yaw) from its target in the
 /// world frame (off: the paper's observation); when `object_pose` is set, where the object is
-/// ([`planar_pose_features`] of the root link's centre of mass and heading).
+/// ([`planar_pose_features`] of the root link's centre of mass and heading); when `links` is
+/// set, every link relative to the fingertip ([`link_features`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct GtSource {
     /// Append the root's planar displacement.
@@ -78,12 +79,11 @@ pub fn link_features(scene: &Scene, out: &mut Vec<f32>) {
     }
 }
 
-/// Bounds of [`link_features`] for `object`: [`object_pose_bounds`]' for every link (offsets
-/// within the table's extent).
-pub fn link_feature_bounds(object: &ObjectSpec) -> (Vec<f32>, Vec<f32>) {
+/// Bounds of [`link_features`] for `num_links` links: [`object_pose_bounds`]' for each
+/// (offsets within the table's extent).
+pub fn link_feature_bounds(num_links: usize) -> (Vec<f32>, Vec<f32>) {
     let (lo, hi) = object_pose_bounds();
-    let n = object.links.len();
-    (lo.repeat(n), hi.repeat(n))
+    (lo.repeat(num_links), hi.repeat(num_links))
 }
 
 pub use origami_core::env::so101::{
@@ -138,7 +138,7 @@ impl ObservationSource for GtSource {
     fn bounds(&self, object: &ObjectSpec) -> (Vec<f32>, Vec<f32>) {
         let (mut lo, mut hi) = displacement_bounds(object, self.root_pose, self.object_pose);
         if self.links {
-            let (l, h) = link_feature_bounds(object);
+            let (l, h) = link_feature_bounds(object.links.len());
             lo.extend(l);
             hi.extend(h);
         }

@@ -18,7 +18,7 @@
 use super::camera::SimCamera;
 use super::recorder::{RecordConfig, goal_view, record};
 use super::tracker::{Keypoint, Tracker, TrackerConfig};
-use crate::env::observation::{GoalDisplacement, displacement_bounds};
+use crate::env::observation::{GoalDisplacement, displacement_bounds, link_feature_bounds};
 use crate::env::{EnvConfig, Episode, ObsMode, ObservationSource, SimEnv};
 use crate::object::ObjectSpec;
 use crate::scene::Scene;
@@ -256,11 +256,9 @@ impl ObservationSource for CameraSource {
             CameraObs::Origami => {
                 let (mut lo, mut hi) =
                     displacement_bounds(object, self.root_pose, self.object_pose.is_some());
-                let (l, h) = object_pose_bounds();
-                for _ in &self.links {
-                    lo.extend(l);
-                    hi.extend(h);
-                }
+                let (l, h) = link_feature_bounds(self.links.len());
+                lo.extend(l);
+                hi.extend(h);
                 (lo, hi)
             }
             CameraObs::Keypoints => {
@@ -313,8 +311,19 @@ impl ObservationSource for CameraSource {
                 camera.world_from_camera(),
             );
         }
-        // The other links lie elsewhere at the goal: nothing of theirs to hold yet.
-        self.links.iter_mut().for_each(ObjectPose::reset);
+        // The root lies at its target in the goal view, as for `object_pose`; the other
+        // links lie elsewhere there, so they have nothing to hold until they are seen.
+        let root = self.model.model.root;
+        for (l, p) in self.links.iter_mut().enumerate() {
+            p.reset();
+            if l == root {
+                p.compute(
+                    &self.goal_points,
+                    &self.goal_visible,
+                    camera.world_from_camera(),
+                );
+            }
+        }
         self.tracker.reset();
         self.camera = Some(camera);
         Ok(())
@@ -384,7 +393,13 @@ impl ObservationSource for CameraSource {
                     self.tracker.visible(),
                     camera.world_from_camera(),
                 );
-                out.extend([x - tool.x as f32, y - tool.y as f32, c, s]);
+                // A link not seen yet this episode reads all zeros (a heading of length 0,
+                // which no seen link has), not the base's offset from the fingertip.
+                out.extend(if p.fitted() {
+                    [x - tool.x as f32, y - tool.y as f32, c, s]
+                } else {
+                    [0.0; 4]
+                });
             }
         }
         Ok(())
