@@ -273,15 +273,7 @@ impl Policy for PushThrough {
 fn the_simulated_object_responds_to_the_arm_the_loop_drives() {
     let m = model_for(&EnvConfig::new(Task::Ruler), DEMO_SEED).unwrap();
     let cal = ArmCalibration::nominal();
-    let mut world = DryRunWorld::new(
-        Task::Ruler,
-        origami_sim::PlacementKind::Random,
-        2,
-        &cal,
-        m.keypoints.clone(),
-        vec![],
-    )
-    .unwrap();
+    let mut world = DryRunWorld::nominal_ruler(2).unwrap();
     let coms = world.scene().object_link_coms();
     let target = [coms[0].x, coms[0].y];
     let (gp, gv) = world.goal_view();
@@ -614,18 +606,8 @@ fn the_arm_path_runs_over_a_pty_with_keypoints_from_a_socket_and_stdin() {
     use std::io::Write;
     let s = setup("origami");
     let goal = s.goal("0");
-    let m = model_for(&EnvConfig::new(Task::Ruler), DEMO_SEED).unwrap();
-    let cal = ArmCalibration::nominal();
     // The goal view itself as the live stream: Δq̂ = 0 every frame.
-    let world = DryRunWorld::new(
-        Task::Ruler,
-        origami_sim::PlacementKind::Random,
-        0,
-        &cal,
-        m.keypoints.clone(),
-        vec![],
-    )
-    .unwrap();
+    let world = DryRunWorld::nominal_ruler(0).unwrap();
     let (gp, gv) = world.goal_view();
     let frames: Vec<String> = (0..30)
         .map(|k| format_frame(0.05 * f64::from(k), gp, gv))

@@ -98,6 +98,24 @@ pub struct DryRunWorld {
 }
 
 impl DryRunWorld {
+    /// The ruler's episode `seed`, its root placed at random, on a nominally calibrated arm,
+    /// tracked at the keypoints of the ruler's own demonstration model: the world the tests
+    /// and `perf` drive.
+    pub fn nominal_ruler(seed: u64) -> Result<Self, DeployError> {
+        let model = origami_sim::perception::model_for(
+            &EnvConfig::new(Task::Ruler),
+            crate::tasks::DEMO_SEED,
+        )?;
+        Self::new(
+            Task::Ruler,
+            origami_sim::PlacementKind::Random,
+            seed,
+            &ArmCalibration::nominal(),
+            model.keypoints.clone(),
+            vec![],
+        )
+    }
+
     /// The episode of `task` drawn with `seed` (as `SimEnv::reset` draws it, default scene,
     /// the root placed as `placement`), tracked at `keypoints`, and six emulated servos
     /// configured like an arm calibrated with `calibration`, standing at the simulator's home

@@ -698,16 +698,7 @@ mod tests {
     #[test]
     fn with_the_root_pose_the_observation_ends_with_the_roots_displacement() {
         let m = model_for(&EnvConfig::new(Task::Ruler), crate::tasks::DEMO_SEED).unwrap();
-        let cal = ArmCalibration::nominal();
-        let world = DryRunWorld::new(
-            Task::Ruler,
-            origami_sim::PlacementKind::Random,
-            0,
-            &cal,
-            m.keypoints.clone(),
-            vec![],
-        )
-        .unwrap();
+        let world = DryRunWorld::nominal_ruler(0).unwrap();
         let (gp, gv) = world.goal_view();
         let w = world.base_from_camera();
         let iface = task_interface(Task::Ruler);

@@ -27,15 +27,7 @@ fn steps_per_s(steps: u64) -> Result<f64, String> {
     let e = |x: &dyn std::fmt::Display| x.to_string();
     let m = model_for(&EnvConfig::new(Task::Ruler), crate::tasks::DEMO_SEED).map_err(|x| e(&x))?;
     let cal = ArmCalibration::nominal();
-    let mut world = DryRunWorld::new(
-        Task::Ruler,
-        origami_sim::PlacementKind::Random,
-        0,
-        &cal,
-        m.keypoints.clone(),
-        vec![],
-    )
-    .map_err(|x| e(&x))?;
+    let mut world = DryRunWorld::nominal_ruler(0).map_err(|x| e(&x))?;
     let (gp, gv) = world.goal_view();
     let (gp, gv) = (gp.to_vec(), gv.to_vec());
     let iface = task_interface(Task::Ruler);
