@@ -75,6 +75,22 @@ impl EnvOptions {
         placement: PlacementKind::Random,
     };
 
+    /// These options as a run saves them in `run.json`'s extras (the keys `evaluate`,
+    /// `--resume` and the policy loaders read back).
+    pub fn extras(&self) -> std::collections::BTreeMap<String, serde_json::Value> {
+        [
+            ("approach_shaping", serde_json::json!(self.shaping.weight)),
+            ("shaping_gamma", serde_json::json!(self.shaping.gamma)),
+            ("root_pose_obs", serde_json::json!(self.root_pose_obs)),
+            ("link_obs", serde_json::json!(self.link_obs)),
+            ("training_reward", serde_json::json!(self.reward.name())),
+            ("near_goal_fraction", serde_json::json!(self.near_goals)),
+            ("placement", serde_json::json!(self.placement.name())),
+        ]
+        .map(|(k, v)| (k.to_owned(), v))
+        .into()
+    }
+
     /// The environment a run with these options is evaluated on: the same observation, the
     /// paper's task distribution (no near goals). The reward stays: evaluations sum the
     /// paper's `task_reward` whatever the training reward.
@@ -237,6 +253,17 @@ pub fn saved_placement(
 /// a checkpoint that loads like a real run's, for tests and smoke runs of the tools that take
 /// `--policy RUN_DIR`; it has no skill.
 pub fn tiny_sac_run(task: Task, obs: &str, dir: &Path) -> Result<origami_rl::Summary> {
+    tiny_sac_run_with(task, obs, EnvOptions::PAPER, dir)
+}
+
+/// [`tiny_sac_run`] on the environment departing from the paper's by `opts`, saved in the
+/// run's extras under the keys `ruler_sac` writes (so that the tools check them alike).
+pub fn tiny_sac_run_with(
+    task: Task,
+    obs: &str,
+    opts: EnvOptions,
+    dir: &Path,
+) -> Result<origami_rl::Summary> {
     let cfg = SacConfig {
         seed: 3,
         total_steps: 200,
@@ -253,16 +280,16 @@ pub fn tiny_sac_run(task: Task, obs: &str, dir: &Path) -> Result<origami_rl::Sum
         checkpoint_interval: 200,
         ..SacConfig::default()
     };
-    let extra = [("task", task.name()), ("obs", obs)]
-        .map(|(k, v)| (k.to_owned(), serde_json::json!(v)))
-        .into();
-    let opts = origami_rl::RunOptions {
+    let mut extra = opts.extras();
+    extra.insert("task".to_owned(), serde_json::json!(task.name()));
+    extra.insert("obs".to_owned(), serde_json::json!(obs));
+    let run_opts = origami_rl::RunOptions {
         resume: false,
         progress_bar: false,
         stop_after_steps: None,
         extra,
     };
-    origami_rl::run(|_| make_env(task, obs), &cfg, dir, &opts)
+    origami_rl::run(|_| make_env_with(task, obs, opts), &cfg, dir, &run_opts)
 }
 
 #[cfg(test)]

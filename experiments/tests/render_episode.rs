@@ -156,3 +156,54 @@ fn a_sac_checkpoint_drives_the_episode_and_must_match_the_task() {
     assert!(String::from_utf8_lossy(&res.stderr).contains("knife-a"));
     assert!(!other.exists());
 }
+
+#[test]
+fn a_link_obs_checkpoint_needs_link_obs_and_then_drives_the_episode() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let opts = experiments::tasks::EnvOptions {
+        link_obs: true,
+        ..experiments::tasks::EnvOptions::PAPER
+    };
+    experiments::tasks::tiny_sac_run_with(origami_sim::Task::KnifeA, "gt", opts, &run).unwrap();
+    let r = run.to_str().unwrap();
+    // Without the flag the observation is 8 values short (two links, four each): refused by
+    // name before anything is drawn.
+    let plain = dir.path().join("plain");
+    let res = render_episode(&[
+        "--task",
+        "knife-a",
+        "--policy",
+        r,
+        "--out",
+        plain.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&res.stderr);
+    assert_eq!(res.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("--link-obs"), "{stderr}");
+    assert!(!plain.exists());
+    let out = dir.path().join("ep");
+    let res = render_episode(&[
+        "--task",
+        "knife-a",
+        "--policy",
+        r,
+        "--link-obs",
+        "--out",
+        out.to_str().unwrap(),
+        "--size",
+        "32",
+        "--max-steps",
+        "2",
+    ]);
+    let stderr = String::from_utf8_lossy(&res.stderr);
+    if !res.status.success()
+        && stderr.contains("no graphics adapter")
+        && std::env::var_os("ORIGAMI_REQUIRE_GPU").is_none()
+    {
+        eprintln!("skipping: {stderr}");
+        return;
+    }
+    assert!(res.status.success(), "{stderr}");
+    assert_eq!(gif_frames(&out.join("episode.gif")), (32, 32, 3));
+}

@@ -2,7 +2,8 @@
 //! target configuration as a green ghost: `DIR/frame_NNNN.png` (step 0 = after reset),
 //! `DIR/goal.png` (the scene at the goal), `DIR/episode.gif` and `DIR/episode.json`.
 //!
-//! `render_episode --task ruler --policy random|scripted|CHECKPOINT --out DIR [--size 256] [--seed S]`
+//! `render_episode --task ruler --policy random|scripted|CHECKPOINT --out DIR [--size 256] [--seed S]
+//! [--placement fixed] [--root-pose] [--link-obs]` (the last three as the checkpoint was trained)
 
 use clap::Parser;
 use experiments::train_cli::exit_code;
@@ -40,6 +41,14 @@ struct Args {
     /// Stop after this many steps (default: the task's episode length).
     #[arg(long)]
     max_steps: Option<usize>,
+    /// Append the root's planar displacement to the observation (a policy trained with
+    /// `--root-pose`).
+    #[arg(long)]
+    root_pose: bool,
+    /// Append every link relative to the fingertip to the observation (a policy trained
+    /// with `--link-obs`).
+    #[arg(long)]
+    link_obs: bool,
     /// Where the object's root lies: random (the default) or fixed (the paper's setting); a
     /// checkpoint is refused on any but the one it was trained on.
     #[arg(long, default_value = "random")]
@@ -91,6 +100,8 @@ fn run(args: &Args) -> Result<serde_json::Value> {
     }
     let mut cfg = EnvConfig::new(task);
     cfg.placement = Placement::of_kind(task, args.placement);
+    cfg.root_pose_obs = args.root_pose;
+    cfg.link_obs = args.link_obs;
     let mut env = SimEnv::new(cfg, ObsMode::Gt)?;
     let mut policy = policy(args, task, &env)?;
     let mut view = SceneRenderer::new(args.size)?;

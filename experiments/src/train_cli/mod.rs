@@ -575,35 +575,10 @@ pub fn train_main<E: Env, F: Fn(EnvOptions) -> Result<E>>(
     let cfg = args.run_config(defaults)?;
     let obs = args.obs_mode()?;
     let dir = args.run_dir(task, obs, cfg.seed);
-    let mut extra = BTreeMap::new();
+    let env = args.env_options()?;
+    let mut extra = env.extras();
     extra.insert("task".to_owned(), serde_json::json!(task));
     extra.insert("obs".to_owned(), serde_json::json!(obs.name()));
-    let env = args.env_options()?;
-    extra.insert(
-        "approach_shaping".to_owned(),
-        serde_json::json!(env.shaping.weight),
-    );
-    extra.insert(
-        "shaping_gamma".to_owned(),
-        serde_json::json!(env.shaping.gamma),
-    );
-    extra.insert(
-        "root_pose_obs".to_owned(),
-        serde_json::json!(env.root_pose_obs),
-    );
-    extra.insert("link_obs".to_owned(), serde_json::json!(env.link_obs));
-    extra.insert(
-        "training_reward".to_owned(),
-        serde_json::json!(env.reward.name()),
-    );
-    extra.insert(
-        "near_goal_fraction".to_owned(),
-        serde_json::json!(env.near_goals),
-    );
-    extra.insert(
-        "placement".to_owned(),
-        serde_json::json!(env.placement.name()),
-    );
     if demonstrator.is_some()
         && (cfg.demo_steps > 0 || cfg.dagger_steps > 0 || cfg.guide_horizon > 0)
     {

@@ -373,12 +373,17 @@ impl ObservationSource for CameraSource {
                 }
             }
         }
+        // The root's fit, when `object_pose` made it, serves `links` too (the same link, the
+        // same keypoints): one Kabsch fit a step, not two.
+        let mut root_fit = None;
         if let Some(p) = &mut self.object_pose {
-            out.extend(p.compute(
+            let pose = p.compute(
                 self.tracker.points(),
                 self.tracker.visible(),
                 camera.world_from_camera(),
-            ));
+            );
+            root_fit = Some((pose, p.fitted()));
+            out.extend(pose);
             // The keypoints mode has no estimator: its object pose is the root's alone.
             if self.kind == CameraObs::Origami {
                 self.delta_q.push_q(out);
@@ -387,15 +392,22 @@ impl ObservationSource for CameraSource {
         if !self.links.is_empty() {
             // The fingertip from the arm's own kinematics, as the arm part has it.
             let tool = scene.tool_pose().translation.vector;
-            for p in &mut self.links {
-                let [x, y, c, s] = p.compute(
-                    self.tracker.points(),
-                    self.tracker.visible(),
-                    camera.world_from_camera(),
-                );
+            let root = self.model.model.root;
+            for (l, p) in self.links.iter_mut().enumerate() {
+                let ([x, y, c, s], fitted) = match root_fit {
+                    Some(fit) if l == root => fit,
+                    _ => {
+                        let pose = p.compute(
+                            self.tracker.points(),
+                            self.tracker.visible(),
+                            camera.world_from_camera(),
+                        );
+                        (pose, p.fitted())
+                    }
+                };
                 // A link not seen yet this episode reads all zeros (a heading of length 0,
                 // which no seen link has), not the base's offset from the fingertip.
-                out.extend(if p.fitted() {
+                out.extend(if fitted {
                     [x - tool.x as f32, y - tool.y as f32, c, s]
                 } else {
                     [0.0; 4]
