@@ -14,6 +14,19 @@ fn render_episode(args: &[&str]) -> Output {
         .expect("render_episode runs")
 }
 
+/// Whether the run failed for want of any graphics adapter (and ORIGAMI_REQUIRE_GPU is not
+/// set): the test is then skipped, saying why.
+fn no_adapter(r: &Output) -> bool {
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    let skip = !r.status.success()
+        && stderr.contains("no graphics adapter")
+        && std::env::var_os("ORIGAMI_REQUIRE_GPU").is_none();
+    if skip {
+        eprintln!("skipping: {stderr}");
+    }
+    skip
+}
+
 fn gif_frames(path: &Path) -> (u16, u16, usize) {
     let mut opts = gif::DecodeOptions::new();
     opts.set_color_output(gif::ColorOutput::RGBA);
@@ -46,11 +59,7 @@ fn a_short_episode_writes_frames_goal_and_gif() {
         "2",
     ]);
     let stderr = String::from_utf8_lossy(&r.stderr);
-    if !r.status.success()
-        && stderr.contains("no graphics adapter")
-        && std::env::var_os("ORIGAMI_REQUIRE_GPU").is_none()
-    {
-        eprintln!("skipping: {stderr}");
+    if no_adapter(&r) {
         return;
     }
     assert!(r.status.success(), "{stderr}");
@@ -133,11 +142,7 @@ fn a_sac_checkpoint_drives_the_episode_and_must_match_the_task() {
         "3",
     ]);
     let stderr = String::from_utf8_lossy(&res.stderr);
-    if !res.status.success()
-        && stderr.contains("no graphics adapter")
-        && std::env::var_os("ORIGAMI_REQUIRE_GPU").is_none()
-    {
-        eprintln!("skipping: {stderr}");
+    if no_adapter(&res) {
         return;
     }
     assert!(res.status.success(), "{stderr}");
@@ -197,11 +202,7 @@ fn a_link_obs_checkpoint_needs_link_obs_and_then_drives_the_episode() {
         "2",
     ]);
     let stderr = String::from_utf8_lossy(&res.stderr);
-    if !res.status.success()
-        && stderr.contains("no graphics adapter")
-        && std::env::var_os("ORIGAMI_REQUIRE_GPU").is_none()
-    {
-        eprintln!("skipping: {stderr}");
+    if no_adapter(&res) {
         return;
     }
     assert!(res.status.success(), "{stderr}");
