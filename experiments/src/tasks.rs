@@ -53,6 +53,9 @@ pub struct EnvOptions {
     /// origami-sim's `EnvConfig::link_obs`: every link relative to the fingertip in the
     /// observation.
     pub link_obs: bool,
+    /// origami-sim's `EnvConfig::hindsight_keep_root`: hindsight goals keep the root at the
+    /// episode's target.
+    pub hindsight_keep_root: bool,
     /// origami-sim's `EnvConfig::training_reward`: the reward learnt from, before shaping.
     pub reward: TrainingReward,
     /// origami-sim's `Placement::near_goal_fraction`: the share of training episodes with a
@@ -70,6 +73,7 @@ impl EnvOptions {
         shaping: Shaping::OFF,
         root_pose_obs: false,
         link_obs: false,
+        hindsight_keep_root: false,
         reward: TrainingReward::Paper,
         near_goals: 0.0,
         placement: PlacementKind::Random,
@@ -83,6 +87,10 @@ impl EnvOptions {
             ("shaping_gamma", serde_json::json!(self.shaping.gamma)),
             ("root_pose_obs", serde_json::json!(self.root_pose_obs)),
             ("link_obs", serde_json::json!(self.link_obs)),
+            (
+                "hindsight_keep_root",
+                serde_json::json!(self.hindsight_keep_root),
+            ),
             ("training_reward", serde_json::json!(self.reward.name())),
             ("near_goal_fraction", serde_json::json!(self.near_goals)),
             ("placement", serde_json::json!(self.placement.name())),
@@ -109,6 +117,7 @@ pub fn make_env_with(task: Task, obs: &str, opts: EnvOptions) -> Result<SimEnv> 
     cfg.shaping_gamma = opts.shaping.gamma;
     cfg.root_pose_obs = opts.root_pose_obs;
     cfg.link_obs = opts.link_obs;
+    cfg.hindsight_keep_root = opts.hindsight_keep_root;
     cfg.training_reward = opts.reward;
     cfg.placement = Placement::of_kind(task, opts.placement);
     cfg.placement.near_goal_fraction = opts.near_goals;

@@ -74,7 +74,8 @@ pub struct Collector<E> {
 
 /// Hindsight experience replay (Andrychowicz et al. 2017), the "future" strategy: when an
 /// episode ends, each of its transitions is stored `k` more times, each asking for the state
-/// reached at a step drawn uniformly from that transition's own to the episode's last, with
+/// reached at a step drawn uniformly from that transition's own to the episode's last (or
+/// the part of it [`GoalRelabel::relabel_goal`] relabels), with
 /// the reward the environment's [`GoalRelabel::compute_reward`] gives it plus whatever the
 /// stored reward had beside the task's goal term (reward shaping).
 struct Hindsight {
@@ -93,6 +94,8 @@ struct EpisodeRows {
     rest: Vec<f64>,
     /// The goal-space state each transition reached, rows of `goal_dim`.
     achieved: Vec<f64>,
+    /// The goal each transition was asked for, rows of `goal_dim`.
+    desired: Vec<f64>,
     goal_dim: usize,
     /// Which transitions the run's demonstrator acted: their copies are marked too (the
     /// expert's action did lead to the later state asked for).
@@ -132,6 +135,7 @@ impl Hindsight {
         rows.next_obs.extend_from_slice(next_obs);
         rows.rest.push(step.reward - task);
         rows.achieved.extend_from_slice(&goal.achieved);
+        rows.desired.extend_from_slice(&goal.desired);
         rows.guided.push(guided);
         Ok(())
     }
@@ -154,6 +158,7 @@ impl Hindsight {
         }
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(splitmix64(seed ^ HINDSIGHT_SALT));
         let (mut obs, mut next) = (Vec::with_capacity(o), Vec::with_capacity(o));
+        let mut asked = Vec::with_capacity(g);
         for t in 0..len {
             for _ in 0..self.k {
                 let f = rng.random_range(t..len);
@@ -164,10 +169,14 @@ impl Hindsight {
                 next.clear();
                 next.extend_from_slice(&rows.next_obs[t * o..(t + 1) * o]);
                 relabel_observation(&mut next, future, slot, self.goal.goal_angles());
-                let (task, success) = self.goal.compute_reward(
-                    &rows.achieved[t * g..(t + 1) * g],
+                self.goal.relabel_goal(
+                    &rows.desired[t * g..(t + 1) * g],
                     &rows.achieved[f * g..(f + 1) * g],
+                    &mut asked,
                 );
+                let (task, success) = self
+                    .goal
+                    .compute_reward(&rows.achieved[t * g..(t + 1) * g], &asked);
                 replay.push(
                     &obs,
                     &rows.actions[t * a..(t + 1) * a],
@@ -558,6 +567,83 @@ mod tests {
         // The same seed draws the same goals; no relabelling stores the episode once.
         assert_eq!(one_episode(k), replay);
         assert_eq!(one_episode(0).len(), 8);
+    }
+
+    /// The point mass with a hindsight goal of x alone: y stays the episode's own.
+    struct XOnly(origami_core::env::TimeLimit<crate::point_mass::PointMass>);
+
+    struct XGoal;
+
+    impl GoalRelabel for XGoal {
+        fn goal_slot(&self) -> (usize, usize) {
+            (0, 1)
+        }
+        fn compute_reward(&self, achieved: &[f64], desired: &[f64]) -> (f64, bool) {
+            crate::point_mass::PointGoal.compute_reward(achieved, desired)
+        }
+        fn terminates_on_success(&self) -> bool {
+            true
+        }
+        fn relabel_goal(&self, desired: &[f64], future: &[f64], out: &mut Vec<f64>) {
+            *out = vec![future[0], desired[1]];
+        }
+    }
+
+    impl Env for XOnly {
+        fn observation_space(&self) -> &origami_core::env::Space {
+            self.0.observation_space()
+        }
+        fn action_space(&self) -> &origami_core::env::BoxSpace {
+            self.0.action_space()
+        }
+        fn reset(&mut self, seed: Option<u64>) -> Result<(Observation, origami_core::env::Info)> {
+            self.0.reset(seed)
+        }
+        fn step(&mut self, action: &[f32]) -> Result<Step> {
+            self.0.step(action)
+        }
+        fn goal_relabel(&self) -> Option<Arc<dyn GoalRelabel>> {
+            Some(Arc::new(XGoal))
+        }
+    }
+
+    #[test]
+    fn a_partial_hindsight_goal_keeps_the_rest_of_the_episodes_goal() {
+        let k = 2;
+        let env = XOnly(point_mass(8).unwrap());
+        let mut c = Collector::new(vec![env], 11).unwrap();
+        c.enable_hindsight(k).unwrap();
+        let mut replay = ReplayBuffer::new(1000, 4, 2).unwrap();
+        for _ in 0..8 {
+            c.step(&[0.3, -0.2], &mut replay).unwrap();
+        }
+        assert_eq!(replay.len(), 8 + 8 * k);
+        let (obs, next) = (rows(&replay, "obs", 4), rows(&replay, "next_obs", 4));
+        let rewards = rows(&replay, "rewards", 1);
+        let reached: Vec<[f32; 2]> = next[..8].iter().map(|o| [o[2], o[3]]).collect();
+        // The goal g = (g - p) + p of the episode, from its first row.
+        let gy = obs[0][1] + obs[0][3];
+        for r in 8..replay.len() {
+            let t = (r - 8) / k;
+            assert_eq!(obs[r][1..], obs[t][1..], "row {r}: y still asks for g_y");
+            assert_eq!(next[r][1..], next[t][1..]);
+            let p_t = [obs[t][2], obs[t][3]];
+            let f = (t..8)
+                .find(|&f| (obs[r][0] - (reached[f][0] - p_t[0])).abs() < 1e-6)
+                .unwrap_or_else(|| panic!("row {r}: x goal {} is no later x", obs[r][0]));
+            let (p, g) = (reached[t], [reached[f][0], gy]);
+            let dist = (g[0] - p[0]).hypot(g[1] - p[1]);
+            let want = -f64::from(dist)
+                + if dist < GOAL_RADIUS_M {
+                    SUCCESS_BONUS
+                } else {
+                    0.0
+                };
+            assert!(
+                (f64::from(rewards[r][0]) - want).abs() < 1e-5,
+                "row {r}: scored against (x_f, g_y)"
+            );
+        }
     }
 
     #[test]

@@ -907,3 +907,68 @@ fn origami_relabels_follow_the_true_motion_between_the_frames() {
     );
     assert!(rad < 0.01, "heading change off by {rad} rad");
 }
+
+#[test]
+fn a_hindsight_goal_that_keeps_the_root_is_the_later_configuration_at_the_roots_target() {
+    // hindsight_keep_root: the slot is Δq alone (the root's displacement stays the episode's)
+    // and a relabelled goal is the later step's q laid out from the episode's root target,
+    // which forward kinematics gives independently.
+    let mut cfg = EnvConfig::new(Task::Ruler);
+    cfg.root_pose_obs = true;
+    cfg.hindsight_keep_root = true;
+    let mut e = SimEnv::new(cfg, ObsMode::Gt).unwrap();
+    let goal = e.goal_relabel().unwrap();
+    let dof = Task::Ruler.object().dof();
+    assert_eq!(goal.goal_slot().1, dof);
+    assert!(goal.goal_angles().is_empty());
+    let mut policy = ScriptedPolicy::memoryless();
+    let (_, info) = e.reset(Some(1)).unwrap();
+    let desired = info.goal.unwrap().desired;
+    let mut reached = Vec::new();
+    for _ in 0..200 {
+        let s = e.step(&policy.act(&e)).unwrap();
+        let scene = e.scene().unwrap();
+        let done = s.done();
+        reached.push((s.info.goal.unwrap().achieved, scene.object_configuration()));
+        if done {
+            break;
+        }
+    }
+    let scene = e.scene().unwrap();
+    let root_pose = e.episode().unwrap().root_pose;
+    let links = scene.object().links.len();
+    let (root, first) = (scene.object().root, &reached[0].0);
+    let root_com = |v: &[f64]| {
+        nalgebra::Point3::new(
+            v[dof + 3 * root],
+            v[dof + 3 * root + 1],
+            v[dof + 3 * root + 2],
+        )
+    };
+    let root_moved = reached
+        .iter()
+        .map(|(a, _)| (root_com(a) - root_com(first)).norm())
+        .fold(0.0, f64::max);
+    assert!(root_moved > 5e-3, "the root hardly moved: {root_moved} m");
+    let (mut worst_m, mut out) = (0.0f64, Vec::new());
+    for (achieved, q) in reached.iter().step_by(7) {
+        goal.relabel_goal(&desired, achieved, &mut out);
+        assert_eq!(out.len(), desired.len());
+        assert_eq!(out[..dof], achieved[..dof], "q is the later step's");
+        assert_eq!(
+            out[dof + 3 * links..],
+            desired[dof + 3 * links..],
+            "the root's target turn"
+        );
+        let poses = scene.object().link_poses(&root_pose, q).unwrap();
+        for (l, pose) in poses.iter().enumerate() {
+            let want = pose * scene.object_link_local_com(l);
+            let got =
+                nalgebra::Point3::new(out[dof + 3 * l], out[dof + 3 * l + 1], out[dof + 3 * l + 2]);
+            worst_m = worst_m.max((got - want).norm());
+        }
+        // Reached with its root in place, a configuration solves its own relabelled goal.
+        assert!(goal.compute_reward(&out, &out).1);
+    }
+    assert!(worst_m < 1e-3, "{worst_m} m from forward kinematics");
+}

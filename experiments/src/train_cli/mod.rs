@@ -85,6 +85,12 @@ pub struct TrainArgs {
     /// with --resume, the run's own].
     #[arg(long)]
     pub link_obs: bool,
+    /// Hindsight goals ask for a later step's joint positions with the root kept at the
+    /// episode's own target, the task's form, instead of the root where it then lay
+    /// (origami-sim's `EnvConfig::hindsight_keep_root`; ours; needs `her_future_goals` > 0
+    /// to matter) [default: off; with --resume, the run's own].
+    #[arg(long)]
+    pub hindsight_keep_root: bool,
     /// The reward learnt from: `paper` (§IV-A-c), `links` (ours: minus the sum of every
     /// link's centre-of-mass distance from its target, plus the success bonus; the knives'
     /// paper reward, for the ruler too) or `sparse` (ours: -1 per unsolved step, 0 solved)
@@ -330,7 +336,7 @@ impl TrainArgs {
             self.root_pose,
             "root_pose_obs",
             "--root-pose",
-            "the root's displacement",
+            "does not observe the root's displacement",
         )
     }
 
@@ -342,20 +348,33 @@ impl TrainArgs {
             self.link_obs,
             "link_obs",
             "--link-obs",
-            "its links relative to the fingertip",
+            "does not observe its links relative to the fingertip",
         )
     }
 
-    /// An observation part switched on by `flag` (`given`): the flag for a new run; the
-    /// run's `extra.KEY` on resume, which the flag may repeat but not add.
-    fn observation_switch(&self, given: bool, key: &str, flag: &str, what: &str) -> Result<bool> {
+    /// Whether the run's hindsight goals keep the root at its target:
+    /// `--hindsight-keep-root`, else (with `--resume`) the run's own (off for runs from before
+    /// the flag). A resumed run must keep it: its replay buffer holds those goals.
+    pub fn hindsight_keep_root(&self) -> Result<bool> {
+        self.observation_switch(
+            self.hindsight_keep_root,
+            "hindsight_keep_root",
+            "--hindsight-keep-root",
+            "relabels the root's target too",
+        )
+    }
+
+    /// A part of the environment switched on by `flag` (`given`): the flag for a new run;
+    /// the run's `extra.KEY` on resume, which the flag may repeat but not add (the run
+    /// `lacks`, said of it, why not).
+    fn observation_switch(&self, given: bool, key: &str, flag: &str, lacks: &str) -> Result<bool> {
         let Some(run) = self.resumed_run()? else {
             return Ok(given);
         };
         let saved = run.flag(key)?;
         if given && !saved {
             return Err(OrigamiError::invalid(format!(
-                "{flag} cannot resume {}: that run does not observe {what}",
+                "{flag} cannot resume {}: that run {lacks}",
                 run.dir.display()
             )));
         }
@@ -452,6 +471,7 @@ impl TrainArgs {
             shaping: self.shaping()?,
             root_pose_obs: self.root_pose()?,
             link_obs: self.link_obs()?,
+            hindsight_keep_root: self.hindsight_keep_root()?,
             reward: self.reward()?,
             near_goals: self.near_goals()?,
             placement: self.placement()?,

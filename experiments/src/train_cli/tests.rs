@@ -277,13 +277,18 @@ fn a_resumed_run_keeps_its_shaping_and_bad_weights_are_refused() {
 }
 
 #[test]
-fn a_resumed_run_keeps_its_root_pose_and_link_observations() {
+fn a_resumed_run_keeps_its_root_pose_link_observations_and_hindsight_root() {
     let run = RunDir::new();
     let r = run.arg();
     type Switch = fn(&TrainArgs) -> origami_core::Result<bool>;
-    let switches: [(&str, &str, Switch); 2] = [
+    let switches: [(&str, &str, Switch); 3] = [
         ("--root-pose", "root_pose_obs", TrainArgs::root_pose),
         ("--link-obs", "link_obs", TrainArgs::link_obs),
+        (
+            "--hindsight-keep-root",
+            "hindsight_keep_root",
+            TrainArgs::hindsight_keep_root,
+        ),
     ];
     for (flag, key, switch) in switches {
         let on = |args: &[&str]| switch(&parse(args));
@@ -299,8 +304,12 @@ fn a_resumed_run_keeps_its_root_pose_and_link_observations() {
         ));
         let opts = parse(&["--resume", r]).env_options().unwrap();
         assert_eq!(
-            (opts.root_pose_obs, opts.link_obs),
-            (key == "root_pose_obs", key == "link_obs")
+            (opts.root_pose_obs, opts.link_obs, opts.hindsight_keep_root),
+            (
+                key == "root_pose_obs",
+                key == "link_obs",
+                key == "hindsight_keep_root"
+            )
         );
         assert_eq!(opts.shaping.weight, 50.0);
         assert!(on(&["--resume", r, flag]).unwrap());

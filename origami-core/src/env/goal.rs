@@ -42,6 +42,18 @@ pub trait GoalRelabel: Send + Sync {
 
     /// Whether reaching the goal ends the episode (a relabelled success is then terminal).
     fn terminates_on_success(&self) -> bool;
+
+    /// Writes into `out` the goal a relabelled copy asks for, when its episode asked for
+    /// `desired` and `future` is the state reached at the later step (both in
+    /// [`GoalState`]'s layout): `future` itself by default. An environment may relabel only
+    /// part of its goal and keep the rest of `desired`, provided [`Self::goal_slot`] then
+    /// covers only the displacements of the part relabelled (the rest of the observation
+    /// already asks for `desired`'s).
+    fn relabel_goal(&self, desired: &[f64], future: &[f64], out: &mut Vec<f64>) {
+        let _ = desired;
+        out.clear();
+        out.extend_from_slice(future);
+    }
 }
 
 /// Rewrites `obs`'s goal slot to ask for the state observed in `future_obs`:

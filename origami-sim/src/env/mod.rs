@@ -70,6 +70,12 @@ pub struct EnvConfig {
     /// Append every link's centre of mass relative to the tool point and its heading (ours,
     /// off by default; [`observation::link_features`]); `gt` and `origami`.
     pub link_obs: bool,
+    /// Hindsight goals ask for the later step's joint positions with the root at the
+    /// episode's own target ([`task::ObjectGoal::keep_root`]; ours, off by default), the
+    /// task's form, so that no relabelled success has the root dragged off; the goal slot is
+    /// then Δq alone. Off: they ask for the root where it lay at the later step, as for every
+    /// other link.
+    pub hindsight_keep_root: bool,
     /// Control steps after which an episode is truncated.
     pub max_episode_steps: usize,
     /// End the episode (terminated) when the task is solved.
@@ -133,6 +139,7 @@ impl EnvConfig {
             root_pose_obs: false,
             object_pose_obs: true,
             link_obs: false,
+            hindsight_keep_root: false,
             max_episode_steps: if task.is_knife() { 100 } else { 300 },
             terminate_on_success: true,
             max_step_m: 0.01,
@@ -258,15 +265,22 @@ impl SimEnv {
         high.extend(shi);
         let obs_space = Space::Box(BoxSpace::new(low.clone(), high.clone())?);
         let goal = source.goal_displacement(&object).map(|slot| {
+            // Kept at its target, the root's displacement (after Δq) is no part of the slot.
+            let len = if cfg.hindsight_keep_root {
+                object.dof()
+            } else {
+                slot.len
+            };
             Arc::new(task::ObjectGoal {
                 task: cfg.task,
                 reward: cfg.training_reward,
                 root: object.root,
                 dof: object.dof(),
                 links: object.links.len(),
-                slot: (so101::ARM_OBS_LEN, slot.len),
-                angles: slot.angles,
+                slot: (so101::ARM_OBS_LEN, len),
+                angles: slot.angles.into_iter().filter(|&k| k < len).collect(),
                 terminates: cfg.terminate_on_success,
+                keep_root: cfg.hindsight_keep_root,
             }) as Arc<dyn GoalRelabel>
         });
         let ik_cfg = IkConfig {

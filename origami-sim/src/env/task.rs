@@ -480,7 +480,8 @@ pub fn score_state(task: Task, root: usize, state: &ObjectState, goal: &ObjectSt
 /// Goal relabelling for the SO-101 tasks (origami-core's [`GoalRelabel`]): the goal is the
 /// whole object state of [`ObjectState::to_goal_vector`], and the observation carries it as Δq
 /// right after the arm's values. A relabelled goal asks for every link where it was at a
-/// later step, root included, so its success is the same test as the task's.
+/// later step, root included (or, with `keep_root`, the later step's configuration moved
+/// rigidly onto the episode's root target), so its success is the same test as the task's.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ObjectGoal {
     /// The task (which reward of §IV-A-c).
@@ -500,6 +501,10 @@ pub struct ObjectGoal {
     pub angles: Vec<usize>,
     /// Success ends the episode.
     pub terminates: bool,
+    /// A relabelled goal keeps the episode's root target and asks for the later step's joint
+    /// positions: that step's links moved by the rigid motion that takes its root onto the
+    /// target. The slot must then hold Δq alone.
+    pub keep_root: bool,
 }
 
 impl ObjectGoal {
@@ -565,11 +570,40 @@ impl GoalRelabel for ObjectGoal {
     fn terminates_on_success(&self) -> bool {
         self.terminates
     }
+
+    fn relabel_goal(&self, desired: &[f64], future: &[f64], out: &mut Vec<f64>) {
+        out.clear();
+        let (mut d_coms, mut f_coms) = (Vec::new(), Vec::new());
+        let decoded = if self.keep_root {
+            (
+                self.decode(desired, &mut d_coms),
+                self.decode(future, &mut f_coms),
+            )
+        } else {
+            (None, None)
+        };
+        let (Some((_, d_rot)), Some((f_q, f_rot))) = decoded else {
+            // The whole later state (or, not being this object's, a goal no state reaches).
+            out.extend_from_slice(future);
+            return;
+        };
+        // Link centres of mass relative to the root's are functions of q alone, so the
+        // configuration with the root at its target is the later one moved rigidly.
+        let turn = d_rot * f_rot.inverse();
+        let (d_root, f_root) = (d_coms[self.root], f_coms[self.root]);
+        out.extend_from_slice(f_q);
+        for c in &f_coms {
+            let p = d_root + turn * (c - f_root);
+            out.extend_from_slice(&[p.x, p.y, p.z]);
+        }
+        out.extend(d_rot.coords.iter());
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f64::consts::FRAC_PI_2;
 
     #[test]
     fn quaternion_distance_is_the_rotation_angle_for_either_sign() {
@@ -615,6 +649,50 @@ mod tests {
             assert_eq!(TrainingReward::parse(r.name()).unwrap(), r);
         }
         assert!(TrainingReward::parse("dense").is_err());
+    }
+
+    #[test]
+    fn a_goal_that_keeps_the_root_moves_the_later_links_onto_its_target() {
+        // One joint, two links: the root and a link 5 cm along the root's x. Asked for: the
+        // root at (0.2, 0, 0), heading 0, q 0.1. Reached later: q 0.4, the root at
+        // (0.3, 0.1, 0) turned 90 degrees, so the link lies at (0.3, 0.15, 0).
+        let goal = ObjectGoal {
+            task: Task::Ruler,
+            reward: TrainingReward::Sparse,
+            root: 0,
+            dof: 1,
+            links: 2,
+            slot: (0, 1),
+            angles: Vec::new(),
+            terminates: true,
+            keep_root: true,
+        };
+        let vector = |q: f64, coms: [[f64; 3]; 2], yaw: f64| {
+            let r = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
+            let mut v = vec![q];
+            v.extend(coms.iter().flatten());
+            v.extend(r.coords.iter());
+            v
+        };
+        let desired = vector(0.1, [[0.2, 0.0, 0.0], [0.25, 0.0, 0.0]], 0.0);
+        let future = vector(0.4, [[0.3, 0.1, 0.0], [0.3, 0.15, 0.0]], FRAC_PI_2);
+        let mut out = Vec::new();
+        goal.relabel_goal(&desired, &future, &mut out);
+        // Turned back by 90 degrees about the root: the link 5 cm along x from (0.2, 0, 0).
+        let want = vector(0.4, [[0.2, 0.0, 0.0], [0.25, 0.0, 0.0]], 0.0);
+        assert_eq!(out.len(), want.len());
+        for (a, b) in out.iter().zip(&want) {
+            assert!((a - b).abs() < 1e-12, "{out:?} vs {want:?}");
+        }
+        // The root where the episode wants it and its links placed by q: solved when reached.
+        assert!(goal.compute_reward(&want, &out).1);
+        // Relabelling everything (the default) asks for the later state itself.
+        let whole = ObjectGoal {
+            keep_root: false,
+            ..goal
+        };
+        whole.relabel_goal(&desired, &future, &mut out);
+        assert_eq!(out, future);
     }
 
     #[test]
