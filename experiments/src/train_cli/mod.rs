@@ -332,7 +332,7 @@ impl TrainArgs {
     /// `--resume`) the run's own (off for runs from before the flag). A resumed run must keep
     /// it: its networks take the observation's width.
     pub fn root_pose(&self) -> Result<bool> {
-        self.observation_switch(
+        self.kept_switch(
             self.root_pose,
             "root_pose_obs",
             "--root-pose",
@@ -344,7 +344,7 @@ impl TrainArgs {
     /// (with `--resume`) the run's own (off for runs from before the flag). A resumed run
     /// must keep it, as [`Self::root_pose`].
     pub fn link_obs(&self) -> Result<bool> {
-        self.observation_switch(
+        self.kept_switch(
             self.link_obs,
             "link_obs",
             "--link-obs",
@@ -356,7 +356,7 @@ impl TrainArgs {
     /// `--hindsight-keep-root`, else (with `--resume`) the run's own (off for runs from before
     /// the flag). A resumed run must keep it: its replay buffer holds those goals.
     pub fn hindsight_keep_root(&self) -> Result<bool> {
-        self.observation_switch(
+        self.kept_switch(
             self.hindsight_keep_root,
             "hindsight_keep_root",
             "--hindsight-keep-root",
@@ -367,7 +367,7 @@ impl TrainArgs {
     /// A part of the environment switched on by `flag` (`given`): the flag for a new run;
     /// the run's `extra.KEY` on resume, which the flag may repeat but not add (the run
     /// `lacks`, said of it, why not).
-    fn observation_switch(&self, given: bool, key: &str, flag: &str, lacks: &str) -> Result<bool> {
+    fn kept_switch(&self, given: bool, key: &str, flag: &str, lacks: &str) -> Result<bool> {
         let Some(run) = self.resumed_run()? else {
             return Ok(given);
         };
