@@ -574,15 +574,13 @@ impl GoalRelabel for ObjectGoal {
     fn relabel_goal(&self, desired: &[f64], future: &[f64], out: &mut Vec<f64>) {
         out.clear();
         let (mut d_coms, mut f_coms) = (Vec::new(), Vec::new());
-        let decoded = if self.keep_root {
+        let decoded = self.keep_root.then(|| {
             (
                 self.decode(desired, &mut d_coms),
                 self.decode(future, &mut f_coms),
             )
-        } else {
-            (None, None)
-        };
-        let (Some((_, d_rot)), Some((f_q, f_rot))) = decoded else {
+        });
+        let Some((Some((_, d_rot)), Some((f_q, f_rot)))) = decoded else {
             // The whole later state (or, not being this object's, a goal no state reaches).
             out.extend_from_slice(future);
             return;
