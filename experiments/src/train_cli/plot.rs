@@ -208,7 +208,12 @@ fn draw(curves: &[Curve], path: &Path, size: (u32, u32)) -> Result<()> {
                     color.stroke_width(2),
                 ))
                 .map_err(plot_err)?
-                .label(format!("{} ({} seeds)", c.label, c.runs))
+                .label(format!(
+                    "{} ({} seed{})",
+                    c.label,
+                    c.runs,
+                    if c.runs == 1 { "" } else { "s" }
+                ))
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
                 });
