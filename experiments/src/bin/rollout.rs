@@ -1,7 +1,8 @@
 //! `rollout`: runs a random, the scripted or a trained SAC policy in the simulator and reports
 //! returns, successes and throughput (FORMATS.md §6), with per-episode diagnostics of what
 //! the policy did: how close the fingertip came to the part to push and how much of the
-//! joint error it removed; `--trace FILE.csv` writes every step (action, fingertip, contact
+//! joint error it removed, and whether a failure ended at a standstill (the fingertip still
+//! for its last 100 steps, counted as `standstill_failures`); `--trace FILE.csv` writes every step (action, fingertip, contact
 //! point, errors) for plotting, and `--stochastic` samples a SAC policy's actions as training
 //! did instead of taking their mean.
 //!
@@ -62,6 +63,28 @@ struct Args {
     /// policy (what a jump-start roll-in hands a learner; `guide_horizon` in a SAC config).
     #[arg(long, value_name = "N", default_value_t = 0)]
     roll_in: usize,
+}
+
+/// Steps at the end of an episode over which the fingertip's travel is measured.
+const STILL_WINDOW: usize = 100;
+/// A failed episode whose fingertip's x plus y range over its last [`STILL_WINDOW`] steps is
+/// below this ends at a standstill, m: the deterministic policy stuck at a fixed point of its
+/// own (an action near 0, or one pressing against the object, the table or the ceiling).
+const STILL_M: f64 = 0.005;
+
+/// (max x - min x) + (max y - min y) of fingertip positions, m (0 for none).
+fn xy_range_m<'a>(positions: impl IntoIterator<Item = &'a [f64; 3]>) -> f64 {
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in positions {
+        for k in 0..2 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    if lo[0] > hi[0] {
+        return 0.0;
+    }
+    (hi[0] - lo[0]) + (hi[1] - lo[1])
 }
 
 /// Columns of `--trace`: positions in the arm base frame, m; `contact_*` is NaN when nothing
@@ -183,6 +206,8 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
     let mut trace = args.trace.as_ref().map(|_| format!("{TRACE_HEADER}\n"));
     let mut episodes = Vec::with_capacity(args.episodes);
     let (mut total_steps, mut successes, mut blow_ups) = (0usize, 0usize, 0usize);
+    let mut standstills = 0usize;
+    let mut tool_window = std::collections::VecDeque::with_capacity(STILL_WINDOW);
     let t0 = Instant::now();
     for e in 0..args.episodes {
         let (mut obs, _) = env.reset(Some(args.seed.wrapping_add(e as u64)))?;
@@ -192,6 +217,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
         let (mut ret, mut steps) = (0.0, 0usize);
         let start_error = joint_error(&env);
         let mut closest_m = contact_distance_m(&env);
+        tool_window.clear();
         let last = loop {
             let action: Vec<f32> = match &mut policy {
                 _ if steps < args.roll_in => guide.act(&env).to_vec(),
@@ -205,10 +231,14 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
                     sac.act(&obs.flatten()?, 1, Some(&noise))?
                 }
             };
-            let state = trace.as_ref().map(|_| trace_state(&env));
+            let state = trace_state(&env);
+            if tool_window.len() == STILL_WINDOW {
+                tool_window.pop_front();
+            }
+            tool_window.push_back([state[0], state[1], state[2]]);
             let s = env.step(&action)?;
-            if let (Some(out), Some(state)) = (trace.as_mut(), &state) {
-                trace_row(out, (e, steps), &action, state, &env, &s);
+            if let Some(out) = trace.as_mut() {
+                trace_row(out, (e, steps), &action, &state, &env, &s);
             }
             ret += s.reward;
             steps += 1;
@@ -222,6 +252,8 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
         total_steps += steps;
         successes += usize::from(last.info.success);
         blow_ups += usize::from(last.info.blow_up);
+        let still_m = xy_range_m(&tool_window);
+        standstills += usize::from(!last.info.success && !last.info.blow_up && still_m < STILL_M);
         episodes.push(json!({
             "return": ret,
             "success": last.info.success,
@@ -232,6 +264,8 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
             "closest_contact_m": closest_m,
             "joint_error_start": start_error,
             "joint_error_end": end_error,
+            "tool_xy_range_last_100_m": still_m,
+            "tool_z_end_m": tool_window.back().map_or(f64::NAN, |p| p[2]),
         }));
     }
     let secs = t0.elapsed().as_secs_f64();
@@ -247,6 +281,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
         "episodes": episodes,
         "success_rate": successes as f64 / args.episodes as f64,
         "blow_ups": blow_ups,
+        "standstill_failures": standstills,
         "steps_per_s": total_steps as f64 / secs,
         "max_episode_steps": env.config().max_episode_steps,
     }))
@@ -356,8 +391,9 @@ mod tests {
             .sqrt();
             assert!(row[11].is_nan() || (row[11] - d).abs() < 1e-9, "{row:?}");
         }
-        // Per episode: steps numbered from 0, the return is the sum of the rewards, and the
-        // last row's success is the episode's.
+        // Per episode: steps numbered from 0, the return is the sum of the rewards, the
+        // last row's success is the episode's, and the fingertip's travel is that of the
+        // last 100 rows.
         for (k, e) in eps.iter().enumerate() {
             let mine: Vec<&Vec<f64>> = rows.iter().filter(|r| r[0] == k as f64).collect();
             assert_eq!(mine.len() as u64, e["steps"].as_u64().unwrap());
@@ -365,7 +401,24 @@ mod tests {
             let ret: f64 = mine.iter().map(|r| r[14]).sum();
             assert!((ret - e["return"].as_f64().unwrap()).abs() < 1e-6);
             assert_eq!(mine.last().unwrap()[16] == 1.0, e["success"] == true);
+            let tail = &mine[mine.len().saturating_sub(100)..];
+            let range = |c: usize| {
+                let v = tail.iter().map(|r| r[c]);
+                v.clone().fold(f64::MIN, f64::max) - v.fold(f64::MAX, f64::min)
+            };
+            let travel = e["tool_xy_range_last_100_m"].as_f64().unwrap();
+            assert!((travel - (range(5) + range(6))).abs() < 1e-12, "{travel}");
+            assert_eq!(e["tool_z_end_m"].as_f64(), Some(tail.last().unwrap()[7]));
         }
+        let still = eps
+            .iter()
+            .filter(|e| {
+                e["success"] == false
+                    && e["blow_up"] == false
+                    && e["tool_xy_range_last_100_m"].as_f64().unwrap() < 0.005
+            })
+            .count();
+        assert_eq!(r["standstill_failures"].as_u64(), Some(still as u64));
     }
 
     #[test]
@@ -396,6 +449,14 @@ mod tests {
         assert_eq!(sampled, actions(true, 4));
         assert_ne!(sampled, mean);
         assert_ne!(sampled, actions(true, 5));
+    }
+
+    #[test]
+    fn the_xy_range_adds_the_x_and_y_spans_and_ignores_z() {
+        let pts = [[0.1, -0.2, 5.0], [0.13, -0.19, -3.0], [0.11, -0.25, 0.0]];
+        assert!((xy_range_m(&pts) - (0.03 + 0.06)).abs() < 1e-12);
+        assert_eq!(xy_range_m(&pts[..1]), 0.0);
+        assert_eq!(xy_range_m(&[]), 0.0);
     }
 
     #[test]
