@@ -8,6 +8,12 @@
 #   bash scripts/sweep.sh knife-a 150000            # gt and origami, seeds 1 2 3
 #   SEEDS="1 2" OBS="gt" SHAPING=2 bash scripts/sweep.sh ruler 300000
 #   CONFIG=my.toml bash scripts/sweep.sh knife-a 300000   # SacConfig keys for new runs
+#   EXTRA="--root-pose --hindsight-keep-root --placement fixed --reward sparse" \
+#     CONFIG=docs/results/ruler-guide/ruler-her-paced33.toml SEEDS="2 3" bash scripts/sweep.sh ruler 700000
+#
+# EXTRA: more flags for new runs (a resumed run keeps its own). Each run, once at its budget,
+# is evaluated as the README's tables are (evaluate DIR --episodes 100 --seed 0), into
+# DIR.evaluate-STEPS.json, and the closing table is of those evaluations.
 set -euo pipefail
 task=${1:?usage: sweep.sh TASK STEPS}
 steps=${2:?usage: sweep.sh TASK STEPS}
@@ -17,7 +23,7 @@ modes=${OBS:-gt origami}
 shaping=${SHAPING:-0}
 jobs=${JOBS:-2}
 cd "$(dirname "$0")/.."
-cargo build --release -p experiments --bin ruler_sac --bin knife_sac --bin plot_curves
+cargo build --release -p experiments --bin ruler_sac --bin knife_sac --bin plot_curves --bin evaluate
 case "$task" in
   ruler) bin=(target/release/ruler_sac) ;;
   knife-a|knife-b|knife-c) bin=(target/release/knife_sac --knife "${task#knife-}") ;;
@@ -40,9 +46,16 @@ PY
   else
     args+=(--obs "$obs" --seed "$seed" --shaping "$shaping" --out "$dir")
     [[ -n "${CONFIG:-}" ]] && args+=(--config "$CONFIG")
+    # shellcheck disable=SC2206 # EXTRA is a list of flags, split on purpose
+    [[ -n "${EXTRA:-}" ]] && args+=($EXTRA)
   fi
   echo "$dir: ${args[*]}"
-  RAYON_NUM_THREADS=1 "${bin[@]}" "${args[@]}" > "$dir.log" 2>&1 || echo "$dir: failed, see $dir.log" >&2
+  if RAYON_NUM_THREADS=1 "${bin[@]}" "${args[@]}" >> "$dir.log" 2>&1; then
+    RAYON_NUM_THREADS=1 target/release/evaluate "$dir" --episodes 100 --seed 0 --json \
+      > "$dir.evaluate-$steps.json.part" && mv "$dir.evaluate-$steps.json.part" "$dir.evaluate-$steps.json"
+  else
+    echo "$dir: failed, see $dir.log" >&2
+  fi
 }
 running=0
 for seed in $seeds; do
@@ -57,21 +70,21 @@ for seed in $seeds; do
 done
 wait
 target/release/plot_curves "$runs"/"$task"-*-s*/ --out "$runs/$task-curves.png"
-python3 - "$runs" "$task" <<'PY'
+python3 - "$runs" "$task" "$steps" <<'PY'
 import glob, json, os, statistics, sys
-runs, task = sys.argv[1], sys.argv[2]
+runs, task, steps = sys.argv[1], sys.argv[2], sys.argv[3]
 by_mode = {}
 for d in sorted(glob.glob(os.path.join(runs, f"{task}-*-s*"))):
-    f = os.path.join(d, "summary.json")
-    if os.path.isfile(f):
-        s = json.load(open(f))
+    f = f"{d}.evaluate-{steps}.json"
+    if os.path.isdir(d) and os.path.isfile(f):
         mode = os.path.basename(d)[len(task) + 1:].rsplit("-s", 1)[0]
-        by_mode.setdefault(mode, []).append(s)
-print(f"{'obs':<10} {'seeds':>5} {'steps':>8} {'success %':>16} {'return':>16}")
+        by_mode.setdefault(mode, []).append(json.load(open(f)))
+print(f"evaluate --episodes 100 --seed 0 at {steps} steps")
+print(f"{'obs':<10} {'seeds':>5} {'success %':>16} {'return':>18}")
 for mode, ss in sorted(by_mode.items()):
     sr = [100 * s["success_rate"] for s in ss]
     rt = [s["return"] for s in ss]
     sd = lambda v: statistics.stdev(v) if len(v) > 1 else 0.0
-    print(f"{mode:<10} {len(ss):>5} {min(s['steps'] for s in ss):>8} "
-          f"{statistics.mean(sr):>8.1f} +- {sd(sr):<5.1f} {statistics.mean(rt):>8.2f} +- {sd(rt):<5.2f}")
+    print(f"{mode:<10} {len(ss):>5} {statistics.mean(sr):>8.1f} +- {sd(sr):<5.1f} "
+          f"{statistics.mean(rt):>9.2f} +- {sd(rt):<6.2f}")
 PY
