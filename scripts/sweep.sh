@@ -30,6 +30,11 @@ case "$task" in
   *) echo "sweep.sh: unknown task $task (ruler, knife-a, knife-b, knife-c)" >&2; exit 2 ;;
 esac
 mkdir -p "$runs"
+# The README's protocol on a finished run: 100 deterministic episodes of seed 0.
+evaluate() {
+  RAYON_NUM_THREADS=1 target/release/evaluate "$1" --episodes 100 --seed 0 --json \
+    > "$1.evaluate-$steps.json.part" && mv "$1.evaluate-$steps.json.part" "$1.evaluate-$steps.json"
+}
 one() {
   local obs=$1 seed=$2 dir="$runs/$task-$1-s$2"
   if [[ -f "$dir/summary.json" ]] && python3 - "$dir/summary.json" "$steps" <<'PY'
@@ -38,6 +43,7 @@ sys.exit(0 if json.load(open(sys.argv[1]))["steps"] >= int(sys.argv[2]) else 1)
 PY
   then
     echo "$dir: done at $steps steps"
+    [[ -f "$dir.evaluate-$steps.json" ]] || evaluate "$dir"
     return
   fi
   local args=(--steps "$steps")
@@ -51,8 +57,7 @@ PY
   fi
   echo "$dir: ${args[*]}"
   if RAYON_NUM_THREADS=1 "${bin[@]}" "${args[@]}" >> "$dir.log" 2>&1; then
-    RAYON_NUM_THREADS=1 target/release/evaluate "$dir" --episodes 100 --seed 0 --json \
-      > "$dir.evaluate-$steps.json.part" && mv "$dir.evaluate-$steps.json.part" "$dir.evaluate-$steps.json"
+    evaluate "$dir"
   else
     echo "$dir: failed, see $dir.log" >&2
   fi
