@@ -1,10 +1,10 @@
 //! `rollout`: runs a random, the scripted or a trained SAC policy in the simulator and reports
 //! returns, successes and throughput (FORMATS.md §6), with per-episode diagnostics of what
-//! the policy did: how close the fingertip came to the part to push and how much of the
-//! joint error it removed, and whether a failure ended at a standstill (the fingertip still
-//! for its last 100 steps, counted as `standstill_failures`); `--trace FILE.csv` writes every step (action, fingertip, contact
-//! point, errors) for plotting, and `--stochastic` samples a SAC policy's actions as training
-//! did instead of taking their mean.
+//! the policy did: how close the fingertip came to the part to push, how much of the joint
+//! error it removed, and whether a failure ended at a standstill (the fingertip still for its
+//! last 100 steps, counted as `standstill_failures`); `--trace FILE.csv` writes every step
+//! (action, fingertip, contact point, errors) for plotting, and `--stochastic` samples a SAC
+//! policy's actions as training did instead of taking their mean.
 //!
 //! `rollout --task ruler --obs gt --policy scripted|memoryless|random|RUN_DIR --episodes 100 --seed 0 --json`
 
@@ -265,6 +265,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
             "joint_error_start": start_error,
             "joint_error_end": end_error,
             "tool_xy_range_last_100_m": still_m,
+            // Where the fingertip was as the last action was taken (the last trace row's).
             "tool_z_end_m": tool_window.back().map_or(f64::NAN, |p| p[2]),
         }));
     }
