@@ -248,9 +248,10 @@ impl<E: Env> Collector<E> {
         })
     }
 
-    /// Turns on hindsight relabelling with `k` relabelled copies of every transition (see
-    /// [`Hindsight`]); the environments must offer [`Env::goal_relabel`]. Call it before the
-    /// first step or [`Self::restore`].
+    /// Turns on hindsight relabelling with `k` relabelled copies of every transition (HER's
+    /// "future" strategy, Andrychowicz et al. 2017: each copy asks for the state of a later
+    /// step of the same episode); the environments must offer [`Env::goal_relabel`]. Call it
+    /// before the first step or [`Self::restore`].
     pub fn enable_hindsight(&mut self, k: usize) -> Result<()> {
         if k == 0 {
             self.hindsight = None;

@@ -9,11 +9,11 @@
 //! - [`sac`]: the agent and its update.
 //! - [`replay`]: the preallocated f32 replay buffer.
 //! - [`collector`]: lockstep environments with seeded, restorable auto-reset.
-//! - [`evaluate`]: the deterministic evaluation protocol.
+//! - [`mod@evaluate`]: the deterministic evaluation protocol.
 //! - [`train`]: [`train::run`], the entry point binaries call; run directory layout.
 //! - [`checkpoint`], [`arrays`], [`tboard`], [`runlog`]: what a run writes.
 //! - [`point_mass`]: a 2-D point-mass reaching task with a known solution, for tests.
-//! - [`bench`]: the perf report's SAC update rate.
+//! - [`mod@bench`]: the perf report's SAC update rate.
 
 #![warn(missing_docs)]
 

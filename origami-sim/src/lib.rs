@@ -3,7 +3,7 @@
 //!
 //! - [`scene`]: the world (table, arm, object), its queries and its physics step.
 //! - [`object`]: articulated objects as data; [`objects`]: the ruler and the knives.
-//! - [`env`]: the Gymnasium-style [`SimEnv`] (origami-core's `Env`), its tasks and rewards, the
+//! - [`mod@env`]: the Gymnasium-style [`SimEnv`] (origami-core's `Env`), its tasks and rewards, the
 //!   observation extension point and the thread-pool vector env.
 //! - [`perception`]: the simulated depth camera and point tracker, the demonstration
 //!   recorder and the camera-based observation modes.

@@ -138,7 +138,7 @@ pub struct Args {
     /// Close the loop in simulation: emulated servos, simulated arm, object, camera, tracker.
     #[arg(long)]
     pub dry_run: bool,
-    /// Step log, JSON lines (default deploy-<unix seconds>.jsonl).
+    /// Step log, JSON lines (default `deploy-<unix seconds>.jsonl`).
     #[arg(long)]
     pub log: Option<PathBuf>,
     /// Control rate, Hz (a dry run steps its simulator at 20).

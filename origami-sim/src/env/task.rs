@@ -361,8 +361,8 @@ pub enum TrainingReward {
     /// §IV-A-c for the task (the default).
     #[default]
     Paper,
-    /// Ours, for the ruler: -sum_i |p_i - p_i*| over every link's centre of mass + 10
-    /// [success], the knife's reward of §IV-A-c applied to the ruler's three links (for the
+    /// Ours, for the ruler: `-sum_i |p_i - p_i*|` over every link's centre of mass
+    /// `+ 10 [success]`, the knife's reward of §IV-A-c applied to the ruler's three links (for the
     /// knives it is their paper reward). Every term is a distance the success test bounds, so
     /// a root turned by a push costs what it moves the links, not 10 times its angle in
     /// radians, which dwarfs the joint terms and makes touching the ruler a loss.
@@ -401,8 +401,8 @@ impl TrainingReward {
 pub const SUCCESS_BONUS: f64 = 10.0;
 
 /// Scores the scene's state against the episode (§IV-A-c): for the ruler
-/// -10 (|p_root - p*| + d_q) - sum |theta_i - theta_i*| + 10 [success]; for the knives
-/// -(|p_blade - p*| + |p_handle - p*|) + 10 [success]. Link positions are centres of mass.
+/// `-10 (|p_root - p*| + d_q) - sum |theta_i - theta_i*| + 10 [success]`; for the knives
+/// `-(|p_blade - p*| + |p_handle - p*|) + 10 [success]`. Link positions are centres of mass.
 pub fn score(scene: &Scene, episode: &Episode) -> Score {
     let root = scene.object().root;
     score_state(
