@@ -268,18 +268,39 @@ impl ReplayBuffer {
     /// `get` answers None for an array the checkpoint lacks (only `labels` and `guided` may
     /// be missing: checkpoints from before they existed, whose rows are then unlabelled and
     /// unguided).
+    ///
+    /// A buffer larger than the one saved takes its rows too (a run resumed with a larger
+    /// `buffer_size`): a saved buffer that had wrapped (`pos != len`, so it was full at
+    /// capacity `len`) is unrolled oldest first, so that the new rows follow the newest.
     pub fn restore(
         &mut self,
         len: usize,
         pos: usize,
         mut get: impl FnMut(&str) -> Result<Option<Vec<f32>>>,
     ) -> Result<()> {
-        if len > self.capacity || pos >= self.capacity || (len < self.capacity && pos != len) {
+        if len > self.capacity {
             return Err(OrigamiError::invalid(format!(
-                "replay buffer: stored length {len} / position {pos} do not fit capacity {}",
+                "replay buffer: the checkpoint holds {len} transitions, more than this buffer's capacity of {} (buffer_size may grow on a resume, not shrink)",
                 self.capacity
             )));
         }
+        if pos > len || pos >= self.capacity {
+            return Err(OrigamiError::invalid(format!(
+                "replay buffer: stored position {pos} lies outside its {len} transitions"
+            )));
+        }
+        // Rows saved[pos..len] are the oldest of a wrapped buffer, saved[..pos] the newest.
+        let grown = len < self.capacity && pos != len;
+        let unroll = |v: Vec<f32>, width: usize| {
+            if grown {
+                let mut out = Vec::with_capacity(v.len());
+                out.extend_from_slice(&v[pos * width..]);
+                out.extend_from_slice(&v[..pos * width]);
+                out
+            } else {
+                v
+            }
+        };
         let (o, a) = (self.obs_dim, self.act_dim);
         for (name, dst, width) in [
             ("obs", &mut self.obs, o),
@@ -298,7 +319,7 @@ impl ReplayBuffer {
                     len * width
                 )));
             }
-            dst[..v.len()].copy_from_slice(&v);
+            dst[..v.len()].copy_from_slice(&unroll(v, width));
         }
         let labels = get("labels")?.unwrap_or_default();
         if labels.len() % a != 0 || labels.len() / a > len {
@@ -306,6 +327,11 @@ impl ReplayBuffer {
                 "replay buffer: {} label values for {len} rows of {a}-value actions",
                 labels.len()
             )));
+        }
+        if grown && !labels.is_empty() {
+            return Err(OrigamiError::invalid(
+                "replay buffer: a wrapped buffer with expert-labelled rows cannot grow (the labels cover the first rows)",
+            ));
         }
         self.labels = labels;
         let guided = get("guided")?.unwrap_or_else(|| vec![0.0; len]);
@@ -315,10 +341,10 @@ impl ReplayBuffer {
                 guided.len()
             )));
         }
-        self.guided[..len].copy_from_slice(&guided);
+        self.guided[..len].copy_from_slice(&unroll(guided, 1));
         self.guided[len..].fill(0.0);
         self.len = len;
-        self.pos = pos;
+        self.pos = if len == self.capacity { pos } else { len };
         Ok(())
     }
 }
@@ -468,7 +494,13 @@ mod tests {
         c.restore(b.len(), b.position(), |k| Ok(arrays.get(k).cloned()))
             .unwrap();
         assert_eq!(b, c);
-        assert!(c.restore(5, 1, |k| Ok(arrays.get(k).cloned())).is_err());
+        assert!(c.restore(5, 6, |k| Ok(arrays.get(k).cloned())).is_err());
+        assert!(
+            ReplayBuffer::new(4, 2, 1)
+                .unwrap()
+                .restore(5, 5, |k| Ok(arrays.get(k).cloned()))
+                .is_err()
+        );
         assert!(
             c.restore(5, 5, |k| Ok(arrays.get(k).filter(|_| k != "obs").cloned()))
                 .is_err()
@@ -488,6 +520,55 @@ mod tests {
             )
             .is_err()
         );
+    }
+
+    #[test]
+    fn a_larger_buffer_takes_a_wrapped_checkpoint_oldest_first_and_goes_on_after_its_newest() {
+        // Capacity 4, transitions 0..6: rows hold 4 5 2 3, position 2.
+        let small = filled(4, 6);
+        let arrays = saved(&small);
+        let mut big = ReplayBuffer::new(10, 2, 1).unwrap();
+        big.restore(small.len(), small.position(), |k| {
+            Ok(arrays.get(k).cloned())
+        })
+        .unwrap();
+        assert_eq!((big.len(), big.position()), (4, 4));
+        // The same as a buffer of capacity 10 that was given transitions 2..6 in order.
+        let mut want = ReplayBuffer::new(10, 2, 1).unwrap();
+        for i in 2..6 {
+            let x = i as f32;
+            want.push(&[x, -x], &[x / 10.0], x, &[x + 1.0, -x - 1.0], i % 3 == 0)
+                .unwrap();
+        }
+        assert_eq!(big, want);
+        // Transition 6 goes after 5, and nothing is overwritten until 10 are held.
+        big.push(&[6.0, -6.0], &[0.6], 6.0, &[7.0, -7.0], true)
+            .unwrap();
+        assert_eq!(
+            &saved(&big)["obs"][..],
+            &[2.0, -2.0, 3.0, -3.0, 4.0, -4.0, 5.0, -5.0, 6.0, -6.0]
+        );
+        // A buffer that had not wrapped is taken as it is.
+        let part = filled(8, 3);
+        let a = saved(&part);
+        let mut c = ReplayBuffer::new(10, 2, 1).unwrap();
+        c.restore(3, 3, |k| Ok(a.get(k).cloned())).unwrap();
+        assert_eq!(saved(&c), a);
+        // Guided flags move with their rows.
+        let mut g = ReplayBuffer::new(3, 1, 1).unwrap();
+        for i in 0..5 {
+            g.push(&[i as f32], &[0.0], 0.0, &[0.0], false).unwrap();
+            if i == 3 {
+                g.mark_last_guided();
+            }
+        }
+        let ga = saved(&g);
+        let mut gb = ReplayBuffer::new(6, 1, 1).unwrap();
+        gb.restore(g.len(), g.position(), |k| Ok(ga.get(k).cloned()))
+            .unwrap();
+        let after = saved(&gb);
+        assert_eq!(after["obs"], vec![2.0, 3.0, 4.0]);
+        assert_eq!(after["guided"], vec![0.0, 1.0, 0.0]);
     }
 
     /// The checkpoint arrays of `b` by name.

@@ -230,6 +230,39 @@ fn a_checkpoint_without_roll_in_marks_resumes_with_its_rows_unmarked() {
     assert!(marks.contains(&1.0), "roll-ins after the resume are marked");
 }
 
+#[test]
+fn a_resume_may_grow_the_replay_buffer_and_keeps_the_old_rows_oldest_first() {
+    // 600 rows: full and wrapped by the checkpoint at 1000 steps. Resumed with 5000, the
+    // 2000 steps to the end all find room behind the 600 kept.
+    let cfg = SacConfig {
+        buffer_size: 600,
+        ..resume_config()
+    };
+    let (_root, dir) = stopped_guided_run(&cfg);
+    let ck = Checkpoint::read(&checkpoint::find(&dir).unwrap(), true).unwrap();
+    let (len, pos) = ck.meta.replay.unwrap();
+    assert!(len == 600 && pos > 0, "({len}, {pos})");
+    let path = dir.join("replay.bin");
+    let old = ck.replay.unwrap().take("obs", &path).unwrap();
+    let o = old.len() / len;
+    let saved = dir.join("config.toml");
+    let mut grown = SacConfig::from_toml_file(&saved).unwrap();
+    grown.buffer_size = 5_000;
+    std::fs::write(&saved, grown.to_toml().unwrap()).unwrap();
+    assert!(resume_guided_run(&grown, &dir).unwrap().completed);
+    let end = Checkpoint::read(&checkpoint::find(&dir).unwrap(), true).unwrap();
+    assert_eq!(end.meta.replay, Some((2_600, 2_600)));
+    let obs = end.replay.unwrap().take("obs", &path).unwrap();
+    assert_eq!(&obs[..(len - pos) * o], &old[pos * o..]);
+    assert_eq!(&obs[(len - pos) * o..len * o], &old[..pos * o]);
+    // Shrinking is refused with a message that says so.
+    let mut small = grown.clone();
+    small.buffer_size = 1_000;
+    std::fs::write(&saved, small.to_toml().unwrap()).unwrap();
+    let e = resume_guided_run(&small, &dir).unwrap_err();
+    assert!(e.to_string().contains("buffer_size"), "{e}");
+}
+
 /// The run the resume tests stop after its checkpoint at 1000 steps and continue.
 fn resume_config() -> SacConfig {
     SacConfig {
