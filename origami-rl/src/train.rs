@@ -208,6 +208,12 @@ pub fn run_with_envs<E: Env>(
         match (ck.meta.replay, ck.replay) {
             (Some((len, pos)), Some(mut arrays)) => {
                 let path = dir.join("replay.bin");
+                if len < replay.capacity() && pos != len {
+                    eprintln!(
+                        "resume: the replay buffer grows from {len} to {} rows (buffer_size): this run is now a fork of the one saved",
+                        replay.capacity()
+                    );
+                }
                 // Checkpoints from before expert labels have none (their demonstration rows
                 // are labelled by their own actions), and those from before roll-in marks
                 // none (their rows read as unmarked).
