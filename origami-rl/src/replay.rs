@@ -272,12 +272,13 @@ impl ReplayBuffer {
     /// A buffer larger than the one saved takes its rows too (a run resumed with a larger
     /// `buffer_size`): a saved buffer that had wrapped (`pos != len`, so it was full at
     /// capacity `len`) is unrolled oldest first, so that the new rows follow the newest.
+    /// Answers whether it did so.
     pub fn restore(
         &mut self,
         len: usize,
         pos: usize,
         mut get: impl FnMut(&str) -> Result<Option<Vec<f32>>>,
-    ) -> Result<()> {
+    ) -> Result<bool> {
         if len > self.capacity {
             return Err(OrigamiError::invalid(format!(
                 "replay buffer: the checkpoint holds {len} transitions, more than this buffer's capacity of {} (buffer_size may grow on a resume, not shrink)",
@@ -291,6 +292,19 @@ impl ReplayBuffer {
         }
         // Rows saved[pos..len] are the oldest of a wrapped buffer, saved[..pos] the newest.
         let grown = len < self.capacity && pos != len;
+        let (o, a) = (self.obs_dim, self.act_dim);
+        let labels = get("labels")?.unwrap_or_default();
+        if labels.len() % a != 0 || labels.len() / a > len {
+            return Err(OrigamiError::invalid(format!(
+                "replay buffer: {} label values for {len} rows of {a}-value actions",
+                labels.len()
+            )));
+        }
+        if grown && !labels.is_empty() {
+            return Err(OrigamiError::invalid(
+                "replay buffer: a wrapped buffer with expert-labelled rows cannot grow (the labels cover the first rows)",
+            ));
+        }
         let unroll = |v: Vec<f32>, width: usize| {
             if grown {
                 let mut out = Vec::with_capacity(v.len());
@@ -301,7 +315,6 @@ impl ReplayBuffer {
                 v
             }
         };
-        let (o, a) = (self.obs_dim, self.act_dim);
         for (name, dst, width) in [
             ("obs", &mut self.obs, o),
             ("actions", &mut self.actions, a),
@@ -321,18 +334,6 @@ impl ReplayBuffer {
             }
             dst[..v.len()].copy_from_slice(&unroll(v, width));
         }
-        let labels = get("labels")?.unwrap_or_default();
-        if labels.len() % a != 0 || labels.len() / a > len {
-            return Err(OrigamiError::invalid(format!(
-                "replay buffer: {} label values for {len} rows of {a}-value actions",
-                labels.len()
-            )));
-        }
-        if grown && !labels.is_empty() {
-            return Err(OrigamiError::invalid(
-                "replay buffer: a wrapped buffer with expert-labelled rows cannot grow (the labels cover the first rows)",
-            ));
-        }
         self.labels = labels;
         let guided = get("guided")?.unwrap_or_else(|| vec![0.0; len]);
         if guided.len() != len || guided.iter().any(|&g| g != 0.0 && g != 1.0) {
@@ -345,7 +346,7 @@ impl ReplayBuffer {
         self.guided[len..].fill(0.0);
         self.len = len;
         self.pos = if len == self.capacity { pos } else { len };
-        Ok(())
+        Ok(grown)
     }
 }
 
@@ -491,8 +492,8 @@ mod tests {
         let arrays: std::collections::BTreeMap<&str, Vec<f32>> =
             b.arrays().iter().map(|(k, v)| (*k, v.to_vec())).collect();
         let mut c = ReplayBuffer::new(8, 2, 1).unwrap();
-        c.restore(b.len(), b.position(), |k| Ok(arrays.get(k).cloned()))
-            .unwrap();
+        let grown = c.restore(b.len(), b.position(), |k| Ok(arrays.get(k).cloned()));
+        assert!(!grown.unwrap(), "same capacity: nothing to unroll");
         assert_eq!(b, c);
         assert!(c.restore(5, 6, |k| Ok(arrays.get(k).cloned())).is_err());
         assert!(
@@ -528,10 +529,10 @@ mod tests {
         let small = filled(4, 6);
         let arrays = saved(&small);
         let mut big = ReplayBuffer::new(10, 2, 1).unwrap();
-        big.restore(small.len(), small.position(), |k| {
+        let grown = big.restore(small.len(), small.position(), |k| {
             Ok(arrays.get(k).cloned())
-        })
-        .unwrap();
+        });
+        assert!(grown.unwrap(), "a wrapped buffer is unrolled");
         assert_eq!((big.len(), big.position()), (4, 4));
         // The same as a buffer of capacity 10 that was given transitions 2..6 in order.
         let mut want = ReplayBuffer::new(10, 2, 1).unwrap();
@@ -552,8 +553,19 @@ mod tests {
         let part = filled(8, 3);
         let a = saved(&part);
         let mut c = ReplayBuffer::new(10, 2, 1).unwrap();
-        c.restore(3, 3, |k| Ok(a.get(k).cloned())).unwrap();
+        assert!(!c.restore(3, 3, |k| Ok(a.get(k).cloned())).unwrap());
         assert_eq!(saved(&c), a);
+        // Labelled rows of a wrapped buffer cannot move, and nothing is written on refusal.
+        let mut labelled = saved(&small);
+        labelled.insert("labels", vec![0.5]);
+        let mut d = ReplayBuffer::new(10, 2, 1).unwrap();
+        let e = d
+            .restore(small.len(), small.position(), |k| {
+                Ok(labelled.get(k).cloned())
+            })
+            .unwrap_err();
+        assert!(e.to_string().contains("labelled"), "{e}");
+        assert_eq!(d, ReplayBuffer::new(10, 2, 1).unwrap());
         // Guided flags move with their rows.
         let mut g = ReplayBuffer::new(3, 1, 1).unwrap();
         for i in 0..5 {

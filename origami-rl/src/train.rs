@@ -208,19 +208,19 @@ pub fn run_with_envs<E: Env>(
         match (ck.meta.replay, ck.replay) {
             (Some((len, pos)), Some(mut arrays)) => {
                 let path = dir.join("replay.bin");
-                if len < replay.capacity() && pos != len {
+                // Checkpoints from before expert labels have none (their demonstration rows
+                // are labelled by their own actions), and those from before roll-in marks
+                // none (their rows read as unmarked).
+                let grown = replay.restore(len, pos, |k| match k {
+                    "labels" | "guided" => Ok(arrays.take_optional(k)),
+                    _ => arrays.take(k, &path).map(Some),
+                })?;
+                if grown {
                     eprintln!(
                         "resume: the replay buffer grows from {len} to {} rows (buffer_size): this run is now a fork of the one saved",
                         replay.capacity()
                     );
                 }
-                // Checkpoints from before expert labels have none (their demonstration rows
-                // are labelled by their own actions), and those from before roll-in marks
-                // none (their rows read as unmarked).
-                replay.restore(len, pos, |k| match k {
-                    "labels" | "guided" => Ok(arrays.take_optional(k)),
-                    _ => arrays.take(k, &path).map(Some),
-                })?;
                 if replay.labelled() == 0 && cfg.her_future_goals == 0 {
                     replay.label_with_actions(ck.meta.progress.demo_transitions as usize)?;
                 }
