@@ -121,12 +121,16 @@ fn contact_distance_m(env: &origami_sim::SimEnv) -> f64 {
     }
 }
 
+/// Where the fingertip is now, m (NaN before the first reset).
+fn tool_position(env: &origami_sim::SimEnv) -> [f64; 3] {
+    env.scene()
+        .map_or([f64::NAN; 3], |sc| sc.tool_pose().translation.vector.into())
+}
+
 /// Where the fingertip and the contact point are now, and their distance: the state part of
 /// a `--trace` row, taken before the step.
 fn trace_state(env: &origami_sim::SimEnv) -> [f64; 7] {
-    let tool: [f64; 3] = env
-        .scene()
-        .map_or([f64::NAN; 3], |sc| sc.tool_pose().translation.vector.into());
+    let tool = tool_position(env);
     let c: [f64; 3] = ScriptedPolicy::contact_point(env).map_or([f64::NAN; 3], |c| c.coords.into());
     let d = tool
         .iter()
@@ -231,14 +235,15 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
                     sac.act(&obs.flatten()?, 1, Some(&noise))?
                 }
             };
-            let state = trace_state(&env);
+            // The contact point is worked out only for a trace: the window needs the tool alone.
+            let state = trace.as_ref().map(|_| trace_state(&env));
             if tool_window.len() == STILL_WINDOW {
                 tool_window.pop_front();
             }
-            tool_window.push_back([state[0], state[1], state[2]]);
+            tool_window.push_back(tool_position(&env));
             let s = env.step(&action)?;
-            if let Some(out) = trace.as_mut() {
-                trace_row(out, (e, steps), &action, &state, &env, &s);
+            if let (Some(out), Some(state)) = (trace.as_mut(), &state) {
+                trace_row(out, (e, steps), &action, state, &env, &s);
             }
             ret += s.reward;
             steps += 1;
