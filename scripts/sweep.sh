@@ -32,8 +32,13 @@ esac
 mkdir -p "$runs"
 # The README's protocol on a finished run: 100 deterministic episodes of seed 0.
 evaluate() {
-  RAYON_NUM_THREADS=1 target/release/evaluate "$1" --episodes 100 --seed 0 --json \
-    > "$1.evaluate-$steps.json.part" && mv "$1.evaluate-$steps.json.part" "$1.evaluate-$steps.json"
+  local out="$1.evaluate-$steps.json"
+  if RAYON_NUM_THREADS=1 target/release/evaluate "$1" --episodes 100 --seed 0 --json > "$out.part"; then
+    mv "$out.part" "$out"
+  else
+    rm -f "$out.part"
+    echo "$1: evaluation failed" >&2
+  fi
 }
 one() {
   local obs=$1 seed=$2 dir="$runs/$task-$1-s$2"
