@@ -305,15 +305,11 @@ impl ReplayBuffer {
                 "replay buffer: a wrapped buffer with expert-labelled rows cannot grow (the labels cover the first rows)",
             ));
         }
-        let unroll = |v: Vec<f32>, width: usize| {
+        let unroll = |mut v: Vec<f32>, width: usize| {
             if grown {
-                let mut out = Vec::with_capacity(v.len());
-                out.extend_from_slice(&v[pos * width..]);
-                out.extend_from_slice(&v[..pos * width]);
-                out
-            } else {
-                v
+                v.rotate_left(pos * width);
             }
+            v
         };
         for (name, dst, width) in [
             ("obs", &mut self.obs, o),
