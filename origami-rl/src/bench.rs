@@ -44,6 +44,7 @@ pub fn random_batch(seed: u64) -> (Batch, Vec<f32>) {
             demo_rows: 0,
             labels: Vec::new(),
             guided: Vec::new(),
+            horizons: Vec::new(),
         },
         noise,
     )

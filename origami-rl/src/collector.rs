@@ -70,6 +70,13 @@ pub struct Collector<E> {
     scratch: Vec<f32>,
     state: CollectorState,
     hindsight: Option<Hindsight>,
+    /// Steps each stored row spans (1: one-step rows, stored as they happen).
+    n_step: usize,
+    /// The discount n-step rows sum their rewards with.
+    gamma: f64,
+    /// Each environment's episode in progress, kept while rows are stored at episode end
+    /// (hindsight copies, n-step rows); empty otherwise.
+    episodes: Vec<EpisodeRows>,
 }
 
 /// Hindsight experience replay (Andrychowicz et al. 2017), the "future" strategy: when an
@@ -81,16 +88,19 @@ pub struct Collector<E> {
 struct Hindsight {
     k: usize,
     goal: Arc<dyn GoalRelabel>,
-    episodes: Vec<EpisodeRows>,
 }
 
-/// The transitions of one episode in progress, kept for relabelling at its end.
+/// The transitions of one episode in progress, kept for the rows stored at its end.
 #[derive(Clone, Debug, Default)]
 struct EpisodeRows {
     obs: Vec<f32>,
     actions: Vec<f32>,
     next_obs: Vec<f32>,
-    /// The stored reward less the task's reward for the episode's own goal.
+    /// The environment's reward for each transition.
+    rewards: Vec<f64>,
+    /// The task's terminal flag of each transition.
+    terminated: Vec<bool>,
+    /// Hindsight only: the stored reward less the task's reward for the episode's own goal.
     rest: Vec<f64>,
     /// The goal-space state each transition reached, rows of `goal_dim`.
     achieved: Vec<f64>,
@@ -102,23 +112,56 @@ struct EpisodeRows {
     guided: Vec<bool>,
 }
 
-impl Hindsight {
+/// The n-step row starting at step `t` of an episode of `len` steps: the `gamma`-discounted
+/// sum of `reward(j)` over the steps `j = t..t + m`, where m is `n` or fewer when the episode
+/// ends first or `reward(j)` says step j terminated; answers (sum, m, terminated).
+fn n_step_window(
+    t: usize,
+    len: usize,
+    n: usize,
+    gamma: f64,
+    mut reward: impl FnMut(usize) -> (f64, bool),
+) -> (f64, usize, bool) {
+    let (mut sum, mut discount) = (0.0, 1.0);
+    for j in t..(t + n).min(len) {
+        let (r, terminated) = reward(j);
+        sum += discount * r;
+        discount *= gamma;
+        if terminated {
+            return (sum, j + 1 - t, true);
+        }
+    }
+    (sum, (t + n).min(len) - t, false)
+}
+
+impl EpisodeRows {
+    /// Keeps one transition; `goal` is the relabeller when hindsight copies are made (the
+    /// step's goal states are then kept too).
     fn remember(
         &mut self,
-        i: usize,
         obs: &[f32],
         action: &[f32],
         next_obs: &[f32],
         step: &Step,
         guided: bool,
+        goal: Option<&dyn GoalRelabel>,
     ) -> Result<()> {
+        self.obs.extend_from_slice(obs);
+        self.actions.extend_from_slice(action);
+        self.next_obs.extend_from_slice(next_obs);
+        self.rewards.push(step.reward);
+        self.terminated.push(step.terminated);
+        self.guided.push(guided);
+        let Some(relabel) = goal else {
+            return Ok(());
+        };
         let goal = step.info.goal.as_ref().ok_or_else(|| {
             OrigamiError::Env(
                 "hindsight relabelling: a step's info has no goal state (the environment offers relabelling but did not report one)".into(),
             )
         })?;
-        let rows = &mut self.episodes[i];
-        if rows.actions.is_empty() {
+        let rows = self;
+        if rows.rest.is_empty() {
             rows.goal_dim = goal.achieved.len();
         }
         if goal.achieved.len() != rows.goal_dim || goal.desired.len() != rows.goal_dim {
@@ -129,21 +172,49 @@ impl Hindsight {
                 rows.goal_dim
             )));
         }
-        let (task, _) = self.goal.compute_reward(&goal.achieved, &goal.desired);
-        rows.obs.extend_from_slice(obs);
-        rows.actions.extend_from_slice(action);
-        rows.next_obs.extend_from_slice(next_obs);
+        let (task, _) = relabel.compute_reward(&goal.achieved, &goal.desired);
         rows.rest.push(step.reward - task);
         rows.achieved.extend_from_slice(&goal.achieved);
         rows.desired.extend_from_slice(&goal.desired);
-        rows.guided.push(guided);
         Ok(())
     }
 
-    /// Stores `k` relabelled copies of every transition of environment `i`'s episode, whose
-    /// reset seed was `seed`, and forgets the episode.
-    fn relabel(&mut self, i: usize, seed: u64, replay: &mut ReplayBuffer) -> Result<()> {
-        let rows = std::mem::take(&mut self.episodes[i]);
+    /// Stores the episode's own transitions as rows of up to `n` steps each (see
+    /// [`n_step_window`]).
+    fn store_n_step(&self, n: usize, gamma: f64, replay: &mut ReplayBuffer) -> Result<()> {
+        let len = self.rewards.len();
+        let (o, a) = (self.obs.len() / len.max(1), self.actions.len() / len.max(1));
+        for t in 0..len {
+            let (reward, m, terminated) =
+                n_step_window(t, len, n, gamma, |j| (self.rewards[j], self.terminated[j]));
+            let last = t + m - 1;
+            replay.push(
+                &self.obs[t * o..(t + 1) * o],
+                &self.actions[t * a..(t + 1) * a],
+                reward as f32,
+                &self.next_obs[last * o..(last + 1) * o],
+                terminated,
+            )?;
+            replay.set_last_horizon(m)?;
+            if self.guided[t] {
+                replay.mark_last_guided();
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Hindsight {
+    /// Stores `k` relabelled copies of every transition of an episode, whose reset seed was
+    /// `seed`, each a row of up to `n` steps summed under its relabelled goal.
+    fn relabel(
+        &self,
+        rows: &EpisodeRows,
+        seed: u64,
+        n: usize,
+        gamma: f64,
+        replay: &mut ReplayBuffer,
+    ) -> Result<()> {
         let len = rows.rest.len();
         let (o, a, g) = (
             rows.obs.len() / len.max(1),
@@ -163,27 +234,35 @@ impl Hindsight {
             for _ in 0..self.k {
                 let f = rng.random_range(t..len);
                 let future = &rows.next_obs[f * o..(f + 1) * o];
-                obs.clear();
-                obs.extend_from_slice(&rows.obs[t * o..(t + 1) * o]);
-                relabel_observation(&mut obs, future, slot, self.goal.goal_angles());
-                next.clear();
-                next.extend_from_slice(&rows.next_obs[t * o..(t + 1) * o]);
-                relabel_observation(&mut next, future, slot, self.goal.goal_angles());
                 self.goal.relabel_goal(
                     &rows.desired[t * g..(t + 1) * g],
                     &rows.achieved[f * g..(f + 1) * g],
                     &mut asked,
                 );
-                let (task, success) = self
-                    .goal
-                    .compute_reward(&rows.achieved[t * g..(t + 1) * g], &asked);
+                let (reward, m, terminated) = n_step_window(t, len, n, gamma, |j| {
+                    let (task, success) = self
+                        .goal
+                        .compute_reward(&rows.achieved[j * g..(j + 1) * g], &asked);
+                    (
+                        task + rows.rest[j],
+                        success && self.goal.terminates_on_success(),
+                    )
+                });
+                let last = t + m - 1;
+                obs.clear();
+                obs.extend_from_slice(&rows.obs[t * o..(t + 1) * o]);
+                relabel_observation(&mut obs, future, slot, self.goal.goal_angles());
+                next.clear();
+                next.extend_from_slice(&rows.next_obs[last * o..(last + 1) * o]);
+                relabel_observation(&mut next, future, slot, self.goal.goal_angles());
                 replay.push(
                     &obs,
                     &rows.actions[t * a..(t + 1) * a],
-                    (task + rows.rest[t]) as f32,
+                    reward as f32,
                     &next,
-                    success && self.goal.terminates_on_success(),
+                    terminated,
                 )?;
+                replay.set_last_horizon(m)?;
                 if rows.guided[t] {
                     replay.mark_last_guided();
                 }
@@ -245,6 +324,9 @@ impl<E: Env> Collector<E> {
                 obs: Vec::new(),
             },
             hindsight: None,
+            n_step: 1,
+            gamma: 1.0,
+            episodes: Vec::new(),
         })
     }
 
@@ -262,11 +344,50 @@ impl<E: Env> Collector<E> {
                 "hindsight relabelling (her_future_goals > 0) needs an environment that can relabel its goals; this one cannot (its observation does not carry the goal as a displacement)",
             )
         })?;
-        self.hindsight = Some(Hindsight {
-            k,
-            goal,
-            episodes: vec![EpisodeRows::default(); self.envs.len()],
-        });
+        self.hindsight = Some(Hindsight { k, goal });
+        self.keep_episodes();
+        Ok(())
+    }
+
+    /// Stores rows of `n` steps (n-step returns, `SacConfig::n_step`): each transition's row
+    /// sums the `gamma`-discounted rewards of up to `n` steps from it and ends at the
+    /// observation there, and says how many steps it spans
+    /// ([`ReplayBuffer::set_last_horizon`]); rows are stored when their episode ends. 1: one
+    /// step, stored at once. Call it before the first step or [`Self::restore`].
+    pub fn enable_n_step(&mut self, n: usize, gamma: f64) -> Result<()> {
+        if n == 0 || !(gamma.is_finite() && (0.0..=1.0).contains(&gamma)) {
+            return Err(OrigamiError::invalid(format!(
+                "n-step rows of {n} steps discounted by {gamma}: need n >= 1 and gamma in [0, 1]"
+            )));
+        }
+        self.n_step = n;
+        self.gamma = gamma;
+        self.keep_episodes();
+        Ok(())
+    }
+
+    /// Keeps each episode in progress when its rows are stored at its end.
+    fn keep_episodes(&mut self) {
+        let keep = self.hindsight.is_some() || self.n_step > 1;
+        self.episodes = if keep {
+            vec![EpisodeRows::default(); self.envs.len()]
+        } else {
+            Vec::new()
+        };
+    }
+
+    /// Stores the rows of environment `i`'s finished episode, whose reset seed was `seed`,
+    /// and forgets it.
+    fn store_episode(&mut self, i: usize, seed: u64, replay: &mut ReplayBuffer) -> Result<()> {
+        let Some(rows) = self.episodes.get_mut(i).map(std::mem::take) else {
+            return Ok(());
+        };
+        if self.n_step > 1 {
+            rows.store_n_step(self.n_step, self.gamma, replay)?;
+        }
+        if let Some(h) = &self.hindsight {
+            h.relabel(&rows, seed, self.n_step, self.gamma, replay)?;
+        }
         Ok(())
     }
 
@@ -324,6 +445,11 @@ impl<E: Env> Collector<E> {
     ) -> Result<Vec<Finished>> {
         let (o, a) = (self.obs_dim, self.act_dim);
         let n = self.envs.len() * a;
+        if labels.is_some() && self.n_step > 1 {
+            return Err(OrigamiError::invalid(
+                "collector: expert labels cannot be stored with n-step rows (labelled rows must be the buffer's first as they are collected; n-step rows are stored at episode end)",
+            ));
+        }
         if actions.len() != n || labels.is_some_and(|l| l.len() != n) {
             return Err(OrigamiError::invalid(format!(
                 "collector: expected {n} action (and label) values, got {} ({})",
@@ -341,20 +467,23 @@ impl<E: Env> Collector<E> {
             // about the task, so it is left out of the buffer rather than ending the run.
             let guided_now = guided.get(i).copied().unwrap_or(false);
             if !step.info.blow_up {
-                replay.push_labelled(
-                    &self.obs[i * o..(i + 1) * o],
-                    act,
-                    labels.map(|l| &l[i * a..(i + 1) * a]),
-                    step.reward as f32,
-                    &self.scratch,
-                    step.terminated,
-                )?;
-                if guided_now {
-                    replay.mark_last_guided();
+                let obs = &self.obs[i * o..(i + 1) * o];
+                if self.n_step == 1 {
+                    replay.push_labelled(
+                        obs,
+                        act,
+                        labels.map(|l| &l[i * a..(i + 1) * a]),
+                        step.reward as f32,
+                        &self.scratch,
+                        step.terminated,
+                    )?;
+                    if guided_now {
+                        replay.mark_last_guided();
+                    }
                 }
-                if let Some(h) = &mut self.hindsight {
-                    let obs = &self.obs[i * o..(i + 1) * o];
-                    h.remember(i, obs, act, &self.scratch, &step, guided_now)?;
+                if let Some(rows) = self.episodes.get_mut(i) {
+                    let goal = self.hindsight.as_ref().map(|h| &*h.goal);
+                    rows.remember(obs, act, &self.scratch, &step, guided_now, goal)?;
                 }
             }
             let st = &mut self.state;
@@ -369,9 +498,8 @@ impl<E: Env> Collector<E> {
                     success: st.successes[i],
                 });
                 let k = st.episodes_started[i];
-                if let Some(h) = &mut self.hindsight {
-                    h.relabel(i, episode_seed(self.base_seed, i, k - 1), replay)?;
-                }
+                self.store_episode(i, episode_seed(self.base_seed, i, k - 1), replay)?;
+                let st = &mut self.state;
                 st.episodes_started[i] += 1;
                 st.returns[i] = 0.0;
                 st.successes[i] = false;
@@ -423,8 +551,8 @@ impl<E: Env> Collector<E> {
             let (first, _) = self.envs[i].reset(Some(episode_seed(self.base_seed, i, k)))?;
             let mut cur = Vec::with_capacity(o);
             flat(&first, o, &mut cur)?;
-            if let Some(h) = &mut self.hindsight {
-                h.episodes[i] = EpisodeRows::default();
+            if let Some(rows) = self.episodes.get_mut(i) {
+                *rows = EpisodeRows::default();
             }
             for (t, act) in state.episode_actions[i].chunks(a.max(1)).enumerate() {
                 let s = self.envs[i].step(act)?;
@@ -435,10 +563,11 @@ impl<E: Env> Collector<E> {
                 }
                 let mut next = Vec::with_capacity(o);
                 flat(&s.obs, o, &mut next)?;
-                // The episode's transitions so far, for relabelling at its end as if the
+                // The episode's transitions so far, for the rows stored at its end as if the
                 // run had never stopped (a blow-up ends an episode, so none is replayed).
-                if let Some(h) = &mut self.hindsight {
-                    h.remember(i, &cur, act, &next, &s, t < state.guided_steps[i])?;
+                if let Some(rows) = self.episodes.get_mut(i) {
+                    let goal = self.hindsight.as_ref().map(|h| &*h.goal);
+                    rows.remember(&cur, act, &next, &s, t < state.guided_steps[i], goal)?;
                 }
                 cur = next;
             }
@@ -568,6 +697,155 @@ mod tests {
         // The same seed draws the same goals; no relabelling stores the episode once.
         assert_eq!(one_episode(k), replay);
         assert_eq!(one_episode(0).len(), 8);
+    }
+
+    /// Rows of a collector with `n`-step rows (discount 0.9) and `k` hindsight copies after
+    /// `steps` steps of the expert on point masses of `max_steps`, one environment.
+    fn expert_rows(n: usize, k: usize, max_steps: usize, steps: usize) -> ReplayBuffer {
+        let mut c = Collector::new(vec![point_mass(max_steps).unwrap()], 5).unwrap();
+        c.enable_hindsight(k).unwrap();
+        c.enable_n_step(n, 0.9).unwrap();
+        let mut replay = ReplayBuffer::new(10_000, 4, 2).unwrap();
+        for _ in 0..steps {
+            let a = crate::point_mass::PointMass::expert_action(c.obs());
+            c.step(&a, &mut replay).unwrap();
+        }
+        replay
+    }
+
+    #[test]
+    fn n_step_rows_sum_the_discounted_rewards_up_to_n_steps_or_the_episodes_end() {
+        // The expert reaches the goal (terminal) within 30 steps or is cut off by the time
+        // limit of 12 (truncated): both ends occur among these episodes.
+        let one = expert_rows(1, 0, 12, 200);
+        let three = expert_rows(3, 0, 12, 200);
+        let rows1 = |name, w| rows(&one, name, w);
+        let rows3 = |name, w| rows(&three, name, w);
+        let (r1, t1, n1) = (
+            rows1("rewards", 1),
+            rows1("terminated", 1),
+            rows1("next_obs", 4),
+        );
+        let (r3, t3, n3) = (
+            rows3("rewards", 1),
+            rows3("terminated", 1),
+            rows3("next_obs", 4),
+        );
+        let h3 = rows3("horizons", 1);
+        assert!(rows1("horizons", 1).iter().all(|h| h[0] == 1.0));
+        // Only finished episodes are stored with n-step rows: a prefix of the one-step rows.
+        let len = three.len();
+        assert!(len > 100 && len <= one.len(), "{len} of {}", one.len());
+        assert_eq!(rows3("obs", 4), rows1("obs", 4)[..len]);
+        assert_eq!(rows3("actions", 2), rows1("actions", 2)[..len]);
+        // Episode ends: terminated, or a 12th step (the expert's episodes here are all
+        // shorter than 12 steps or truncated at 12).
+        let mut ends = Vec::new();
+        let mut start = 0;
+        for (t, term) in t1.iter().enumerate().take(len) {
+            if term[0] == 1.0 || t + 1 - start == 12 {
+                ends.push(t + 1);
+                start = t + 1;
+            }
+        }
+        assert_eq!(ends.last(), Some(&len), "stored rows end with an episode");
+        let (mut terminal, mut truncated) = (0, 0);
+        let mut start = 0;
+        for &end in &ends {
+            if t1[end - 1][0] == 1.0 {
+                terminal += 1;
+            } else {
+                truncated += 1;
+            }
+            for t in start..end {
+                let m = 3.min(end - t);
+                let want: f64 = (0..m)
+                    .map(|j| 0.9f64.powi(j as i32) * f64::from(r1[t + j][0]))
+                    .sum();
+                assert!(
+                    (f64::from(r3[t][0]) - want).abs() < 1e-5,
+                    "row {t}: {} vs {want}",
+                    r3[t][0]
+                );
+                assert_eq!(h3[t][0], m as f32, "row {t}");
+                assert_eq!(n3[t], n1[t + m - 1], "row {t} ends {m} steps on");
+                assert_eq!(
+                    t3[t][0],
+                    t1[t + m - 1][0],
+                    "row {t}: terminal where its last step is"
+                );
+            }
+            start = end;
+        }
+        assert!(
+            terminal > 0 && truncated > 0,
+            "{terminal} terminal, {truncated} truncated episodes"
+        );
+    }
+
+    #[test]
+    fn n_step_hindsight_copies_sum_their_rewards_under_the_relabelled_goal() {
+        let (k, n) = (3, 3);
+        let mut c = Collector::new(vec![point_mass(8).unwrap()], 11).unwrap();
+        c.enable_hindsight(k).unwrap();
+        c.enable_n_step(n, 0.9).unwrap();
+        let mut replay = ReplayBuffer::new(1000, 4, 2).unwrap();
+        for _ in 0..8 {
+            c.step(&[0.3, -0.2], &mut replay).unwrap();
+        }
+        // The live episode's rows come first (compared with one-step rows above), then k
+        // copies of each transition.
+        assert_eq!(replay.len(), 8 + 8 * k);
+        let one = one_episode(0);
+        let (obs, next) = (rows(&replay, "obs", 4), rows(&replay, "next_obs", 4));
+        let (rewards, term) = (rows(&replay, "rewards", 1), rows(&replay, "terminated", 1));
+        let horizons = rows(&replay, "horizons", 1);
+        let reached: Vec<[f32; 2]> = rows(&one, "next_obs", 4)
+            .iter()
+            .map(|o| [o[2], o[3]])
+            .collect();
+        let mut short = 0;
+        for r in 8..replay.len() {
+            let t = (r - 8) / k;
+            let p_t = [obs[t][2], obs[t][3]];
+            let f = (t..8)
+                .find(|&f| {
+                    (obs[r][0] - (reached[f][0] - p_t[0])).abs() < 1e-6
+                        && (obs[r][1] - (reached[f][1] - p_t[1])).abs() < 1e-6
+                })
+                .unwrap_or_else(|| panic!("row {r}: goal {:?} is no later position", &obs[r][..2]));
+            let g = reached[f];
+            // Scored at each step j from t against g, until success (terminal) or n steps.
+            let (mut want, mut m, mut success) = (0.0, 0, false);
+            for (j, p) in reached.iter().enumerate().take((t + n).min(8)).skip(t) {
+                let dist = (g[0] - p[0]).hypot(g[1] - p[1]);
+                success = dist < GOAL_RADIUS_M;
+                want += 0.9f64.powi((j - t) as i32)
+                    * (-f64::from(dist) + if success { SUCCESS_BONUS } else { 0.0 });
+                m += 1;
+                if success {
+                    break;
+                }
+            }
+            short += usize::from(m < n);
+            assert!(
+                (f64::from(rewards[r][0]) - want).abs() < 1e-5,
+                "row {r}: {} vs {want}",
+                rewards[r][0]
+            );
+            assert_eq!(horizons[r][0], m as f32, "row {r}");
+            assert_eq!(term[r][0], if success { 1.0 } else { 0.0 }, "row {r}");
+            let last = reached[t + m - 1];
+            assert_eq!(next[r][2..], last, "row {r}: next observation {m} steps on");
+            assert!(
+                (next[r][0] - (g[0] - last[0])).abs() < 1e-6,
+                "row {r}: asks for g there"
+            );
+        }
+        assert!(
+            short > 0,
+            "some copies end early, at their goal or the episode's end"
+        );
     }
 
     /// The point mass with a hindsight goal of x alone: y stays the episode's own.

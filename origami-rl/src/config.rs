@@ -22,6 +22,15 @@ pub struct SacConfig {
     pub hidden: Vec<usize>,
     /// Discount factor (CleanRL, SB3: 0.99).
     pub gamma: f64,
+    /// Steps of the return each stored row sums before it bootstraps (n-step returns, as in
+    /// Rainbow, D4PG and MHER's n-step HER): a row holds `sum_{j<m} gamma^j r_{t+j}` and the
+    /// observation m steps on, `m = n_step` or fewer where the episode ends first, and its
+    /// target bootstraps with `gamma^m`. Faster credit assignment over long sparse-reward
+    /// episodes at the cost of an off-policy bias (the rows' later actions are the behaviour
+    /// policy's), and the target leaves out the entropy bonuses of the m - 1 inner steps, as
+    /// n-step SAC implementations do. Hindsight copies are summed under their relabelled
+    /// goal. Rows are stored when their episode ends. Ours; 1 (the default): one-step SAC.
+    pub n_step: usize,
     /// Polyak coefficient of the target critics (CleanRL, SB3: 0.005).
     pub tau: f64,
     /// Transitions per gradient step (CleanRL, SB3: 256).
@@ -140,6 +149,7 @@ impl Default for SacConfig {
             num_envs: 8,
             hidden: vec![256, 256, 256],
             gamma: 0.99,
+            n_step: 1,
             tau: 0.005,
             batch_size: 256,
             buffer_size: 1_000_000,
@@ -243,6 +253,15 @@ impl SacConfig {
                 "cannot be combined with dagger_steps, nor with demo_steps sampled by demo_ratio or cloned by bc_weight (their rows must come first in the buffer, and relabelled copies interleave)",
             );
         }
+        if !(1..=64).contains(&self.n_step) {
+            return bad("n_step", "must lie in 1..=64 (steps per stored row)");
+        }
+        if self.n_step > 1 && labels_needed {
+            return bad(
+                "n_step",
+                "above 1 cannot be combined with dagger_steps, nor with demo_steps sampled by demo_ratio or cloned by bc_weight (n-step rows are stored at their episode's end, and labelled rows must come first in the buffer as they are collected)",
+            );
+        }
         if self.her_future_goals > 64 {
             return bad(
                 "her_future_goals",
@@ -337,5 +356,33 @@ mod tests {
         let e = SacConfig::from_toml_file(&p).unwrap_err().to_string();
         assert!(e.contains("tau"), "{e}");
         assert!(SacConfig::from_toml_file(&dir.path().join("none.toml")).is_err());
+    }
+
+    #[test]
+    fn n_step_rows_need_one_step_or_more_and_no_labelled_rows() {
+        let with = |edit: fn(&mut SacConfig)| {
+            let mut c = SacConfig::default();
+            edit(&mut c);
+            c.validate()
+        };
+        for n in [0, 65] {
+            let mut c = SacConfig {
+                n_step: n,
+                ..SacConfig::default()
+            };
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains("n_step"), "{e}");
+            c.n_step = 5;
+            c.validate().unwrap();
+        }
+        let e = with(|c| {
+            c.n_step = 3;
+            c.dagger_steps = 100;
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("n_step") && e.contains("dagger"), "{e}");
+        with(|c| c.n_step = 3).unwrap();
+        with(|c| c.dagger_steps = 100).unwrap_or_else(|e| panic!("dagger alone: {e}"));
     }
 }

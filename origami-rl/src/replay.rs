@@ -25,6 +25,10 @@ pub struct ReplayBuffer {
     /// 1 for a row the run's demonstrator acted (a jump-start roll-in step,
     /// `SacConfig::guide_bc_weight` clones it where the critics agree), else 0.
     guided: Vec<f32>,
+    /// Environment steps each row spans: 1 for a one-step transition, m for an n-step row
+    /// whose reward sums m discounted rewards and whose next observation is m steps on
+    /// (`SacConfig::n_step`), so that its bootstrap is discounted by `gamma^m`.
+    horizons: Vec<f32>,
 }
 
 impl ReplayBuffer {
@@ -48,6 +52,7 @@ impl ReplayBuffer {
             terminated: vec![0.0; capacity],
             labels: Vec::new(),
             guided: vec![0.0; capacity],
+            horizons: vec![1.0; capacity],
         })
     }
 
@@ -87,6 +92,22 @@ impl ReplayBuffer {
             let last = (self.pos + self.capacity - 1) % self.capacity;
             self.guided[last] = 1.0;
         }
+    }
+
+    /// Says that the transition stored last spans `steps` environment steps (an n-step row,
+    /// `SacConfig::n_step`); a row written over is one step again.
+    pub fn set_last_horizon(&mut self, steps: usize) -> Result<()> {
+        if steps == 0 || steps > u16::MAX as usize {
+            return Err(OrigamiError::invalid(format!(
+                "replay buffer: a row spans {steps} environment steps, expected 1 to {}",
+                u16::MAX
+            )));
+        }
+        if self.len > 0 {
+            let last = (self.pos + self.capacity - 1) % self.capacity;
+            self.horizons[last] = steps as f32;
+        }
+        Ok(())
     }
 
     /// Expert-labelled rows stored: the first rows of the buffer.
@@ -167,6 +188,7 @@ impl ReplayBuffer {
         self.rewards[i] = reward;
         self.terminated[i] = if terminated { 1.0 } else { 0.0 };
         self.guided[i] = 0.0;
+        self.horizons[i] = 1.0;
         if let Some(l) = label {
             self.labels.extend_from_slice(l);
         }
@@ -217,6 +239,7 @@ impl ReplayBuffer {
             &mut batch.terminated,
             &mut batch.labels,
             &mut batch.guided,
+            &mut batch.horizons,
         ] {
             v.clear();
         }
@@ -232,6 +255,7 @@ impl ReplayBuffer {
                 .extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
             batch.terminated.push(self.terminated[i]);
             batch.guided.push(self.guided[i]);
+            batch.horizons.push(self.horizons[i]);
             if row < from_head {
                 let src = if i < self.labelled() {
                     &self.labels
@@ -246,7 +270,7 @@ impl ReplayBuffer {
 
     /// The stored arrays (first `len` rows of each, the labelled rows of `labels`) and the
     /// write position, for checkpoints.
-    pub fn arrays(&self) -> [(&'static str, &[f32]); 7] {
+    pub fn arrays(&self) -> [(&'static str, &[f32]); 8] {
         let (n, o, a) = (self.len, self.obs_dim, self.act_dim);
         [
             ("obs", &self.obs[..n * o]),
@@ -256,6 +280,7 @@ impl ReplayBuffer {
             ("terminated", &self.terminated[..n]),
             ("labels", &self.labels),
             ("guided", &self.guided[..n]),
+            ("horizons", &self.horizons[..n]),
         ]
     }
 
@@ -265,9 +290,9 @@ impl ReplayBuffer {
     }
 
     /// Rebuilds the content written by [`arrays`](Self::arrays) and [`position`](Self::position);
-    /// `get` answers None for an array the checkpoint lacks (only `labels` and `guided` may
-    /// be missing: checkpoints from before they existed, whose rows are then unlabelled and
-    /// unguided).
+    /// `get` answers None for an array the checkpoint lacks (only `labels`, `guided` and
+    /// `horizons` may be missing: checkpoints from before they existed, whose rows are then
+    /// unlabelled, unguided and one step each).
     ///
     /// A buffer larger than the one saved takes its rows too (a run resumed with a larger
     /// `buffer_size`): a saved buffer that had wrapped (`pos != len`, so it was full at
@@ -340,6 +365,19 @@ impl ReplayBuffer {
         }
         self.guided[..len].copy_from_slice(&unroll(guided, 1));
         self.guided[len..].fill(0.0);
+        let horizons = get("horizons")?.unwrap_or_else(|| vec![1.0; len]);
+        if horizons.len() != len
+            || horizons
+                .iter()
+                .any(|&h| !(1.0..=f32::from(u16::MAX)).contains(&h) || h.fract() != 0.0)
+        {
+            return Err(OrigamiError::invalid(format!(
+                "replay buffer: row horizons hold {} values (whole numbers of steps from 1), expected {len}",
+                horizons.len()
+            )));
+        }
+        self.horizons[..len].copy_from_slice(&unroll(horizons, 1));
+        self.horizons[len..].fill(1.0);
         self.len = len;
         self.pos = if len == self.capacity { pos } else { len };
         Ok(grown)
@@ -357,6 +395,7 @@ mod tests {
             let x = i as f32;
             b.push(&[x, -x], &[x / 10.0], x, &[x + 1.0, -x - 1.0], i % 3 == 0)
                 .unwrap();
+            b.set_last_horizon(i % 4 + 1).unwrap();
         }
         b
     }
@@ -416,6 +455,7 @@ mod tests {
                 0.0
             };
             assert_eq!(batch.terminated[r], term);
+            assert_eq!(batch.horizons[r], (x as usize % 4 + 1) as f32);
             seen.insert(x as i32);
         }
         assert_eq!(seen.len(), 4, "every stored row is drawn");
@@ -502,6 +542,26 @@ mod tests {
             c.restore(5, 5, |k| Ok(arrays.get(k).filter(|_| k != "obs").cloned()))
                 .is_err()
         );
+        // A checkpoint from before n-step rows has no horizons: one step each.
+        c.restore(5, 5, |k| {
+            Ok(arrays.get(k).filter(|_| k != "horizons").cloned())
+        })
+        .unwrap();
+        assert_eq!(c.arrays()[7], ("horizons", &[1.0f32; 5][..]));
+        for bad in [vec![1.0, 2.0, 0.0, 1.0, 1.0], vec![1.5; 5], vec![1.0; 4]] {
+            let e = c
+                .restore(5, 5, |k| {
+                    Ok(if k == "horizons" {
+                        Some(bad.clone())
+                    } else {
+                        arrays.get(k).cloned()
+                    })
+                })
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("horizons"), "{e}");
+        }
+        assert!(c.set_last_horizon(0).is_err());
         let mut d = ReplayBuffer::new(8, 2, 1).unwrap();
         assert!(
             d.push(&[f32::NAN, 0.0], &[0.0], 0.0, &[0.0, 0.0], false)
@@ -536,6 +596,7 @@ mod tests {
             let x = i as f32;
             want.push(&[x, -x], &[x / 10.0], x, &[x + 1.0, -x - 1.0], i % 3 == 0)
                 .unwrap();
+            want.set_last_horizon(i % 4 + 1).unwrap();
         }
         assert_eq!(big, want);
         // Transition 6 goes after 5, and nothing is overwritten until 10 are held.

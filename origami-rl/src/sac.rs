@@ -45,6 +45,9 @@ pub struct Batch {
     /// Per row, 1 where the run's demonstrator acted (a roll-in step), else 0; empty means
     /// none.
     pub guided: Vec<f32>,
+    /// Per row, the environment steps it spans (`SacConfig::n_step`): its bootstrap is
+    /// discounted by `gamma^steps`; empty means one step each.
+    pub horizons: Vec<f32>,
 }
 
 /// The scalars of one update, with CleanRL's meaning.
@@ -74,20 +77,21 @@ pub fn alpha_loss_and_grad(log_alpha: f64, mean_log_pi: f64, target_entropy: f64
     (loss, loss)
 }
 
-/// The soft TD target `r + gamma (1 - terminated) (min(q1', q2') - alpha log pi')`, elementwise
-/// on `[1, B, 1]` tensors; `next_q` is `[2, B, 1]`.
+/// The soft TD target `r + discount (1 - terminated) (min(q1', q2') - alpha log pi')`,
+/// elementwise on `[1, B, 1]` tensors (`discount` is `gamma^m` for a row spanning m steps);
+/// `next_q` is `[2, B, 1]`.
 pub fn soft_td_target(
     rewards: Tensor<3>,
     terminated: Tensor<3>,
     next_q: Tensor<3>,
     next_log_pi: Tensor<3>,
     alpha: f64,
-    gamma: f64,
+    discount: Tensor<3>,
 ) -> Tensor<3> {
     let min_q = twin_min(next_q);
     let soft_v = min_q - next_log_pi.mul_scalar(alpha);
     let not_done = terminated.neg().add_scalar(1.0);
-    rewards + (not_done * soft_v).mul_scalar(gamma)
+    rewards + not_done * soft_v * discount
 }
 
 /// Numerically stable `log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u))`.
@@ -478,6 +482,14 @@ impl Sac {
         if !b.guided.is_empty() {
             self.check_rows(&b.guided, n, 1, "batch guided flag")?;
         }
+        if !b.horizons.is_empty() {
+            self.check_rows(&b.horizons, n, 1, "batch horizon")?;
+            if let Some(h) = b.horizons.iter().find(|&&h| h < 1.0) {
+                return Err(OrigamiError::invalid(format!(
+                    "batch horizon {h}: a row spans at least one environment step"
+                )));
+            }
+        }
         self.check_rows(noise, 2 * n, self.act_dim, "update noise")
     }
 
@@ -510,8 +522,21 @@ impl Sac {
             next_q,
             next_log_pi,
             alpha,
-            self.cfg.gamma,
+            self.tensor(&self.discounts(b), n, 1),
         )
+    }
+
+    /// `gamma^m` for each row spanning m environment steps (`gamma` where the batch has no
+    /// horizons).
+    fn discounts(&self, b: &Batch) -> Vec<f32> {
+        let gamma = self.cfg.gamma;
+        if b.horizons.is_empty() {
+            return vec![gamma as f32; b.len];
+        }
+        b.horizons
+            .iter()
+            .map(|&m| gamma.powf(f64::from(m)) as f32)
+            .collect()
     }
 
     /// One full SAC update (critics, actor, temperature, targets) on `batch`, with `noise`

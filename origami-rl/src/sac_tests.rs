@@ -132,9 +132,29 @@ fn td_target_on_a_hand_computed_batch() {
         &dev(),
     );
     let logp = t3(&[-1.0, 0.5, 2.0], 3, 1);
-    let y = vals(&soft_td_target(r, term, next_q, logp, 0.5, 0.9));
+    let y = vals(&soft_td_target(
+        r.clone(),
+        term.clone(),
+        next_q.clone(),
+        logp.clone(),
+        0.5,
+        t3(&[0.9; 3], 3, 1),
+    ));
     // min(5, 6) - 0.5 * -1 = 5.5 -> 1 + 0.9 * 5.5; row 2 -> 2; min(4, 2) - 0.5 * 2 = 1 -> -1 + 0.9.
     let expected = [5.95f32, 2.0, -0.1];
+    for (a, b) in y.iter().zip(expected) {
+        assert!((a - b).abs() < 1e-6, "{y:?} vs {expected:?}");
+    }
+    // n-step rows of 2, 3 and 1 steps: bootstraps discounted by 0.9^2, (none), 0.9.
+    let y = vals(&soft_td_target(
+        r,
+        term,
+        next_q,
+        logp,
+        0.5,
+        t3(&[0.81, 0.729, 0.9], 3, 1),
+    ));
+    let expected = [1.0 + 0.81 * 5.5, 2.0, -0.1];
     for (a, b) in y.iter().zip(expected) {
         assert!((a - b).abs() < 1e-6, "{y:?} vs {expected:?}");
     }
@@ -189,6 +209,7 @@ fn small_batch() -> (Batch, Vec<f32>) {
         demo_rows: 0,
         labels: Vec::new(),
         guided: Vec::new(),
+        horizons: Vec::new(),
     };
     (batch, vec![0.3, -1.1, 0.8, 0.05, -0.4, 1.3, 0.2, -0.9])
 }
@@ -252,8 +273,25 @@ fn behaviour_cloning_pulls_the_policy_onto_the_expert_labels_only_when_asked() {
 #[test]
 fn critic_target_matches_an_independent_f64_forward() {
     let (sac, cfg) = small_sac(5);
-    let (batch, noise) = small_batch();
-    let got = sac.critic_target(&batch, &noise[..4]).unwrap();
+    let (one_step, noise) = small_batch();
+    // The same rows as n-step rows of 3 and 2 steps: bootstraps discounted by gamma^3, gamma^2.
+    let n_step = Batch {
+        horizons: vec![3.0, 2.0],
+        ..one_step.clone()
+    };
+    for (batch, steps) in [(one_step, [1, 1]), (n_step, [3, 2])] {
+        critic_target_row_check(&sac, &cfg, &batch, &noise, steps);
+    }
+}
+
+fn critic_target_row_check(
+    sac: &Sac,
+    cfg: &SacConfig,
+    batch: &Batch,
+    noise: &[f32],
+    steps: [i32; 2],
+) {
+    let got = sac.critic_target(batch, &noise[..4]).unwrap();
     let st = sac.state().unwrap();
     let (scale, bias) = ([1.0, 2.0], [0.0, 2.0]);
     let alpha = cfg.alpha;
@@ -277,7 +315,7 @@ fn critic_target_matches_an_independent_f64_forward() {
             .collect();
         let bootstrap = 1.0 - f64::from(batch.terminated[row]);
         let y = f64::from(batch.rewards[row])
-            + cfg.gamma * bootstrap * (q[0].min(q[1]) - alpha * log_pi);
+            + cfg.gamma.powi(steps[row]) * bootstrap * (q[0].min(q[1]) - alpha * log_pi);
         assert!(
             (f64::from(got[row]) - y).abs() < 1e-4,
             "row {row}: {} vs {y}",
@@ -395,6 +433,7 @@ fn roll_in_rows_are_cloned_only_where_the_critics_prefer_the_expert() {
         demo_rows: 0,
         labels: Vec::new(),
         guided: (0..n).map(|i| if i < 10 { 1.0 } else { 0.0 }).collect(),
+        horizons: Vec::new(),
     };
     let noise = uniform(-1.5, 1.5, 2 * n * 2);
     let w = 5.0;

@@ -163,6 +163,7 @@ pub fn run_with_envs<E: Env>(
     let mut eval_env = make_eval_env(cfg.seed ^ EVAL_ENV_SALT)?;
     let mut collector = Collector::new(envs, cfg.seed)?;
     collector.enable_hindsight(cfg.her_future_goals)?;
+    collector.enable_n_step(cfg.n_step, cfg.gamma)?;
     let space = collector.env().action_space().clone();
     let (obs_dim, act_dim) = (collector.obs_dim(), space.dim());
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
@@ -209,10 +210,11 @@ pub fn run_with_envs<E: Env>(
             (Some((len, pos)), Some(mut arrays)) => {
                 let path = dir.join("replay.bin");
                 // Checkpoints from before expert labels have none (their demonstration rows
-                // are labelled by their own actions), and those from before roll-in marks
-                // none (their rows read as unmarked).
+                // are labelled by their own actions), those from before roll-in marks none
+                // (their rows read as unmarked), and those from before n-step rows no
+                // horizons (their rows are one step each).
                 let grown = replay.restore(len, pos, |k| match k {
-                    "labels" | "guided" => Ok(arrays.take_optional(k)),
+                    "labels" | "guided" | "horizons" => Ok(arrays.take_optional(k)),
                     _ => arrays.take(k, &path).map(Some),
                 })?;
                 if grown {
@@ -304,6 +306,7 @@ pub fn run_with_envs<E: Env>(
         // sampler then falls back to the actions taken, the same thing).
         let labels = if demo_phase {
             (cfg.her_future_goals == 0
+                && cfg.n_step == 1
                 && replay.labelled() == replay.len()
                 && replay.len() + n <= replay.capacity())
             .then_some(&actions[..])
@@ -327,7 +330,8 @@ pub fn run_with_envs<E: Env>(
         }
         if progress.step >= cfg.learning_starts {
             let due = (progress.step - cfg.learning_starts) / cfg.env_steps_per_update;
-            while sac.updates() < due {
+            // n-step rows arrive when their episode ends: no update before the first.
+            while sac.updates() < due && !replay.is_empty() {
                 replay.sample_mixed_into(
                     cfg.batch_size,
                     progress.demo_transitions as usize,

@@ -99,6 +99,22 @@ fn a_run_with_hindsight_goals_resumes_as_if_never_stopped() {
 }
 
 #[test]
+fn a_run_of_n_step_rows_resumes_as_if_never_stopped() {
+    // n-step rows are stored when their episode ends, so the rows of the episodes under way
+    // at the checkpoint come from the replayed episode, alone and with hindsight copies.
+    for her_future_goals in [0, 2] {
+        check_resume(
+            SacConfig {
+                n_step: 3,
+                her_future_goals,
+                ..resume_config()
+            },
+            45,
+        );
+    }
+}
+
+#[test]
 fn a_run_with_jump_start_roll_ins_resumes_as_if_never_stopped() {
     // Roll-in lengths follow from the episode's seed and the run's step, and the
     // demonstrator is memoryless, so nothing beyond the usual checkpoint is needed.
