@@ -183,22 +183,35 @@ impl EpisodeRows {
     /// [`n_step_window`]).
     fn store_n_step(&self, n: usize, gamma: f64, replay: &mut ReplayBuffer) -> Result<()> {
         let len = self.rewards.len();
-        let (o, a) = (self.obs.len() / len.max(1), self.actions.len() / len.max(1));
+        let o = self.obs.len() / len.max(1);
         for t in 0..len {
-            let (reward, m, terminated) =
-                n_step_window(t, len, n, gamma, |j| (self.rewards[j], self.terminated[j]));
-            let last = t + m - 1;
-            replay.push(
+            let window = n_step_window(t, len, n, gamma, |j| (self.rewards[j], self.terminated[j]));
+            let last = t + window.1 - 1;
+            let (obs, next) = (
                 &self.obs[t * o..(t + 1) * o],
-                &self.actions[t * a..(t + 1) * a],
-                reward as f32,
                 &self.next_obs[last * o..(last + 1) * o],
-                terminated,
-            )?;
-            replay.set_last_horizon(m)?;
-            if self.guided[t] {
-                replay.mark_last_guided();
-            }
+            );
+            self.store_row(t, obs, window, next, replay)?;
+        }
+        Ok(())
+    }
+
+    /// Stores transition `t`'s action as a row from `obs` to `next` with the (reward, steps,
+    /// terminated) of its [`n_step_window`], marked guided where step t was.
+    fn store_row(
+        &self,
+        t: usize,
+        obs: &[f32],
+        (reward, steps, terminated): (f64, usize, bool),
+        next: &[f32],
+        replay: &mut ReplayBuffer,
+    ) -> Result<()> {
+        let a = self.actions.len() / self.guided.len().max(1);
+        let action = &self.actions[t * a..(t + 1) * a];
+        replay.push(obs, action, reward as f32, next, terminated)?;
+        replay.set_last_horizon(steps)?;
+        if self.guided[t] {
+            replay.mark_last_guided();
         }
         Ok(())
     }
@@ -216,11 +229,7 @@ impl Hindsight {
         replay: &mut ReplayBuffer,
     ) -> Result<()> {
         let len = rows.rest.len();
-        let (o, a, g) = (
-            rows.obs.len() / len.max(1),
-            rows.actions.len() / len.max(1),
-            rows.goal_dim,
-        );
+        let (o, g) = (rows.obs.len() / len.max(1), rows.goal_dim);
         let slot = self.goal.goal_slot();
         if len > 0 && slot.0 + slot.1 > o {
             return Err(OrigamiError::invalid(format!(
@@ -239,7 +248,7 @@ impl Hindsight {
                     &rows.achieved[f * g..(f + 1) * g],
                     &mut asked,
                 );
-                let (reward, m, terminated) = n_step_window(t, len, n, gamma, |j| {
+                let window = n_step_window(t, len, n, gamma, |j| {
                     let (task, success) = self
                         .goal
                         .compute_reward(&rows.achieved[j * g..(j + 1) * g], &asked);
@@ -248,24 +257,14 @@ impl Hindsight {
                         success && self.goal.terminates_on_success(),
                     )
                 });
-                let last = t + m - 1;
+                let last = t + window.1 - 1;
                 obs.clear();
                 obs.extend_from_slice(&rows.obs[t * o..(t + 1) * o]);
                 relabel_observation(&mut obs, future, slot, self.goal.goal_angles());
                 next.clear();
                 next.extend_from_slice(&rows.next_obs[last * o..(last + 1) * o]);
                 relabel_observation(&mut next, future, slot, self.goal.goal_angles());
-                replay.push(
-                    &obs,
-                    &rows.actions[t * a..(t + 1) * a],
-                    reward as f32,
-                    &next,
-                    terminated,
-                )?;
-                replay.set_last_horizon(m)?;
-                if rows.guided[t] {
-                    replay.mark_last_guided();
-                }
+                rows.store_row(t, &obs, window, &next, replay)?;
             }
         }
         Ok(())
