@@ -601,6 +601,18 @@ mod tests {
         v.chunks(width).map(<[f32]>::to_vec).collect()
     }
 
+    /// The step f >= t whose reached position `reached[f]` copy row `r` of transition t asks
+    /// for: its goal slot holds g' - p_t with p_t the transition's own position.
+    fn asked_step(obs: &[Vec<f32>], r: usize, t: usize, reached: &[[f32; 2]]) -> usize {
+        let p_t = [obs[t][2], obs[t][3]];
+        (t..reached.len())
+            .find(|&f| {
+                (obs[r][0] - (reached[f][0] - p_t[0])).abs() < 1e-6
+                    && (obs[r][1] - (reached[f][1] - p_t[1])).abs() < 1e-6
+            })
+            .unwrap_or_else(|| panic!("row {r}: goal {:?} is no later position", &obs[r][..2]))
+    }
+
     fn one_episode(k: usize) -> ReplayBuffer {
         let mut c = Collector::new(vec![point_mass(8).unwrap()], 11).unwrap();
         c.enable_hindsight(k).unwrap();
@@ -671,13 +683,7 @@ mod tests {
             );
             assert_eq!(next[r][2..], next[t][2..]);
             // The goal slot asks for some p_f with f >= t + 1: g' - p_t.
-            let p_t = [obs[t][2], obs[t][3]];
-            let f = (t..8)
-                .find(|&f| {
-                    (obs[r][0] - (reached[f][0] - p_t[0])).abs() < 1e-6
-                        && (obs[r][1] - (reached[f][1] - p_t[1])).abs() < 1e-6
-                })
-                .unwrap_or_else(|| panic!("row {r}: goal {:?} is no later position", &obs[r][..2]));
+            let f = asked_step(&obs, r, t, &reached);
             let g = reached[f];
             let p = reached[t];
             assert!((next[r][0] - (g[0] - p[0])).abs() < 1e-6);
@@ -806,13 +812,7 @@ mod tests {
         let mut short = 0;
         for r in 8..replay.len() {
             let t = (r - 8) / k;
-            let p_t = [obs[t][2], obs[t][3]];
-            let f = (t..8)
-                .find(|&f| {
-                    (obs[r][0] - (reached[f][0] - p_t[0])).abs() < 1e-6
-                        && (obs[r][1] - (reached[f][1] - p_t[1])).abs() < 1e-6
-                })
-                .unwrap_or_else(|| panic!("row {r}: goal {:?} is no later position", &obs[r][..2]));
+            let f = asked_step(&obs, r, t, &reached);
             let g = reached[f];
             // Scored at each step j from t against g, until success (terminal) or n steps.
             let (mut want, mut m, mut success) = (0.0, 0, false);
