@@ -146,36 +146,36 @@ impl EpisodeRows {
         guided: bool,
         goal: Option<&dyn GoalRelabel>,
     ) -> Result<()> {
+        // The goal states are checked before anything is kept, so a refused step leaves
+        // the episode as it was.
+        if let Some(relabel) = goal {
+            let goal = step.info.goal.as_ref().ok_or_else(|| {
+                OrigamiError::Env(
+                    "hindsight relabelling: a step's info has no goal state (the environment offers relabelling but did not report one)".into(),
+                )
+            })?;
+            if self.rest.is_empty() {
+                self.goal_dim = goal.achieved.len();
+            }
+            if goal.achieved.len() != self.goal_dim || goal.desired.len() != self.goal_dim {
+                return Err(OrigamiError::Env(format!(
+                    "hindsight relabelling: goal states of {} / {} values where the episode began with {}",
+                    goal.achieved.len(),
+                    goal.desired.len(),
+                    self.goal_dim
+                )));
+            }
+            let (task, _) = relabel.compute_reward(&goal.achieved, &goal.desired);
+            self.rest.push(step.reward - task);
+            self.achieved.extend_from_slice(&goal.achieved);
+            self.desired.extend_from_slice(&goal.desired);
+        }
         self.obs.extend_from_slice(obs);
         self.actions.extend_from_slice(action);
         self.next_obs.extend_from_slice(next_obs);
         self.rewards.push(step.reward);
         self.terminated.push(step.terminated);
         self.guided.push(guided);
-        let Some(relabel) = goal else {
-            return Ok(());
-        };
-        let goal = step.info.goal.as_ref().ok_or_else(|| {
-            OrigamiError::Env(
-                "hindsight relabelling: a step's info has no goal state (the environment offers relabelling but did not report one)".into(),
-            )
-        })?;
-        let rows = self;
-        if rows.rest.is_empty() {
-            rows.goal_dim = goal.achieved.len();
-        }
-        if goal.achieved.len() != rows.goal_dim || goal.desired.len() != rows.goal_dim {
-            return Err(OrigamiError::Env(format!(
-                "hindsight relabelling: goal states of {} / {} values where the episode began with {}",
-                goal.achieved.len(),
-                goal.desired.len(),
-                rows.goal_dim
-            )));
-        }
-        let (task, _) = relabel.compute_reward(&goal.achieved, &goal.desired);
-        rows.rest.push(step.reward - task);
-        rows.achieved.extend_from_slice(&goal.achieved);
-        rows.desired.extend_from_slice(&goal.desired);
         Ok(())
     }
 
@@ -336,6 +336,7 @@ impl<E: Env> Collector<E> {
     pub fn enable_hindsight(&mut self, k: usize) -> Result<()> {
         if k == 0 {
             self.hindsight = None;
+            self.keep_episodes();
             return Ok(());
         }
         let goal = self.envs[0].goal_relabel().ok_or_else(|| {
