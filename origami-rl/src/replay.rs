@@ -297,7 +297,7 @@ impl ReplayBuffer {
     /// A buffer larger than the one saved takes its rows too (a run resumed with a larger
     /// `buffer_size`): a saved buffer that had wrapped (`pos != len`, so it was full at
     /// capacity `len`) is unrolled oldest first, so that the new rows follow the newest.
-    /// Answers whether it did so.
+    /// Answers whether it did so. A refused checkpoint leaves the buffer as it was.
     pub fn restore(
         &mut self,
         len: usize,
@@ -330,32 +330,6 @@ impl ReplayBuffer {
                 "replay buffer: a wrapped buffer with expert-labelled rows cannot grow (the labels cover the first rows)",
             ));
         }
-        let unroll = |mut v: Vec<f32>, width: usize| {
-            if grown {
-                v.rotate_left(pos * width);
-            }
-            v
-        };
-        for (name, dst, width) in [
-            ("obs", &mut self.obs, o),
-            ("actions", &mut self.actions, a),
-            ("rewards", &mut self.rewards, 1),
-            ("next_obs", &mut self.next_obs, o),
-            ("terminated", &mut self.terminated, 1),
-        ] {
-            let v = get(name)?.ok_or_else(|| {
-                OrigamiError::invalid(format!("replay buffer: array {name} missing"))
-            })?;
-            if v.len() != len * width {
-                return Err(OrigamiError::invalid(format!(
-                    "replay buffer: array {name} holds {} values, expected {}",
-                    v.len(),
-                    len * width
-                )));
-            }
-            dst[..v.len()].copy_from_slice(&unroll(v, width));
-        }
-        self.labels = labels;
         let guided = get("guided")?.unwrap_or_else(|| vec![0.0; len]);
         if guided.len() != len || guided.iter().any(|&g| g != 0.0 && g != 1.0) {
             return Err(OrigamiError::invalid(format!(
@@ -363,8 +337,6 @@ impl ReplayBuffer {
                 guided.len()
             )));
         }
-        self.guided[..len].copy_from_slice(&unroll(guided, 1));
-        self.guided[len..].fill(0.0);
         let horizons = get("horizons")?.unwrap_or_else(|| vec![1.0; len]);
         if horizons.len() != len
             || horizons
@@ -376,6 +348,48 @@ impl ReplayBuffer {
                 horizons.len()
             )));
         }
+        // Every array is read and checked before any is copied, so a bad checkpoint leaves
+        // this buffer as it was.
+        let mut main = Vec::with_capacity(5);
+        for (name, width) in [
+            ("obs", o),
+            ("actions", a),
+            ("rewards", 1),
+            ("next_obs", o),
+            ("terminated", 1),
+        ] {
+            let v = get(name)?.ok_or_else(|| {
+                OrigamiError::invalid(format!("replay buffer: array {name} missing"))
+            })?;
+            if v.len() != len * width {
+                return Err(OrigamiError::invalid(format!(
+                    "replay buffer: array {name} holds {} values, expected {}",
+                    v.len(),
+                    len * width
+                )));
+            }
+            main.push((v, width));
+        }
+        let unroll = |mut v: Vec<f32>, width: usize| {
+            if grown {
+                v.rotate_left(pos * width);
+            }
+            v
+        };
+        let dsts = [
+            &mut self.obs,
+            &mut self.actions,
+            &mut self.rewards,
+            &mut self.next_obs,
+            &mut self.terminated,
+        ];
+        for (dst, (v, width)) in dsts.into_iter().zip(main) {
+            let n = v.len();
+            dst[..n].copy_from_slice(&unroll(v, width));
+        }
+        self.labels = labels;
+        self.guided[..len].copy_from_slice(&unroll(guided, 1));
+        self.guided[len..].fill(0.0);
         self.horizons[..len].copy_from_slice(&unroll(horizons, 1));
         self.horizons[len..].fill(1.0);
         self.len = len;
@@ -561,6 +575,30 @@ mod tests {
                 .to_string();
             assert!(e.contains("horizons"), "{e}");
         }
+        // A refused checkpoint leaves the buffer as it was, even when the bad array comes
+        // after arrays that were fine: here 3 rows whose last array is too short.
+        let before = c.clone();
+        let short = filled(8, 3);
+        let short: std::collections::BTreeMap<&str, Vec<f32>> = short
+            .arrays()
+            .iter()
+            .map(|(k, v)| (*k, v.to_vec()))
+            .collect();
+        let e = c
+            .restore(3, 3, |k| {
+                // Values unlike c's rows, so that a copy before the refusal would show.
+                Ok(short.get(k).map(|v| match k {
+                    "terminated" => v[..2].to_vec(),
+                    "obs" | "actions" | "rewards" | "next_obs" => {
+                        v.iter().map(|x| x + 100.0).collect()
+                    }
+                    _ => v.clone(),
+                }))
+            })
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("terminated"), "{e}");
+        assert_eq!(c, before);
         assert!(c.set_last_horizon(0).is_err());
         let mut d = ReplayBuffer::new(8, 2, 1).unwrap();
         assert!(
