@@ -1,6 +1,7 @@
 //! The simulated tasks as the training, evaluation and rendering binaries build them: one
 //! place that turns a task name and an observation mode into an environment.
 
+use crate::train_cli::RunDefaults;
 use origami_core::env::Env;
 use origami_core::{OrigamiError, Result};
 use origami_rl::{Demonstrator, Sac, SacConfig};
@@ -176,8 +177,8 @@ impl Demonstrator<SimEnv> for ScriptedDemonstrator {
     }
 }
 
-/// The SAC defaults of `ruler_sac` and `knife_sac`: a budget that ends within 30 minutes on
-/// a 2-core laptop. The update is the bottleneck (88 per second on one quiet core here, about
+/// The SAC budget of `knife_sac` (and the base of `ruler_sac`'s): within 30 minutes on a
+/// 2-core laptop. The update is the bottleneck (88 per second on one quiet core here, about
 /// 50 under load): 500k environment steps at one update per 8 steps are 62.5k updates, 12 to
 /// 21 minutes, plus the environment steps and the evaluations.
 pub fn sac_defaults() -> SacConfig {
@@ -185,6 +186,42 @@ pub fn sac_defaults() -> SacConfig {
         total_steps: 500_000,
         env_steps_per_update: 8,
         ..SacConfig::default()
+    }
+}
+
+/// `knife_sac`'s defaults: the paper's environment on [`sac_defaults`].
+pub fn knife_defaults() -> RunDefaults {
+    RunDefaults::paper(sac_defaults())
+}
+
+/// `ruler_sac`'s defaults, the project's main job: the ruler recipe of the README ("The
+/// ruler"), on which the paper's environment never solves an episode within this budget.
+/// The sparse reward (-1 per unsolved step) with 4 hindsight goals per step that keep the
+/// root at its target, 3-step returns, the root's displacement observed, the root at one
+/// pose, and jump-start roll-ins by the memoryless expert paced by success (a cap of 250
+/// steps that falls by 25 whenever a third of 100 training episodes succeed). The budget is
+/// [`sac_defaults`]'s (one update per 8 environment steps, not the README runs' 2); the
+/// buffer holds all of its rows (5 per environment step); 20-episode evaluations every 50k
+/// steps (every 25k in the README runs) to keep the run within its 30 minutes.
+pub fn ruler_defaults() -> RunDefaults {
+    let sac = SacConfig {
+        eval_interval: 50_000,
+        eval_episodes: 20,
+        checkpoint_interval: 50_000,
+        guide_horizon: 250,
+        guide_steps: 5_000_000,
+        guide_success: 0.33,
+        her_future_goals: 4,
+        buffer_size: 2_500_000,
+        n_step: 3,
+        ..sac_defaults()
+    };
+    RunDefaults {
+        sac,
+        reward: TrainingReward::Sparse,
+        placement: PlacementKind::Fixed,
+        root_pose: true,
+        hindsight_keep_root: true,
     }
 }
 

@@ -44,8 +44,12 @@ fn setup_with(flags: &[&str]) -> Setup {
     let cfg = dir.path().join("small.toml");
     std::fs::write(&cfg, SMALL).unwrap();
     let policy = dir.path().join("run");
+    // The paper's environment, not the main job's recipe, whose root displacement needs a
+    // hand-eye calibration on the real arm path.
     let out = Command::new(env!("CARGO_BIN_EXE_ruler_sac"))
         .args(flags)
+        .args(["--root-pose=false", "--hindsight-keep-root=false"])
+        .args(["--reward", "paper", "--placement", "random"])
         .args(["--steps", "400", "--config"])
         .arg(&cfg)
         .arg("--out")

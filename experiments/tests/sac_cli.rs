@@ -73,11 +73,26 @@ fn ruler_sac_trains_resumes_and_its_policy_evaluates() {
     assert_eq!(s["task"], "ruler");
     assert_eq!(s["config"]["seed"], 3);
 
+    // The main job's recipe by default: the sparse reward, the root at one pose and its
+    // displacement observed, hindsight goals that keep it at its target, 3-step returns.
+    let run_json = json(&run_dir.join("run.json"));
+    for (key, want) in [
+        ("training_reward", serde_json::json!("sparse")),
+        ("placement", serde_json::json!("fixed")),
+        ("root_pose_obs", serde_json::json!(true)),
+        ("hindsight_keep_root", serde_json::json!(true)),
+    ] {
+        assert_eq!(run_json["extra"][key], want, "extra.{key}");
+    }
+    assert_eq!(s["config"]["n_step"], 3);
+    assert_eq!(s["config"]["her_future_goals"], 4);
+
     // Raise the budget and continue the same run from its checkpoint; evaluate rebuilds
-    // the observation it was trained on (with the links: 12 values more).
+    // the observation it was trained on (23 values of the paper's, 3 of the root's
+    // displacement, 12 of the links).
     run(bin, &["--steps", "2000", "--resume", r]);
     assert_eq!(json(&run_dir.join("summary.json"))["steps"], 2000);
-    assert_eq!(json(&run_dir.join("run.json"))["obs_dim"], 35);
+    assert_eq!(json(&run_dir.join("run.json"))["obs_dim"], 38);
 
     let out = run(
         env!("CARGO_BIN_EXE_evaluate"),

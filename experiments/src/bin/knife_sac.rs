@@ -2,7 +2,7 @@
 //! (FORMATS.md §6).
 
 use clap::{Parser, ValueEnum};
-use experiments::tasks::{ScriptedDemonstrator, make_env_with, sac_defaults};
+use experiments::tasks::{ScriptedDemonstrator, knife_defaults, make_env_with};
 use experiments::train_cli::{TrainArgs, exit_code, train_main};
 use origami_sim::Task;
 
@@ -44,7 +44,7 @@ fn main() {
         train_main(
             &cli.train,
             task.name(),
-            sac_defaults(),
+            &knife_defaults(),
             |opts| make_env_with(task, obs.name(), opts),
             Some(&mut expert),
         )

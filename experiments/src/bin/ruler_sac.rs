@@ -2,7 +2,7 @@
 //! job; FORMATS.md §6). Prints the final table and writes `summary.json` in the run directory.
 
 use clap::Parser;
-use experiments::tasks::{ScriptedDemonstrator, make_env_with, sac_defaults};
+use experiments::tasks::{ScriptedDemonstrator, make_env_with, ruler_defaults};
 use experiments::train_cli::{TrainArgs, exit_code, train_main};
 use origami_sim::Task;
 
@@ -25,7 +25,7 @@ fn main() {
         train_main(
             &cli.train,
             Task::Ruler.name(),
-            sac_defaults(),
+            &ruler_defaults(),
             |opts| make_env_with(Task::Ruler, obs.name(), opts),
             Some(&mut expert),
         )

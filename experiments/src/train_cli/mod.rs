@@ -76,26 +76,28 @@ pub struct TrainArgs {
     #[arg(long, value_name = "G")]
     pub shaping_gamma: Option<f64>,
     /// Observe the root's planar displacement (dx, dy, dyaw) from its target besides the
-    /// paper's observation (origami-sim's `EnvConfig::root_pose_obs`; ours) [default: off;
-    /// with --resume, the run's own].
-    #[arg(long)]
-    pub root_pose: bool,
+    /// paper's observation (origami-sim's `EnvConfig::root_pose_obs`; ours); `--root-pose=false`
+    /// turns it off [default: the binary's (ruler_sac: on, knife_sac: off); with --resume, the
+    /// run's own].
+    #[arg(long, num_args = 0..=1, require_equals = true, default_missing_value = "true", value_name = "BOOL")]
+    pub root_pose: Option<bool>,
     /// Observe every link's centre of mass relative to the fingertip and its heading
     /// (origami-sim's `EnvConfig::link_obs`; ours; gt and origami, not keypoints) [default: off;
     /// with --resume, the run's own].
-    #[arg(long)]
-    pub link_obs: bool,
+    #[arg(long, num_args = 0..=1, require_equals = true, default_missing_value = "true", value_name = "BOOL")]
+    pub link_obs: Option<bool>,
     /// Hindsight goals ask for a later step's joint positions with the root kept at the
     /// episode's own target, the task's form, instead of the root where it then lay
     /// (origami-sim's `EnvConfig::hindsight_keep_root`; ours; needs `her_future_goals` > 0
-    /// to matter) [default: off; with --resume, the run's own].
-    #[arg(long)]
-    pub hindsight_keep_root: bool,
+    /// to matter); `=false` turns it off [default: the binary's (ruler_sac: on, knife_sac:
+    /// off); with --resume, the run's own].
+    #[arg(long, num_args = 0..=1, require_equals = true, default_missing_value = "true", value_name = "BOOL")]
+    pub hindsight_keep_root: Option<bool>,
     /// The reward learnt from: `paper` (§IV-A-c), `links` (ours: minus the sum of every
     /// link's centre-of-mass distance from its target, plus the success bonus; the knives'
     /// paper reward, for the ruler too) or `sparse` (ours: -1 per unsolved step, 0 solved)
-    /// [default: paper; with --resume, the run's own].
-    /// Evaluations always score the paper's reward.
+    /// [default: the binary's (ruler_sac: sparse, knife_sac: paper); with --resume, the run's
+    /// own]. Evaluations always score the paper's reward.
     #[arg(long, value_name = "paper|links|sparse", value_parser = parse_reward)]
     pub reward: Option<TrainingReward>,
     /// Share of training episodes whose goal lies near their start, each joint within 0.05
@@ -106,7 +108,8 @@ pub struct TrainArgs {
     pub near_goals: Option<f64>,
     /// Where the object's root lies on each reset: `random` (anywhere in reach, any heading;
     /// ours) or `fixed` (always one pose, the paper's setting, whose observation has no
-    /// object location to find it by) [default: random; with --resume, the run's own].
+    /// object location to find it by) [default: the binary's (ruler_sac: fixed, knife_sac:
+    /// random); with --resume, the run's own].
     /// Evaluations, and `evaluate`, keep the run's.
     #[arg(long, value_name = "random|fixed")]
     pub placement: Option<PlacementKind>,
@@ -155,7 +158,50 @@ fn parse_reward(s: &str) -> std::result::Result<TrainingReward, String> {
     TrainingReward::parse(s).map_err(|e| e.to_string())
 }
 
+/// What a new run of one binary takes where its flags and `--config` file are silent: the
+/// binary's recipe. A resumed run keeps its own instead.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunDefaults {
+    /// The SAC config under the `--config` file.
+    pub sac: SacConfig,
+    /// `--reward`.
+    pub reward: TrainingReward,
+    /// `--placement`.
+    pub placement: PlacementKind,
+    /// `--root-pose`.
+    pub root_pose: bool,
+    /// `--hindsight-keep-root`.
+    pub hindsight_keep_root: bool,
+}
+
+impl RunDefaults {
+    /// The paper's environment (its reward, the root anywhere in reach, no added
+    /// observations) under `sac`.
+    pub fn paper(sac: SacConfig) -> Self {
+        Self {
+            sac,
+            reward: TrainingReward::Paper,
+            placement: PlacementKind::Random,
+            root_pose: false,
+            hindsight_keep_root: false,
+        }
+    }
+}
+
 impl TrainArgs {
+    /// These flags with `d`'s values where a new run's flags are silent; a resumed run's
+    /// flags are left as given, since it keeps its own.
+    pub fn with_defaults(&self, d: &RunDefaults) -> Self {
+        let mut a = self.clone();
+        if a.resume.is_none() {
+            a.reward = a.reward.or(Some(d.reward));
+            a.placement = a.placement.or(Some(d.placement));
+            a.root_pose = a.root_pose.or(Some(d.root_pose));
+            a.hindsight_keep_root = a.hindsight_keep_root.or(Some(d.hindsight_keep_root));
+        }
+        a
+    }
+
     /// The run's config: `defaults`, then the `--config` file, then the flags.
     pub fn resolve_config(&self, defaults: SacConfig) -> Result<SacConfig> {
         let mut cfg = match &self.config {
@@ -364,21 +410,25 @@ impl TrainArgs {
         )
     }
 
-    /// A part of the environment switched on by `flag` (`given`): the flag for a new run;
-    /// the run's `extra.KEY` on resume, which the flag may repeat but not add (the run
-    /// `lacks`, said of it, why not).
-    fn kept_switch(&self, given: bool, key: &str, flag: &str, lacks: &str) -> Result<bool> {
+    /// A part of the environment switched on by `flag` (`given`): the flag for a new run
+    /// (off when not given); the run's `extra.KEY` on resume, which the flag may repeat but
+    /// not change (the run `lacks`, said of it, why it cannot be added).
+    fn kept_switch(&self, given: Option<bool>, key: &str, flag: &str, lacks: &str) -> Result<bool> {
         let Some(run) = self.resumed_run()? else {
-            return Ok(given);
+            return Ok(given.unwrap_or(false));
         };
         let saved = run.flag(key)?;
-        if given && !saved {
-            return Err(OrigamiError::invalid(format!(
+        match given {
+            Some(true) if !saved => Err(OrigamiError::invalid(format!(
                 "{flag} cannot resume {}: that run {lacks}",
                 run.dir.display()
-            )));
+            ))),
+            Some(false) if saved => Err(OrigamiError::invalid(format!(
+                "{flag}=false cannot resume {}: that run was trained with {flag}",
+                run.dir.display()
+            ))),
+            _ => Ok(saved),
         }
-        Ok(saved)
     }
 
     /// The training reward of the run: `--reward`, else (with `--resume`) the run's own
@@ -582,17 +632,18 @@ impl SavedRun {
 }
 
 /// Trains on `task` with environments from `make_env`, given the run's
-/// [`TrainArgs::env_options`] for the training environments and their
+/// [`TrainArgs::env_options`] (flags left out take `defaults`) for the training environments and their
 /// [`EnvOptions::evaluated`] for the evaluation one (see [`origami_rl::run_with_envs`]),
 /// printing the final table on stdout; `summary.json` lands in the run directory.
 pub fn train_main<E: Env, F: Fn(EnvOptions) -> Result<E>>(
     args: &TrainArgs,
     task: &str,
-    defaults: SacConfig,
+    defaults: &RunDefaults,
     make_env: F,
     demonstrator: Option<&mut dyn Demonstrator<E>>,
 ) -> Result<Summary> {
-    let cfg = args.run_config(defaults)?;
+    let args = &args.with_defaults(defaults);
+    let cfg = args.run_config(defaults.sac.clone())?;
     let obs = args.obs_mode()?;
     let dir = args.run_dir(task, obs, cfg.seed);
     let env = args.env_options()?;

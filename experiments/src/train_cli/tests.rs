@@ -146,7 +146,7 @@ fn train_main_writes_a_run_that_evaluate_and_plot_curves_read() {
         let s = train_main(
             &args,
             "point-mass",
-            SacConfig::default(),
+            &RunDefaults::paper(SacConfig::default()),
             |_| point_mass(40),
             None,
         )
@@ -294,6 +294,9 @@ fn a_resumed_run_keeps_its_root_pose_link_observations_and_hindsight_root() {
         let on = |args: &[&str]| switch(&parse(args));
         assert!(!on(&[]).unwrap());
         assert!(on(&[flag]).unwrap());
+        assert!(on(&[&format!("{flag}=true")]).unwrap());
+        assert!(!on(&[&format!("{flag}=false")]).unwrap());
+        assert!(TrainCmd::try_parse_from(["x", &format!("{flag}=maybe")]).is_err());
         // Runs from before the flag did not observe it; a flag cannot widen their networks.
         run.save(r#"{"extra": {"obs": "gt"}}"#);
         assert!(!on(&["--resume", r]).unwrap());
@@ -313,6 +316,10 @@ fn a_resumed_run_keeps_its_root_pose_link_observations_and_hindsight_root() {
         );
         assert_eq!(opts.shaping.weight, 50.0);
         assert!(on(&["--resume", r, flag]).unwrap());
+        // Nor can `=false` take it out of a run trained with it.
+        let off = format!("{flag}=false");
+        let e = on(&["--resume", r, &off]).unwrap_err();
+        assert!(e.is_bad_input() && e.to_string().contains(&off), "{e}");
         run.save(&format!(r#"{{"extra": {{"obs": "gt", "{key}": "yes"}}}}"#));
         let e = on(&["--resume", r]).unwrap_err();
         assert!(e.to_string().contains(&format!("extra.{key}")), "{e}");
@@ -506,4 +513,77 @@ fn a_resumed_run_keeps_its_scripted_expert() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("extra.demo_policy"), "{e}");
+}
+
+#[test]
+fn the_main_jobs_defaults_are_the_readmes_ruler_recipe_and_flags_still_override_them() {
+    use crate::tasks::{knife_defaults, ruler_defaults, sac_defaults};
+    use origami_sim::{PlacementKind, TrainingReward};
+    let ruler = ruler_defaults();
+    // The recipe file of the README's ruler runs, under the main job's budget.
+    let results = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/results");
+    let recipe = results.join("ruler-guide/ruler-her-paced33-b5m-n3.toml");
+    let file = parse(&["--config", recipe.to_str().unwrap()])
+        .resolve_config(sac_defaults())
+        .unwrap();
+    assert_eq!(
+        ruler.sac,
+        SacConfig {
+            env_steps_per_update: sac_defaults().env_steps_per_update,
+            buffer_size: 5 * sac_defaults().total_steps as usize,
+            eval_interval: 50_000,
+            ..file
+        }
+    );
+    ruler.sac.validate().unwrap();
+    // The README's way back to the paper's SAC under the main job's budget.
+    let paper_toml = results.join("ruler-main/paper.toml");
+    let paper_sac = parse(&["--config", paper_toml.to_str().unwrap()])
+        .resolve_config(ruler.sac.clone())
+        .unwrap();
+    assert_eq!(paper_sac, sac_defaults());
+    let opts = parse(&[]).with_defaults(&ruler).env_options().unwrap();
+    assert_eq!(
+        (
+            opts.reward,
+            opts.placement,
+            opts.root_pose_obs,
+            opts.hindsight_keep_root,
+            opts.link_obs
+        ),
+        (
+            TrainingReward::Sparse,
+            PlacementKind::Fixed,
+            true,
+            true,
+            false
+        )
+    );
+    // Each can be set back to the paper's environment.
+    let paper = parse(&[
+        "--reward",
+        "paper",
+        "--placement",
+        "random",
+        "--root-pose=false",
+        "--hindsight-keep-root=false",
+    ])
+    .with_defaults(&ruler)
+    .env_options()
+    .unwrap();
+    let knife = parse(&[])
+        .with_defaults(&knife_defaults())
+        .env_options()
+        .unwrap();
+    assert_eq!(paper, knife);
+    assert_eq!(knife.reward, TrainingReward::Paper);
+    assert_eq!(knife_defaults().sac, sac_defaults());
+    // A resumed run keeps its own, not the binary's: one from before the flags had none.
+    let run = RunDir::new();
+    run.save(r#"{"extra": {"obs": "gt"}}"#);
+    let resumed = parse(&["--resume", run.arg()])
+        .with_defaults(&ruler)
+        .env_options()
+        .unwrap();
+    assert_eq!(resumed, knife);
 }
