@@ -8,9 +8,10 @@
 #   bash scripts/sweep.sh knife-a 150000            # gt and origami, seeds 1 2 3
 #   SEEDS="1 2" OBS="gt" SHAPING=2 bash scripts/sweep.sh ruler 300000
 #   CONFIG=my.toml bash scripts/sweep.sh knife-a 300000   # SacConfig keys for new runs
-#   EXTRA="--root-pose --hindsight-keep-root --placement fixed --reward sparse" \
-#     CONFIG=docs/results/ruler-guide/ruler-her-paced33.toml SEEDS="2 3" bash scripts/sweep.sh ruler 700000
+#   CONFIG=docs/results/ruler-guide/ruler-her-paced33-b5m-n3.toml SEEDS="2 3" bash scripts/sweep.sh ruler 1000000
 #
+# New ruler runs take ruler_sac's defaults, the README's ruler recipe (sparse reward, fixed
+# root, root pose, hindsight goals keeping the root); CONFIG gives the README runs' SacConfig.
 # EXTRA: more flags for new runs (a resumed run keeps its own). Each run, once at its budget,
 # is evaluated as the README's tables are (evaluate DIR --episodes 100 --seed 0), into
 # DIR.evaluate-STEPS.json, and the closing table is of those evaluations.
