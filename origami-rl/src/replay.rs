@@ -350,14 +350,16 @@ impl ReplayBuffer {
         }
         // Every array is read and checked before any is copied, so a bad checkpoint leaves
         // this buffer as it was.
-        let mut main = Vec::with_capacity(5);
-        for (name, width) in [
-            ("obs", o),
-            ("actions", a),
-            ("rewards", 1),
-            ("next_obs", o),
-            ("terminated", 1),
-        ] {
+        type Column = fn(&mut ReplayBuffer) -> &mut Vec<f32>;
+        let columns: [(&str, usize, Column); 5] = [
+            ("obs", o, |b| &mut b.obs),
+            ("actions", a, |b| &mut b.actions),
+            ("rewards", 1, |b| &mut b.rewards),
+            ("next_obs", o, |b| &mut b.next_obs),
+            ("terminated", 1, |b| &mut b.terminated),
+        ];
+        let mut read = Vec::with_capacity(columns.len());
+        for (name, width, _) in columns {
             let v = get(name)?.ok_or_else(|| {
                 OrigamiError::invalid(format!("replay buffer: array {name} missing"))
             })?;
@@ -368,7 +370,7 @@ impl ReplayBuffer {
                     len * width
                 )));
             }
-            main.push((v, width));
+            read.push(v);
         }
         let unroll = |mut v: Vec<f32>, width: usize| {
             if grown {
@@ -376,16 +378,9 @@ impl ReplayBuffer {
             }
             v
         };
-        let dsts = [
-            &mut self.obs,
-            &mut self.actions,
-            &mut self.rewards,
-            &mut self.next_obs,
-            &mut self.terminated,
-        ];
-        for (dst, (v, width)) in dsts.into_iter().zip(main) {
+        for ((_, width, column), v) in columns.into_iter().zip(read) {
             let n = v.len();
-            dst[..n].copy_from_slice(&unroll(v, width));
+            column(self)[..n].copy_from_slice(&unroll(v, width));
         }
         self.labels = labels;
         self.guided[..len].copy_from_slice(&unroll(guided, 1));
