@@ -1,13 +1,13 @@
 //! The simulated tasks as the training, evaluation and rendering binaries build them: one
 //! place that turns a task name and an observation mode into an environment.
 
-use crate::train_cli::RunDefaults;
+use crate::train_cli::{RunDefaults, extra_flag};
 use origami_core::env::Env;
 use origami_core::{OrigamiError, Result};
 use origami_rl::{Demonstrator, Sac, SacConfig};
 use origami_sim::env::Placement;
 use origami_sim::{EnvConfig, PlacementKind, ScriptedPolicy, SimEnv, Task, TrainingReward};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Seed of the demonstration every camera-based model is discovered from: one recording per
 /// object (cached on disk by origami-sim), whatever the run's seed, as a user would record
@@ -225,10 +225,37 @@ pub fn ruler_defaults() -> RunDefaults {
     }
 }
 
-/// The deterministic SAC policy of the checkpoint or run directory `path`, checked to have
-/// been trained on `task` with observation mode `obs` and to fit `env`'s spaces (each a bad
-/// input error naming the path and what differs).
-pub fn load_task_policy(path: &Path, task: Task, obs: &str, env: &SimEnv) -> Result<Sac> {
+/// A saved SAC policy with what it observes and where its object lies, as the tools that
+/// replay a checkpoint (`rollout`, `render_episode`) rebuild its environment.
+pub struct TaskPolicy {
+    /// The deterministic policy.
+    pub sac: Sac,
+    /// The observation mode it was trained on (`gt`, `origami`, `keypoints`).
+    pub obs: String,
+    /// Its observation and root placement over the paper's environment (the training reward
+    /// and its shaping are left out: replays score the paper's reward).
+    pub opts: EnvOptions,
+    path: PathBuf,
+}
+
+/// The observation and root placement saved in a run's `run.json` or checkpoint extras
+/// (`file` names it in errors), over the paper's environment: what `evaluate` and the
+/// replaying tools rebuild. Absent keys are runs from before them (off, random).
+pub fn saved_env_options(
+    extra: &std::collections::BTreeMap<String, serde_json::Value>,
+    file: &Path,
+) -> Result<EnvOptions> {
+    Ok(EnvOptions {
+        root_pose_obs: extra_flag(extra.get("root_pose_obs"), file, "root_pose_obs")?,
+        link_obs: extra_flag(extra.get("link_obs"), file, "link_obs")?,
+        placement: saved_placement(extra, file)?,
+        ..EnvOptions::PAPER
+    })
+}
+
+/// The SAC policy of the checkpoint or run directory `path`, checked to have been trained on
+/// `task` (a bad input error naming the path and the task it was trained on otherwise).
+pub fn load_task_policy(path: &Path, task: Task) -> Result<TaskPolicy> {
     if !path.exists() {
         return Err(OrigamiError::invalid(format!(
             "--policy {}: not random, scripted or an existing checkpoint directory",
@@ -245,35 +272,104 @@ pub fn load_task_policy(path: &Path, task: Task, obs: &str, env: &SimEnv) -> Res
             task.name()
         )));
     }
-    if field("obs") != obs {
-        return Err(OrigamiError::invalid(format!(
-            "checkpoint {} observes {:?}, not {obs:?}",
-            path.display(),
-            field("obs")
-        )));
+    if field("obs").is_empty() {
+        return Err(OrigamiError::bad_file(
+            path,
+            Some("extra.obs"),
+            "the checkpoint does not name its observation mode",
+        ));
     }
-    let placement = saved_placement(&meta.extra, path)?;
-    let (have, want) = (&env.config().placement, Placement::of_kind(task, placement));
-    if (have.x_m, have.y_m, have.yaw_rad) != (want.x_m, want.y_m, want.yaw_rad) {
-        return Err(OrigamiError::invalid(format!(
-            "checkpoint {} was trained with its object's root placed {}: pass --placement {}",
-            path.display(),
-            placement.name(),
-            placement.name()
-        )));
+    Ok(TaskPolicy {
+        obs: field("obs").to_owned(),
+        opts: saved_env_options(&meta.extra, path)?,
+        sac,
+        path: path.to_path_buf(),
+    })
+}
+
+impl TaskPolicy {
+    /// Checks that the policy can act in `env`, observed through `obs`: its own observation
+    /// mode, root placement and observation width (each a bad input error naming the
+    /// checkpoint, what differs and the flag that fixes it).
+    pub fn check_fits(&self, obs: &str, env: &SimEnv) -> Result<()> {
+        let path = self.path.display();
+        if self.obs != obs {
+            return Err(OrigamiError::invalid(format!(
+                "checkpoint {path} observes {:?}, not {obs:?}: pass --obs {}",
+                self.obs, self.obs
+            )));
+        }
+        let task = env.config().task;
+        let placement = self.opts.placement;
+        let (have, want) = (&env.config().placement, Placement::of_kind(task, placement));
+        if (have.x_m, have.y_m, have.yaw_rad) != (want.x_m, want.y_m, want.yaw_rad) {
+            return Err(OrigamiError::invalid(format!(
+                "checkpoint {path} was trained with its object's root placed {}: pass --placement {}",
+                placement.name(),
+                placement.name()
+            )));
+        }
+        let dim = env.observation_space().flat_dim().unwrap_or(0);
+        if dim != self.sac.obs_dim() || self.sac.act_dim() != env.action_space().dim() {
+            return Err(OrigamiError::invalid(format!(
+                "checkpoint {path}: a policy of {} -> {} values cannot act in {} {obs} (-> {} values; it was trained with --root-pose={} --link-obs={})",
+                self.sac.obs_dim(),
+                self.sac.act_dim(),
+                task.name(),
+                env.action_space().dim(),
+                self.opts.root_pose_obs,
+                self.opts.link_obs,
+            )));
+        }
+        Ok(())
     }
-    let dim = env.observation_space().flat_dim().unwrap_or(0);
-    if dim != sac.obs_dim() || sac.act_dim() != env.action_space().dim() {
-        return Err(OrigamiError::invalid(format!(
-            "checkpoint {}: a policy of {} -> {} values cannot act in {} {obs} (-> {} values; trained with --root-pose or --link-obs, or before the observation changed?)",
-            path.display(),
-            sac.obs_dim(),
-            sac.act_dim(),
-            task.name(),
-            env.action_space().dim(),
-        )));
+}
+
+/// The environment flags of the tools that replay a policy (`rollout`, `render_episode`):
+/// each left out is taken from a checkpoint's saved run, or is the paper's for the built-in
+/// policies.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct ReplayEnvArgs {
+    /// Observation mode: gt, origami or keypoints [default: a checkpoint's own; gt otherwise].
+    #[arg(long)]
+    pub obs: Option<String>,
+    /// Append the root's planar displacement to the observation; `--root-pose=false` leaves
+    /// it out [default: as a checkpoint was trained; off otherwise].
+    #[arg(long, num_args = 0..=1, require_equals = true, default_missing_value = "true", value_name = "BOOL")]
+    pub root_pose: Option<bool>,
+    /// Append every link relative to the fingertip to the observation (`gt`, `origami`)
+    /// [default: as a checkpoint was trained; off otherwise].
+    #[arg(long, num_args = 0..=1, require_equals = true, default_missing_value = "true", value_name = "BOOL")]
+    pub link_obs: Option<bool>,
+    /// Where the object's root lies: random (anywhere, any heading) or fixed (one pose, the
+    /// paper's setting) [default: a checkpoint's own; random otherwise]; a checkpoint is
+    /// refused on any but its own.
+    #[arg(long)]
+    pub placement: Option<PlacementKind>,
+}
+
+impl ReplayEnvArgs {
+    /// The environment of `task` these flags ask for, with what they leave out from
+    /// `policy`'s saved run, and its observation mode; checked to fit `policy`.
+    pub fn make_env(&self, task: Task, policy: Option<&TaskPolicy>) -> Result<(SimEnv, String)> {
+        let saved = policy.map_or(EnvOptions::PAPER, |p| p.opts);
+        let obs = self
+            .obs
+            .clone()
+            .or_else(|| policy.map(|p| p.obs.clone()))
+            .unwrap_or_else(|| "gt".to_owned());
+        let opts = EnvOptions {
+            root_pose_obs: self.root_pose.unwrap_or(saved.root_pose_obs),
+            link_obs: self.link_obs.unwrap_or(saved.link_obs),
+            placement: self.placement.unwrap_or(saved.placement),
+            ..EnvOptions::PAPER
+        };
+        let env = make_env_with(task, &obs, opts)?;
+        if let Some(p) = policy {
+            p.check_fits(&obs, &env)?;
+        }
+        Ok((env, obs))
     }
-    Ok(sac)
 }
 
 /// The root placement a run was trained with, from its `run.json` or checkpoint extras

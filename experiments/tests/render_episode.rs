@@ -163,7 +163,7 @@ fn a_sac_checkpoint_drives_the_episode_and_must_match_the_task() {
 }
 
 #[test]
-fn a_link_obs_checkpoint_needs_link_obs_and_then_drives_the_episode() {
+fn a_link_obs_checkpoint_drives_the_episode_on_its_own_observation() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");
     let opts = experiments::tasks::EnvOptions {
@@ -172,28 +172,29 @@ fn a_link_obs_checkpoint_needs_link_obs_and_then_drives_the_episode() {
     };
     experiments::tasks::tiny_sac_run_with(origami_sim::Task::KnifeA, "gt", opts, &run).unwrap();
     let r = run.to_str().unwrap();
-    // Without the flag the observation is 8 values short (two links, four each): refused by
-    // name before anything is drawn.
+    // Told to leave the links out, the observation is 8 values short (two links, four each):
+    // refused by name, with the flag the run was trained with, before anything is drawn.
     let plain = dir.path().join("plain");
     let res = render_episode(&[
         "--task",
         "knife-a",
         "--policy",
         r,
+        "--link-obs=false",
         "--out",
         plain.to_str().unwrap(),
     ]);
     let stderr = String::from_utf8_lossy(&res.stderr);
     assert_eq!(res.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("--link-obs"), "{stderr}");
+    assert!(stderr.contains("--link-obs=true"), "{stderr}");
     assert!(!plain.exists());
+    // Left to the checkpoint, it observes the links it was trained on.
     let out = dir.path().join("ep");
     let res = render_episode(&[
         "--task",
         "knife-a",
         "--policy",
         r,
-        "--link-obs",
         "--out",
         out.to_str().unwrap(),
         "--size",
@@ -207,4 +208,7 @@ fn a_link_obs_checkpoint_needs_link_obs_and_then_drives_the_episode() {
     }
     assert!(res.status.success(), "{stderr}");
     assert_eq!(gif_frames(&out.join("episode.gif")), (32, 32, 3));
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("episode.json")).unwrap()).unwrap();
+    assert_eq!(summary["obs"], "gt");
 }

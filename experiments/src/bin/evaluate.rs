@@ -2,8 +2,8 @@
 //! (deterministic policy, fresh seeded episodes) on a saved SAC policy, on its own.
 
 use clap::Parser;
-use experiments::tasks::{EnvOptions, make_env_with, saved_placement};
-use experiments::train_cli::{EvaluateArgs, evaluate_main, exit_code, extra_flag};
+use experiments::tasks::{make_env_with, saved_env_options};
+use experiments::train_cli::{EvaluateArgs, evaluate_main, exit_code};
 use origami_core::OrigamiError;
 use origami_sim::Task;
 
@@ -31,19 +31,7 @@ fn main() {
         let task = Task::parse(field("task")?)?;
         // The paper's reward always; the observation and root placement the policy was
         // trained on.
-        let root_pose_obs = extra_flag(
-            extra.get("root_pose_obs"),
-            &cli.eval.checkpoint,
-            "root_pose_obs",
-        )?;
-        let link_obs = extra_flag(extra.get("link_obs"), &cli.eval.checkpoint, "link_obs")?;
-        let placement = saved_placement(extra, &cli.eval.checkpoint)?;
-        let opts = EnvOptions {
-            root_pose_obs,
-            link_obs,
-            placement,
-            ..EnvOptions::PAPER
-        };
+        let opts = saved_env_options(extra, &cli.eval.checkpoint)?;
         make_env_with(task, field("obs")?, opts)
     });
     std::process::exit(exit_code(&result));

@@ -2,18 +2,20 @@
 //! target configuration as a green ghost: `DIR/frame_NNNN.png` (step 0 = after reset),
 //! `DIR/goal.png` (the scene at the goal), `DIR/episode.gif` and `DIR/episode.json`.
 //!
-//! `render_episode --task ruler --policy random|scripted|CHECKPOINT --out DIR [--size 256] [--seed S]
-//! [--placement fixed] [--root-pose] [--link-obs]` (the last three as the checkpoint was trained)
+//! `render_episode --task ruler --policy random|scripted|CHECKPOINT --out DIR [--size 256] [--seed S]`;
+//! a checkpoint acts on the observation mode, root displacement, link observation and root
+//! placement it was trained with unless `--obs`, `--root-pose`, `--link-obs` or `--placement`
+//! say otherwise.
 
 use clap::Parser;
 use experiments::train_cli::exit_code;
 use origami_core::env::Env;
 use origami_core::image::RgbImage;
 use origami_core::{OrigamiError, Result};
-use origami_sim::env::{Placement, home_q};
+use origami_sim::env::home_q;
 use origami_sim::pixels::SceneRenderer;
 use origami_sim::render::{RgbdFrame, write_gif};
-use origami_sim::{EnvConfig, ObsMode, PlacementKind, Scene, ScriptedPolicy, SimEnv, Task};
+use origami_sim::{Scene, ScriptedPolicy, Task};
 use rand::{RngExt, SeedableRng};
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -41,18 +43,8 @@ struct Args {
     /// Stop after this many steps (default: the task's episode length).
     #[arg(long)]
     max_steps: Option<usize>,
-    /// Append the root's planar displacement to the observation (a policy trained with
-    /// `--root-pose`).
-    #[arg(long)]
-    root_pose: bool,
-    /// Append every link relative to the fingertip to the observation (a policy trained
-    /// with `--link-obs`).
-    #[arg(long)]
-    link_obs: bool,
-    /// Where the object's root lies: random (the default) or fixed (the paper's setting); a
-    /// checkpoint is refused on any but the one it was trained on.
-    #[arg(long, default_value = "random")]
-    placement: PlacementKind,
+    #[command(flatten)]
+    env: experiments::tasks::ReplayEnvArgs,
     /// GIF frame rate, frames/s (20: real time at the 20 Hz control rate).
     #[arg(long, default_value_t = 20.0)]
     fps: f64,
@@ -61,18 +53,16 @@ struct Args {
 enum Policy {
     Random(Box<rand_chacha::ChaCha8Rng>),
     Scripted(ScriptedPolicy),
-    Sac(Box<origami_rl::Sac>),
+    Sac(Box<experiments::tasks::TaskPolicy>),
 }
 
-fn policy(args: &Args, task: Task, env: &SimEnv) -> Result<Policy> {
+fn policy(args: &Args, task: Task) -> Result<Policy> {
     Ok(match args.policy.as_str() {
         "random" => Policy::Random(Box::new(rand_chacha::ChaCha8Rng::seed_from_u64(args.seed))),
         "scripted" => Policy::Scripted(ScriptedPolicy::new()),
         path => Policy::Sac(Box::new(experiments::tasks::load_task_policy(
             Path::new(path),
             task,
-            "gt",
-            env,
         )?)),
     })
 }
@@ -98,12 +88,12 @@ fn run(args: &Args) -> Result<serde_json::Value> {
             args.fps
         )));
     }
-    let mut cfg = EnvConfig::new(task);
-    cfg.placement = Placement::of_kind(task, args.placement);
-    cfg.root_pose_obs = args.root_pose;
-    cfg.link_obs = args.link_obs;
-    let mut env = SimEnv::new(cfg, ObsMode::Gt)?;
-    let mut policy = policy(args, task, &env)?;
+    let mut policy = policy(args, task)?;
+    let saved = match &policy {
+        Policy::Sac(p) => Some(p.as_ref()),
+        _ => None,
+    };
+    let (mut env, obs_mode) = args.env.make_env(task, saved)?;
     let mut view = SceneRenderer::new(args.size)?;
     let (mut obs, _) = env.reset(Some(args.seed))?;
     let scene = env.scene().expect("reset made a scene");
@@ -125,7 +115,7 @@ fn run(args: &Args) -> Result<serde_json::Value> {
         let action: Vec<f32> = match &mut policy {
             Policy::Random(rng) => (0..3).map(|_| rng.random_range(-1.0f32..=1.0)).collect(),
             Policy::Scripted(p) => p.act(&env).to_vec(),
-            Policy::Sac(sac) => sac.act(&obs.flatten()?, 1, None)?,
+            Policy::Sac(p) => p.sac.act(&obs.flatten()?, 1, None)?,
         };
         let s = env.step(&action)?;
         ret += s.reward;
@@ -148,6 +138,7 @@ fn run(args: &Args) -> Result<serde_json::Value> {
     let report = json!({
         "task": task.name(),
         "policy": args.policy,
+        "obs": obs_mode,
         "seed": args.seed,
         "size": args.size,
         "steps": steps,

@@ -6,28 +6,27 @@
 //! (action, fingertip, contact point, errors) for plotting, and `--stochastic` samples a SAC
 //! policy's actions as training did instead of taking their mean.
 //!
-//! `rollout --task ruler --obs gt --policy scripted|memoryless|random|RUN_DIR --episodes 100 --seed 0 --json`
+//! `rollout --task ruler --obs gt --policy scripted|memoryless|random|RUN_DIR --episodes 100 --seed 0 --json`;
+//! a checkpoint replays on the observation mode, root displacement, link observation and root
+//! placement it was trained with unless `--obs`, `--root-pose`, `--link-obs` or `--placement`
+//! say otherwise (and then it is refused if they do not fit).
 
 use clap::Parser;
 use origami_core::OrigamiError;
 use origami_core::env::Env;
-use origami_sim::env::Placement;
-use origami_sim::{EnvConfig, PlacementKind, ScriptedPolicy, Task};
+use origami_sim::{ScriptedPolicy, Task};
 use rand::{RngExt, SeedableRng};
 use serde_json::json;
 use std::process::ExitCode;
 use std::time::Instant;
 
 /// Runs episodes of a simulated task with a random or the scripted policy.
-#[derive(Parser)]
+#[derive(Parser, Clone)]
 #[command(about = "Roll out a random or scripted policy in origami-sim")]
 struct Args {
     /// Task: ruler, knife-a, knife-b, knife-c.
     #[arg(long)]
     task: String,
-    /// Observation mode: gt, origami or keypoints.
-    #[arg(long, default_value = "gt")]
-    obs: String,
     /// Policy: random, scripted, memoryless (the scripted pushes without a state of their own),
     /// smooth (memoryless with a continuous approach),
     /// or a SAC checkpoint / run directory trained on this task and observation mode (its
@@ -40,16 +39,8 @@ struct Args {
     /// Seed of the first episode (episode i gets seed + i) and of the random policy.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Append the root's planar displacement to the observation.
-    #[arg(long)]
-    root_pose: bool,
-    /// Append every link relative to the fingertip to the observation (`gt`, `origami`).
-    #[arg(long)]
-    link_obs: bool,
-    /// Where the object's root lies: random (anywhere, any heading; the default) or fixed
-    /// (one pose, the paper's setting); a checkpoint is refused on any but its own.
-    #[arg(long, default_value = "random")]
-    placement: PlacementKind,
+    #[command(flatten)]
+    env: experiments::tasks::ReplayEnvArgs,
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
@@ -95,7 +86,10 @@ enum Policy {
     Random(Box<rand_chacha::ChaCha8Rng>),
     Scripted(ScriptedPolicy),
     /// The policy, and the noise generator when its actions are sampled.
-    Sac(Box<origami_rl::Sac>, Option<Box<rand_chacha::ChaCha8Rng>>),
+    Sac(
+        Box<experiments::tasks::TaskPolicy>,
+        Option<Box<rand_chacha::ChaCha8Rng>>,
+    ),
 }
 
 /// The largest joint error |q_goal - q| of the object, unweighted: m for a prismatic joint,
@@ -185,11 +179,6 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
             args.policy
         )));
     }
-    let mut cfg = EnvConfig::new(task);
-    cfg.root_pose_obs = args.root_pose;
-    cfg.link_obs = args.link_obs;
-    cfg.placement = Placement::of_kind(task, args.placement);
-    let mut env = origami_sim::perception::make_env(cfg, &args.obs, experiments::tasks::DEMO_SEED)?;
     let mut policy = match args.policy.as_str() {
         "random" => Policy::Random(Box::new(rand_chacha::ChaCha8Rng::seed_from_u64(args.seed))),
         "scripted" => Policy::Scripted(ScriptedPolicy::new()),
@@ -199,13 +188,16 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
             Box::new(experiments::tasks::load_task_policy(
                 std::path::Path::new(path),
                 task,
-                &args.obs,
-                &env,
             )?),
             args.stochastic
                 .then(|| Box::new(rand_chacha::ChaCha8Rng::seed_from_u64(args.seed))),
         ),
     };
+    let saved = match &policy {
+        Policy::Sac(p, _) => Some(p.as_ref()),
+        _ => None,
+    };
+    let (mut env, obs_mode) = args.env.make_env(task, saved)?;
     let mut guide = ScriptedPolicy::memoryless();
     let mut trace = args.trace.as_ref().map(|_| format!("{TRACE_HEADER}\n"));
     let mut episodes = Vec::with_capacity(args.episodes);
@@ -227,12 +219,12 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
                 _ if steps < args.roll_in => guide.act(&env).to_vec(),
                 Policy::Random(rng) => (0..3).map(|_| rng.random_range(-1.0f32..=1.0)).collect(),
                 Policy::Scripted(p) => p.act(&env).to_vec(),
-                Policy::Sac(sac, None) => sac.act(&obs.flatten()?, 1, None)?,
-                Policy::Sac(sac, Some(rng)) => {
-                    let noise: Vec<f32> = (0..sac.act_dim())
+                Policy::Sac(p, None) => p.sac.act(&obs.flatten()?, 1, None)?,
+                Policy::Sac(p, Some(rng)) => {
+                    let noise: Vec<f32> = (0..p.sac.act_dim())
                         .map(|_| rng.sample::<f32, _>(rand_distr::StandardNormal))
                         .collect();
-                    sac.act(&obs.flatten()?, 1, Some(&noise))?
+                    p.sac.act(&obs.flatten()?, 1, Some(&noise))?
                 }
             };
             // The contact point is worked out only for a trace: the window needs the tool alone.
@@ -280,7 +272,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
     }
     Ok(json!({
         "task": task.name(),
-        "obs": args.obs,
+        "obs": obs_mode,
         "policy": args.policy,
         "seed": args.seed,
         "roll_in": args.roll_in,
@@ -327,13 +319,13 @@ mod tests {
     fn args(task: &str, obs: &str, policy: &str) -> Args {
         Args {
             task: task.into(),
-            obs: obs.into(),
             policy: policy.into(),
             episodes: 2,
             seed: 3,
-            root_pose: false,
-            link_obs: false,
-            placement: PlacementKind::Random,
+            env: experiments::tasks::ReplayEnvArgs {
+                obs: Some(obs.into()),
+                ..Default::default()
+            },
             json: true,
             trace: None,
             stochastic: false,
@@ -455,6 +447,67 @@ mod tests {
         assert_eq!(sampled, actions(true, 4));
         assert_ne!(sampled, mean);
         assert_ne!(sampled, actions(true, 5));
+    }
+
+    #[test]
+    fn a_checkpoint_replays_on_its_own_observation_and_placement_unless_told_otherwise() {
+        let dir = tempfile::tempdir().unwrap();
+        let run_dir = dir.path().join("run");
+        let opts = experiments::tasks::EnvOptions {
+            root_pose_obs: true,
+            placement: origami_sim::PlacementKind::Fixed,
+            ..experiments::tasks::EnvOptions::PAPER
+        };
+        experiments::tasks::tiny_sac_run_with(Task::KnifeB, "gt", opts, &run_dir).unwrap();
+        let silent = Args {
+            policy: run_dir.to_str().unwrap().into(),
+            env: Default::default(),
+            ..args("knife-b", "", "")
+        };
+        let r = run(&silent).unwrap();
+        assert_eq!(r["obs"], "gt");
+        // The same episodes as with the flags the run was trained with spelt out.
+        let spelt = Args {
+            env: experiments::tasks::ReplayEnvArgs {
+                obs: Some("gt".into()),
+                root_pose: Some(true),
+                link_obs: Some(false),
+                placement: Some(origami_sim::PlacementKind::Fixed),
+            },
+            ..silent.clone()
+        };
+        assert_eq!(run(&spelt).unwrap()["episodes"], r["episodes"]);
+        // A flag that contradicts the run is refused, naming the flag that fits.
+        for (env, says) in [
+            (
+                experiments::tasks::ReplayEnvArgs {
+                    placement: Some(origami_sim::PlacementKind::Random),
+                    ..Default::default()
+                },
+                "--placement fixed",
+            ),
+            (
+                experiments::tasks::ReplayEnvArgs {
+                    root_pose: Some(false),
+                    ..Default::default()
+                },
+                "--root-pose=true",
+            ),
+            (
+                experiments::tasks::ReplayEnvArgs {
+                    obs: Some("keypoints".into()),
+                    ..Default::default()
+                },
+                "--obs gt",
+            ),
+        ] {
+            let e = run(&Args {
+                env,
+                ..silent.clone()
+            })
+            .unwrap_err();
+            assert!(e.is_bad_input() && e.to_string().contains(says), "{e}");
+        }
     }
 
     #[test]
