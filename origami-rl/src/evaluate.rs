@@ -95,19 +95,23 @@ pub fn evaluate<E: Env>(
         out.push(r);
     }
     let n = out.len() as f64;
-    let mean = out.iter().map(|e| e.episode_return).sum::<f64>() / n;
-    let var = out
-        .iter()
-        .map(|e| (e.episode_return - mean).powi(2))
-        .sum::<f64>()
-        / n;
+    let (mean, std) = mean_std(&out.iter().map(|e| e.episode_return).collect::<Vec<_>>());
     Ok(EvalResult {
         success_rate: out.iter().filter(|e| e.success).count() as f64 / n,
         return_mean: mean,
-        return_std: var.sqrt(),
+        return_std: std,
         episodes: out,
         seed,
     })
+}
+
+/// Mean and population standard deviation of `values` (NaN for none): how returns are
+/// summarised over episodes and seeds.
+pub fn mean_std(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    let m = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n;
+    (m, var.sqrt())
 }
 
 #[cfg(test)]

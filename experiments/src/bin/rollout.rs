@@ -267,6 +267,11 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
         }));
     }
     let secs = t0.elapsed().as_secs_f64();
+    let returns: Vec<f64> = episodes
+        .iter()
+        .filter_map(|e| e["return"].as_f64())
+        .collect();
+    let (return_mean, return_std) = origami_rl::evaluate::mean_std(&returns);
     if let (Some(path), Some(rows)) = (&args.trace, &trace) {
         origami_core::fsutil::write_atomic(path, rows.as_bytes())?;
     }
@@ -278,6 +283,8 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
         "roll_in": args.roll_in,
         "episodes": episodes,
         "success_rate": successes as f64 / args.episodes as f64,
+        "return_mean": return_mean,
+        "return_std": return_std,
         "blow_ups": blow_ups,
         "standstill_failures": standstills,
         "steps_per_s": total_steps as f64 / secs,
@@ -357,6 +364,11 @@ mod tests {
         let rate = r["success_rate"].as_f64().unwrap();
         let solved = eps.iter().filter(|e| e["success"] == true).count();
         assert_eq!(rate, solved as f64 / 2.0);
+        let rets: Vec<f64> = eps.iter().map(|e| e["return"].as_f64().unwrap()).collect();
+        let mean = (rets[0] + rets[1]) / 2.0;
+        assert!((r["return_mean"].as_f64().unwrap() - mean).abs() < 1e-9);
+        let std = (rets[0] - rets[1]).abs() / 2.0;
+        assert!((r["return_std"].as_f64().unwrap() - std).abs() < 1e-9);
         assert!(r["steps_per_s"].as_f64().unwrap() > 0.0);
         // Same seed, same episodes.
         let again = run(&args("knife-b", "gt", "scripted")).unwrap();

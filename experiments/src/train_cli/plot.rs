@@ -72,15 +72,6 @@ fn label(dir: &Path) -> String {
     })
 }
 
-fn mean_std(v: &[f64]) -> (f64, f64) {
-    let n = v.len() as f64;
-    let m = v.iter().sum::<f64>() / n;
-    (
-        m,
-        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt(),
-    )
-}
-
 /// Groups the runs by label and averages each group at the steps all its runs have.
 pub fn load_curves(run_dirs: &[PathBuf]) -> Result<Vec<Curve>> {
     if run_dirs.is_empty() {
@@ -108,7 +99,11 @@ pub fn load_curves(run_dirs: &[PathBuf]) -> Result<Vec<Curve>> {
             let stat = |pick: fn(&(f64, f64)) -> f64| {
                 steps
                     .iter()
-                    .map(|s| mean_std(&runs.iter().map(|r| pick(&r[s])).collect::<Vec<_>>()))
+                    .map(|s| {
+                        origami_rl::evaluate::mean_std(
+                            &runs.iter().map(|r| pick(&r[s])).collect::<Vec<_>>(),
+                        )
+                    })
                     .collect()
             };
             Ok(Curve {
