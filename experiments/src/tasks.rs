@@ -288,17 +288,25 @@ pub fn load_task_policy(path: &Path, task: Task) -> Result<TaskPolicy> {
 }
 
 impl TaskPolicy {
+    /// Checks that `obs` is the observation mode the policy was trained on.
+    fn check_obs(&self, obs: &str) -> Result<()> {
+        if self.obs == obs {
+            return Ok(());
+        }
+        Err(OrigamiError::invalid(format!(
+            "checkpoint {} observes {:?}, not {obs:?}: pass --obs {}",
+            self.path.display(),
+            self.obs,
+            self.obs
+        )))
+    }
+
     /// Checks that the policy can act in `env`, observed through `obs`: its own observation
     /// mode, root placement and observation width (each a bad input error naming the
     /// checkpoint, what differs and the flag that fixes it).
     pub fn check_fits(&self, obs: &str, env: &SimEnv) -> Result<()> {
+        self.check_obs(obs)?;
         let path = self.path.display();
-        if self.obs != obs {
-            return Err(OrigamiError::invalid(format!(
-                "checkpoint {path} observes {:?}, not {obs:?}: pass --obs {}",
-                self.obs, self.obs
-            )));
-        }
         let task = env.config().task;
         let placement = self.opts.placement;
         let (have, want) = (&env.config().placement, Placement::of_kind(task, placement));
@@ -310,15 +318,20 @@ impl TaskPolicy {
             )));
         }
         let dim = env.observation_space().flat_dim().unwrap_or(0);
-        if dim != self.sac.obs_dim() || self.sac.act_dim() != env.action_space().dim() {
+        let act = env.action_space().dim();
+        if dim != self.sac.obs_dim() || self.sac.act_dim() != act {
+            let cfg = env.config();
+            let (root, links) = (self.opts.root_pose_obs, self.opts.link_obs);
+            let why = if (cfg.root_pose_obs, cfg.link_obs) != (root, links) {
+                format!("it was trained with --root-pose={root} --link-obs={links}")
+            } else {
+                "saved before the observation changed?".to_owned()
+            };
             return Err(OrigamiError::invalid(format!(
-                "checkpoint {path}: a policy of {} -> {} values cannot act in {} {obs} (-> {} values; it was trained with --root-pose={} --link-obs={})",
+                "checkpoint {path}: a policy of {} -> {} values cannot act in {} {obs} ({dim} -> {act} values; {why})",
                 self.sac.obs_dim(),
                 self.sac.act_dim(),
                 task.name(),
-                env.action_space().dim(),
-                self.opts.root_pose_obs,
-                self.opts.link_obs,
             )));
         }
         Ok(())
@@ -350,14 +363,18 @@ pub struct ReplayEnvArgs {
 
 impl ReplayEnvArgs {
     /// The environment of `task` these flags ask for, with what they leave out from
-    /// `policy`'s saved run, and its observation mode; checked to fit `policy`.
-    pub fn make_env(&self, task: Task, policy: Option<&TaskPolicy>) -> Result<(SimEnv, String)> {
+    /// `policy`'s saved run; checked to fit `policy` (its observation mode before anything is
+    /// built, since `origami` and `keypoints` record and discover a model first).
+    pub fn make_env(&self, task: Task, policy: Option<&TaskPolicy>) -> Result<ReplayEnv> {
         let saved = policy.map_or(EnvOptions::PAPER, |p| p.opts);
         let obs = self
             .obs
             .clone()
             .or_else(|| policy.map(|p| p.obs.clone()))
             .unwrap_or_else(|| "gt".to_owned());
+        if let Some(p) = policy {
+            p.check_obs(&obs)?;
+        }
         let opts = EnvOptions {
             root_pose_obs: self.root_pose.unwrap_or(saved.root_pose_obs),
             link_obs: self.link_obs.unwrap_or(saved.link_obs),
@@ -368,7 +385,30 @@ impl ReplayEnvArgs {
         if let Some(p) = policy {
             p.check_fits(&obs, &env)?;
         }
-        Ok((env, obs))
+        Ok(ReplayEnv { env, obs, opts })
+    }
+}
+
+/// The environment a replaying tool built, and what it was built with (for its report).
+pub struct ReplayEnv {
+    /// The environment.
+    pub env: SimEnv,
+    /// Its observation mode.
+    pub obs: String,
+    /// Its observation and root placement over the paper's environment.
+    pub opts: EnvOptions,
+}
+
+impl ReplayEnv {
+    /// The observation mode, root displacement, link observation and placement as report
+    /// keys (`obs`, `root_pose_obs`, `link_obs`, `placement`), as a run's extras name them.
+    pub fn report_keys(&self) -> serde_json::Map<String, serde_json::Value> {
+        let mut m = serde_json::Map::new();
+        m.insert("obs".into(), self.obs.clone().into());
+        m.insert("root_pose_obs".into(), self.opts.root_pose_obs.into());
+        m.insert("link_obs".into(), self.opts.link_obs.into());
+        m.insert("placement".into(), self.opts.placement.name().into());
+        m
     }
 }
 

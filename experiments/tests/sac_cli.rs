@@ -188,6 +188,40 @@ fn knife_sac_runs_and_bad_input_exits_2() {
             assert!(err.contains("--placement fixed"), "{err}");
         }
     }
+    // Left out, the observation mode and placement are the run's own; a bare --root-pose
+    // asks for the root's displacement, which this run was trained without.
+    let out = run(
+        rollout,
+        &[
+            "--task",
+            "knife-b",
+            "--policy",
+            r,
+            "--episodes",
+            "1",
+            "--json",
+        ],
+    );
+    let own: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(
+        (&own["obs"], &own["placement"]),
+        (&"gt".into(), &"fixed".into())
+    );
+    let out = Command::new(rollout)
+        .args([
+            "--task",
+            "knife-b",
+            "--policy",
+            r,
+            "--root-pose",
+            "--episodes",
+            "1",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("--root-pose=false"), "{err}");
 
     let missing = dir.path().join("nothing-here");
     let out = Command::new(env!("CARGO_BIN_EXE_evaluate"))

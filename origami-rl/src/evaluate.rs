@@ -131,6 +131,16 @@ mod tests {
     }
 
     #[test]
+    fn mean_std_is_the_population_moments_and_nan_for_nothing() {
+        let (m, sd) = mean_std(&[1.0, 3.0, 8.0]);
+        assert!((m - 4.0).abs() < 1e-12);
+        assert!((sd - (26.0f64 / 3.0).sqrt()).abs() < 1e-12);
+        assert_eq!(mean_std(&[2.5]), (2.5, 0.0));
+        let (m, sd) = mean_std(&[]);
+        assert!(m.is_nan() && sd.is_nan());
+    }
+
+    #[test]
     fn evaluation_returns_score_the_task_reward_not_the_shaping() {
         let cfg = SacConfig {
             hidden: vec![16, 16],

@@ -93,7 +93,9 @@ fn run(args: &Args) -> Result<serde_json::Value> {
         Policy::Sac(p) => Some(p.as_ref()),
         _ => None,
     };
-    let (mut env, obs_mode) = args.env.make_env(task, saved)?;
+    let replay = args.env.make_env(task, saved)?;
+    let report_keys = replay.report_keys();
+    let mut env = replay.env;
     let mut view = SceneRenderer::new(args.size)?;
     let (mut obs, _) = env.reset(Some(args.seed))?;
     let scene = env.scene().expect("reset made a scene");
@@ -135,10 +137,9 @@ fn run(args: &Args) -> Result<serde_json::Value> {
     }
     goal.write_png(&args.out.join("goal.png"))?;
     write_gif(&args.out.join("episode.gif"), &frames, args.fps)?;
-    let report = json!({
+    let mut report = json!({
         "task": task.name(),
         "policy": args.policy,
-        "obs": obs_mode,
         "seed": args.seed,
         "size": args.size,
         "steps": steps,
@@ -148,6 +149,9 @@ fn run(args: &Args) -> Result<serde_json::Value> {
         "blow_up": blow_up,
         "adapter": view.renderer().adapter().name,
     });
+    if let Some(m) = report.as_object_mut() {
+        m.extend(report_keys);
+    }
     let text = serde_json::to_string_pretty(&report)
         .map_err(|e| OrigamiError::Numerical(format!("cannot write JSON: {e}")))?;
     origami_core::fsutil::write_atomic(&args.out.join("episode.json"), text.as_bytes())?;

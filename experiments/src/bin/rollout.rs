@@ -20,17 +20,17 @@ use serde_json::json;
 use std::process::ExitCode;
 use std::time::Instant;
 
-/// Runs episodes of a simulated task with a random or the scripted policy.
+/// Runs episodes of a simulated task with a random, a scripted or a trained SAC policy.
 #[derive(Parser, Clone)]
-#[command(about = "Roll out a random or scripted policy in origami-sim")]
+#[command(about = "Roll out a random, scripted or trained SAC policy in origami-sim")]
 struct Args {
     /// Task: ruler, knife-a, knife-b, knife-c.
     #[arg(long)]
     task: String,
     /// Policy: random, scripted, memoryless (the scripted pushes without a state of their own),
     /// smooth (memoryless with a continuous approach),
-    /// or a SAC checkpoint / run directory trained on this task and observation mode (its
-    /// deterministic action).
+    /// or a SAC checkpoint / run directory trained on this task (its deterministic action, on
+    /// the observation and placement it was trained with unless the flags below differ).
     #[arg(long, default_value = "scripted")]
     policy: String,
     /// Number of episodes.
@@ -197,10 +197,13 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
         Policy::Sac(p, _) => Some(p.as_ref()),
         _ => None,
     };
-    let (mut env, obs_mode) = args.env.make_env(task, saved)?;
+    let replay = args.env.make_env(task, saved)?;
+    let report_keys = replay.report_keys();
+    let mut env = replay.env;
     let mut guide = ScriptedPolicy::memoryless();
     let mut trace = args.trace.as_ref().map(|_| format!("{TRACE_HEADER}\n"));
     let mut episodes = Vec::with_capacity(args.episodes);
+    let mut returns = Vec::with_capacity(args.episodes);
     let (mut total_steps, mut successes, mut blow_ups) = (0usize, 0usize, 0usize);
     let mut standstills = 0usize;
     let mut tool_window = std::collections::VecDeque::with_capacity(STILL_WINDOW);
@@ -251,6 +254,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
         blow_ups += usize::from(last.info.blow_up);
         let still_m = xy_range_m(&tool_window);
         standstills += usize::from(!last.info.success && !last.info.blow_up && still_m < STILL_M);
+        returns.push(ret);
         episodes.push(json!({
             "return": ret,
             "success": last.info.success,
@@ -267,17 +271,12 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
         }));
     }
     let secs = t0.elapsed().as_secs_f64();
-    let returns: Vec<f64> = episodes
-        .iter()
-        .filter_map(|e| e["return"].as_f64())
-        .collect();
     let (return_mean, return_std) = origami_rl::evaluate::mean_std(&returns);
     if let (Some(path), Some(rows)) = (&args.trace, &trace) {
         origami_core::fsutil::write_atomic(path, rows.as_bytes())?;
     }
-    Ok(json!({
+    let mut report = json!({
         "task": task.name(),
-        "obs": obs_mode,
         "policy": args.policy,
         "seed": args.seed,
         "roll_in": args.roll_in,
@@ -289,7 +288,11 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
         "standstill_failures": standstills,
         "steps_per_s": total_steps as f64 / secs,
         "max_episode_steps": env.config().max_episode_steps,
-    }))
+    });
+    if let Some(m) = report.as_object_mut() {
+        m.extend(report_keys);
+    }
+    Ok(report)
 }
 
 fn main() -> ExitCode {
@@ -301,12 +304,14 @@ fn main() -> ExitCode {
                 println!("{report}");
             } else {
                 println!(
-                    "{} / {} / {}: success rate {:.3} over {} episodes, {:.0} control steps/s",
+                    "{} / {} / {}: success rate {:.3} over {} episodes, mean return {:.2} +- {:.2}, {:.0} control steps/s",
                     report["task"],
                     report["obs"],
                     report["policy"],
                     report["success_rate"].as_f64().unwrap_or(f64::NAN),
                     args.episodes,
+                    report["return_mean"].as_f64().unwrap_or(f64::NAN),
+                    report["return_std"].as_f64().unwrap_or(f64::NAN),
                     report["steps_per_s"].as_f64().unwrap_or(f64::NAN),
                 );
             }
@@ -478,6 +483,9 @@ mod tests {
         };
         let r = run(&silent).unwrap();
         assert_eq!(r["obs"], "gt");
+        assert_eq!(r["root_pose_obs"], true);
+        assert_eq!(r["link_obs"], false);
+        assert_eq!(r["placement"], "fixed");
         // The same episodes as with the flags the run was trained with spelt out.
         let spelt = Args {
             env: experiments::tasks::ReplayEnvArgs {
