@@ -558,7 +558,7 @@ impl Sac {
         let loss = per_critic.clone().sum();
         let grads = loss.backward();
         let critic_grads = grad_list(&tracked, &grads)?;
-        self.critic_opt.step(&mut self.critic.params, critic_grads);
+        self.critic_opt.step(&mut self.critic.params, critic_grads)?;
         let qf = tensor_to_vec(&per_critic)?;
 
         // Actor: the updated critics enter as constants.
@@ -595,7 +595,7 @@ impl Sac {
         }
         let grads = actor_loss.backward();
         let actor_grads = grad_list(&tracked, &grads)?;
-        self.actor_opt.step(&mut self.actor.params, actor_grads);
+        self.actor_opt.step(&mut self.actor.params, actor_grads)?;
         let actor_loss = f64::from(tensor_to_vec(&actor_loss.inner())?[0]);
         let mean_log_pi = f64::from(tensor_to_vec(&log_pi.inner().mean())?[0]);
 
