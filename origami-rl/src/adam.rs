@@ -335,31 +335,14 @@ mod tests {
         let n: Vec<usize> = DIMS.iter().map(|d| d.iter().product()).collect();
         // Moments of weights whose gradients died away long ago, from a checkpoint: subnormal,
         // just above the smallest normal value, or ordinary; gradients zero, tiny or ordinary.
-        let pick = |i: usize, choices: &[f32]| choices[i % choices.len()];
-        let m: Vec<Vec<f32>> = n
-            .iter()
-            .map(|&n| {
-                (0..n)
-                    .map(|i| pick(i, &[1e-40, -3e-39, 1.2e-38, 0.02, -1e-3]))
-                    .collect()
-            })
-            .collect();
-        let v: Vec<Vec<f32>> = n
-            .iter()
-            .map(|&n| {
-                (0..n)
-                    .map(|i| pick(i, &[2e-40, 1.2e-38, 5e-39, 1e-4]))
-                    .collect()
-            })
-            .collect();
-        let g: Vec<Vec<f32>> = n
-            .iter()
-            .map(|&n| {
-                (0..n)
-                    .map(|i| pick(i, &[0.0, 1e-20, -2e-39, 0.3, -1e-18, 1e-2]))
-                    .collect()
-            })
-            .collect();
+        let fill = |choices: &[f32]| -> Vec<Vec<f32>> {
+            n.iter()
+                .map(|&n| (0..n).map(|i| choices[i % choices.len()]).collect())
+                .collect()
+        };
+        let m = fill(&[1e-40, -3e-39, 1.2e-38, 0.02, -1e-3]);
+        let v = fill(&[2e-40, 1.2e-38, 5e-39, 1e-4]);
+        let g = fill(&[0.0, 1e-20, -2e-39, 0.3, -1e-18, 1e-2]);
         let state = AdamState { m, v, t: 1000 };
         let (mut host_p, mut dev_p) = (tensors(&p0, &DIMS), tensors(&p0, &DIMS));
         let mut host = Adam::with_host_step(&host_p, 1e-3, true);

@@ -558,7 +558,8 @@ impl Sac {
         let loss = per_critic.clone().sum();
         let grads = loss.backward();
         let critic_grads = grad_list(&tracked, &grads)?;
-        self.critic_opt.step(&mut self.critic.params, critic_grads)?;
+        self.critic_opt
+            .step(&mut self.critic.params, critic_grads)?;
         let qf = tensor_to_vec(&per_critic)?;
 
         // Actor: the updated critics enter as constants.
