@@ -107,16 +107,26 @@ impl Adam {
 
     /// One step: `params[i] -= lr * m_hat / (sqrt(v_hat) + eps)` for the gradients `grads`.
     pub fn step(&mut self, params: &mut [Tensor<3>], grads: Vec<Tensor<3>>) -> Result<()> {
-        let count = match &self.moments {
-            Moments::Device { m, .. } => m.len(),
-            Moments::Host { m, .. } => m.len(),
+        // Every size is checked before anything moves, so a mismatch leaves the state whole.
+        let sizes: Vec<usize> = match &self.moments {
+            Moments::Device { m, .. } => m.iter().map(|t| t.shape().num_elements()).collect(),
+            Moments::Host { m, .. } => m.iter().map(Vec::len).collect(),
         };
+        let count = sizes.len();
         if params.len() != count || grads.len() != count {
             return Err(OrigamiError::invalid(format!(
                 "Adam over {count} tensors was given {} parameters and {} gradients",
                 params.len(),
                 grads.len()
             )));
+        }
+        for (i, ((p, g), &n)) in params.iter().zip(&grads).zip(&sizes).enumerate() {
+            let (np, ng) = (p.shape().num_elements(), g.shape().num_elements());
+            if np != n || ng != n {
+                return Err(OrigamiError::invalid(format!(
+                    "Adam tensor {i}: {np} parameters, {ng} gradients, {n} moments"
+                )));
+            }
         }
         self.t += 1;
         let (b1, b2) = (self.beta1, self.beta2);
@@ -155,14 +165,6 @@ impl Adam {
                     let dims = params[i].dims();
                     let mut p = tensor_to_vec(&params[i])?;
                     let g = tensor_to_vec(&g)?;
-                    if g.len() != p.len() || m[i].len() != p.len() {
-                        return Err(OrigamiError::invalid(format!(
-                            "Adam tensor {i}: {} parameters, {} gradients, {} moments",
-                            p.len(),
-                            g.len(),
-                            m[i].len()
-                        )));
-                    }
                     host_step(&mut p, &g, &mut m[i], &mut v[i], s);
                     params[i] = Tensor::from_data(TensorData::new(p, dims), &device);
                 }
@@ -403,6 +405,18 @@ mod tests {
                 .step(&mut b_p, tensors(&grads[0][..1], &DIMS[..1]))
                 .unwrap_err();
             assert!(err.to_string().contains("1 gradients"), "{err}");
+            // The first tensor's gradient fits, the second's does not: nothing may move.
+            let before = (vecs(&b_p), c.state().unwrap());
+            let mut wrong = grads[0].clone();
+            wrong[1].pop();
+            let wrong_dims = [DIMS[0], [1, 1, 4]];
+            let err = c.step(&mut b_p, tensors(&wrong, &wrong_dims)).unwrap_err();
+            assert!(
+                err.to_string()
+                    .contains("tensor 1: 5 parameters, 4 gradients"),
+                "{err}"
+            );
+            assert_eq!((vecs(&b_p), c.state().unwrap()), before, "host {host}");
         }
     }
 }
