@@ -128,38 +128,23 @@ impl Adam {
                 )));
             }
         }
-        self.t += 1;
-        let (b1, b2) = (self.beta1, self.beta2);
-        let bias1 = 1.0 - b1.powi(self.t as i32);
-        let bias2 = 1.0 - b2.powi(self.t as i32);
-        // PyTorch's form: p -= (lr / bias1) * m / (sqrt(v) / sqrt(bias2) + eps).
-        let step_size = self.lr / bias1;
-        let inv_sqrt_bias2 = 1.0 / bias2.sqrt();
+        let s = self.next_scalars();
         match &mut self.moments {
             Moments::Device { m, v } => {
                 for (i, g) in grads.into_iter().enumerate() {
-                    let mi = m[i].clone().mul_scalar(b1) + g.clone().mul_scalar(1.0 - b1);
-                    let vi = v[i].clone().mul_scalar(b2) + g.square().mul_scalar(1.0 - b2);
+                    let mi = m[i].clone().mul_scalar(s.b1) + g.clone().mul_scalar(s.one_minus_b1);
+                    let vi = v[i].clone().mul_scalar(s.b2) + g.square().mul_scalar(s.one_minus_b2);
                     let denom = vi
                         .clone()
                         .sqrt()
-                        .mul_scalar(inv_sqrt_bias2)
-                        .add_scalar(self.eps);
-                    params[i] = params[i].clone() - (mi.clone() / denom).mul_scalar(step_size);
+                        .mul_scalar(s.inv_sqrt_bias2)
+                        .add_scalar(s.eps);
+                    params[i] = params[i].clone() - (mi.clone() / denom).mul_scalar(s.step_size);
                     m[i] = mi;
                     v[i] = vi;
                 }
             }
             Moments::Host { m, v } => {
-                let s = StepScalars {
-                    b1: b1 as f32,
-                    one_minus_b1: (1.0 - b1) as f32,
-                    b2: b2 as f32,
-                    one_minus_b2: (1.0 - b2) as f32,
-                    inv_sqrt_bias2: inv_sqrt_bias2 as f32,
-                    eps: self.eps as f32,
-                    step_size: step_size as f32,
-                };
                 for (i, g) in grads.into_iter().enumerate() {
                     let device = params[i].device();
                     let dims = params[i].dims();
@@ -169,6 +154,71 @@ impl Adam {
                     params[i] = Tensor::from_data(TensorData::new(p, dims), &device);
                 }
             }
+        }
+        Ok(())
+    }
+
+    /// Counts a step and returns its constants, computed in f64 and rounded once to f32 (as
+    /// Burn rounds a tensor op's f64 scalar).
+    fn next_scalars(&mut self) -> StepScalars {
+        self.t += 1;
+        let (b1, b2) = (self.beta1, self.beta2);
+        let bias1 = 1.0 - b1.powi(self.t as i32);
+        let bias2 = 1.0 - b2.powi(self.t as i32);
+        // PyTorch's form: p -= (lr / bias1) * m / (sqrt(v) / sqrt(bias2) + eps).
+        StepScalars {
+            b1: b1 as f32,
+            one_minus_b1: (1.0 - b1) as f32,
+            b2: b2 as f32,
+            one_minus_b2: (1.0 - b2) as f32,
+            inv_sqrt_bias2: (1.0 / bias2.sqrt()) as f32,
+            eps: self.eps as f32,
+            step_size: (self.lr / bias1) as f32,
+        }
+    }
+
+    /// [`step`](Self::step) on parameters and gradients in host memory (the host SAC update's
+    /// form, with host moments only): the same arithmetic as the fused host pass.
+    pub(crate) fn step_host(
+        &mut self,
+        params: &mut [&mut [f32]],
+        grads: &[Vec<f32>],
+    ) -> Result<()> {
+        let sizes: Vec<usize> = match &self.moments {
+            Moments::Host { m, .. } => m.iter().map(Vec::len).collect(),
+            Moments::Device { .. } => {
+                return Err(OrigamiError::invalid(
+                    "Adam: a host step needs the moments in host memory (flex device)",
+                ));
+            }
+        };
+        let count = sizes.len();
+        if params.len() != count || grads.len() != count {
+            return Err(OrigamiError::invalid(format!(
+                "Adam over {count} tensors was given {} parameters and {} gradients",
+                params.len(),
+                grads.len()
+            )));
+        }
+        for (i, ((p, g), &n)) in params.iter().zip(grads).zip(&sizes).enumerate() {
+            if p.len() != n || g.len() != n {
+                return Err(OrigamiError::invalid(format!(
+                    "Adam tensor {i}: {} parameters, {} gradients, {n} moments",
+                    p.len(),
+                    g.len()
+                )));
+            }
+        }
+        let s = self.next_scalars();
+        if let Moments::Host { m, v } = &mut self.moments {
+            crate::simd::wide(
+                #[inline(always)]
+                || {
+                    for (i, (p, g)) in params.iter_mut().zip(grads).enumerate() {
+                        host_step(p, g, &mut m[i], &mut v[i], s);
+                    }
+                },
+            );
         }
         Ok(())
     }
@@ -216,6 +266,7 @@ impl Adam {
 /// The tensor form's arithmetic, element by element in the same order (so the same f32
 /// results), with every term that would be subnormal taken as zero before it is computed
 /// (see the module notes).
+#[inline(always)]
 fn host_step(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], s: StepScalars) {
     let tiny = f32::MIN_POSITIVE;
     // Below these magnitudes the product with the factor beside it is subnormal.

@@ -51,12 +51,22 @@ pub fn random_batch(seed: u64) -> (Batch, Vec<f32>) {
 }
 
 /// Median-free plain rate: `updates` timed updates after `warmup` untimed ones, on the calling
-/// thread's rayon pool (run it inside a one-thread pool for the single-thread figure).
+/// thread's rayon pool (run it inside a one-thread pool for the single-thread figure), in the
+/// device's default form of the update (host kernels on flex).
 pub fn updates_per_s(device: &Device, warmup: usize, updates: usize) -> Result<f64> {
+    rate(device, warmup, updates, None)
+}
+
+/// [`updates_per_s`] with the update's form forced (`Some(true)`: host kernels, flex only;
+/// `Some(false)`: Burn's autodiff form).
+fn rate(device: &Device, warmup: usize, updates: usize, host: Option<bool>) -> Result<f64> {
     let cfg = SacConfig::default();
     let space = BoxSpace::cube(ACT_DIM, -1.0, 1.0)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let mut sac = Sac::new(&cfg, OBS_DIM, &space, device, &mut rng)?;
+    if let Some(on) = host {
+        sac.set_host_update(on)?;
+    }
     let (batch, noise) = random_batch(1);
     for _ in 0..warmup {
         sac.update(&batch, &noise)?;
@@ -71,14 +81,33 @@ pub fn updates_per_s(device: &Device, warmup: usize, updates: usize) -> Result<f
 /// [`updates_per_s`] on the flex CPU device, on `threads` threads (None: the global pool, all
 /// cores).
 pub fn flex_updates_per_s(threads: Option<usize>, warmup: usize, updates: usize) -> Result<f64> {
+    flex_rate(threads, warmup, updates, None)
+}
+
+/// [`flex_updates_per_s`] for Burn's autodiff form of the update, which flex ran before the
+/// host kernels: the baseline of the perf report's ratio, measured in the same run.
+pub fn flex_burn_updates_per_s(
+    threads: Option<usize>,
+    warmup: usize,
+    updates: usize,
+) -> Result<f64> {
+    flex_rate(threads, warmup, updates, Some(false))
+}
+
+fn flex_rate(
+    threads: Option<usize>,
+    warmup: usize,
+    updates: usize,
+    host: Option<bool>,
+) -> Result<f64> {
     let device = Device::flex();
     match threads {
-        None => updates_per_s(&device, warmup, updates),
+        None => rate(&device, warmup, updates, host),
         Some(n) => rayon::ThreadPoolBuilder::new()
             .num_threads(n)
             .build()
             .map_err(|e| origami_core::error::OrigamiError::Numerical(format!("thread pool: {e}")))?
-            .install(|| updates_per_s(&device, warmup, updates)),
+            .install(|| rate(&device, warmup, updates, host)),
     }
 }
 

@@ -25,11 +25,13 @@ pub mod collector;
 pub mod config;
 pub mod device;
 pub mod evaluate;
+mod hostmlp;
 pub mod nets;
 pub mod point_mass;
 pub mod replay;
 pub mod runlog;
 pub mod sac;
+mod simd;
 pub mod tboard;
 pub mod train;
 

@@ -10,6 +10,10 @@
 //!    as constants (no gradient is computed for their weights);
 //! 4. temperature step on CleanRL's `mean(-alpha (log pi + H))`, `H = -|A|` by default;
 //! 5. every `target_network_frequency` updates, `Q' <- tau Q + (1 - tau) Q'`.
+//!
+//! This file is the update in Burn's autodiff, the form every device can run. On the flex CPU
+//! device the same update runs in host kernels (`sac_host.rs`, over `hostmlp.rs`), 1.3x
+//! faster at the benchmark's size; a test holds the two forms to the same steps.
 
 use crate::adam::{Adam, AdamState};
 use crate::config::SacConfig;
@@ -161,6 +165,8 @@ pub struct Sac {
     target_entropy: f64,
     cfg: SacConfig,
     updates: u64,
+    /// The host update's buffers; `Some` where updates run in host kernels (flex).
+    host_work: Option<host::HostWork>,
 }
 
 /// Adam on one scalar (the log-temperature), with the same formula as [`Adam`].
@@ -278,6 +284,7 @@ impl Sac {
             target_entropy: cfg.target_entropy.unwrap_or(-(act_dim as f64)),
             cfg: cfg.clone(),
             updates: 0,
+            host_work: (*device == Device::flex()).then(host::HostWork::default),
         })
     }
 
@@ -356,16 +363,9 @@ impl Sac {
 
     /// `rows` observations as the networks' input (normalised when bounds are set).
     fn obs_tensor(&self, data: &[f32], rows: usize) -> Tensor<3> {
-        if self.obs_centre.is_empty() {
-            return self.tensor(data, rows, self.obs_dim);
-        }
-        let d = self.obs_dim;
-        let x: Vec<f32> = data
-            .iter()
-            .enumerate()
-            .map(|(i, &v)| (v - self.obs_centre[i % d]) * self.obs_inv_half[i % d])
-            .collect();
-        Tensor::from_data(TensorData::new(x, [1, rows, d]), &self.device)
+        let mut x = Vec::with_capacity(data.len());
+        self.normalise_into(data, &mut x);
+        Tensor::from_data(TensorData::new(x, [1, rows, self.obs_dim]), &self.device)
     }
 
     fn tensor(&self, data: &[f32], rows: usize, cols: usize) -> Tensor<3> {
@@ -539,13 +539,77 @@ impl Sac {
             .collect()
     }
 
+    /// Runs updates in host kernels (`on`, the default on flex) or in Burn's autodiff form,
+    /// the reference the host kernels are tested against; host kernels need the flex device.
+    pub(crate) fn set_host_update(&mut self, on: bool) -> Result<()> {
+        if on && self.device != Device::flex() {
+            return Err(OrigamiError::invalid(
+                "SAC: host-kernel updates need the flex CPU device",
+            ));
+        }
+        self.host_work = on.then(host::HostWork::default);
+        Ok(())
+    }
+
     /// One full SAC update (critics, actor, temperature, targets) on `batch`, with `noise`
     /// (`2 x B x act_dim` standard normals, see [`UpdateNoise`]).
     pub fn update(&mut self, batch: &Batch, noise: &[f32]) -> Result<UpdateStats> {
         self.check_batch(batch, noise)?;
+        let alpha = self.alpha();
+        let polyak = (self.updates + 1).is_multiple_of(self.cfg.target_network_frequency);
+        let out = if self.host_update_enabled() {
+            self.update_host(batch, noise, alpha, polyak)?
+        } else {
+            self.update_burn(batch, noise, alpha, polyak)?
+        };
+        let (qf, actor_loss, mean_log_pi) = (
+            out.qf,
+            f64::from(out.actor_loss),
+            f64::from(out.mean_log_pi),
+        );
+        let mut alpha_loss = 0.0;
+        if self.cfg.autotune {
+            let (l, g) = alpha_loss_and_grad(self.log_alpha, mean_log_pi, self.target_entropy);
+            alpha_loss = l;
+            self.log_alpha += self.alpha_adam.delta(g, self.cfg.alpha_lr);
+        }
+
+        self.updates += 1;
+        let stats = UpdateStats {
+            qf1_loss: f64::from(qf[0]),
+            qf2_loss: f64::from(qf[1]),
+            actor_loss,
+            alpha,
+            alpha_loss,
+        };
+        if [
+            stats.qf1_loss,
+            stats.qf2_loss,
+            stats.actor_loss,
+            self.log_alpha,
+        ]
+        .iter()
+        .any(|v| !v.is_finite())
+        {
+            return Err(OrigamiError::Numerical(format!(
+                "SAC update {} diverged (losses {stats:?}, log_alpha {})",
+                self.updates, self.log_alpha
+            )));
+        }
+        Ok(stats)
+    }
+
+    /// The critics, actor and target steps of one update in Burn's autodiff (the form GPU
+    /// devices run; the shared start and end are in [`update`](Self::update)).
+    fn update_burn(
+        &mut self,
+        batch: &Batch,
+        noise: &[f32],
+        alpha: f64,
+        polyak: bool,
+    ) -> Result<host::PassOut> {
         let n = batch.len;
         let half = n * self.act_dim;
-        let alpha = self.alpha();
         let y = self.target_tensor(batch, &noise[..half], alpha).autodiff();
 
         // Critics: both in one batched pass; gradients only for the critic weights.
@@ -597,45 +661,16 @@ impl Sac {
         let grads = actor_loss.backward();
         let actor_grads = grad_list(&tracked, &grads)?;
         self.actor_opt.step(&mut self.actor.params, actor_grads)?;
-        let actor_loss = f64::from(tensor_to_vec(&actor_loss.inner())?[0]);
-        let mean_log_pi = f64::from(tensor_to_vec(&log_pi.inner().mean())?[0]);
-
-        let mut alpha_loss = 0.0;
-        if self.cfg.autotune {
-            let (l, g) = alpha_loss_and_grad(self.log_alpha, mean_log_pi, self.target_entropy);
-            alpha_loss = l;
-            self.log_alpha += self.alpha_adam.delta(g, self.cfg.alpha_lr);
-        }
-
-        self.updates += 1;
-        if self
-            .updates
-            .is_multiple_of(self.cfg.target_network_frequency)
-        {
+        let actor_loss = tensor_to_vec(&actor_loss.inner())?[0];
+        let mean_log_pi = tensor_to_vec(&log_pi.inner().mean())?[0];
+        if polyak {
             self.critic_target.polyak_from(&self.critic, self.cfg.tau);
         }
-        let stats = UpdateStats {
-            qf1_loss: f64::from(qf[0]),
-            qf2_loss: f64::from(qf[1]),
+        Ok(host::PassOut {
+            qf: [qf[0], qf[1]],
             actor_loss,
-            alpha,
-            alpha_loss,
-        };
-        if [
-            stats.qf1_loss,
-            stats.qf2_loss,
-            stats.actor_loss,
-            self.log_alpha,
-        ]
-        .iter()
-        .any(|v| !v.is_finite())
-        {
-            return Err(OrigamiError::Numerical(format!(
-                "SAC update {} diverged (losses {stats:?}, log_alpha {})",
-                self.updates, self.log_alpha
-            )));
-        }
-        Ok(stats)
+            mean_log_pi,
+        })
     }
 
     /// The learnable state, for checkpoints.
@@ -684,6 +719,9 @@ fn grad_list(tracked: &[Tensor<3>], grads: &burn::tensor::Gradients) -> Result<V
         })
         .collect()
 }
+
+#[path = "sac_host.rs"]
+mod host;
 
 #[cfg(test)]
 #[path = "sac_tests.rs"]

@@ -491,3 +491,106 @@ fn roll_in_rows_are_cloned_only_where_the_critics_prefer_the_expert() {
     c2.update(&unguided, &noise).unwrap();
     assert_eq!(p2.state().unwrap(), c2.state().unwrap());
 }
+
+/// Largest difference between two lists of vectors, relative to `1 + |b|`.
+fn worst_gap(a: &[Vec<f32>], b: &[Vec<f32>]) -> f32 {
+    a.iter()
+        .flatten()
+        .zip(b.iter().flatten())
+        .map(|(x, y)| (x - y).abs() / (1.0 + y.abs()))
+        .fold(0.0, f32::max)
+}
+
+#[test]
+fn host_kernel_updates_take_the_steps_of_the_burn_form() {
+    // Every term of the update at once: normalised observations, demonstration rows with
+    // labels, roll-in rows under the Q filter, n-step horizons, terminations and a log-std
+    // clamp narrow enough to cut some gradients; five updates, targets moving each time.
+    let n = 24;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(31);
+    let mut uniform = |lo: f32, hi: f32, k: usize| -> Vec<f32> {
+        (0..k)
+            .map(|_| rand::RngExt::random_range(&mut rng, lo..hi))
+            .collect()
+    };
+    let actions: Vec<f32> = uniform(-1.0, 1.0, 2 * n)
+        .chunks(2)
+        .flat_map(|c| [c[0], 2.0 + 2.0 * c[1]])
+        .collect();
+    let labels: Vec<f32> = uniform(-1.0, 1.0, 2 * 6)
+        .chunks(2)
+        .flat_map(|c| [c[0], 2.0 + 2.0 * c[1]])
+        .collect();
+    let batch = Batch {
+        len: n,
+        obs: uniform(-3.0, 3.0, 3 * n),
+        actions,
+        rewards: uniform(-1.0, 0.0, n),
+        next_obs: uniform(-3.0, 3.0, 3 * n),
+        terminated: (0..n).map(|i| f32::from(u8::from(i % 5 == 0))).collect(),
+        demo_rows: 6,
+        labels,
+        guided: (0..n).map(|i| f32::from(u8::from(i < 14))).collect(),
+        horizons: (0..n).map(|i| (1 + i % 3) as f32).collect(),
+    };
+    let noises: Vec<Vec<f32>> = (0..5).map(|_| uniform(-2.0, 2.0, 2 * n * 2)).collect();
+    let (mut host, _) = small_sac_with(12, |c| {
+        c.bc_weight = 0.7;
+        c.guide_horizon = 10;
+        c.guide_steps = 1_000;
+        c.guide_bc_weight = 3.0;
+        c.log_std_min = -0.02;
+        c.log_std_max = 0.02;
+        c.target_network_frequency = 1;
+        c.tau = 0.2;
+    });
+    host.set_obs_bounds(&[-3.0, -2.0, -1.0], &[3.0, 4.0, 1.0])
+        .unwrap();
+    let mut burn = host.clone();
+    burn.set_host_update(false).unwrap();
+    assert!(host.host_update_enabled() && !burn.host_update_enabled());
+    for noise in &noises {
+        let (sh, sb) = (
+            host.update(&batch, noise).unwrap(),
+            burn.update(&batch, noise).unwrap(),
+        );
+        for (x, y) in [
+            (sh.qf1_loss, sb.qf1_loss),
+            (sh.qf2_loss, sb.qf2_loss),
+            (sh.actor_loss, sb.actor_loss),
+            (sh.alpha, sb.alpha),
+            (sh.alpha_loss, sb.alpha_loss),
+        ] {
+            assert!((x - y).abs() <= 1e-4 * (1.0 + y.abs()), "{sh:?} vs {sb:?}");
+        }
+    }
+    let (h, b) = (host.state().unwrap(), burn.state().unwrap());
+    let before = small_sac(12).0.state().unwrap();
+    for (name, x, y, start) in [
+        ("actor", &h.actor, &b.actor, &before.actor),
+        ("critic", &h.critic, &b.critic, &before.critic),
+        (
+            "target",
+            &h.critic_target,
+            &b.critic_target,
+            &before.critic_target,
+        ),
+        ("actor m", &h.actor_opt.m, &b.actor_opt.m, &b.actor_opt.m),
+        (
+            "critic v",
+            &h.critic_opt.v,
+            &b.critic_opt.v,
+            &b.critic_opt.v,
+        ),
+    ] {
+        let gap = worst_gap(x, y);
+        assert!(gap <= 2e-5, "{name}: host and Burn forms differ by {gap}");
+        if !std::ptr::eq(start, y) {
+            // Five steps moved the weights by far more than the forms differ.
+            assert!(worst_gap(y, start) > 100.0 * gap.max(1e-7), "{name} moved");
+        }
+    }
+    assert!((h.log_alpha - b.log_alpha).abs() < 1e-6);
+    // The host form is refused off the flex device only; asking for it there is fine.
+    assert!(host.set_host_update(true).is_ok());
+}
