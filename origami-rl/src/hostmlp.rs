@@ -48,14 +48,12 @@ impl<'a> Operand<'a> {
     }
 }
 
-/// Parallelism of the products: the calling rayon pool's threads (the perf report's
-/// single-thread figure runs inside a one-thread pool).
+/// Parallelism of the products: none. At these sizes (256 x 256 x 256 and smaller) gemm's
+/// threads cost more than they gain: on this project's 2-core machines an update on both cores
+/// ran at 82-100 a second against 119-121 on one (`perf`, 2026-12-22). Runs use the second core
+/// for a second seed instead.
 fn parallelism() -> Parallelism {
-    if rayon::current_num_threads() > 1 {
-        Parallelism::Rayon(0)
-    } else {
-        Parallelism::None
-    }
+    Parallelism::None
 }
 
 /// `dst = a b` (or `dst += a b` with `accumulate`), `a` being `m x k`, `b` `k x n` and `dst`
