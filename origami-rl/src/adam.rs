@@ -108,26 +108,16 @@ impl Adam {
     /// One step: `params[i] -= lr * m_hat / (sqrt(v_hat) + eps)` for the gradients `grads`.
     pub fn step(&mut self, params: &mut [Tensor<3>], grads: Vec<Tensor<3>>) -> Result<()> {
         // Every size is checked before anything moves, so a mismatch leaves the state whole.
-        let sizes: Vec<usize> = match &self.moments {
-            Moments::Device { m, .. } => m.iter().map(|t| t.shape().num_elements()).collect(),
-            Moments::Host { m, .. } => m.iter().map(Vec::len).collect(),
-        };
-        let count = sizes.len();
-        if params.len() != count || grads.len() != count {
-            return Err(OrigamiError::invalid(format!(
-                "Adam over {count} tensors was given {} parameters and {} gradients",
-                params.len(),
-                grads.len()
-            )));
-        }
-        for (i, ((p, g), &n)) in params.iter().zip(&grads).zip(&sizes).enumerate() {
-            let (np, ng) = (p.shape().num_elements(), g.shape().num_elements());
-            if np != n || ng != n {
-                return Err(OrigamiError::invalid(format!(
-                    "Adam tensor {i}: {np} parameters, {ng} gradients, {n} moments"
-                )));
-            }
-        }
+        self.check_sizes(
+            &params
+                .iter()
+                .map(|p| p.shape().num_elements())
+                .collect::<Vec<_>>(),
+            &grads
+                .iter()
+                .map(|g| g.shape().num_elements())
+                .collect::<Vec<_>>(),
+        )?;
         let s = self.next_scalars();
         match &mut self.moments {
             Moments::Device { m, v } => {
@@ -153,6 +143,30 @@ impl Adam {
                     host_step(&mut p, &g, &mut m[i], &mut v[i], s);
                     params[i] = Tensor::from_data(TensorData::new(p, dims), &device);
                 }
+            }
+        }
+        Ok(())
+    }
+
+    /// Refuses parameters and gradients (given by their sizes) that do not match the moments.
+    fn check_sizes(&self, params: &[usize], grads: &[usize]) -> Result<()> {
+        let sizes: Vec<usize> = match &self.moments {
+            Moments::Device { m, .. } => m.iter().map(|t| t.shape().num_elements()).collect(),
+            Moments::Host { m, .. } => m.iter().map(Vec::len).collect(),
+        };
+        let count = sizes.len();
+        if params.len() != count || grads.len() != count {
+            return Err(OrigamiError::invalid(format!(
+                "Adam over {count} tensors was given {} parameters and {} gradients",
+                params.len(),
+                grads.len()
+            )));
+        }
+        for (i, ((&np, &ng), &n)) in params.iter().zip(grads).zip(&sizes).enumerate() {
+            if np != n || ng != n {
+                return Err(OrigamiError::invalid(format!(
+                    "Adam tensor {i}: {np} parameters, {ng} gradients, {n} moments"
+                )));
             }
         }
         Ok(())
@@ -184,31 +198,15 @@ impl Adam {
         params: &mut [&mut [f32]],
         grads: &[Vec<f32>],
     ) -> Result<()> {
-        let sizes: Vec<usize> = match &self.moments {
-            Moments::Host { m, .. } => m.iter().map(Vec::len).collect(),
-            Moments::Device { .. } => {
-                return Err(OrigamiError::invalid(
-                    "Adam: a host step needs the moments in host memory (flex device)",
-                ));
-            }
-        };
-        let count = sizes.len();
-        if params.len() != count || grads.len() != count {
-            return Err(OrigamiError::invalid(format!(
-                "Adam over {count} tensors was given {} parameters and {} gradients",
-                params.len(),
-                grads.len()
-            )));
+        if matches!(self.moments, Moments::Device { .. }) {
+            return Err(OrigamiError::invalid(
+                "Adam: a host step needs the moments in host memory (flex device)",
+            ));
         }
-        for (i, ((p, g), &n)) in params.iter().zip(grads).zip(&sizes).enumerate() {
-            if p.len() != n || g.len() != n {
-                return Err(OrigamiError::invalid(format!(
-                    "Adam tensor {i}: {} parameters, {} gradients, {n} moments",
-                    p.len(),
-                    g.len()
-                )));
-            }
-        }
+        self.check_sizes(
+            &params.iter().map(|p| p.len()).collect::<Vec<_>>(),
+            &grads.iter().map(Vec::len).collect::<Vec<_>>(),
+        )?;
         let s = self.next_scalars();
         if let Moments::Host { m, v } = &mut self.moments {
             crate::simd::wide(
@@ -379,6 +377,37 @@ mod tests {
         }
         assert_eq!(vecs(&host_p), vecs(&dev_p));
         assert_eq!(host.state().unwrap(), device.state().unwrap());
+    }
+
+    #[test]
+    fn the_host_slice_step_is_the_fused_step_and_refuses_what_does_not_fit() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
+        let p0 = random(&mut rng, 1.0);
+        let mut tensor_p = tensors(&p0, &DIMS);
+        let mut slice_p = p0.clone();
+        let mut by_tensor = Adam::with_host_step(&tensor_p, 1e-3, true);
+        let mut by_slice = by_tensor.clone();
+        for _ in 0..4 {
+            let g = random(&mut rng, 0.5);
+            by_tensor.step(&mut tensor_p, tensors(&g, &DIMS)).unwrap();
+            let mut views: Vec<&mut [f32]> = slice_p.iter_mut().map(Vec::as_mut_slice).collect();
+            by_slice.step_host(&mut views, &g).unwrap();
+        }
+        assert_eq!(vecs(&tensor_p), slice_p);
+        assert_eq!(by_tensor.state().unwrap(), by_slice.state().unwrap());
+        // A gradient of the wrong size, or one tensor short, moves nothing and counts no step.
+        let before = (slice_p.clone(), by_slice.state().unwrap());
+        let mut short = random(&mut rng, 0.5);
+        short[1].pop();
+        let mut views: Vec<&mut [f32]> = slice_p.iter_mut().map(Vec::as_mut_slice).collect();
+        assert!(by_slice.step_host(&mut views, &short).is_err());
+        assert!(by_slice.step_host(&mut views[..1], &short[..1]).is_err());
+        assert_eq!((slice_p, by_slice.state().unwrap()), before);
+        // Moments kept on the device have no host form.
+        let mut device = Adam::with_host_step(&tensor_p, 1e-3, false);
+        let mut p = p0.clone();
+        let mut views: Vec<&mut [f32]> = p.iter_mut().map(Vec::as_mut_slice).collect();
+        assert!(device.step_host(&mut views, &p0).is_err());
     }
 
     #[test]

@@ -406,6 +406,21 @@ fn observations_are_normalised_by_their_bounds_and_only_when_asked() {
     assert!(off.obs_bounds().0.is_empty());
 }
 
+/// `k` draws uniform in `lo..hi`.
+fn uniform_draws(rng: &mut rand_chacha::ChaCha8Rng, lo: f32, hi: f32, k: usize) -> Vec<f32> {
+    (0..k)
+        .map(|_| rand::RngExt::random_range(rng, lo..hi))
+        .collect()
+}
+
+/// Pairs of draws in [-1, 1] mapped into `small_sac`'s action box, [-1, 1] x [0, 4].
+fn box_actions(draws: Vec<f32>) -> Vec<f32> {
+    draws
+        .chunks(2)
+        .flat_map(|c| [c[0], 2.0 + 2.0 * c[1]])
+        .collect()
+}
+
 #[test]
 fn roll_in_rows_are_cloned_only_where_the_critics_prefer_the_expert() {
     // 16 rows, the first 10 the demonstrator's; two learners alike but for
@@ -414,15 +429,8 @@ fn roll_in_rows_are_cloned_only_where_the_critics_prefer_the_expert() {
     // the updated critics' values of both actions.
     let n = 16;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
-    let mut uniform = |lo: f32, hi: f32, k: usize| -> Vec<f32> {
-        (0..k)
-            .map(|_| rand::RngExt::random_range(&mut rng, lo..hi))
-            .collect()
-    };
-    let actions: Vec<f32> = uniform(-1.0, 1.0, 2 * n)
-        .chunks(2)
-        .flat_map(|c| [c[0], 2.0 + 2.0 * c[1]])
-        .collect();
+    let mut uniform = |lo: f32, hi: f32, k: usize| uniform_draws(&mut rng, lo, hi, k);
+    let actions = box_actions(uniform(-1.0, 1.0, 2 * n));
     let batch = Batch {
         len: n,
         obs: uniform(-1.0, 1.0, 3 * n),
@@ -508,19 +516,9 @@ fn host_kernel_updates_take_the_steps_of_the_burn_form() {
     // clamp narrow enough to cut some gradients; five updates, targets moving each time.
     let n = 24;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(31);
-    let mut uniform = |lo: f32, hi: f32, k: usize| -> Vec<f32> {
-        (0..k)
-            .map(|_| rand::RngExt::random_range(&mut rng, lo..hi))
-            .collect()
-    };
-    let actions: Vec<f32> = uniform(-1.0, 1.0, 2 * n)
-        .chunks(2)
-        .flat_map(|c| [c[0], 2.0 + 2.0 * c[1]])
-        .collect();
-    let labels: Vec<f32> = uniform(-1.0, 1.0, 2 * 6)
-        .chunks(2)
-        .flat_map(|c| [c[0], 2.0 + 2.0 * c[1]])
-        .collect();
+    let mut uniform = |lo: f32, hi: f32, k: usize| uniform_draws(&mut rng, lo, hi, k);
+    let actions = box_actions(uniform(-1.0, 1.0, 2 * n));
+    let labels = box_actions(uniform(-1.0, 1.0, 2 * 6));
     let batch = Batch {
         len: n,
         obs: uniform(-3.0, 3.0, 3 * n),
