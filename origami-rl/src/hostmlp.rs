@@ -147,7 +147,8 @@ impl Net<'_> {
                 for row in out.chunks_exact_mut(fo) {
                     for (v, &bias) in row.iter_mut().zip(b) {
                         let z = *v + bias;
-                        *v = if relu { z.max(0.0) } else { z };
+                        // As Burn's ReLU: a NaN passes on (so a diverged update shows).
+                        *v = if relu && z < 0.0 { 0.0 } else { z };
                     }
                 }
             });
@@ -222,7 +223,8 @@ impl Net<'_> {
                 // quarter of the update.
                 crate::simd::wide(|| {
                     for (d, &h) in scratch.iter_mut().zip(input) {
-                        let on = u32::from(h > 0.0).wrapping_neg();
+                        // Zero where the unit's output was at most 0, as Burn's (NaN kept).
+                        let on = u32::from(h > 0.0 || h.is_nan()).wrapping_neg();
                         *d = f32::from_bits(d.to_bits() & on);
                     }
                 });

@@ -482,6 +482,16 @@ impl Sac {
         if !b.guided.is_empty() {
             self.check_rows(&b.guided, n, 1, "batch guided flag")?;
         }
+        if b.demo_rows > 0 {
+            let k = b.demo_rows.min(n);
+            if b.labels.len() < k * self.act_dim {
+                return Err(OrigamiError::invalid(format!(
+                    "batch labels: {} values for {k} demonstration rows of {} actions",
+                    b.labels.len(),
+                    self.act_dim
+                )));
+            }
+        }
         if !b.horizons.is_empty() {
             self.check_rows(&b.horizons, n, 1, "batch horizon")?;
             if let Some(h) = b.horizons.iter().find(|&&h| h < 1.0) {

@@ -12,8 +12,8 @@ use burn::tensor::{DType, Tensor};
 use burn_flex::{Flex, FlexTensor};
 use origami_core::error::{OrigamiError, Result};
 
-/// Buffers of the host update, kept between updates so that none is allocated once they have
-/// grown to the batch.
+/// Buffers of the host update, kept between updates so that none of the batch-sized ones is
+/// allocated again once they have grown to the batch.
 #[derive(Clone, Debug, Default)]
 pub(crate) struct HostWork {
     obs: Vec<f32>,
@@ -173,7 +173,15 @@ impl Sac {
             for d in 0..a {
                 let k = i * a + d;
                 let mean = out[i * 2 * a + d];
-                let ls = out[i * 2 * a + a + d].max(lo).min(hi);
+                // Clamped as Burn clamps: a NaN stays NaN.
+                let raw = out[i * 2 * a + a + d];
+                let ls = if raw > hi {
+                    hi
+                } else if raw < lo {
+                    lo
+                } else {
+                    raw
+                };
                 let std = ls.exp();
                 let e = noise[k];
                 let u = mean + std * e;

@@ -532,25 +532,49 @@ fn host_kernel_updates_take_the_steps_of_the_burn_form() {
         horizons: (0..n).map(|i| (1 + i % 3) as f32).collect(),
     };
     let noises: Vec<Vec<f32>> = (0..5).map(|_| uniform(-2.0, 2.0, 2 * n * 2)).collect();
-    let (mut host, _) = small_sac_with(12, |c| {
-        c.bc_weight = 0.7;
-        c.guide_horizon = 10;
-        c.guide_steps = 1_000;
-        c.guide_bc_weight = 3.0;
-        c.log_std_min = -0.02;
-        c.log_std_max = 0.02;
-        c.target_network_frequency = 1;
-        c.tau = 0.2;
-    });
+    // The same with three hidden layers, targets every other update and a fixed temperature.
+    for (case, edit) in [
+        (
+            "all terms",
+            Box::new(|c: &mut SacConfig| {
+                c.bc_weight = 0.7;
+                c.guide_horizon = 10;
+                c.guide_steps = 1_000;
+                c.guide_bc_weight = 3.0;
+                c.log_std_min = -0.02;
+                c.log_std_max = 0.02;
+                c.target_network_frequency = 1;
+                c.tau = 0.2;
+            }) as Box<dyn Fn(&mut SacConfig)>,
+        ),
+        (
+            "3 layers, fixed alpha",
+            Box::new(|c: &mut SacConfig| {
+                c.hidden = vec![12, 10, 8];
+                c.target_network_frequency = 2;
+                c.tau = 0.3;
+                c.autotune = false;
+                c.alpha = 0.3;
+            }),
+        ),
+    ] {
+        check_host_form(case, &batch, &noises, &*edit);
+    }
+}
+
+/// Five updates of the host and Burn forms from one agent (config `edit`) on `batch`: the
+/// same losses, weights, targets and Adam moments.
+fn check_host_form(case: &str, batch: &Batch, noises: &[Vec<f32>], edit: &dyn Fn(&mut SacConfig)) {
+    let (mut host, _) = small_sac_with(12, edit);
     host.set_obs_bounds(&[-3.0, -2.0, -1.0], &[3.0, 4.0, 1.0])
         .unwrap();
     let mut burn = host.clone();
     burn.set_host_update(false).unwrap();
     assert!(host.host_update_enabled() && !burn.host_update_enabled());
-    for noise in &noises {
+    for noise in noises {
         let (sh, sb) = (
-            host.update(&batch, noise).unwrap(),
-            burn.update(&batch, noise).unwrap(),
+            host.update(batch, noise).unwrap(),
+            burn.update(batch, noise).unwrap(),
         );
         for (x, y) in [
             (sh.qf1_loss, sb.qf1_loss),
@@ -559,11 +583,14 @@ fn host_kernel_updates_take_the_steps_of_the_burn_form() {
             (sh.alpha, sb.alpha),
             (sh.alpha_loss, sb.alpha_loss),
         ] {
-            assert!((x - y).abs() <= 1e-4 * (1.0 + y.abs()), "{sh:?} vs {sb:?}");
+            assert!(
+                (x - y).abs() <= 1e-4 * (1.0 + y.abs()),
+                "{case}: {sh:?} vs {sb:?}"
+            );
         }
     }
     let (h, b) = (host.state().unwrap(), burn.state().unwrap());
-    let before = small_sac(12).0.state().unwrap();
+    let before = small_sac_with(12, edit).0.state().unwrap();
     for (name, x, y, start) in [
         ("actor", &h.actor, &b.actor, &before.actor),
         ("critic", &h.critic, &b.critic, &before.critic),
@@ -574,6 +601,13 @@ fn host_kernel_updates_take_the_steps_of_the_burn_form() {
             &before.critic_target,
         ),
         ("actor m", &h.actor_opt.m, &b.actor_opt.m, &b.actor_opt.m),
+        ("actor v", &h.actor_opt.v, &b.actor_opt.v, &b.actor_opt.v),
+        (
+            "critic m",
+            &h.critic_opt.m,
+            &b.critic_opt.m,
+            &b.critic_opt.m,
+        ),
         (
             "critic v",
             &h.critic_opt.v,
@@ -582,13 +616,44 @@ fn host_kernel_updates_take_the_steps_of_the_burn_form() {
         ),
     ] {
         let gap = worst_gap(x, y);
-        assert!(gap <= 2e-5, "{name}: host and Burn forms differ by {gap}");
+        assert!(
+            gap <= 2e-5,
+            "{case}, {name}: host and Burn forms differ by {gap}"
+        );
         if !std::ptr::eq(start, y) {
             // Five steps moved the weights by far more than the forms differ.
-            assert!(worst_gap(y, start) > 100.0 * gap.max(1e-7), "{name} moved");
+            assert!(
+                worst_gap(y, start) > 100.0 * gap.max(1e-7),
+                "{case}, {name} moved"
+            );
         }
     }
-    assert!((h.log_alpha - b.log_alpha).abs() < 1e-6);
-    // The host form is refused off the flex device only; asking for it there is fine.
+    assert!((h.log_alpha - b.log_alpha).abs() < 1e-6, "{case}");
     assert!(host.set_host_update(true).is_ok());
+}
+
+#[test]
+fn a_nan_weight_is_reported_as_divergence_by_both_forms() {
+    // A NaN inside a hidden layer must reach the losses (ReLU, its gradient and the log-std
+    // clamp pass NaN on, as Burn's do), so that the update says it diverged instead of
+    // training on with a silently dead unit.
+    let (batch, noise) = small_batch();
+    for (tensor, host_form) in [(2, true), (2, false), (4, true)] {
+        let (mut sac, _) = small_sac(13);
+        let mut state = sac.state().unwrap();
+        state.critic[tensor][3] = f32::NAN;
+        sac.load_state(&state).unwrap();
+        sac.set_host_update(host_form).unwrap();
+        let err = sac.update(&batch, &noise).unwrap_err().to_string();
+        assert!(err.contains("diverged"), "{err}");
+    }
+    // Demonstration rows without their labels are refused before anything runs.
+    let (mut sac, _) = small_sac(13);
+    let short = Batch {
+        demo_rows: 2,
+        labels: vec![0.1; 3],
+        ..batch
+    };
+    assert!(sac.update(&short, &noise).is_err());
+    assert_eq!(sac.updates(), 0);
 }
