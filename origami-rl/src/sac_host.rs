@@ -197,7 +197,7 @@ impl Sac {
         }
     }
 
-    /// Fills `w.input` with rows `[obs | action]`.
+    /// Fills `input` with the critics' rows `[obs | action]`.
     fn critic_input(&self, input: &mut Vec<f32>, obs: &[f32], action: &[f32], rows: usize) {
         let (o, a) = (self.obs_dim, self.act_dim);
         input.clear();
@@ -207,6 +207,8 @@ impl Sac {
         }
     }
 
+    /// Steps 1-3 and 5 of the update on the networks' storage (`actor`, `critic`, `target`,
+    /// as `EnsembleMlp::params` orders them), with `w`'s buffers.
     #[allow(clippy::too_many_arguments)]
     fn host_pass(
         &mut self,
