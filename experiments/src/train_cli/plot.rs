@@ -1,6 +1,7 @@
 //! Learning curves from run directories (`plot_curves`): success rate and return of the
 //! deterministic evaluations against environment steps, mean and one standard deviation over
-//! the seeds of each group (task and observation mode), as the paper's Fig. 3.
+//! the seeds of each group (task and observation mode, and any setting the runs given do not
+//! share, so that an ablation's arms are curves of their own), as the paper's Fig. 3.
 
 use origami_core::error::{OrigamiError, Result};
 use plotters::prelude::*;
@@ -10,7 +11,8 @@ use std::path::{Path, PathBuf};
 /// One group's curve, at the evaluation steps every run of the group has.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Curve {
-    /// `task obs` from the runs' `run.json`, or the folder name.
+    /// `task obs` from the runs' `run.json` (or the folder name), then `key=value` for each
+    /// setting of `config.toml` or `run.json`'s `extra` on which the runs given differ.
     pub label: String,
     /// Runs (seeds) in the group.
     pub runs: usize,
@@ -54,7 +56,7 @@ fn read_eval(dir: &Path) -> Result<EvalRows> {
     Ok(rows)
 }
 
-fn label(dir: &Path) -> String {
+fn base_label(dir: &Path) -> String {
     let from_json = origami_core::fsutil::read_json::<serde_json::Value>(&dir.join("run.json"))
         .ok()
         .and_then(|v| {
@@ -72,7 +74,62 @@ fn label(dir: &Path) -> String {
     })
 }
 
-/// Groups the runs by label and averages each group at the steps all its runs have.
+/// Settings that tell one seed of an arm from another, or only how far it ran: never a
+/// group of their own.
+const SEED_KEYS: [&str; 4] = ["seed", "total_steps", "task", "obs"];
+
+/// A run's settings as text: its `config.toml` (the SAC config) and its `run.json` `extra`
+/// (environment options), both optional; unreadable ones count as absent, as in the label.
+fn settings(dir: &Path) -> BTreeMap<String, String> {
+    let mut out = BTreeMap::new();
+    if let Some(table) = std::fs::read_to_string(dir.join("config.toml"))
+        .ok()
+        .and_then(|t| t.parse::<toml::Table>().ok())
+    {
+        for (k, v) in table {
+            out.insert(k, v.to_string());
+        }
+    }
+    if let Some(extra) = origami_core::fsutil::read_json::<serde_json::Value>(&dir.join("run.json"))
+        .ok()
+        .and_then(|v| v.get("extra")?.as_object().cloned())
+    {
+        for (k, v) in extra {
+            let text = v.as_str().map_or_else(|| v.to_string(), str::to_owned);
+            out.insert(k, text);
+        }
+    }
+    for k in SEED_KEYS {
+        out.remove(k);
+    }
+    out
+}
+
+/// Each run's label: its task and observation, then the settings on which the runs differ
+/// (a setting a run lacks shows as `key=-`).
+fn labels(run_dirs: &[PathBuf]) -> Vec<String> {
+    let all: Vec<BTreeMap<String, String>> = run_dirs.iter().map(|d| settings(d)).collect();
+    let keys: std::collections::BTreeSet<&String> = all.iter().flat_map(|s| s.keys()).collect();
+    let differing: Vec<&String> = keys
+        .into_iter()
+        .filter(|k| all.iter().any(|s| s.get(*k) != all[0].get(*k)))
+        .collect();
+    run_dirs
+        .iter()
+        .zip(&all)
+        .map(|(d, s)| {
+            let mut label = base_label(d);
+            for k in &differing {
+                let v = s.get(*k).map_or("-", String::as_str);
+                label.push_str(&format!(" {k}={v}"));
+            }
+            label
+        })
+        .collect()
+}
+
+/// Groups the runs by label (task, observation and the settings they differ on) and averages
+/// each group at the steps all its runs have.
 pub fn load_curves(run_dirs: &[PathBuf]) -> Result<Vec<Curve>> {
     if run_dirs.is_empty() {
         return Err(OrigamiError::invalid(
@@ -80,8 +137,8 @@ pub fn load_curves(run_dirs: &[PathBuf]) -> Result<Vec<Curve>> {
         ));
     }
     let mut groups: BTreeMap<String, Vec<EvalRows>> = BTreeMap::new();
-    for d in run_dirs {
-        groups.entry(label(d)).or_default().push(read_eval(d)?);
+    for (d, label) in run_dirs.iter().zip(labels(run_dirs)) {
+        groups.entry(label).or_default().push(read_eval(d)?);
     }
     groups
         .into_iter()
@@ -222,4 +279,83 @@ fn draw(curves: &[Curve], path: &Path, size: (u32, u32)) -> Result<()> {
             .map_err(plot_err)?;
     }
     root.present().map_err(plot_err)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A run directory as `ruler_sac` leaves it, with the given config lines and eval rows
+    /// `(step, success, return)`.
+    fn run(root: &Path, name: &str, config: &str, rows: &[(u64, f64, f64)]) -> PathBuf {
+        let dir = root.join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("config.toml"), config).unwrap();
+        let extra =
+            serde_json::json!({"extra": {"task": "ruler", "obs": "gt", "placement": "fixed"}});
+        std::fs::write(dir.join("run.json"), extra.to_string()).unwrap();
+        let mut csv = String::from("step,episodes,success_rate,return,return_std,final\n");
+        for (s, ok, ret) in rows {
+            csv.push_str(&format!("{s},20,{ok},{ret},1.0,0\n"));
+        }
+        std::fs::write(dir.join("eval.csv"), csv).unwrap();
+        dir
+    }
+
+    #[test]
+    fn an_ablation_groups_by_the_setting_its_runs_differ_on_and_not_by_seed() {
+        let tmp = tempfile::tempdir().unwrap();
+        let r = tmp.path();
+        let runs = [
+            run(
+                r,
+                "a1",
+                "seed = 1\ntotal_steps = 800\nn_step = 3\n",
+                &[(100, 0.2, -5.0), (200, 0.4, -3.0)],
+            ),
+            // Resumed further: its budget differs, and its step 300 is not shared by the arm.
+            run(
+                r,
+                "a2",
+                "seed = 2\ntotal_steps = 900\nn_step = 3\n",
+                &[(100, 0.4, -7.0), (200, 0.6, -1.0), (300, 0.9, 0.0)],
+            ),
+            run(
+                r,
+                "b1",
+                "seed = 1\ntotal_steps = 800\nn_step = 5\n",
+                &[(100, 0.5, -2.0), (200, 1.0, 0.0)],
+            ),
+        ];
+        let curves = load_curves(&runs).unwrap();
+        let labels: Vec<&str> = curves.iter().map(|c| c.label.as_str()).collect();
+        assert_eq!(labels, ["ruler gt n_step=3", "ruler gt n_step=5"]);
+        let a = &curves[0];
+        assert_eq!((a.runs, a.steps.as_slice()), (2, &[100, 200][..]));
+        // Mean and (population) standard deviation of (0.2, 0.4) and of (-5, -7).
+        let close = |(m, sd): (f64, f64), want: (f64, f64)| {
+            assert!(
+                (m - want.0).abs() < 1e-12 && (sd - want.1).abs() < 1e-12,
+                "{m} +- {sd}, want {want:?}"
+            );
+        };
+        close(a.success[0], (0.3, 0.1));
+        close(a.ret[0], (-6.0, 1.0));
+        assert_eq!((curves[1].runs, curves[1].success[1].0), (1, 1.0));
+
+        // Seeds of one arm alone: no setting differs, so the label is the task and observation.
+        let one = load_curves(&runs[..2]).unwrap();
+        assert_eq!((one.len(), one[0].label.as_str()), (1, "ruler gt"));
+
+        // A setting only one run names shows as absent on the others.
+        let c = run(
+            r,
+            "c1",
+            "seed = 3\nn_step = 3\nbatch_size = 64\n",
+            &[(100, 0.1, -9.0)],
+        );
+        let curves = load_curves(&[runs[0].clone(), c]).unwrap();
+        let labels: Vec<&str> = curves.iter().map(|c| c.label.as_str()).collect();
+        assert_eq!(labels, ["ruler gt batch_size=-", "ruler gt batch_size=64"]);
+    }
 }
