@@ -197,14 +197,16 @@ pub fn knife_defaults() -> RunDefaults {
 /// `ruler_sac`'s defaults, the project's main job: the ruler recipe of the README ("The
 /// ruler"), on which the paper's environment never solves an episode within this budget.
 /// The sparse reward (-1 per unsolved step) with 4 hindsight goals per step that keep the
-/// root at its target, 3-step returns, the root's displacement observed, the root at one
+/// root at its target, 5-step returns, the root's displacement observed, the root at one
 /// pose, and jump-start roll-ins by the memoryless expert paced by success (a cap of 250
-/// steps that falls by 25 whenever a third of 100 training episodes succeed). The budget is
-/// [`sac_defaults`]'s (one update per 8 environment steps, not the README runs' 2); the
-/// buffer holds all of its rows (5 per environment step); 20-episode evaluations every 50k
-/// steps (every 25k in the README runs) to keep the run within its 30 minutes.
+/// steps that falls by 25 whenever a third of 100 training episodes succeed). One update
+/// per 4 environment steps, not the README runs' 2 nor [`sac_defaults`]' 8: at 8 the run
+/// solved 0.24-0.30 of its final episodes, at 4 0.72 (seed 1, docs/RESULTS.md session 24);
+/// the buffer holds all of its rows (5 per environment step); 20-episode evaluations every
+/// 50k steps (every 25k in the README runs).
 pub fn ruler_defaults() -> RunDefaults {
     let sac = SacConfig {
+        env_steps_per_update: 4,
         eval_interval: 50_000,
         eval_episodes: 20,
         checkpoint_interval: 50_000,
@@ -213,7 +215,7 @@ pub fn ruler_defaults() -> RunDefaults {
         guide_success: 0.33,
         her_future_goals: 4,
         buffer_size: 2_500_000,
-        n_step: 3,
+        n_step: 5,
         ..sac_defaults()
     };
     RunDefaults {

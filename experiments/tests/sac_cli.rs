@@ -74,7 +74,8 @@ fn ruler_sac_trains_resumes_and_its_policy_evaluates() {
     assert_eq!(s["config"]["seed"], 3);
 
     // The main job's recipe by default: the sparse reward, the root at one pose and its
-    // displacement observed, hindsight goals that keep it at its target, 3-step returns.
+    // displacement observed, hindsight goals that keep it at its target, 5-step returns,
+    // one update per 4 environment steps.
     let run_json = json(&run_dir.join("run.json"));
     for (key, want) in [
         ("training_reward", serde_json::json!("sparse")),
@@ -84,7 +85,8 @@ fn ruler_sac_trains_resumes_and_its_policy_evaluates() {
     ] {
         assert_eq!(run_json["extra"][key], want, "extra.{key}");
     }
-    assert_eq!(s["config"]["n_step"], 3);
+    assert_eq!(s["config"]["n_step"], 5);
+    assert_eq!(s["config"]["env_steps_per_update"], 4);
     assert_eq!(s["config"]["her_future_goals"], 4);
 
     // Raise the budget and continue the same run from its checkpoint; evaluate rebuilds

@@ -520,16 +520,17 @@ fn the_main_jobs_defaults_are_the_readmes_ruler_recipe_and_flags_still_override_
     use crate::tasks::{knife_defaults, ruler_defaults, sac_defaults};
     use origami_sim::{PlacementKind, TrainingReward};
     let ruler = ruler_defaults();
-    // The recipe file of the README's ruler runs, under the main job's budget.
+    // The recipe file of the README's ruler runs (5-step returns), under the main job's
+    // budget: one update per 4 environment steps instead of 2.
     let results = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/results");
-    let recipe = results.join("ruler-guide/ruler-her-paced33-b5m-n3.toml");
+    let recipe = results.join("ruler-guide/ruler-her-paced33-b5m-n5.toml");
     let file = parse(&["--config", recipe.to_str().unwrap()])
         .resolve_config(sac_defaults())
         .unwrap();
     assert_eq!(
         ruler.sac,
         SacConfig {
-            env_steps_per_update: sac_defaults().env_steps_per_update,
+            env_steps_per_update: 4,
             buffer_size: 5 * sac_defaults().total_steps as usize,
             eval_interval: 50_000,
             ..file
