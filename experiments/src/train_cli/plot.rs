@@ -56,17 +56,24 @@ fn read_eval(dir: &Path) -> Result<EvalRows> {
     Ok(rows)
 }
 
-fn base_label(dir: &Path) -> String {
-    let from_json = origami_core::fsutil::read_json::<serde_json::Value>(&dir.join("run.json"))
-        .ok()
-        .and_then(|v| {
-            let extra = v.get("extra")?;
-            let part = |k: &str| extra.get(k).and_then(|x| x.as_str()).map(str::to_owned);
-            match (part("task"), part("obs")) {
-                (Some(t), Some(o)) => Some(format!("{t} {o}")),
-                (t, o) => t.or(o),
-            }
-        });
+/// The `extra` object of a run's `run.json`, if the file reads and has one; the label and
+/// the settings both come from it, so it is read once per run.
+fn run_extra(dir: &Path) -> Option<serde_json::Map<String, serde_json::Value>> {
+    origami_core::fsutil::read_json::<serde_json::Value>(&dir.join("run.json"))
+        .ok()?
+        .get("extra")?
+        .as_object()
+        .cloned()
+}
+
+fn base_label(dir: &Path, extra: Option<&serde_json::Map<String, serde_json::Value>>) -> String {
+    let from_json = extra.and_then(|extra| {
+        let part = |k: &str| extra.get(k).and_then(|x| x.as_str()).map(str::to_owned);
+        match (part("task"), part("obs")) {
+            (Some(t), Some(o)) => Some(format!("{t} {o}")),
+            (t, o) => t.or(o),
+        }
+    });
     from_json.unwrap_or_else(|| {
         dir.file_name()
             .map(|n| n.to_string_lossy().into_owned())
@@ -80,7 +87,10 @@ const SEED_KEYS: [&str; 4] = ["seed", "total_steps", "task", "obs"];
 
 /// A run's settings as text: its `config.toml` (the SAC config) and its `run.json` `extra`
 /// (environment options), both optional; unreadable ones count as absent, as in the label.
-fn settings(dir: &Path) -> BTreeMap<String, String> {
+fn settings(
+    dir: &Path,
+    extra: Option<&serde_json::Map<String, serde_json::Value>>,
+) -> BTreeMap<String, String> {
     let mut out = BTreeMap::new();
     if let Some(table) = std::fs::read_to_string(dir.join("config.toml"))
         .ok()
@@ -90,13 +100,10 @@ fn settings(dir: &Path) -> BTreeMap<String, String> {
             out.insert(k, v.to_string());
         }
     }
-    if let Some(extra) = origami_core::fsutil::read_json::<serde_json::Value>(&dir.join("run.json"))
-        .ok()
-        .and_then(|v| v.get("extra")?.as_object().cloned())
-    {
+    if let Some(extra) = extra {
         for (k, v) in extra {
             let text = v.as_str().map_or_else(|| v.to_string(), str::to_owned);
-            out.insert(k, text);
+            out.insert(k.clone(), text);
         }
     }
     for k in SEED_KEYS {
@@ -108,7 +115,12 @@ fn settings(dir: &Path) -> BTreeMap<String, String> {
 /// Each run's label: its task and observation, then the settings on which the runs differ
 /// (a setting a run lacks shows as `key=-`).
 fn labels(run_dirs: &[PathBuf]) -> Vec<String> {
-    let all: Vec<BTreeMap<String, String>> = run_dirs.iter().map(|d| settings(d)).collect();
+    let extras: Vec<_> = run_dirs.iter().map(|d| run_extra(d)).collect();
+    let all: Vec<BTreeMap<String, String>> = run_dirs
+        .iter()
+        .zip(&extras)
+        .map(|(d, e)| settings(d, e.as_ref()))
+        .collect();
     let keys: std::collections::BTreeSet<&String> = all.iter().flat_map(|s| s.keys()).collect();
     let differing: Vec<&String> = keys
         .into_iter()
@@ -116,9 +128,9 @@ fn labels(run_dirs: &[PathBuf]) -> Vec<String> {
         .collect();
     run_dirs
         .iter()
-        .zip(&all)
-        .map(|(d, s)| {
-            let mut label = base_label(d);
+        .zip(all.iter().zip(&extras))
+        .map(|(d, (s, e))| {
+            let mut label = base_label(d, e.as_ref());
             for k in &differing {
                 let v = s.get(*k).map_or("-", String::as_str);
                 label.push_str(&format!(" {k}={v}"));
