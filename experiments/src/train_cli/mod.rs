@@ -124,18 +124,19 @@ pub struct TrainArgs {
     pub dagger_steps: Option<u64>,
     /// Jump-start roll-ins (`SacConfig::guide_horizon`, JSRL; ours): each training episode's
     /// first h steps are acted by the scripted expert, h uniform from 0 to a cap that falls
-    /// linearly from H to 0 over `--guide-steps` [default: 0, none]. Evaluations never
-    /// have them.
+    /// linearly from H to 0 over `--guide-steps` [default: the binary's (ruler_sac: 250,
+    /// knife_sac: 0, none)]. Evaluations never have them.
     #[arg(long, value_name = "H")]
     pub guide_horizon: Option<usize>,
     /// Environment steps over which the roll-in cap of `--guide-horizon` falls to 0
-    /// (`SacConfig::guide_steps`) [default: 0].
+    /// (`SacConfig::guide_steps`) [default: the binary's (ruler_sac: 5000000, knife_sac: 0)].
     #[arg(long, value_name = "N")]
     pub guide_steps: Option<u64>,
     /// Pace the roll-in cap by success (`SacConfig::guide_success`, JSRL's curriculum): it
     /// falls by a tenth of H each time 100 training episodes since it last fell succeeded at
-    /// least this often [default: 0, the linear schedule; with --resume, the run's own, and
-    /// a paced run's new rate when given (the cap carries on)].
+    /// least this often [default: the binary's (ruler_sac: 0.33, knife_sac: 0, the linear
+    /// schedule); with --resume, the run's own, and a paced run's new rate when given (the
+    /// cap carries on)].
     #[arg(long, value_name = "RATE")]
     pub guide_success: Option<f64>,
     /// Behaviour cloning of the roll-in rows where the critics prefer the expert's action
