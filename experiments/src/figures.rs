@@ -316,7 +316,10 @@ const AXIS_HALF_LENGTH_M: f64 = 0.06;
 pub fn draw_keypoints(model: &KinematicModel, k: &Intrinsics) -> Result<(RgbImage, CameraArea)> {
     k.validate()?;
     ensure_font();
-    let scale = (512.0 / k.width.max(k.height) as f64).clamp(1.0, 4.0);
+    // Small images are enlarged to about 512 px, large ones drawn at their size up to 2048 px
+    // a side (a bigger camera is shrunk to it: intrinsics are the user's, u32::MAX included).
+    let side = k.width.max(k.height) as f64;
+    let scale = (512.0 / side).clamp(1.0, 4.0).min(2048.0 / side);
     let cam = CameraArea {
         x0: 10.0,
         y0: 40.0,

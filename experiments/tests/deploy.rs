@@ -430,6 +430,19 @@ fn bad_frames_are_skipped_or_stop_the_run_and_bad_input_exits_2() {
     std::fs::write(&bad_range, cal.to_string()).unwrap();
     let npz = s.path("not.npz");
     std::fs::write(&npz, b"nope").unwrap();
+    // A goal view in which no keypoint is seen: no goal joint can be estimated.
+    let blind = s.path("blind.npz");
+    let t = origami_core::npz::read_tracks(&goal).unwrap();
+    let hidden = origami_core::Tracks::new(
+        t.num_frames(),
+        t.num_points(),
+        (0..t.num_frames() * t.num_points())
+            .map(|k| t.point(k / t.num_points(), k % t.num_points()))
+            .collect(),
+        vec![false; t.num_frames() * t.num_points()],
+    )
+    .unwrap();
+    origami_core::npz::write_tracks(&blind, &hidden).unwrap();
     let gt = setup("gt");
     let linked = setup_with(&["--obs", "origami", "--link-obs"]);
     let cases: Vec<(Vec<String>, &str)> = vec![
@@ -439,6 +452,10 @@ fn bad_frames_are_skipped_or_stop_the_run_and_bad_input_exits_2() {
             "missing.npz",
         ),
         (vec!["--goal-q".into(), "0.1".into()], "--goal-q"),
+        (
+            vec!["--goal".into(), blind.display().to_string()],
+            "cannot be estimated from the goal view (0 of",
+        ),
         (
             vec!["--goal".into(), g.into(), "--rate-hz".into(), "30".into()],
             "rate",

@@ -24,6 +24,13 @@ pub struct Intrinsics {
     pub depth_scale: f64,
 }
 
+/// Largest image side [`Intrinsics::validate`] accepts, pixels.
+pub const MAX_IMAGE_SIDE_PX: u32 = 65_536;
+/// Smallest focal length [`Intrinsics::validate`] accepts, pixels.
+pub const MIN_FOCAL_PX: f64 = 0.01;
+/// Largest focal length (and principal-point offset) [`Intrinsics::validate`] accepts, pixels.
+pub const MAX_FOCAL_PX: f64 = 1e7;
+
 fn default_depth_scale() -> f64 {
     0.001
 }
@@ -45,19 +52,26 @@ impl Intrinsics {
 
     /// Checks that the numbers describe a usable camera.
     pub fn validate(&self) -> Result<()> {
-        let ok = self.width > 0
-            && self.height > 0
+        // Bounds far outside any real sensor, inside which pixel and metre arithmetic stays
+        // finite: a focal length of 1e-308 px would lift every point to infinity, a width of
+        // u32::MAX overflow every image buffer.
+        let size = 1..=MAX_IMAGE_SIDE_PX;
+        let focal = MIN_FOCAL_PX..=MAX_FOCAL_PX;
+        let ok = size.contains(&self.width)
+            && size.contains(&self.height)
             && [self.fx, self.fy, self.cx, self.cy, self.depth_scale]
                 .iter()
                 .all(|v| v.is_finite())
-            && self.fx > 0.0
-            && self.fy > 0.0
+            && focal.contains(&self.fx)
+            && focal.contains(&self.fy)
+            && self.cx.abs() <= MAX_FOCAL_PX
+            && self.cy.abs() <= MAX_FOCAL_PX
             && self.depth_scale > 0.0;
         if ok {
             Ok(())
         } else {
             Err(OrigamiError::invalid(format!(
-                "intrinsics must have positive size, focal lengths and depth_scale, finite values: {self:?}"
+                "intrinsics must have a size of 1 to {MAX_IMAGE_SIDE_PX} px, focal lengths of {MIN_FOCAL_PX} to {MAX_FOCAL_PX:e} px, |cx|, |cy| up to {MAX_FOCAL_PX:e} px and a positive depth_scale, all finite: {self:?}"
             )))
         }
     }
@@ -120,5 +134,49 @@ mod tests {
         // 60 degree horizontal field of view: a point at 30 degrees lands on the image edge.
         let edge = k.project([30f64.to_radians().tan(), 0.0, 1.0]).unwrap();
         assert!((edge[0] - 255.5).abs() < 1e-9);
+    }
+
+    #[test]
+    fn cameras_no_sensor_has_are_refused_and_real_ones_pass() {
+        let k = Intrinsics::default_256();
+        // A RealSense D435 colour stream and a 4K sensor pass.
+        let d435 = Intrinsics {
+            width: 1280,
+            height: 720,
+            fx: 910.0,
+            fy: 910.0,
+            cx: 640.0,
+            cy: 360.0,
+            ..k
+        };
+        let uhd = Intrinsics {
+            width: 3840,
+            height: 2160,
+            fx: 3000.0,
+            fy: 3000.0,
+            ..d435
+        };
+        assert!(k.validate().is_ok() && d435.validate().is_ok() && uhd.validate().is_ok());
+        let bad = [
+            Intrinsics { width: 0, ..k },
+            Intrinsics {
+                width: u32::MAX,
+                ..k
+            },
+            Intrinsics { fx: 1e-308, ..k },
+            Intrinsics { fy: f64::NAN, ..k },
+            Intrinsics { cx: 1e300, ..k },
+            Intrinsics {
+                depth_scale: 0.0,
+                ..k
+            },
+        ];
+        for b in bad {
+            let e = b.validate().unwrap_err();
+            assert!(
+                e.is_bad_input() && e.to_string().contains("intrinsics"),
+                "{e}"
+            );
+        }
     }
 }

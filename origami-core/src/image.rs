@@ -65,8 +65,8 @@ impl RgbImage {
     /// Reads an 8-bit RGB or RGBA PNG (alpha dropped), naming the file on error.
     pub fn read_png(path: &Path) -> Result<Self> {
         let bad = |msg: String| OrigamiError::bad_file(path, None, msg);
-        let file = std::fs::File::open(path).map_err(|e| OrigamiError::io(path, e))?;
-        let decoder = png::Decoder::new(io::BufReader::new(file));
+        let bytes = fsutil::read_input(path)?;
+        let decoder = png::Decoder::new(io::Cursor::new(bytes));
         let mut reader = decoder
             .read_info()
             .map_err(|e| bad(format!("not a readable PNG: {e}")))?;

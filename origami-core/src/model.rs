@@ -162,6 +162,25 @@ impl KinematicModel {
                 ));
             }
         }
+        // One parent per link is not yet a tree: joints 1 -> 2 and 2 -> 1 pass it as a cycle
+        // cut off from the root. Every link must be reached from the root.
+        let mut reached = vec![false; l];
+        reached[self.root] = true;
+        let mut stack = vec![self.root];
+        while let Some(p) = stack.pop() {
+            for j in self.joints.iter().filter(|j| j.parent == p) {
+                if !reached[j.child] {
+                    reached[j.child] = true;
+                    stack.push(j.child);
+                }
+            }
+        }
+        if let Some(lost) = reached.iter().position(|r| !r) {
+            return bad(format!(
+                "link {lost} is not reached from the root {} (the joints form a cycle)",
+                self.root
+            ));
+        }
         Ok(())
     }
 
@@ -245,5 +264,71 @@ impl QEstimates {
     /// Writes the estimates as JSON, atomically.
     pub fn save(&self, path: &Path) -> Result<()> {
         fsutil::write_json_atomic(path, self)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn prismatic(parent: usize, child: usize) -> Joint {
+        Joint {
+            parent,
+            child,
+            joint_type: JointType::Prismatic,
+            axis: [1.0, 0.0, 0.0],
+            origin: None,
+            reference_vector: None,
+            residual: 0.0,
+            q_range: [0.0, 0.1],
+            warning: None,
+        }
+    }
+
+    /// Three links with one keypoint each, joined by `joints`.
+    fn three_links(joints: Vec<Joint>) -> KinematicModel {
+        KinematicModel {
+            format: MODEL_FORMAT.into(),
+            num_keypoints: 3,
+            labels: vec![0, 1, 2],
+            root: 0,
+            links: (0..3)
+                .map(|id| Link {
+                    id,
+                    num_keypoints: 1,
+                })
+                .collect(),
+            joints,
+            reference_frame: 0,
+            reference_points: vec![Some([0.0; 3]); 3],
+            warnings: Vec::new(),
+            diagnostics: None,
+        }
+    }
+
+    #[test]
+    fn a_cycle_cut_off_from_the_root_is_not_a_tree() {
+        assert!(
+            three_links(vec![prismatic(0, 1), prismatic(1, 2)])
+                .validate()
+                .is_ok()
+        );
+        assert!(
+            three_links(vec![prismatic(0, 2), prismatic(0, 1)])
+                .validate()
+                .is_ok()
+        );
+        // Each of links 1 and 2 has one parent, yet neither hangs from the root.
+        let e = three_links(vec![prismatic(1, 2), prismatic(2, 1)])
+            .validate()
+            .unwrap_err();
+        assert!(
+            e.is_bad_input() && e.to_string().contains("not reached from the root"),
+            "{e}"
+        );
+        let e = three_links(vec![prismatic(0, 1), prismatic(1, 1)])
+            .validate()
+            .unwrap_err();
+        assert!(e.to_string().contains("not two distinct links"), "{e}");
     }
 }

@@ -196,6 +196,11 @@ fn no_motion_is_one_link_without_joints() {
         .model;
     assert_eq!(m.num_links(), 1);
     assert!(m.joints.is_empty());
+    assert!(
+        m.warnings.len() == 1 && m.warnings[0].starts_with("no joint found"),
+        "{:?}",
+        m.warnings
+    );
 }
 
 #[test]

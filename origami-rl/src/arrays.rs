@@ -5,7 +5,7 @@
 
 use origami_core::error::{OrigamiError, Result};
 use std::collections::BTreeMap;
-use std::io::{BufWriter, Read, Write};
+use std::io::{BufWriter, Write};
 use std::path::Path;
 
 const MAGIC: &[u8; 8] = b"ORIGF32\x01";
@@ -81,26 +81,29 @@ impl Arrays {
     /// Reads a file written by [`write`](Self::write).
     pub fn read(path: &Path) -> Result<Self> {
         let bad = |msg: String| OrigamiError::bad_file(path, None, msg);
-        let mut f = std::fs::File::open(path).map_err(|e| OrigamiError::io(path, e))?;
-        let mut bytes = Vec::new();
-        f.read_to_end(&mut bytes)
-            .map_err(|e| OrigamiError::io(path, e))?;
+        let bytes = origami_core::fsutil::read_input(path)?;
         if bytes.len() < 16 || &bytes[..8] != MAGIC {
             return Err(bad("not an origami-rl array file".into()));
         }
-        let n = u64::from_le_bytes(bytes[8..16].try_into().expect("8 bytes")) as usize;
-        let header = bytes
-            .get(16..16 + n)
+        // Lengths come from the file: checked, so a corrupt one cannot wrap to a short slice.
+        let n = usize::try_from(u64::from_le_bytes(
+            bytes[8..16].try_into().expect("8 bytes"),
+        ))
+        .ok();
+        let header = n
+            .and_then(|n| bytes.get(16..16usize.checked_add(n)?))
             .ok_or_else(|| bad("truncated index".into()))?;
         let index: Vec<(String, usize)> =
             serde_json::from_slice(header).map_err(|e| bad(format!("bad index: {e}")))?;
-        let mut pos = 16 + n;
+        let mut pos = 16 + header.len();
         let mut map = BTreeMap::new();
         for (name, len) in index {
-            let end = pos + 4 * len;
-            let raw = bytes
-                .get(pos..end)
+            let raw = len
+                .checked_mul(4)
+                .and_then(|b| pos.checked_add(b))
+                .and_then(|end| bytes.get(pos..end))
                 .ok_or_else(|| bad(format!("truncated array {name}")))?;
+            let end = pos + raw.len();
             let v = raw
                 .chunks_exact(4)
                 .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
@@ -139,5 +142,48 @@ mod tests {
         let bytes = std::fs::read(&p).unwrap();
         std::fs::write(&p, &bytes[..bytes.len() - 2]).unwrap();
         assert!(Arrays::read(&p).is_err());
+    }
+
+    /// Builds a file by hand: the magic, the index length, the index, then `data`.
+    fn hand_made(index_len: u64, index: &[u8], data: &[u8]) -> Vec<u8> {
+        let mut f = MAGIC.to_vec();
+        f.extend_from_slice(&index_len.to_le_bytes());
+        f.extend_from_slice(index);
+        f.extend_from_slice(data);
+        f
+    }
+
+    #[test]
+    fn lengths_that_would_wrap_and_missing_files_are_bad_input() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.bin");
+        // 2^62 floats: 4 * len wraps to 0 bytes on 64 bits, which must not read as empty.
+        let index = br#"[["zz",4611686018427387904]]"#;
+        std::fs::write(&p, hand_made(index.len() as u64, index, &[])).unwrap();
+        let e = Arrays::read(&p).unwrap_err();
+        assert!(
+            e.is_bad_input() && e.to_string().contains("truncated array zz"),
+            "{e}"
+        );
+        // An index length near 2^64 cannot wrap past the end of the file either.
+        std::fs::write(&p, hand_made(u64::MAX - 8, index, &[])).unwrap();
+        let e = Arrays::read(&p).unwrap_err();
+        assert!(
+            e.is_bad_input() && e.to_string().contains("truncated index"),
+            "{e}"
+        );
+        // The well-formed file of one array reads back.
+        let index = br#"[["x",1]]"#;
+        std::fs::write(
+            &p,
+            hand_made(index.len() as u64, index, &2.5f32.to_le_bytes()),
+        )
+        .unwrap();
+        assert_eq!(Arrays::read(&p).unwrap().take("x", &p).unwrap(), [2.5]);
+        let e = Arrays::read(&dir.path().join("none.bin")).unwrap_err();
+        assert!(
+            e.is_bad_input() && e.to_string().contains("cannot read"),
+            "{e}"
+        );
     }
 }

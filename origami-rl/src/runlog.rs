@@ -16,9 +16,15 @@ impl Csv {
     /// header and the rows up to `step` (dropping what a stopped run wrote after its last
     /// checkpoint) and appends from there.
     pub fn open(path: &Path, header: &str, keep_up_to: Option<u64>) -> Result<Self> {
-        let text = match keep_up_to {
+        Self::create(path, &Self::start_text(path, header, keep_up_to)?)
+    }
+
+    /// What [`open`](Self::open) starts the file with, read and checked without writing
+    /// anything, so that a resume can check every log before it changes one.
+    pub fn start_text(path: &Path, header: &str, keep_up_to: Option<u64>) -> Result<String> {
+        Ok(match keep_up_to {
             Some(step) if path.exists() => {
-                let old = std::fs::read_to_string(path).map_err(|e| OrigamiError::io(path, e))?;
+                let old = origami_core::fsutil::read_input_text(path)?;
                 let mut kept = String::new();
                 for (i, line) in old.lines().enumerate() {
                     let row_step = line.split(',').next().and_then(|s| s.parse::<u64>().ok());
@@ -39,7 +45,11 @@ impl Csv {
                 kept
             }
             _ => format!("{header}\n"),
-        };
+        })
+    }
+
+    /// Writes `text` (from [`start_text`](Self::start_text)) to `path` and appends from there.
+    pub fn create(path: &Path, text: &str) -> Result<Self> {
         origami_core::fsutil::write_atomic(path, text.as_bytes())?;
         let file = OpenOptions::new()
             .append(true)

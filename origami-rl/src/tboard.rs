@@ -91,18 +91,27 @@ fn record(data: &[u8]) -> Vec<u8> {
 /// The records of an event file as (step, raw record bytes); stops at a torn last record (a
 /// run killed mid-write) and fails on a corrupt one.
 fn read_records(path: &Path) -> Result<Vec<(i64, Vec<u8>)>> {
-    let bytes = std::fs::read(path).map_err(|e| OrigamiError::io(path, e))?;
+    let bytes = origami_core::fsutil::read_input(path)?;
     let bad = |msg: &str| OrigamiError::bad_file(path, None, msg.to_owned());
     let mut out = Vec::new();
     let mut i = 0;
     while i + 12 <= bytes.len() {
-        let len = u64::from_le_bytes(bytes[i..i + 8].try_into().expect("8 bytes")) as usize;
-        let end = i + 12 + len + 4;
-        if end > bytes.len() {
-            break;
+        let len_bytes = &bytes[i..i + 8];
+        let len_crc = u32::from_le_bytes(bytes[i + 8..i + 12].try_into().expect("4 bytes"));
+        // The length's own checksum: a corrupt length is refused before it sizes a slice.
+        if len_crc != masked_crc(len_bytes) {
+            return Err(bad("corrupt TensorBoard record (length checksum)"));
         }
-        let data = &bytes[i + 12..i + 12 + len];
-        let crc = u32::from_le_bytes(bytes[i + 12 + len..end].try_into().expect("4 bytes"));
+        let len = u64::from_le_bytes(len_bytes.try_into().expect("8 bytes"));
+        let Some(end) = usize::try_from(len)
+            .ok()
+            .and_then(|l| l.checked_add(i + 16))
+            .filter(|&end| end <= bytes.len())
+        else {
+            break;
+        };
+        let data = &bytes[i + 12..end - 4];
+        let crc = u32::from_le_bytes(bytes[end - 4..end].try_into().expect("4 bytes"));
         if crc != masked_crc(data) {
             return Err(bad("corrupt TensorBoard record (checksum)"));
         }
@@ -140,8 +149,8 @@ fn event_step(data: &[u8]) -> Option<i64> {
             (_, 1) => i += 8,
             (_, 5) => i += 4,
             (_, 2) => {
-                let n = read_varint(&mut i)? as usize;
-                i += n;
+                let n = usize::try_from(read_varint(&mut i)?).ok()?;
+                i = i.checked_add(n)?;
             }
             _ => return None,
         }
@@ -160,15 +169,32 @@ impl EventWriter {
     /// `keep_up_to = Some(step)`, first drops the events after `step` left by a run that was
     /// stopped after its last checkpoint, so that a resumed run writes one unbroken curve.
     pub fn open(dir: &Path, keep_up_to: Option<i64>) -> Result<Self> {
+        Self::create(dir, Self::kept_records(dir, keep_up_to)?)
+    }
+
+    /// The records [`open`](Self::open) keeps of an existing event file (`None`: nothing to
+    /// rewrite), read and checked without writing anything.
+    pub fn kept_records(dir: &Path, keep_up_to: Option<i64>) -> Result<Option<Vec<u8>>> {
+        let path = dir.join(EVENT_FILE);
+        match keep_up_to {
+            Some(step) if path.exists() => Ok(Some(
+                read_records(&path)?
+                    .into_iter()
+                    .filter(|(s, _)| *s <= step)
+                    .flat_map(|(_, r)| r)
+                    .collect(),
+            )),
+            _ => Ok(None),
+        }
+    }
+
+    /// Opens `dir/EVENT_FILE` for appending, first replaced by `kept` when given (from
+    /// [`kept_records`](Self::kept_records)).
+    pub fn create(dir: &Path, kept: Option<Vec<u8>>) -> Result<Self> {
         std::fs::create_dir_all(dir).map_err(|e| OrigamiError::io(dir, e))?;
         let path = dir.join(EVENT_FILE);
         let exists = path.exists();
-        if let (true, Some(step)) = (exists, keep_up_to) {
-            let kept: Vec<u8> = read_records(&path)?
-                .into_iter()
-                .filter(|(s, _)| *s <= step)
-                .flat_map(|(_, r)| r)
-                .collect();
+        if let Some(kept) = kept {
             origami_core::fsutil::write_atomic(&path, &kept)?;
         }
         let file = OpenOptions::new()
@@ -247,5 +273,37 @@ mod tests {
         w.flush().unwrap();
         let steps: Vec<i64> = read_records(&path).unwrap().iter().map(|r| r.0).collect();
         assert_eq!(steps, [0, 10, 20, 25]);
+    }
+
+    #[test]
+    fn a_corrupt_length_is_refused_before_anything_is_rewritten() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut w = EventWriter::open(dir.path(), None).unwrap();
+        w.scalar("a/b", 1.0, 10).unwrap();
+        w.flush().unwrap();
+        drop(w);
+        let path = dir.path().join(EVENT_FILE);
+        let good = std::fs::read(&path).unwrap();
+        // A length of 2^64 - 12 on the last record: wrapping arithmetic would slice backwards.
+        let first = 16 + u64::from_le_bytes(good[..8].try_into().unwrap()) as usize;
+        let mut bad = good.clone();
+        bad[first..first + 8].copy_from_slice(&(u64::MAX - 11).to_le_bytes());
+        std::fs::write(&path, &bad).unwrap();
+        let e = EventWriter::open(dir.path(), Some(10)).err().unwrap();
+        assert!(
+            e.is_bad_input() && e.to_string().contains("length checksum"),
+            "{e}"
+        );
+        assert_eq!(
+            std::fs::read(&path).unwrap(),
+            bad,
+            "the refused file is left as it was"
+        );
+        // The same length with its own checksum right reads as a torn last record.
+        let len = (u64::MAX - 11).to_le_bytes();
+        bad[first + 8..first + 12].copy_from_slice(&masked_crc(&len).to_le_bytes());
+        std::fs::write(&path, &bad).unwrap();
+        let steps: Vec<i64> = read_records(&path).unwrap().iter().map(|r| r.0).collect();
+        assert_eq!(steps, [0]);
     }
 }

@@ -242,11 +242,21 @@ pub fn run_with_envs<E: Env>(
     } else {
         None
     };
+    // Every log is read and checked before any file changes: a resume refused on a corrupt
+    // one leaves the run as it was.
+    let (progress_csv, eval_csv, tb_dir) = (
+        run_dir.join("progress.csv"),
+        run_dir.join("eval.csv"),
+        run_dir.join("tb"),
+    );
+    let progress_text = Csv::start_text(&progress_csv, PROGRESS_HEADER, keep)?;
+    let eval_text = Csv::start_text(&eval_csv, EVAL_HEADER, keep)?;
+    let tb_kept = EventWriter::kept_records(&tb_dir, keep.map(|s| s as i64))?;
     write_run_json(run_dir, &cfg, obs_dim, act_dim, opts)?;
     let mut logs = Logs {
-        progress: Csv::open(&run_dir.join("progress.csv"), PROGRESS_HEADER, keep)?,
-        eval: Csv::open(&run_dir.join("eval.csv"), EVAL_HEADER, keep)?,
-        tb: EventWriter::open(&run_dir.join("tb"), keep.map(|s| s as i64))?,
+        progress: Csv::create(&progress_csv, &progress_text)?,
+        eval: Csv::create(&eval_csv, &eval_text)?,
+        tb: EventWriter::create(&tb_dir, tb_kept)?,
     };
     let mut windows = (
         VecDeque::from(progress.recent_returns.clone()),

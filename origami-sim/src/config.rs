@@ -263,9 +263,10 @@ impl Randomisation {
                 return Err(OrigamiError::invalid(format!("randomisation {name} = {v}")));
             }
         }
-        if !(0.0..=1.0).contains(&self.tracker_dropout) {
+        // 1 would hide every keypoint of every frame: a demonstration with nothing in it.
+        if !(0.0..1.0).contains(&self.tracker_dropout) {
             return Err(OrigamiError::invalid(format!(
-                "randomisation tracker_dropout = {} (0..=1)",
+                "randomisation tracker_dropout = {} (0 to below 1; 1 hides every keypoint)",
                 self.tracker_dropout
             )));
         }
@@ -327,7 +328,7 @@ impl SceneConfig {
 
     /// Reads a JSON scene config; every missing key takes its default. Errors name the file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| OrigamiError::io(path, e))?;
+        let text = origami_core::fsutil::read_input_text(path)?;
         let cfg: Self = serde_json::from_str(&text)
             .map_err(|e| OrigamiError::bad_file(path, None, format!("not a scene config: {e}")))?;
         cfg.validate()

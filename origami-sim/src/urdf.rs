@@ -130,7 +130,7 @@ fn shape_of(
 /// Loads `path` (a URDF whose meshes are OBJ files next to it or below it) as an object.
 /// Errors name the file and the element (`link NAME`, `joint NAME`).
 pub fn load_urdf(path: &Path) -> Result<ObjectSpec> {
-    let text = std::fs::read_to_string(path).map_err(|e| OrigamiError::io(path, e))?;
+    let text = origami_core::fsutil::read_input_text(path)?;
     let robot = urdf_rs::read_from_string(&text)
         .map_err(|e| OrigamiError::bad_file(path, None, format!("not a URDF: {e}")))?;
     let index = |name: &str, element: &str| {

@@ -55,6 +55,8 @@ fn run(args: &Args) -> Result<(), OrigamiError> {
     if let Some(path) = &args.config {
         cfg.scene = SceneConfig::load(path)?;
     }
+    // The recording takes seconds: a folder that cannot be made fails before it.
+    origami_core::fsutil::check_output_dir(&args.out)?;
     let rec = record(&cfg)?;
     write_generated(&args.out, &rec.demo, &rec.test, &rec.truth, &rec.intrinsics)?;
     if let Some(raw) = &rec.raw {

@@ -2,7 +2,7 @@
 //! against the truth (the paper's Table I), mean and spread over seeds; optionally sweep a
 //! tracker fault's rate to show where each stage breaks.
 
-use super::{Noise, parse_kind};
+use super::Noise;
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use origami_core::estimator::{DiscoveryConfig, OnlineEstimator, discover};
@@ -68,7 +68,7 @@ fn kinds(spec: &str) -> Result<Vec<MechanismKind>, OrigamiError> {
         ]);
     }
     spec.split(',')
-        .map(|s| parse_kind(s.trim()).map_err(OrigamiError::invalid))
+        .map(|s| s.trim().parse::<MechanismKind>())
         .collect()
 }
 

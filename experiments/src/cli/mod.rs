@@ -166,6 +166,15 @@ fn run(cli: Cli) -> Result<(), OrigamiError> {
             intrinsics,
         } => {
             let tracks = npz::read_tracks(&demo)?;
+            // Every output is checked before the slow part and the first write: a wrong path
+            // is bad input with nothing written.
+            origami_core::fsutil::check_output_file(&out)?;
+            if let Some(u) = &urdf_out {
+                origami_core::fsutil::check_output_file(u)?;
+            }
+            if let Some(dir) = &figures {
+                origami_core::fsutil::check_output_dir(dir)?;
+            }
             // Read before the slow part, so a bad intrinsics file fails at once.
             let figure_k = match &figures {
                 Some(_) => Some(figure_intrinsics(&demo, intrinsics.as_deref())?),
@@ -308,7 +317,12 @@ pub fn write_generated(
     truth: &origami_core::Truth,
     k: &Intrinsics,
 ) -> Result<(), OrigamiError> {
+    origami_core::fsutil::check_output_dir(dir)?;
     std::fs::create_dir_all(dir).map_err(|e| OrigamiError::io(dir, e))?;
+    let names = ["demo.npz", "test.npz", "truth.json", "intrinsics.json"];
+    for name in names {
+        origami_core::fsutil::check_output_file(&dir.join(name))?;
+    }
     npz::write_tracks(&dir.join("demo.npz"), demo)?;
     npz::write_tracks(&dir.join("test.npz"), test)?;
     truth.save(&dir.join("truth.json"))?;

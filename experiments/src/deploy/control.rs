@@ -131,6 +131,18 @@ impl Controller {
         let root = match (goal, root_pose) {
             (Goal::Points(p, v), base_from_camera) => {
                 delta_q.set_goal(p, v)?;
+                // The simulator scores a hidden goal joint as never solved; on the arm a goal
+                // of q = 0 in its place would be chased for real, so the goal is refused.
+                let unseen: Vec<usize> = (0..delta_q.num_joints())
+                    .filter(|&k| !delta_q.goal_valid()[k])
+                    .collect();
+                if !unseen.is_empty() {
+                    let seen = v.iter().filter(|&&x| x).count();
+                    return Err(DeployError::bad(format!(
+                        "--goal: joint(s) {unseen:?} of the model cannot be estimated from the goal view ({seen} of {} keypoints visible): give a goal view where both links of each joint are seen, or --goal-q",
+                        v.len()
+                    )));
+                }
                 base_from_camera.map(|w| RootObs {
                     root: RootDisplacement::new(model),
                     goal_points: p.to_vec(),

@@ -190,9 +190,23 @@ fn plot_err(e: impl std::fmt::Display) -> OrigamiError {
     OrigamiError::Numerical(format!("plot_curves: drawing failed: {e}"))
 }
 
+/// Image sizes `plot` accepts, per side, in pixels.
+pub const PLOT_SIZE_PX: std::ops::RangeInclusive<u32> = 64..=8192;
+
 /// Draws the curves side by side (success rate, return) into a PNG of `size` pixels, written
 /// atomically.
 pub fn plot(curves: &[Curve], out: &Path, size: (u32, u32)) -> Result<()> {
+    // plotters indexes its bitmap with u32 arithmetic and draws nothing legible below a few
+    // dozen pixels: sizes outside this range are refused rather than left to panic.
+    if !(PLOT_SIZE_PX.contains(&size.0) && PLOT_SIZE_PX.contains(&size.1)) {
+        return Err(OrigamiError::invalid(format!(
+            "plot_curves: --width {} --height {}: each must lie in {}..={} pixels",
+            size.0,
+            size.1,
+            PLOT_SIZE_PX.start(),
+            PLOT_SIZE_PX.end()
+        )));
+    }
     // The repository's own font (plotters' `ttf` feature would need fontconfig).
     crate::figures::ensure_font();
     let name = out
@@ -224,6 +238,14 @@ fn draw(curves: &[Curve], path: &Path, size: (u32, u32)) -> Result<()> {
             (lo.min(v), hi.max(v))
         });
     let pad = ((ret_range.1 - ret_range.0) * 0.05).max(1e-3);
+    // Finite returns can still span more than an f64 holds (1e308 and -1e308), on which
+    // plotters' tick search never ends.
+    if !(ret_range.0 - pad).is_finite() || !(ret_range.1 + pad).is_finite() {
+        return Err(OrigamiError::invalid(format!(
+            "plot_curves: the mean returns span {:e}..{:e}, more than a chart can draw",
+            ret_range.0, ret_range.1
+        )));
+    }
     let specs = [
         ("success rate", (0.0, 1.0), true),
         ("return", (ret_range.0 - pad, ret_range.1 + pad), false),
@@ -312,6 +334,33 @@ mod tests {
         }
         std::fs::write(dir.join("eval.csv"), csv).unwrap();
         dir
+    }
+
+    #[test]
+    fn sizes_out_of_range_and_returns_no_chart_can_span_are_refused_and_leave_no_file() {
+        let tmp = tempfile::tempdir().unwrap();
+        let ok = run(tmp.path(), "ok", "seed = 1\n", &[(100, 0.5, -2.0)]);
+        let huge = run(
+            tmp.path(),
+            "huge",
+            "seed = 1\n",
+            &[(100, 0.5, 1e308), (200, 0.5, -1e308)],
+        );
+        let out = tmp.path().join("c.png");
+        let curves = load_curves(&[ok]).unwrap();
+        for size in [(100_000, 100_000), (0, 480), (1200, 63)] {
+            let e = plot(&curves, &out, size).unwrap_err();
+            assert!(e.is_bad_input() && e.to_string().contains("--width"), "{e}");
+        }
+        let e = plot(&load_curves(&[huge]).unwrap(), &out, (320, 240)).unwrap_err();
+        assert!(e.is_bad_input() && e.to_string().contains("span"), "{e}");
+        assert_eq!(
+            std::fs::read_dir(tmp.path()).unwrap().count(),
+            2,
+            "only the two runs"
+        );
+        plot(&curves, &out, (320, 240)).unwrap();
+        assert!(out.is_file());
     }
 
     #[test]

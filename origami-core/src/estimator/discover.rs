@@ -1083,6 +1083,12 @@ fn finish_ranges(
     cfg: &DiscoveryConfig,
 ) -> Result<Vec<Vec<f64>>> {
     if model.joints.is_empty() {
+        // One rigid link is an answer, not an error (a rigid object is one), but it is seldom
+        // what a demonstration was recorded for: say so where the user looks.
+        model.warnings.push(format!(
+            "no joint found: the {} keypoints moved as one rigid body (or not at all) in the demonstration; record one that moves every joint",
+            model.num_keypoints
+        ));
         return Ok(vec![Vec::new(); tracks.num_frames()]);
     }
     let mut est = OnlineEstimator::new(model)?;

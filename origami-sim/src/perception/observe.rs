@@ -115,7 +115,10 @@ pub fn model_for(cfg: &EnvConfig, seed: u64) -> Result<Arc<PerceptionModel>> {
     }
     let cached: Option<PerceptionModel> = fsutil::read_json(&path)
         .ok()
-        .filter(|m: &PerceptionModel| m.format == CACHE_FORMAT && m.key == key);
+        // A cache file that is not this model's, or no longer a valid one, is discovered anew.
+        .filter(|m: &PerceptionModel| {
+            m.format == CACHE_FORMAT && m.key == key && m.model.validate().is_ok()
+        });
     let m = match cached {
         Some(m) => m,
         None => {
