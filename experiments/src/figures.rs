@@ -317,7 +317,7 @@ pub fn draw_keypoints(model: &KinematicModel, k: &Intrinsics) -> Result<(RgbImag
     k.validate()?;
     ensure_font();
     // Small images are enlarged to about 512 px, large ones drawn at their size up to 2048 px
-    // a side (a bigger camera is shrunk to it: intrinsics are the user's, u32::MAX included).
+    // a side (a bigger camera, up to Intrinsics::validate's 65536 px, is shrunk to it).
     let side = k.width.max(k.height) as f64;
     let scale = (512.0 / side).clamp(1.0, 4.0).min(2048.0 / side);
     let cam = CameraArea {

@@ -454,7 +454,7 @@ fn bad_frames_are_skipped_or_stop_the_run_and_bad_input_exits_2() {
         (vec!["--goal-q".into(), "0.1".into()], "--goal-q"),
         (
             vec!["--goal".into(), blind.display().to_string()],
-            "cannot be estimated from the goal view (0 of",
+            "blind.npz: key \"points\": joint(s) [0, 1] of the model cannot be estimated from the goal view (0 of",
         ),
         (
             vec!["--goal".into(), g.into(), "--rate-hz".into(), "30".into()],

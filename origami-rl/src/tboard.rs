@@ -305,5 +305,9 @@ mod tests {
         std::fs::write(&path, &bad).unwrap();
         let steps: Vec<i64> = read_records(&path).unwrap().iter().map(|r| r.0).collect();
         assert_eq!(steps, [0]);
+        // A real record cut short in its data, as a kill mid-write leaves it: torn, not corrupt.
+        std::fs::write(&path, &good[..good.len() - 3]).unwrap();
+        let steps: Vec<i64> = read_records(&path).unwrap().iter().map(|r| r.0).collect();
+        assert_eq!(steps, [0]);
     }
 }

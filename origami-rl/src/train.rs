@@ -154,7 +154,7 @@ pub fn run_with_envs<E: Env>(
         }
     };
     needs_demonstrator(cfg)?;
-    let cfg = settle_config(cfg, run_dir, opts.resume)?;
+    let (cfg, rewrite_config) = settle_config(cfg, run_dir, opts.resume)?;
     needs_demonstrator(&cfg)?;
     let device = cfg.backend.device()?;
     let envs = (0..cfg.num_envs)
@@ -252,6 +252,12 @@ pub fn run_with_envs<E: Env>(
     let progress_text = Csv::start_text(&progress_csv, PROGRESS_HEADER, keep)?;
     let eval_text = Csv::start_text(&eval_csv, EVAL_HEADER, keep)?;
     let tb_kept = EventWriter::kept_records(&tb_dir, keep.map(|s| s as i64))?;
+    if rewrite_config {
+        origami_core::fsutil::write_atomic(
+            &run_dir.join("config.toml"),
+            cfg.to_toml()?.as_bytes(),
+        )?;
+    }
     write_run_json(run_dir, &cfg, obs_dim, act_dim, opts)?;
     let mut logs = Logs {
         progress: Csv::create(&progress_csv, &progress_text)?,
@@ -497,7 +503,9 @@ fn guide_len(cfg: &SacConfig, progress: &Progress, episode_seed: u64) -> usize {
 /// they changed). The success-paced cap's rate may change mid-run (e.g. lowered where the cap
 /// stalled: the cap and its episode count carry on), not whether the cap is paced at all,
 /// which would restart a linear run's cap at the horizon.
-fn settle_config(cfg: &SacConfig, run_dir: &Path, resume: bool) -> Result<SacConfig> {
+/// The run's config, and on a resume whether `config.toml` must be rewritten with it (a new
+/// budget or pace), which the caller does only once everything else of the resume checked.
+fn settle_config(cfg: &SacConfig, run_dir: &Path, resume: bool) -> Result<(SacConfig, bool)> {
     cfg.validate()?;
     let path = run_dir.join("config.toml");
     if resume {
@@ -516,13 +524,14 @@ fn settle_config(cfg: &SacConfig, run_dir: &Path, resume: bool) -> Result<SacCon
                 saved.guide_success
             )));
         }
-        if (saved.total_steps, saved.guide_success) != (cfg.total_steps, cfg.guide_success) {
+        let changed =
+            (saved.total_steps, saved.guide_success) != (cfg.total_steps, cfg.guide_success);
+        if changed {
             saved.total_steps = cfg.total_steps;
             saved.guide_success = cfg.guide_success;
             saved.validate()?;
-            origami_core::fsutil::write_atomic(&path, saved.to_toml()?.as_bytes())?;
         }
-        return Ok(saved);
+        return Ok((saved, changed));
     }
     if run_dir.exists() {
         let used = std::fs::read_dir(run_dir)
@@ -538,7 +547,7 @@ fn settle_config(cfg: &SacConfig, run_dir: &Path, resume: bool) -> Result<SacCon
     }
     std::fs::create_dir_all(run_dir).map_err(|e| OrigamiError::io(run_dir, e))?;
     origami_core::fsutil::write_atomic(&path, cfg.to_toml()?.as_bytes())?;
-    Ok(cfg.clone())
+    Ok((cfg.clone(), false))
 }
 
 fn write_run_json(

@@ -787,3 +787,40 @@ fn a_success_paced_cap_falls_a_tenth_per_full_window_that_met_the_rate() {
         .is_err()
     );
 }
+
+#[test]
+fn a_resume_refused_on_a_corrupt_log_leaves_the_run_as_it_was() {
+    let cfg = resume_config();
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("r");
+    let make = |_seed: u64| point_mass(50);
+    let stop = RunOptions {
+        stop_after_steps: Some(1_500),
+        ..RunOptions::default()
+    };
+    run(make, &cfg, &dir, &stop).unwrap();
+    // The event file's first record length overwritten: its length checksum no longer holds.
+    let events = dir.join("tb").join(crate::tboard::EVENT_FILE);
+    let mut bytes = std::fs::read(&events).unwrap();
+    bytes[0] ^= 0x40;
+    std::fs::write(&events, &bytes).unwrap();
+    let files = ["config.toml", "run.json", "progress.csv", "eval.csv"];
+    let before: Vec<String> = files.iter().map(|f| read(&dir, f)).collect();
+    // A longer budget, as `--resume DIR --steps N` asks: config.toml would be rewritten.
+    let longer = SacConfig {
+        total_steps: 4_000,
+        ..cfg
+    };
+    let resume = RunOptions {
+        resume: true,
+        ..RunOptions::default()
+    };
+    let e = run(make, &longer, &dir, &resume).unwrap_err();
+    assert!(
+        e.is_bad_input() && e.to_string().contains("length checksum"),
+        "{e}"
+    );
+    let after: Vec<String> = files.iter().map(|f| read(&dir, f)).collect();
+    assert_eq!(before, after, "a refused resume changed the run");
+    assert_eq!(std::fs::read(&events).unwrap(), bytes);
+}

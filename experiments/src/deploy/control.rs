@@ -57,6 +57,10 @@ pub struct ObjectParts {
     pub base_from_camera: Option<Isometry3<f64>>,
 }
 
+/// How the refusal of a goal view with unseen joints begins; `deploy` puts the goal file's
+/// name in front of it.
+pub const UNSEEN_GOAL_JOINTS: &str = "key \"points\": joint(s) ";
+
 /// Where the policy's goal comes from.
 pub enum Goal<'a> {
     /// A goal view's keypoints (camera frame) and visibility.
@@ -139,7 +143,7 @@ impl Controller {
                 if !unseen.is_empty() {
                     let seen = v.iter().filter(|&&x| x).count();
                     return Err(DeployError::bad(format!(
-                        "--goal: joint(s) {unseen:?} of the model cannot be estimated from the goal view ({seen} of {} keypoints visible): give a goal view where both links of each joint are seen, or --goal-q",
+                        "{UNSEEN_GOAL_JOINTS}{unseen:?} of the model cannot be estimated from the goal view ({seen} of {} keypoints visible): give a goal view where both links of each joint are seen, or --goal-q",
                         v.len()
                     )));
                 }

@@ -149,7 +149,11 @@ impl DryRunWorld {
         )?;
         let camera = SimCamera::of_scene(&scene)?;
         let mut tracker = Tracker::new(keypoints, TrackerConfig::default())?;
-        tracker.observe(&scene, &camera, &mut rng)?;
+        // The simulator's goal view: the goal configuration with the arm parked out of view
+        // (at home it can hide a whole link, whose goal joint deploy then refuses).
+        let goal_scene = origami_sim::perception::goal_view(&scene, &episode)?;
+        tracker.observe(&goal_scene, &camera, &mut rng)?;
+        drop(goal_scene);
         let goal_points = tracker.points().to_vec();
         let goal_visible = tracker.visible().to_vec();
         tracker.reset();

@@ -504,7 +504,15 @@ pub fn main_with(args: &Args) -> Result<(), DeployError> {
         parts,
         &iface,
         Box::new(SacPolicy(inputs.policy)),
-    )?;
+    )
+    .map_err(|mut e| {
+        if let Some(p) = &args.goal
+            && e.msg.starts_with(control::UNSEEN_GOAL_JOINTS)
+        {
+            e.msg = format!("{}: {}", p.display(), e.msg);
+        }
+        e
+    })?;
     let log_path = args.log.clone().unwrap_or_else(|| {
         let secs = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)

@@ -196,6 +196,7 @@ pub const PLOT_SIZE_PX: std::ops::RangeInclusive<u32> = 64..=8192;
 /// Draws the curves side by side (success rate, return) into a PNG of `size` pixels, written
 /// atomically.
 pub fn plot(curves: &[Curve], out: &Path, size: (u32, u32)) -> Result<()> {
+    origami_core::fsutil::check_output_file(out)?;
     // plotters indexes its bitmap with u32 arithmetic and draws nothing legible below a few
     // dozen pixels: sizes outside this range are refused rather than left to panic.
     if !(PLOT_SIZE_PX.contains(&size.0) && PLOT_SIZE_PX.contains(&size.1)) {
