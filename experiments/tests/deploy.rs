@@ -285,7 +285,11 @@ fn the_simulated_object_responds_to_the_arm_the_loop_drives() {
     let iface = task_interface(Task::Ruler);
     let mut ctl = Controller::new(
         &m.model,
-        Goal::Points(&gp, &gv),
+        Goal::View {
+            points: &gp,
+            visible: &gv,
+            source: "the simulated goal view",
+        },
         ObjectParts::default(),
         &iface,
         Box::new(PushThrough { target, phase: 0 }),
@@ -584,7 +588,11 @@ fn the_deploy_observation_is_the_simulators() {
     };
     let mut ctl = Controller::new(
         &m.model,
-        Goal::Points(&gp, &gv),
+        Goal::View {
+            points: &gp,
+            visible: &gv,
+            source: "the simulated goal view",
+        },
         parts,
         &iface,
         Box::new(Fixed),

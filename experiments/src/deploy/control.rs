@@ -57,14 +57,17 @@ pub struct ObjectParts {
     pub base_from_camera: Option<Isometry3<f64>>,
 }
 
-/// How the refusal of a goal view with unseen joints begins; `deploy` puts the goal file's
-/// name in front of it.
-pub const UNSEEN_GOAL_JOINTS: &str = "key \"points\": joint(s) ";
-
 /// Where the policy's goal comes from.
 pub enum Goal<'a> {
-    /// A goal view's keypoints (camera frame) and visibility.
-    Points(&'a [[f64; 3]], &'a [bool]),
+    /// A goal view.
+    View {
+        /// Keypoints in the camera frame.
+        points: &'a [[f64; 3]],
+        /// Which keypoints the view sees.
+        visible: &'a [bool],
+        /// Where the view came from (a file's name), for the messages that refuse it.
+        source: &'a str,
+    },
     /// Goal joint values, one per model joint.
     Q(&'a [f64]),
 }
@@ -129,11 +132,24 @@ impl Controller {
             )));
         }
         // As in the simulator: the goal view locates the object until the first frame does.
-        if let (Some(o), Goal::Points(p, v)) = (&mut object, &goal) {
-            o.pose.compute(p, v, &o.base_from_camera);
+        if let (
+            Some(o),
+            Goal::View {
+                points, visible, ..
+            },
+        ) = (&mut object, &goal)
+        {
+            o.pose.compute(points, visible, &o.base_from_camera);
         }
         let root = match (goal, root_pose) {
-            (Goal::Points(p, v), base_from_camera) => {
+            (
+                Goal::View {
+                    points: p,
+                    visible: v,
+                    source,
+                },
+                base_from_camera,
+            ) => {
                 delta_q.set_goal(p, v)?;
                 // The simulator scores a hidden goal joint as never solved; on the arm a goal
                 // of q = 0 in its place would be chased for real, so the goal is refused.
@@ -143,7 +159,7 @@ impl Controller {
                 if !unseen.is_empty() {
                     let seen = v.iter().filter(|&&x| x).count();
                     return Err(DeployError::bad(format!(
-                        "{UNSEEN_GOAL_JOINTS}{unseen:?} of the model cannot be estimated from the goal view ({seen} of {} keypoints visible): give a goal view where both links of each joint are seen, or --goal-q",
+                        "{source}: key \"points\": joint(s) {unseen:?} of the model cannot be estimated from the goal view ({seen} of {} keypoints visible): give a goal view where both links of each joint are seen, or --goal-q",
                         v.len()
                     )));
                 }

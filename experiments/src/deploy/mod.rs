@@ -483,8 +483,16 @@ pub fn main_with(args: &Args) -> Result<(), DeployError> {
         return Ok(());
     }
     let goal_view = inputs.goal_tracks.as_ref().map(goal_view);
+    let goal_source = args
+        .goal
+        .as_ref()
+        .map_or_else(String::new, |p| p.display().to_string());
     let goal = match (&goal_view, &args.goal_q) {
-        (Some((p, v)), _) => Goal::Points(p, v),
+        (Some((points, visible)), _) => Goal::View {
+            points,
+            visible,
+            source: &goal_source,
+        },
         (None, Some(q)) => Goal::Q(q),
         (None, None) => return Err(DeployError::bad("give --goal GOAL.npz or --goal-q")),
     };
@@ -504,15 +512,7 @@ pub fn main_with(args: &Args) -> Result<(), DeployError> {
         parts,
         &iface,
         Box::new(SacPolicy(inputs.policy)),
-    )
-    .map_err(|mut e| {
-        if let Some(p) = &args.goal
-            && e.msg.starts_with(control::UNSEEN_GOAL_JOINTS)
-        {
-            e.msg = format!("{}: {}", p.display(), e.msg);
-        }
-        e
-    })?;
+    )?;
     let log_path = args.log.clone().unwrap_or_else(|| {
         let secs = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
@@ -717,7 +717,11 @@ mod tests {
         };
         let mut ctl = Controller::new(
             &m.model,
-            Goal::Points(gp, gv),
+            Goal::View {
+                points: gp,
+                visible: gv,
+                source: "the simulated goal view",
+            },
             parts,
             &iface,
             Box::new(Still),
@@ -779,7 +783,11 @@ mod tests {
         };
         let e = Controller::new(
             &m.model,
-            Goal::Points(gp, gv),
+            Goal::View {
+                points: gp,
+                visible: gv,
+                source: "the simulated goal view",
+            },
             blind,
             &iface,
             Box::new(Still),

@@ -39,7 +39,11 @@ fn steps_per_s(steps: u64) -> Result<f64, String> {
     let sac = origami_rl::Sac::new(&cfg, obs_dim, &space, &device, &mut rng).map_err(|x| e(&x))?;
     let mut ctl = Controller::new(
         &m.model,
-        Goal::Points(&gp, &gv),
+        Goal::View {
+            points: &gp,
+            visible: &gv,
+            source: "the simulated goal view",
+        },
         ObjectParts::default(),
         &iface,
         Box::new(SacPolicy(sac)),
