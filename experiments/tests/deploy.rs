@@ -279,7 +279,8 @@ fn the_simulated_object_responds_to_the_arm_the_loop_drives() {
     let cal = ArmCalibration::nominal();
     let mut world = DryRunWorld::nominal_ruler(2).unwrap();
     let coms = world.scene().object_link_coms();
-    let target = [coms[0].x, coms[0].y];
+    // Pushing the middle link through turns its hinges as well as sliding the ruler.
+    let target = [coms[1].x, coms[1].y];
     let (gp, gv) = world.goal_view();
     let (gp, gv) = (gp.to_vec(), gv.to_vec());
     let iface = task_interface(Task::Ruler);
@@ -315,14 +316,16 @@ fn the_simulated_object_responds_to_the_arm_the_loop_drives() {
         "0,0",
     ]);
     let clock = BusClock(world.bus());
-    let q_before = world.scene().object_configuration();
+    let dir = tempfile::tempdir().unwrap();
+    let log_path = dir.path().join("log.jsonl");
+    let mut log = StepLog::create(&log_path).unwrap();
     let out = run_on(
         transport,
         Box::new(BusClock(world.bus())),
         &clock,
         &mut world,
         &mut ctl,
-        &mut StepLog::discard(),
+        &mut log,
         &cfg,
         &cal,
         safety_config(&iface, &args),
@@ -336,15 +339,44 @@ fn the_simulated_object_responds_to_the_arm_the_loop_drives() {
         .zip(&coms)
         .map(|(a, b)| (a - b).norm())
         .fold(0.0, f64::max);
-    let q_after = world.scene().object_configuration();
     assert!(moved > 0.01, "the object moved {moved} m");
-    // The estimator saw it: q̂ changed by about as much as the true hinge angles did.
-    let dq_true: f64 = q_after
-        .iter()
-        .zip(&q_before)
-        .map(|(a, b)| (a - b).abs())
-        .sum();
-    assert!(dq_true > 0.0 || moved > 0.01);
+    drop(log);
+    // The estimator saw it: at every step q̂ has changed from its first value by what the
+    // simulator's true hinge angles changed by (q̂'s zero is the demo's reference frame, not
+    // the simulator's, so changes are compared).
+    let steps: Vec<Value> = read_log(&log_path)
+        .into_iter()
+        .filter(|l| l.get("q_hat").is_some())
+        .collect();
+    assert_eq!(steps.len(), 150);
+    let vec_of = |v: &Value| -> Vec<f64> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let (q_hat0, q_true0) = (
+        vec_of(&steps[0]["q_hat"]),
+        vec_of(&steps[0]["sim"]["true_q"]),
+    );
+    let mut largest_true_change = 0.0f64;
+    for (i, l) in steps.iter().enumerate() {
+        let (q_hat, q_true) = (vec_of(&l["q_hat"]), vec_of(&l["sim"]["true_q"]));
+        for k in 0..q_hat.len() {
+            let (d_hat, d_true) = (q_hat[k] - q_hat0[k], q_true[k] - q_true0[k]);
+            largest_true_change = largest_true_change.max(d_true.abs());
+            assert!(
+                (d_hat - d_true).abs() < 0.01,
+                "step {i} joint {k}: q̂ changed by {d_hat} rad, the hinge by {d_true} rad"
+            );
+        }
+    }
+    // Far more than the tolerance: a q̂ that stood still would fail.
+    assert!(
+        largest_true_change > 0.05,
+        "the hinges turned by {largest_true_change} rad at most"
+    );
 }
 
 #[test]
