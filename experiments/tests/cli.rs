@@ -74,7 +74,15 @@ fn generate_discover_estimate_round_trip() {
             .iter()
             .all(|j| j["type"] == "revolute")
     );
-    assert!(std::fs::read_to_string(&urdf).unwrap().contains("<robot"));
+    let robot = urdf_rs::read_file(&urdf).unwrap();
+    assert_eq!(robot.links.len(), 3);
+    assert_eq!(robot.joints.len(), 2);
+    assert!(
+        robot
+            .joints
+            .iter()
+            .all(|j| matches!(j.joint_type, urdf_rs::JointType::Revolute))
+    );
 
     let q = d.join("q.json");
     let out = origami(&[
@@ -91,8 +99,76 @@ fn generate_discover_estimate_round_trip() {
     );
     let q = json(&q);
     assert_eq!(q["format"], "origami-q/1");
-    assert_eq!(q["q"].as_array().unwrap().len(), 20);
-    assert_eq!(q["valid"].as_array().unwrap().len(), 20);
+    let rows = q["q"].as_array().unwrap();
+    let valid = q["valid"].as_array().unwrap();
+    assert_eq!(rows.len(), 20);
+    assert_eq!(valid.len(), 20);
+    // A joint left out is null exactly where valid_joints says so, and valid[t] is their and.
+    let valid_joints = q["valid_joints"].as_array();
+    for (t, row) in rows.iter().enumerate() {
+        let row = row.as_array().unwrap();
+        assert_eq!(row.len(), 2);
+        let ok: Vec<bool> = match valid_joints {
+            Some(v) => v[t]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|b| b.as_bool().unwrap())
+                .collect(),
+            None => vec![valid[t].as_bool().unwrap(); 2],
+        };
+        for (x, ok) in row.iter().zip(&ok) {
+            assert_eq!(x.is_null(), !ok, "frame {t}: {row:?}");
+        }
+        assert_eq!(valid[t].as_bool().unwrap(), ok.iter().all(|&b| b));
+    }
+    // The values: each model joint follows one true hinge of test.npz, up to a sign and an
+    // offset (FORMATS.md §4), within 3 degrees RMS.
+    let true_q: Vec<Vec<f64>> = truth["joints"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| {
+            j["q_test"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect()
+        })
+        .collect();
+    for j in 0..2 {
+        let pairs: Vec<(f64, usize)> = rows
+            .iter()
+            .enumerate()
+            .filter_map(|(t, r)| r[j].as_f64().map(|x| (x, t)))
+            .collect();
+        assert!(
+            pairs.len() >= 15,
+            "joint {j}: {} frames estimated",
+            pairs.len()
+        );
+        let centred = |v: Vec<f64>| -> Vec<f64> {
+            let m = v.iter().sum::<f64>() / v.len() as f64;
+            v.into_iter().map(|x| x - m).collect()
+        };
+        let est = centred(pairs.iter().map(|p| p.0).collect());
+        let best = true_q
+            .iter()
+            .flat_map(|tq| {
+                let tru = centred(pairs.iter().map(|p| tq[p.1]).collect());
+                [1.0, -1.0].map(|sign| {
+                    let sq: f64 = est
+                        .iter()
+                        .zip(&tru)
+                        .map(|(e, t)| (e - sign * t).powi(2))
+                        .sum();
+                    (sq / est.len() as f64).sqrt()
+                })
+            })
+            .fold(f64::INFINITY, f64::min);
+        assert!(best < 3f64.to_radians(), "joint {j}: {best} rad RMS");
+    }
 }
 
 #[test]
