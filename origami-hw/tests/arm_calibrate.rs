@@ -1,7 +1,7 @@
 //! The SO-101 over the emulated bus: calibration by LeRobot's procedure with a scripted
 //! operator moving the limp joints, then positions in radians, goals, speed, telemetry.
 
-use origami_core::arm::{ArmCalibration, JOINTS, NUM_JOINTS, RawMapping};
+use origami_core::arm::{ArmCalibration, JOINTS, NUM_JOINTS};
 use origami_hw::arm::{So101Arm, motor_ids};
 use origami_hw::calibrate::{CalibrateConfig, Operator, calibrate};
 use origami_hw::emulator::{PtyServer, SharedBus, VirtualBus, lock};
@@ -106,7 +106,10 @@ fn calibration_by_lerobots_procedure_on_the_virtual_bus() {
     cal.write(&path).unwrap();
     assert_eq!(ArmCalibration::read(&path).unwrap(), cal);
 
-    // At mid-range every joint reads its model angle at mid-range (0, gripper 0.785 rad).
+    // With the encoder where the homing offset puts count 2047, each joint reads
+    // (2047 - the middle of its calibrated range) counts of 2 pi / 4096 rad from the model's
+    // angle at mid-range (0; the gripper's -10..100 degrees give 0.785 rad); the sweeps are
+    // asymmetric, so that middle is not 2047.
     {
         let mut b = lock(server.bus());
         for (k, id) in motor_ids().iter().enumerate() {
@@ -115,11 +118,21 @@ fn calibration_by_lerobots_procedure_on_the_virtual_bus() {
     }
     let mut arm = So101Arm::connect(bus, cal).unwrap();
     let q = arm.positions_rad().unwrap();
-    let map = RawMapping::new(&cal).unwrap();
     for k in 0..NUM_JOINTS {
-        let want = map.joints[k].rad_from_raw(2047);
+        let (lo, hi) = if JOINTS[k].name == "wrist_roll" {
+            (0.0, 4095.0)
+        } else {
+            (f64::from(2047 - SWEEP[k].0), f64::from(2047 + SWEEP[k].1))
+        };
+        let at_mid_rad = if JOINTS[k].name == "gripper" {
+            0.5 * (-10f64 + 100.0).to_radians()
+        } else {
+            0.0
+        };
+        let want = (2047.0 - 0.5 * (lo + hi)) * std::f64::consts::TAU / 4096.0 + at_mid_rad;
+        // 1e-6: the model's limits are the URDF's radians to 6 digits.
         assert!(
-            (q[k] - want).abs() < 1e-12,
+            (q[k] - want).abs() < 1e-6,
             "{}: {} vs {want}",
             JOINTS[k].name,
             q[k]

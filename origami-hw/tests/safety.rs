@@ -1,7 +1,7 @@
 //! The safety layer against the emulator (in memory: emulated time advances 1 ms per exchange,
 //! the watchdog's clock is driven by hand): each check, each watch, each safe stop.
 
-use origami_core::arm::{ArmCalibration, NUM_JOINTS, RawMapping, So101};
+use origami_core::arm::{ArmCalibration, NUM_JOINTS, So101};
 use origami_hw::arm::{So101Arm, motor_ids};
 use origami_hw::emulator::{MemoryTransport, SharedBus, VirtualBus, lock};
 use origami_hw::protocol::{ErrorBits, registers as reg};
@@ -90,11 +90,10 @@ fn goal_outside_the_joint_limits_is_clamped_and_reported_never_written() {
             .any(|c| c.joint == 3 && c.kind == ClampKind::JointLimit)
     );
     assert_eq!(r.written_rad[1], hi);
-    // What reached the servo is the range's end, the same count origami-core maps hi to.
-    let map = RawMapping::new(&ArmCalibration::nominal()).unwrap();
+    // What reached the servo is the calibrated range's upper end.
     let g = goals(&bus);
-    assert_eq!(g[1], i32::from(map.joints[1].raw_from_rad(hi).unwrap()));
     let c = ArmCalibration::nominal().motors;
+    assert_eq!(g[1], i32::from(c[1].range_max));
     for k in 0..NUM_JOINTS {
         assert!((i32::from(c[k].range_min)..=i32::from(c[k].range_max)).contains(&g[k]));
     }
@@ -119,11 +118,9 @@ fn each_step_is_bounded() {
     );
     let r2 = safe.command(&q).unwrap();
     assert!((r2.written_rad[0] - (start + 0.10)).abs() < 1e-12);
-    let map = RawMapping::new(&ArmCalibration::nominal()).unwrap();
-    assert_eq!(
-        goals(&bus)[0],
-        i32::from(map.joints[0].raw_from_rad(start + 0.10).unwrap())
-    );
+    // The nominal calibration centres the joint on count 2048, 4096 counts a turn.
+    let want = 2048 + ((start + 0.10) * 4096.0 / std::f64::consts::TAU).round() as i32;
+    assert_eq!(goals(&bus)[0], want);
 }
 
 #[test]

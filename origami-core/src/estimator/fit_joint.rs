@@ -457,7 +457,12 @@ mod tests {
         assert_eq!(fit.joint_type, JointType::Prismatic);
         assert!(fit.axis.dot(&dir).abs() > 1.0 - 1e-12);
         assert!(fit.residual < 1e-12);
-        assert!((fit.translation_range_m - 0.048).abs() < 2e-3);
+        // The 2nd to 98th percentile of 0, 1, ..., 49 mm: sorted entries 1 and 48 (of 0..=49).
+        assert!(
+            (fit.translation_range_m - 0.047).abs() < 1e-9,
+            "{}",
+            fit.translation_range_m
+        );
     }
 
     #[test]

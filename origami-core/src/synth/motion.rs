@@ -286,6 +286,16 @@ mod tests {
         assert!((min_jerk(0.5) - 0.5).abs() < 1e-12);
         let d = 1e-6;
         assert!(min_jerk(d) < 1e-15 && (1.0 - min_jerk(1.0 - d)) < 1e-15);
+        // Flash and Hogan's minimum-jerk profile, 10 s^3 - 15 s^4 + 6 s^5, rising throughout.
+        let mut last = -1.0;
+        for k in 0..=1000 {
+            let s = f64::from(k) / 1000.0;
+            let closed = 10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5);
+            let v = min_jerk(s);
+            assert!((v - closed).abs() < 1e-12, "s = {s}: {v} vs {closed}");
+            assert!(v > last, "s = {s}: {v} after {last}");
+            last = v;
+        }
     }
 
     #[test]
