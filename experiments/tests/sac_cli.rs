@@ -96,14 +96,19 @@ fn ruler_sac_trains_resumes_and_its_policy_evaluates() {
     assert_eq!(json(&run_dir.join("summary.json"))["steps"], 2000);
     assert_eq!(json(&run_dir.join("run.json"))["obs_dim"], 38);
 
+    // With the run's seed and final_eval_episodes, evaluate replays the run's own final
+    // evaluation, episode for episode: the same observation, environment and policy.
     let out = run(
         env!("CARGO_BIN_EXE_evaluate"),
-        &[r, "--episodes", "2", "--seed", "7", "--json"],
+        &[r, "--episodes", "3", "--seed", "3", "--json"],
     );
     let e: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(e["episodes"].as_array().unwrap().len(), 2);
-    let rate = e["success_rate"].as_f64().unwrap();
-    assert!((0.0..=1.0).contains(&rate));
+    let final_eval = json(&run_dir.join("final_eval.json"));
+    assert_eq!(e["episodes"].as_array().unwrap().len(), 3);
+    assert_eq!(e["episodes"], final_eval["episodes"]);
+    let s = json(&run_dir.join("summary.json"));
+    assert_eq!(e["success_rate"], s["success_rate"]);
+    assert_eq!(e["return"], s["return"]);
 }
 
 #[test]
