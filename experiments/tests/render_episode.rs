@@ -127,27 +127,9 @@ fn a_sac_checkpoint_drives_the_episode_and_must_match_the_task() {
     let run = dir.path().join("run");
     // A tiny SAC run on knife-a (gt): enough for a checkpoint, not for skill.
     experiments::tasks::tiny_sac_run(origami_sim::Task::KnifeA, "gt", &run).unwrap();
-    let out = dir.path().join("ep");
-    let (r, o) = (run.to_str().unwrap(), out.to_str().unwrap());
-    let res = render_episode(&[
-        "--task",
-        "knife-a",
-        "--policy",
-        r,
-        "--out",
-        o,
-        "--size",
-        "32",
-        "--max-steps",
-        "3",
-    ]);
-    let stderr = String::from_utf8_lossy(&res.stderr);
-    if no_adapter(&res) {
-        return;
-    }
-    assert!(res.status.success(), "{stderr}");
-    assert_eq!(gif_frames(&out.join("episode.gif")), (32, 32, 4));
-    // The checkpoint says knife-a: another task is bad input.
+    let r = run.to_str().unwrap();
+    // The checkpoint says knife-a: another task is bad input, refused before any adapter is
+    // looked for (so this holds on a machine without one).
     let other = dir.path().join("other");
     let res = render_episode(&[
         "--task",
@@ -160,6 +142,25 @@ fn a_sac_checkpoint_drives_the_episode_and_must_match_the_task() {
     assert_eq!(res.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&res.stderr).contains("knife-a"));
     assert!(!other.exists());
+    let out = dir.path().join("ep");
+    let res = render_episode(&[
+        "--task",
+        "knife-a",
+        "--policy",
+        r,
+        "--out",
+        out.to_str().unwrap(),
+        "--size",
+        "32",
+        "--max-steps",
+        "3",
+    ]);
+    let stderr = String::from_utf8_lossy(&res.stderr);
+    if no_adapter(&res) {
+        return;
+    }
+    assert!(res.status.success(), "{stderr}");
+    assert_eq!(gif_frames(&out.join("episode.gif")), (32, 32, 4));
 }
 
 #[test]
