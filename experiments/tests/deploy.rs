@@ -205,19 +205,59 @@ fn a_dry_run_logs_every_step_within_the_calibrated_limits() {
         let t = st["t"].as_f64().unwrap();
         assert!((t - 0.05 * k as f64).abs() < 1e-6, "{t}");
     }
-    // The arm follows its goals: the measured q moves with the commands.
-    let q0 = steps[0]["q"][0].as_f64().unwrap();
-    let moved = steps
-        .iter()
-        .map(|s| (s["q"][0].as_f64().unwrap() - q0).abs())
-        .fold(0.0, f64::max);
-    let asked = steps
-        .iter()
-        .map(|s| (s["goal_rad"][0].as_f64().unwrap() - q0).abs())
-        .fold(0.0, f64::max);
+    // Each goal reaches the servos as the count of LeRobot's convention (ROBOT.md): angle 0
+    // (the gripper's: 45 degrees, mid-way in -10..100) at the middle of the calibrated
+    // range, 4096 counts a turn.
+    let count_per_rad = 4096.0 / std::f64::consts::TAU;
+    let floats = |v: &Value| -> Vec<f64> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let mut largest_move = 0.0f64;
+    for (k, st) in steps.iter().enumerate() {
+        let goal = floats(&st["goal_rad"]);
+        let counts = floats(&st["goal_counts"]);
+        for j in 0..NUM_JOINTS {
+            let m = &cal.motors[j];
+            let mid = 0.5 * (f64::from(m.range_min) + f64::from(m.range_max));
+            let zero = if JOINTS[j].name == "gripper" {
+                45f64.to_radians()
+            } else {
+                0.0
+            };
+            let want = mid + (goal[j] - zero) * count_per_rad;
+            assert!(
+                (counts[j] - want).abs() <= 0.5 + 1e-6,
+                "step {k}: {} goal {} rad written as {} counts, {want} expected",
+                JOINTS[j].name,
+                goal[j],
+                counts[j]
+            );
+        }
+        // The arm follows its goals: one 50 ms period later every joint is at the goal it
+        // was sent, to the count the encoder resolves.
+        if let Some(next) = steps.get(k + 1) {
+            let q_next = floats(&next["q"]);
+            let q = floats(&st["q"]);
+            for j in 0..NUM_JOINTS {
+                largest_move = largest_move.max((goal[j] - q[j]).abs());
+                assert!(
+                    (q_next[j] - goal[j]).abs() < 1.5 / count_per_rad,
+                    "step {k}: {} at {} rad, sent to {} rad",
+                    JOINTS[j].name,
+                    q_next[j],
+                    goal[j]
+                );
+            }
+        }
+    }
+    // The policy moved the arm by more than the tolerance, so a still arm would fail.
     assert!(
-        asked < 1e-3 || moved > 0.5 * asked,
-        "moved {moved} asked {asked}"
+        largest_move > 5.0 / count_per_rad,
+        "largest step {largest_move} rad"
     );
     let stop = lines.iter().find(|l| l["event"] == "stop").unwrap();
     assert_eq!(stop["error"], false);
