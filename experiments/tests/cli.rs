@@ -289,7 +289,7 @@ fn demo_prints_table_one_and_writes_json() {
 }
 
 #[test]
-fn demo_fault_sweep_prints_one_line_per_rate() {
+fn demo_fault_sweep_prints_one_scored_line_per_rate() {
     let out = origami(&[
         "demo", "--kind", "knife", "--seeds", "1", "--n", "96", "--fault", "swap", "--rates",
         "0,0.1",
@@ -300,14 +300,24 @@ fn demo_fault_sweep_prints_one_line_per_rate() {
         String::from_utf8_lossy(&out.stderr)
     );
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        text.lines().any(|l| l.trim_start().starts_with("0.00 |")),
-        "{text}"
-    );
-    assert!(
-        text.lines().any(|l| l.trim_start().starts_with("0.10 |")),
-        "{text}"
-    );
+    // rate | ARI | links right | topology right | axis dir rev | disp RMSE rev | pri (mm) | failed
+    let rows: Vec<Vec<&str>> = text
+        .lines()
+        .filter(|l| !l.starts_with("=="))
+        .map(|l| l.split('|').map(str::trim).collect())
+        .collect();
+    assert_eq!(rows.len(), 2, "{text}");
+    for (row, rate) in rows.iter().zip(["0.00", "0.10"]) {
+        assert_eq!(row.len(), 8, "{text}");
+        assert_eq!(row[0], rate, "{text}");
+        // The knife's one prismatic joint is found at both rates, its travel within 1 mm.
+        assert_eq!((row[2], row[3], row[7]), ("1/1", "1/1", "0"), "{text}");
+        assert!(row[6].parse::<f64>().unwrap() < 1.0, "{text}");
+    }
+    // Clean tracks segment exactly; swapped identities mix keypoints of the two links.
+    let ari: Vec<f64> = rows.iter().map(|r| r[1].parse().unwrap()).collect();
+    assert_eq!(ari[0], 1.0, "{text}");
+    assert!(ari[1] < 0.95, "{text}");
 }
 
 #[test]
