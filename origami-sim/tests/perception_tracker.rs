@@ -150,27 +150,57 @@ fn noise_follows_the_config_and_repeats_per_seed() {
     assert_eq!(a.demo.visible(), b.demo.visible());
     assert_eq!(bits(&a.demo), bits(&b.demo));
     assert_eq!(bits(&a.test), bits(&b.test));
-    let clean = {
+    let with = |f: &dyn Fn(&mut RecordConfig)| {
         let mut c = cfg.clone();
-        c.scene.randomisation = Default::default();
+        f(&mut c);
         record(&c).unwrap()
     };
-    // Dropout: about 10% fewer visible points.
+    let clean = with(&|c| c.scene.randomisation = Default::default());
+    let both_visible = |a: &origami_core::Tracks, b: &origami_core::Tracks| -> Vec<usize> {
+        (0..a.visible().len())
+            .filter(|&i| a.visible()[i] && b.visible()[i])
+            .collect()
+    };
+    // Dropout: 10% of the points the same noise without dropout sees (binomial: 0.9 within
+    // about 0.005 for these ~4500 points).
+    let no_dropout = with(&|c| c.scene.randomisation.tracker_dropout = 0.0);
     let count = |t: &origami_core::Tracks| t.visible().iter().filter(|v| **v).count() as f64;
-    let ratio = count(&a.demo) / count(&clean.demo);
-    assert!((0.8..0.95).contains(&ratio), "visible ratio {ratio}");
-    // Depth noise of 2 mm: the z error of points visible in both has about that spread.
-    let mut sq = 0.0;
-    let mut n = 0.0;
-    for k in 0..a.demo.visible().len() {
-        if a.demo.visible()[k] && clean.demo.visible()[k] {
-            let dz = a.demo.points()[k][2] - clean.demo.points()[k][2];
-            sq += dz * dz;
-            n += 1.0;
-        }
-    }
-    let rms = (sq / n).sqrt();
-    assert!((0.0015..0.004).contains(&rms), "z rms {rms}");
+    let ratio = count(&a.demo) / count(&no_dropout.demo);
+    assert!((0.88..0.92).contains(&ratio), "visible ratio {ratio}");
+    // Depth noise alone: 2 mm against the clean recording's 1 mm (the recorder's floor,
+    // min_depth_noise_m). With one seed and neither drawing jitter or dropout, both draw the
+    // same normal deviates, so z differs by (2 - 1) mm times one deviate, plus two 1 mm
+    // roundings (1/12 mm^2 each).
+    let depth_only = with(&|c| {
+        c.scene.randomisation.pixel_noise_px = 0.0;
+        c.scene.randomisation.tracker_dropout = 0.0;
+    });
+    let both = both_visible(&depth_only.demo, &clean.demo);
+    let sq: f64 = both
+        .iter()
+        .map(|&i| (depth_only.demo.points()[i][2] - clean.demo.points()[i][2]).powi(2))
+        .sum();
+    let rms = (sq / both.len() as f64).sqrt();
+    let want = ((0.002f64 - 0.001).powi(2) + 2.0 * 0.001f64.powi(2) / 12.0).sqrt();
+    assert!(
+        (rms / want - 1.0).abs() < 0.05,
+        "z rms {rms}, {want} expected"
+    );
+    // Pixel noise: the noisy points project 0.5 px per axis from the clean ones (a little
+    // less: a point pushed far off its link's face fails the visibility test and is lost).
+    let k = a.intrinsics;
+    let both = both_visible(&a.demo, &clean.demo);
+    let sq_px: f64 = both
+        .iter()
+        .map(|&i| {
+            let (p, c) = (a.demo.points()[i], clean.demo.points()[i]);
+            let du = k.fx * (p[0] / p[2] - c[0] / c[2]);
+            let dv = k.fy * (p[1] / p[2] - c[1] / c[2]);
+            du * du + dv * dv
+        })
+        .sum();
+    let rms_px = (sq_px / (2.0 * both.len() as f64)).sqrt();
+    assert!((0.45..0.51).contains(&rms_px), "pixel jitter {rms_px} px");
 }
 
 #[test]
