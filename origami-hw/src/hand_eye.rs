@@ -212,8 +212,15 @@ mod tests {
             dr.to_degrees()
         );
         assert!(dt < 0.005, "translation off by {dt} m");
-        // The residual is the noise's size: 2 mm per axis, sqrt(3) * 2 mm in 3D.
-        assert!(he.rms_m > 0.001 && he.rms_m < 0.006, "rms {}", he.rms_m);
+        // The residual is the noise's size: 2 mm per axis, less the 6 of the 60 degrees of
+        // freedom the fitted pose absorbs, sqrt(3 * (54 / 60)) * 2 mm = 3.3 mm; one draw of
+        // 54 squares spreads by about 10%, so within 30%.
+        let want = (3.0f64 * 54.0 / 60.0).sqrt() * 0.002;
+        assert!(
+            (he.rms_m / want - 1.0).abs() < 0.3,
+            "rms {}, {want} expected",
+            he.rms_m
+        );
         // Exact data: exact transform.
         let (truth, qs, pts) = synthetic(6, 0.0, 8);
         let he = solve(&qs, &pts).unwrap();
