@@ -485,18 +485,22 @@ fn invalid_configs_are_rejected_with_a_reason() {
     );
 }
 
+// Speed is the perf report's to measure (discovery at N = 1024), not a test's; here, the contents.
 #[test]
-fn large_demo_is_fast() {
+fn a_large_demo_has_every_point_on_every_link() {
     let cfg = GenerateConfig {
         num_points: 1024,
         ..GenerateConfig::new(MechanismKind::Lamp, 0)
     };
-    let start = std::time::Instant::now();
     let g = generate(&cfg).unwrap();
-    let secs = start.elapsed().as_secs_f64();
-    assert_eq!(g.demo.num_points(), 1024);
-    // Well under a second in release on one core; generous here for a busy shared machine.
-    assert!(secs < 5.0, "N = 1024, T = 250 took {secs:.2} s");
+    assert_eq!((g.demo.num_frames(), g.demo.num_points()), (250, 1024));
+    assert_eq!(g.test.num_points(), 1024);
+    assert_eq!(g.truth.labels.len(), 1024);
+    let links = g.mechanism.links.len();
+    for l in 0..links {
+        let n = g.truth.labels.iter().filter(|&&x| x == l).count();
+        assert!(n >= 1024 / (4 * links), "link {l}: {n} of 1024 points");
+    }
 }
 
 /// Extents (m) of `pts` along their principal axes, largest first.
