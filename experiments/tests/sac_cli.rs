@@ -163,10 +163,35 @@ fn knife_sac_runs_and_bad_input_exits_2() {
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let eps = report["episodes"].as_array().unwrap();
     assert_eq!(eps.len(), 2);
-    for e in eps {
+    // Episode i is the environment's episode of seed i (--seed 0): its start error is the
+    // largest |goal - start| of that episode's joints.
+    let mut env = experiments::tasks::make_env_with(
+        origami_sim::Task::KnifeB,
+        "gt",
+        experiments::tasks::EnvOptions {
+            placement: origami_sim::PlacementKind::Fixed,
+            ..experiments::tasks::EnvOptions::PAPER
+        }
+        .evaluated(),
+    )
+    .unwrap();
+    for (i, e) in eps.iter().enumerate() {
+        use origami_core::env::Env;
+        env.reset(Some(i as u64)).unwrap();
+        let ep = env.episode().unwrap();
+        let want = ep
+            .goal_q
+            .iter()
+            .zip(&ep.start_q)
+            .map(|(g, s)| (g - s).abs())
+            .fold(0.0, f64::max);
+        let start = e["joint_error_start"].as_f64().unwrap();
+        assert!(
+            (start - want).abs() < 1e-3,
+            "episode {i}: {start} vs {want}: {e}"
+        );
         let closest = e["closest_contact_m"].as_f64().unwrap();
         assert!((0.0..1.0).contains(&closest), "{e}");
-        assert!(e["joint_error_start"].as_f64().unwrap() > 0.0, "{e}");
         assert!(e["joint_error_end"].as_f64().unwrap() >= 0.0, "{e}");
     }
     for (task, obs, placement) in [
