@@ -389,7 +389,9 @@ fn lift_back_projects_tracks_with_depth() {
     assert!(!tracks.is_visible(0, 3));
     for t in 0..nt {
         let z = 0.5 + t as f64 * 0.001;
-        let want = k.backproject(uv[t * n + 5], z);
+        // The pinhole model of FORMATS.md's OpenCV camera frame.
+        let [u, v] = uv[t * n + 5];
+        let want = [(u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z];
         let got = tracks.point(t, 5);
         for a in 0..3 {
             assert!(
