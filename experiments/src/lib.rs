@@ -1,6 +1,7 @@
 //! Shared pieces of the experiments binaries: the `origami` command line, the perf report's
 //! registry of sections, what the SAC binaries share (`train_cli`), and the `deploy` loop.
 
+#![warn(missing_docs)]
 pub mod cli;
 pub mod deploy;
 pub mod figures;

@@ -4,6 +4,7 @@
 //! Data flows one way: [`Tracks`] -> [`estimator::discover`] -> [`KinematicModel`] ->
 //! [`estimator::OnlineEstimator`] -> q.
 
+#![warn(missing_docs)]
 pub mod arm;
 pub mod camera;
 pub mod depth;

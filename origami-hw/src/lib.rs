@@ -5,6 +5,7 @@
 //! -> [`safety`] (limits, watchdog, safe stop). [`emulator`] is a virtual STS3215 bus served on
 //! a pseudo-terminal, so tests and dry runs go through the same serial path as the real arm.
 
+#![warn(missing_docs)]
 pub mod arm;
 pub mod bus;
 pub mod calibrate;

@@ -12,6 +12,7 @@
 //! - [`render`]: the headless wgpu RGB-D renderer of scenes (offscreen, batched).
 //! - [`convert`]: the one place where nalgebra (origami) meets glam (Rapier).
 
+#![warn(missing_docs)]
 pub mod config;
 pub mod convert;
 pub mod env;
