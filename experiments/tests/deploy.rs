@@ -153,6 +153,15 @@ fn read_log(path: &Path) -> Vec<Value> {
         .collect()
 }
 
+/// A log entry's array of numbers.
+fn floats(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
 fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
@@ -209,13 +218,6 @@ fn a_dry_run_logs_every_step_within_the_calibrated_limits() {
     // (the gripper's: 45 degrees, mid-way in -10..100) at the middle of the calibrated
     // range, 4096 counts a turn.
     let count_per_rad = 4096.0 / std::f64::consts::TAU;
-    let floats = |v: &Value| -> Vec<f64> {
-        v.as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_f64().unwrap())
-            .collect()
-    };
     let mut largest_move = 0.0f64;
     for (k, st) in steps.iter().enumerate() {
         let goal = floats(&st["goal_rad"]);
@@ -389,20 +391,13 @@ fn the_simulated_object_responds_to_the_arm_the_loop_drives() {
         .filter(|l| l.get("q_hat").is_some())
         .collect();
     assert_eq!(steps.len(), 150);
-    let vec_of = |v: &Value| -> Vec<f64> {
-        v.as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_f64().unwrap())
-            .collect()
-    };
     let (q_hat0, q_true0) = (
-        vec_of(&steps[0]["q_hat"]),
-        vec_of(&steps[0]["sim"]["true_q"]),
+        floats(&steps[0]["q_hat"]),
+        floats(&steps[0]["sim"]["true_q"]),
     );
     let mut largest_true_change = 0.0f64;
     for (i, l) in steps.iter().enumerate() {
-        let (q_hat, q_true) = (vec_of(&l["q_hat"]), vec_of(&l["sim"]["true_q"]));
+        let (q_hat, q_true) = (floats(&l["q_hat"]), floats(&l["sim"]["true_q"]));
         for k in 0..q_hat.len() {
             let (d_hat, d_true) = (q_hat[k] - q_hat0[k], q_true[k] - q_true0[k]);
             largest_true_change = largest_true_change.max(d_true.abs());
