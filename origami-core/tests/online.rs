@@ -1,7 +1,7 @@
 //! Online estimation (Eq. 9-10) against a mechanism posed at known joint positions.
 
 mod common;
-use common::{model, pose_points};
+use common::{PIVOT, model, pose_points};
 use origami_core::estimator::{OnlineEstimator, OnlineMethod};
 
 #[test]
@@ -36,6 +36,27 @@ fn too_few_visible_points_make_only_that_joint_invalid() {
     est.estimate(&pts, &vis, &mut q, &mut v).unwrap();
     assert!(v[0] && !v[1]);
     assert!((q[0] - 0.4).abs() < 1e-9 && q[1].is_nan());
+}
+
+#[test]
+fn a_child_seen_only_on_its_axis_line_has_no_angle() {
+    // Link 1's keypoints all on the hinge's axis line: a turn about it moves none of them, so
+    // no angle can be read from them (the sums of the fit are rounding noise).
+    let mut m = model();
+    let on_axis = |k: usize| [PIVOT[0], PIVOT[1], PIVOT[2] + 0.002 * k as f64];
+    for k in 0..20 {
+        m.reference_points[20 + k] = Some(on_axis(k));
+    }
+    let mut est = OnlineEstimator::new(&m).unwrap();
+    let mut pts = pose_points(0.0, 0.01, 0.0);
+    for k in 0..20 {
+        pts[20 + k] = on_axis(k);
+    }
+    let (mut q, mut v) = ([0.0; 2], [false; 2]);
+    est.estimate(&pts, &vec![true; pts.len()], &mut q, &mut v)
+        .unwrap();
+    assert!(!v[0] && q[0].is_nan(), "{q:?}");
+    assert!(v[1] && (q[1] - 0.01).abs() < 1e-9, "{q:?}");
 }
 
 #[test]

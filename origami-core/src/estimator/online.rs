@@ -381,6 +381,10 @@ type AxisScratch<'a> = (
     &'a mut Vec<f64>,
 );
 
+/// The mean product of a point's lever arms (reference and observed) about a revolute axis
+/// below which the fixed-axis angle is undetermined, m^2 (1 mm arms).
+const MIN_LEVER_M2: f64 = 1e-6;
+
 /// q of one joint by least squares about the fixed axis (see [`OnlineMethod::FixedAxis`]),
 /// with one refit that drops points beyond `trim` times the median residual.
 fn fixed_axis_q(
@@ -411,7 +415,7 @@ fn fixed_axis_q(
     }
     let pairs = &*pairs;
     let solve = |keep: &[bool]| -> Option<f64> {
-        let (mut num, mut den, mut n) = (0.0, 0.0, 0usize);
+        let (mut num, mut den, mut n, mut lever) = (0.0, 0.0, 0usize, 0.0);
         for ((x, y), _) in pairs.iter().zip(keep).filter(|(_, k)| **k) {
             n += 1;
             match j.joint_type {
@@ -420,11 +424,16 @@ fn fixed_axis_q(
                     let yp = y - a * a.dot(y);
                     num += a.dot(&xp.cross(&yp));
                     den += xp.dot(&yp);
+                    lever += xp.norm() * yp.norm();
                 }
                 JointType::Prismatic => num += (y - x).dot(&a),
             }
         }
-        if n < min_points {
+        // Points on the axis line do not turn with it: with every lever arm under about 1 mm
+        // the angle is noise, so the joint is not estimated.
+        if n < min_points
+            || (j.joint_type == JointType::Revolute && lever < MIN_LEVER_M2 * n as f64)
+        {
             return None;
         }
         Some(match j.joint_type {
