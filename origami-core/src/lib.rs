@@ -37,6 +37,37 @@ pub fn wrap_angle<T: nalgebra::RealField + Copy>(x: T) -> T {
     if y <= -T::pi() { y + tau } else { y }
 }
 
+/// Angles (rad) without 2π jumps, ordered as given: cut at the largest gap around the circle
+/// (no truth or time order needed). Where the samples already span less than π they are
+/// returned unchanged (the wrap-around gap is then necessarily the largest).
+pub fn unwrap_circular(v: &[f64]) -> Vec<f64> {
+    use std::f64::consts::{PI, TAU};
+    let (lo, hi) = v
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
+    if hi - lo <= PI {
+        return v.to_vec();
+    }
+    let w: Vec<f64> = v.iter().map(|&x| wrap_angle(x)).collect();
+    let mut s = w.clone();
+    s.sort_by(f64::total_cmp);
+    let (mut cut, mut widest) = (None, s[0] + TAU - s[s.len() - 1]);
+    for (k, p) in s.windows(2).enumerate() {
+        if p[1] - p[0] > widest {
+            (cut, widest) = (Some(k), p[1] - p[0]);
+        }
+    }
+    match cut {
+        None => w,
+        Some(k) => w
+            .iter()
+            .map(|&x| if x <= s[k] { x + TAU } else { x })
+            .collect(),
+    }
+}
+
 #[cfg(test)]
 mod wrap_tests {
     use super::wrap_angle;

@@ -331,3 +331,32 @@ fn depth_jumps_at_an_outline_are_not_a_joint() {
     }
     assert!((120..150).all(|i| d.labels[i] == d.labels[120] && d.labels[120] != handle));
 }
+
+#[test]
+fn a_hinge_turned_past_half_a_turn_has_the_range_it_swept() {
+    // The hand-built mechanism of the online tests: its hinge turns from 0 to 3.5 rad and
+    // back (past ±π from wherever the reference frame is) while the slide moves 3 cm. The
+    // online q wraps at ±π; the demonstration's range must be the 3.5 rad arc, not the circle.
+    // Only its posing is needed here, not its model.
+    #[allow(dead_code)]
+    #[path = "common/mod.rs"]
+    mod common;
+    let n_frames = 120;
+    let pts: Vec<[f64; 3]> = (0..n_frames)
+        .flat_map(|t| {
+            let s = (std::f64::consts::PI * t as f64 / (n_frames - 1) as f64).sin();
+            common::pose_points(3.5 * s, 0.03 * (1.0 - s), 0.0)
+        })
+        .collect();
+    let n = pts.len() / n_frames;
+    let tracks = Tracks::new(n_frames, n, pts, vec![true; n_frames * n]).unwrap();
+    let d = discover(&tracks, &DiscoveryConfig::default()).unwrap();
+    let hinge = d
+        .model
+        .joints
+        .iter()
+        .find(|j| j.joint_type == JointType::Revolute)
+        .unwrap();
+    let [lo, hi] = hinge.q_range;
+    assert!((hi - lo - 3.5).abs() < 0.02, "range {lo}..{hi}");
+}

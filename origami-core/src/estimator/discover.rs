@@ -1094,12 +1094,17 @@ fn finish_ranges(
     let mut est = OnlineEstimator::new(model)?;
     let (qs, valid) = est.estimate_tracks(tracks)?;
     for (k, joint) in model.joints.iter_mut().enumerate() {
-        let vals: Vec<f64> = qs
+        let mut vals: Vec<f64> = qs
             .iter()
             .zip(&valid)
             .filter(|(_, v)| v[k])
             .map(|(q, _)| q[k])
             .collect();
+        // A hinge that turned through ±π from the reference frame reads as a jump of 2π:
+        // its range is the arc it swept, not the whole circle.
+        if joint.joint_type == JointType::Revolute && !vals.is_empty() {
+            vals = crate::unwrap_circular(&vals);
+        }
         let lo = vals.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = vals.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         joint.q_range = if lo.is_finite() { [lo, hi] } else { [0.0, 0.0] };

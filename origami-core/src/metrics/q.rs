@@ -6,7 +6,7 @@
 
 use crate::model::JointType;
 use serde::{Deserialize, Serialize};
-use std::f64::consts::{PI, TAU};
+use std::f64::consts::PI;
 
 /// The display unit of a joint's q metrics: degrees for revolute, millimetres for prismatic.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -101,36 +101,6 @@ pub struct QScores {
     pub disp_error: Vec<DispBin>,
 }
 
-/// Removes 2π jumps from angles without looking at the truth: the angles are cut at the
-/// largest gap around the circle. Where the samples already span less than π they are
-/// returned unchanged (the wrap-around gap is then necessarily the largest).
-fn unwrap_circular(v: &[f64]) -> Vec<f64> {
-    let (lo, hi) = v
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
-            (a.min(x), b.max(x))
-        });
-    if hi - lo <= PI {
-        return v.to_vec();
-    }
-    let w: Vec<f64> = v.iter().map(|&x| crate::wrap_angle(x)).collect();
-    let mut s = w.clone();
-    s.sort_by(f64::total_cmp);
-    let (mut cut, mut widest) = (None, s[0] + TAU - s[s.len() - 1]);
-    for (k, p) in s.windows(2).enumerate() {
-        if p[1] - p[0] > widest {
-            (cut, widest) = (Some(k), p[1] - p[0]);
-        }
-    }
-    match cut {
-        None => w,
-        Some(k) => w
-            .iter()
-            .map(|&x| if x <= s[k] { x + TAU } else { x })
-            .collect(),
-    }
-}
-
 fn mean(v: impl ExactSizeIterator<Item = f64>) -> f64 {
     let n = v.len() as f64;
     v.sum::<f64>() / n
@@ -146,7 +116,7 @@ fn span(v: &[f64]) -> (f64, f64) {
 /// Sign s and residual r = q-hat - s q* (offset still in), on the valid rows.
 fn residual(est: &[f64], truth: &[f64], revolute: bool) -> (i8, Vec<f64>) {
     let est = if revolute {
-        unwrap_circular(est)
+        crate::unwrap_circular(est)
     } else {
         est.to_vec()
     };
@@ -277,13 +247,14 @@ pub(crate) fn score_q(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f64::consts::TAU;
 
     #[test]
     fn unwrapping_removes_jumps_and_keeps_clean_data() {
         let clean = [-1.0, 0.0, 2.0];
-        assert_eq!(unwrap_circular(&clean), clean.to_vec());
+        assert_eq!(crate::unwrap_circular(&clean), clean.to_vec());
         // 2.5 .. 3.6 rad seen through atan2: the last value came out as 3.6 - 2π.
-        let u = unwrap_circular(&[2.5, 3.0, 3.6 - TAU]);
+        let u = crate::unwrap_circular(&[2.5, 3.0, 3.6 - TAU]);
         assert!(
             (u[2] - u[0] - 1.1).abs() < 1e-12 && (u[1] - u[0] - 0.5).abs() < 1e-12,
             "{u:?}"
