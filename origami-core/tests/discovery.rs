@@ -360,3 +360,50 @@ fn a_hinge_turned_past_half_a_turn_has_the_range_it_swept() {
     let [lo, hi] = hinge.q_range;
     assert!((hi - lo - 3.5).abs() < 0.02, "range {lo}..{hi}");
 }
+
+#[test]
+fn keypoints_no_link_explains_are_named_in_a_warning() {
+    #[allow(dead_code)]
+    #[path = "common/mod.rs"]
+    mod common;
+    // The hand-built mechanism (60 keypoints) plus 12 tracks that wander on their own, as a
+    // tracker's drifting points do: no rigid motion explains them.
+    let (n_frames, extra) = (120, 12);
+    let mut pts = Vec::new();
+    for t in 0..n_frames {
+        let s = (std::f64::consts::PI * t as f64 / (n_frames - 1) as f64).sin();
+        pts.extend(common::pose_points(1.2 * s, 0.03 * s, 0.0));
+        let tf = t as f64;
+        pts.extend((0..extra).map(|k| {
+            let k = k as f64;
+            [
+                0.05 + 0.03 * (0.11 * tf * (k + 1.0)).sin(),
+                0.02 * (0.07 * tf * (k + 2.0)).cos(),
+                0.6 + 0.02 * (0.13 * tf * (k + 3.0)).sin(),
+            ]
+        }));
+    }
+    let n = pts.len() / n_frames;
+    let tracks = Tracks::new(n_frames, n, pts, vec![true; n_frames * n]).unwrap();
+    let d = discover(&tracks, &DiscoveryConfig::default()).unwrap();
+    let unassigned = d.model.labels.iter().filter(|&&l| l < 0).count();
+    assert!(unassigned >= extra, "{unassigned} unassigned");
+    assert!(
+        d.model.warnings.iter().any(|w| w.starts_with(&format!(
+            "{unassigned} of the {n} keypoints belong to no link"
+        ))),
+        "{:?}",
+        d.model.warnings
+    );
+    assert_eq!(d.model.joints.len(), 2, "{:?}", d.model.joints);
+    // Without them, no such warning.
+    let clean: Vec<[f64; 3]> = (0..n_frames)
+        .flat_map(|t| {
+            let s = (std::f64::consts::PI * t as f64 / (n_frames - 1) as f64).sin();
+            common::pose_points(1.2 * s, 0.03 * s, 0.0)
+        })
+        .collect();
+    let tracks = Tracks::new(n_frames, 60, clean, vec![true; n_frames * 60]).unwrap();
+    let d = discover(&tracks, &DiscoveryConfig::default()).unwrap();
+    assert!(d.model.warnings.is_empty(), "{:?}", d.model.warnings);
+}

@@ -1082,6 +1082,14 @@ fn finish_ranges(
     tracks: &Tracks,
     cfg: &DiscoveryConfig,
 ) -> Result<Vec<Vec<f64>>> {
+    let unassigned = model.labels.iter().filter(|&&l| l < 0).count();
+    if unassigned * 10 > model.num_keypoints {
+        model.warnings.push(format!(
+            "{unassigned} of the {} keypoints belong to no link: no link's rigid motion explains their tracks (identity swaps, drifting or mistracked points, or a part with fewer than {} tracked keypoints)",
+            model.num_keypoints,
+            cfg.min_link_points
+        ));
+    }
     if model.joints.is_empty() {
         // One rigid link is an answer, not an error (a rigid object is one), but it is seldom
         // what a demonstration was recorded for: say so where the user looks.
