@@ -1,6 +1,10 @@
 //! Discovery end to end on synthetic mechanisms with known ground truth, and its handling of
 //! bad input, degenerate data and determinism.
 
+// The hand-built mechanism of the online tests; only its posing is used here.
+#[allow(dead_code)]
+mod common;
+
 use nalgebra::{Rotation3, Vector3};
 use origami_core::estimator::{DiscoveryConfig, OnlineEstimator, discover};
 use origami_core::metrics::{ScoreConfig, Scores, score};
@@ -337,10 +341,6 @@ fn a_hinge_turned_past_half_a_turn_has_the_range_it_swept() {
     // The hand-built mechanism of the online tests: its hinge turns from 0 to 3.5 rad and
     // back (past ±π from wherever the reference frame is) while the slide moves 3 cm. The
     // online q wraps at ±π; the demonstration's range must be the 3.5 rad arc, not the circle.
-    // Only its posing is needed here, not its model.
-    #[allow(dead_code)]
-    #[path = "common/mod.rs"]
-    mod common;
     let n_frames = 120;
     let pts: Vec<[f64; 3]> = (0..n_frames)
         .flat_map(|t| {
@@ -363,9 +363,6 @@ fn a_hinge_turned_past_half_a_turn_has_the_range_it_swept() {
 
 #[test]
 fn keypoints_no_link_explains_are_named_in_a_warning() {
-    #[allow(dead_code)]
-    #[path = "common/mod.rs"]
-    mod common;
     // The hand-built mechanism (60 keypoints) plus 12 tracks that wander on their own, as a
     // tracker's drifting points do: no rigid motion explains them.
     let (n_frames, extra) = (120, 12);
