@@ -1,10 +1,12 @@
 //! Online joint-position estimation (§III-F, Eq. 9-10): q of one frame from its keypoints.
 //!
-//! Every link's pose relative to its reference shape is a Kabsch solve over its visible
-//! keypoints (with one trimmed refit that drops mistracked points); a revolute q is Eq. 9 with
-//! the model's fixed reference vector, a prismatic q the displacement of the child's centroid
-//! along the axis in the parent's frame (the centroid, not the camera origin, so that rotation
-//! noise is not multiplied by the camera distance). q = 0 at the model's reference frame.
+//! A parent link's pose relative to its reference shape is a Kabsch solve over its visible
+//! keypoints (with one trimmed refit that drops mistracked points). A revolute q is by default
+//! a one-parameter fit of the child's points about the model's fixed axis
+//! ([`OnlineMethod::FixedAxis`]); the paper's Eq. 9 with the model's reference vector is
+//! [`OnlineMethod::Eq9`]. A prismatic q is the displacement of the child's centroid along the
+//! axis in the parent's frame (the centroid, not the camera origin, so that rotation noise is
+//! not multiplied by the camera distance). q = 0 at the model's reference frame.
 //! The single-frame call allocates nothing: all buffers live in the estimator. A link whose
 //! visible keypoints are bit for bit those of the frame before keeps its pose, and a joint
 //! whose two links both kept theirs keeps its q: a tracker reports a still link unchanged, and
