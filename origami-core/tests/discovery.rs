@@ -404,3 +404,43 @@ fn keypoints_no_link_explains_are_named_in_a_warning() {
     let d = discover(&tracks, &DiscoveryConfig::default()).unwrap();
     assert!(d.model.warnings.is_empty(), "{:?}", d.model.warnings);
 }
+
+#[test]
+fn the_tree_does_not_depend_on_the_order_of_the_keypoints() {
+    // The same demonstration with its keypoints in reverse order numbers the clusters
+    // differently; the discovered joints, as pairs of keypoint sets, must be the same.
+    let data = generate(&GenerateConfig::new(MechanismKind::Tree, 1)).unwrap();
+    let demo = &data.demo;
+    let (nt, n) = (demo.num_frames(), demo.num_points());
+    let mut pts = Vec::with_capacity(nt * n);
+    let mut vis = Vec::with_capacity(nt * n);
+    for t in 0..nt {
+        for i in (0..n).rev() {
+            pts.push(demo.point(t, i));
+            vis.push(demo.is_visible(t, i));
+        }
+    }
+    let reversed = Tracks::new(nt, n, pts, vis).unwrap();
+    let cfg = DiscoveryConfig::default();
+    let joints_as_sets = |m: &origami_core::KinematicModel, flip: bool| {
+        let members = |link: usize| -> Vec<usize> {
+            let mut v: Vec<usize> = (0..n)
+                .filter(|&i| m.labels[i] == link as i64)
+                .map(|i| if flip { n - 1 - i } else { i })
+                .collect();
+            v.sort_unstable();
+            v
+        };
+        let mut js: Vec<_> = m
+            .joints
+            .iter()
+            .map(|j| (members(j.parent), members(j.child), j.joint_type))
+            .collect();
+        js.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.cmp(&b.1)));
+        js
+    };
+    let a = discover(demo, &cfg).unwrap().model;
+    let b = discover(&reversed, &cfg).unwrap().model;
+    assert_eq!(a.joints.len(), 4);
+    assert_eq!(joints_as_sets(&a, false), joints_as_sets(&b, true));
+}

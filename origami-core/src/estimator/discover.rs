@@ -926,10 +926,18 @@ fn build_model(
             "no link could be formed: too few keypoints are tracked long enough",
         ));
     }
+    // A fit's residual is measured on its child (centroid and size), so a pair is fitted both
+    // ways and weighs by the mean: the tree must not depend on the order of the clusters.
     let mut residual = vec![vec![None; l]; l];
     for a in 0..l {
         for b in a + 1..l {
-            let r = fit_joint(&links[a], &links[b], cfg.rules, &cfg.fit).map(|f| f.residual);
+            let fit = |p: usize, c: usize| {
+                fit_joint(&links[p], &links[c], cfg.rules, &cfg.fit).map(|f| f.residual)
+            };
+            let r = match (fit(a, b), fit(b, a)) {
+                (Some(x), Some(y)) => Some(0.5 * (x + y)),
+                (x, y) => x.or(y),
+            };
             residual[a][b] = r;
             residual[b][a] = r;
         }
