@@ -928,20 +928,23 @@ fn build_model(
     }
     // A fit's residual is measured on its child (centroid and size), so a pair is fitted both
     // ways and weighs by the mean: the tree must not depend on the order of the clusters.
-    let mut residual = vec![vec![None; l]; l];
-    for a in 0..l {
-        for b in a + 1..l {
-            let fit = |p: usize, c: usize| {
-                fit_joint(&links[p], &links[c], cfg.rules, &cfg.fit).map(|f| f.residual)
-            };
-            let r = match (fit(a, b), fit(b, a)) {
-                (Some(x), Some(y)) => Some(0.5 * (x + y)),
-                (x, y) => x.or(y),
-            };
-            residual[a][b] = r;
-            residual[b][a] = r;
-        }
-    }
+    let fit = |p: usize, c: usize| {
+        fit_joint(&links[p], &links[c], cfg.rules, &cfg.fit).map(|f| f.residual)
+    };
+    let upper: Vec<Vec<Option<f64>>> = (0..l)
+        .map(|a| {
+            (0..l)
+                .map(|b| match (b > a).then(|| (fit(a, b), fit(b, a))) {
+                    Some((Some(x), Some(y))) => Some(0.5 * (x + y)),
+                    Some((x, y)) => x.or(y),
+                    None => None,
+                })
+                .collect()
+        })
+        .collect();
+    let residual: Vec<Vec<Option<f64>>> = (0..l)
+        .map(|a| (0..l).map(|b| upper[a.min(b)][a.max(b)]).collect())
+        .collect();
     let paths: Vec<Vec<Option<[f64; 3]>>> = links
         .iter()
         .map(|lm| {
