@@ -444,3 +444,55 @@ fn the_tree_does_not_depend_on_the_order_of_the_keypoints() {
     assert_eq!(a.joints.len(), 4);
     assert_eq!(joints_as_sets(&a, false), joints_as_sets(&b, true));
 }
+
+#[test]
+fn a_small_part_far_from_its_hinge_is_still_revolute() {
+    // A 4 cm part 20-40 cm from its hinge, turned through 69 degrees and back: its rotation
+    // range times its size is small against the arc its centroid sweeps, yet it turns.
+    let n_frames = 120;
+    let pivot = Vector3::new(0.1, 0.0, 0.6);
+    for far_m in [0.0, 0.2, 0.4] {
+        let mut pts = Vec::new();
+        for t in 0..n_frames {
+            let s = (std::f64::consts::PI * t as f64 / (n_frames - 1) as f64).sin();
+            let turn = Rotation3::from_axis_angle(&-Vector3::z_axis(), 1.2 * s);
+            for link in 0..2 {
+                for k in 0..20 {
+                    let (u, v, w) = (
+                        (k % 5) as f64 * 0.01,
+                        (k / 5 % 2) as f64 * 0.015,
+                        (k / 10) as f64 * 0.005,
+                    );
+                    let p = if link == 0 {
+                        Vector3::new(u, v, 0.6 + w)
+                    } else {
+                        turn * (Vector3::new(0.11 + far_m + u, v, 0.6 + w) - pivot) + pivot
+                    };
+                    pts.push([p.x, p.y, p.z]);
+                }
+            }
+        }
+        let tracks = Tracks::new(n_frames, 40, pts, vec![true; n_frames * 40]).unwrap();
+        let m = discover(&tracks, &DiscoveryConfig::default())
+            .unwrap()
+            .model;
+        assert_eq!(m.joints.len(), 1, "{far_m} m");
+        let j = &m.joints[0];
+        assert_eq!(j.joint_type, JointType::Revolute, "{far_m} m");
+        assert!(
+            Vector3::from(j.axis).cross(&Vector3::z()).norm() < 1e-3,
+            "{:?}",
+            j.axis
+        );
+        let o = Vector3::from(j.origin.unwrap());
+        assert!(
+            (o.xy() - pivot.xy()).norm() < 1e-3,
+            "{far_m} m: origin {o:?}"
+        );
+        assert!(
+            (j.q_range[1] - j.q_range[0] - 1.2).abs() < 0.01,
+            "{:?}",
+            j.q_range
+        );
+    }
+}

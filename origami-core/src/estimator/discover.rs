@@ -927,7 +927,9 @@ fn build_model(
         ));
     }
     // A fit's residual is measured on its child (centroid and size), so a pair is fitted both
-    // ways and weighs by the mean: the tree must not depend on the order of the clusters.
+    // ways and weighs by the better fit: the tree must not depend on the order of the
+    // clusters. (The mean of the two lost a hard-noise tree topology of `origami demo` that
+    // the smaller keeps.)
     let fit = |p: usize, c: usize| {
         fit_joint(&links[p], &links[c], cfg.rules, &cfg.fit).map(|f| f.residual)
     };
@@ -935,7 +937,7 @@ fn build_model(
         .map(|a| {
             (0..l)
                 .map(|b| match (b > a).then(|| (fit(a, b), fit(b, a))) {
-                    Some((Some(x), Some(y))) => Some(0.5 * (x + y)),
+                    Some((Some(x), Some(y))) => Some(x.min(y)),
                     Some((x, y)) => x.or(y),
                     None => None,
                 })

@@ -34,10 +34,16 @@ pub enum Rules {
 
 /// Thresholds of joint fitting.
 #[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct FitConfig {
     /// Robust type test: revolute when rotation range x child size / centroid-path extent
     /// exceeds this (dimensionless).
     pub rho: f64,
+    /// Robust type test: revolute also when the rotation range exceeds this, whatever the
+    /// ratio (rad). For a hinge the ratio is the child's size over its distance from the
+    /// axis, so a small part far from its hinge (a lamp's head) has a small ratio however far
+    /// it turns; rotation noise of a sliding part stays far below this.
+    pub min_turn_rad: f64,
     /// Paper type test: revolute when Θ/Δ exceeds this (rad per metre).
     pub rho_paper_rad_per_m: f64,
     /// Paper: frames with a relative rotation below this angle are dropped from the axis
@@ -49,6 +55,7 @@ impl Default for FitConfig {
     fn default() -> Self {
         Self {
             rho: 0.1,
+            min_turn_rad: 20f64.to_radians(),
             rho_paper_rad_per_m: 1.0,
             eps_theta_rad: 0.5f64.to_radians(),
         }
@@ -172,7 +179,8 @@ fn fit_robust(
     let rotation_range_rad = percentile_range(phis);
     let translation_range_m = percentile_range(qs);
     let type_ratio = rotation_range_rad * child.size_m / translation_range_m.max(1e-12);
-    let revolute = type_ratio > cfg.rho && rev_residual < pri_residual;
+    let revolute = (type_ratio > cfg.rho || rotation_range_rad > cfg.min_turn_rad)
+        && rev_residual < pri_residual;
     let (joint_type, axis, origin, residual) = if revolute {
         (JointType::Revolute, axis, Some(origin), rev_residual)
     } else {
