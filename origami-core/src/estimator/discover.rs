@@ -34,8 +34,9 @@ use std::time::Instant;
 
 /// Revision of discovery's output: raised whenever the same tracks and config give a
 /// different model, so that caches of discovered models (origami-sim's) are rebuilt. 2: the
-/// depth-only merge of outline points (2026-12-14).
-pub const DISCOVERY_REVISION: u32 = 2;
+/// depth-only merge of outline points (2026-12-14). 3: revolute past 20 degrees of turn,
+/// symmetric tree weights, q ranges unwrapped, the unassigned-keypoint warning (2026-12-23).
+pub const DISCOVERY_REVISION: u32 = 3;
 
 /// Every setting of discovery, with the defaults used for the project's figures.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
