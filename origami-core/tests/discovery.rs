@@ -458,11 +458,7 @@ fn a_small_part_far_from_its_hinge_is_still_revolute() {
             let turn = Rotation3::from_axis_angle(&-Vector3::z_axis(), 1.2 * s);
             for link in 0..2 {
                 for k in 0..20 {
-                    let (u, v, w) = (
-                        (k % 5) as f64 * 0.01,
-                        (k / 5 % 2) as f64 * 0.015,
-                        (k / 10) as f64 * 0.005,
-                    );
+                    let [u, v, w] = common::block_point(k, 0.01);
                     let p = if link == 0 {
                         Vector3::new(u, v, 0.6 + w)
                     } else {

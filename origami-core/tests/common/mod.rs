@@ -7,17 +7,23 @@ use origami_core::{Joint, JointType, KinematicModel, Link};
 pub const PIVOT: [f64; 3] = [0.1, 0.0, 0.6];
 pub const SLIDE: [f64; 3] = [0.0, 1.0, 0.0];
 
+/// The k-th of the 20 points of a 5 x 2 x 2 block with its corner at the origin, `dx_m` apart
+/// along x, 15 mm along y and 5 mm along z.
+pub fn block_point(k: usize, dx_m: f64) -> [f64; 3] {
+    [
+        (k % 5) as f64 * dx_m,
+        (k / 5 % 2) as f64 * 0.015,
+        (k / 10) as f64 * 0.005,
+    ]
+}
+
 /// Reference points: link 0 at x in [0, 0.08], link 1 beyond the pivot, link 2 below.
 pub fn reference() -> (Vec<[f64; 3]>, Vec<i64>) {
     let mut pts = Vec::new();
     let mut labels = Vec::new();
     for l in 0..3 {
         for k in 0..20 {
-            let (u, v, w) = (
-                (k % 5) as f64 * 0.02,
-                (k / 5 % 2) as f64 * 0.015,
-                (k / 10) as f64 * 0.005,
-            );
+            let [u, v, w] = block_point(k, 0.02);
             let p = match l {
                 0 => [u, v, 0.6 + w],
                 1 => [0.11 + u, v, 0.6 + w],
