@@ -930,23 +930,30 @@ fn build_model(
     // A fit's residual is measured on its child (centroid and size), so a pair is fitted both
     // ways and weighs by the better fit: the tree must not depend on the order of the
     // clusters. (The mean of the two lost a hard-noise tree topology of `origami demo` that
-    // the smaller keeps.)
-    let fit = |p: usize, c: usize| {
-        fit_joint(&links[p], &links[c], cfg.rules, &cfg.fit).map(|f| f.residual)
-    };
-    let upper: Vec<Vec<Option<f64>>> = (0..l)
-        .map(|a| {
+    // the smaller keeps.) The tree's edges then take their fits from here.
+    let mut fit_of: Vec<Vec<Option<JointFit>>> = (0..l)
+        .map(|p| {
             (0..l)
-                .map(|b| match (b > a).then(|| (fit(a, b), fit(b, a))) {
-                    Some((Some(x), Some(y))) => Some(x.min(y)),
-                    Some((x, y)) => x.or(y),
-                    None => None,
-                })
+                .map(|c| (p != c).then(|| fit_joint(&links[p], &links[c], cfg.rules, &cfg.fit)))
+                .map(Option::flatten)
                 .collect()
         })
         .collect();
     let residual: Vec<Vec<Option<f64>>> = (0..l)
-        .map(|a| (0..l).map(|b| upper[a.min(b)][a.max(b)]).collect())
+        .map(|a| {
+            (0..l)
+                .map(|b| {
+                    let (x, y) = (&fit_of[a][b], &fit_of[b][a]);
+                    match (
+                        x.as_ref().map(|f| f.residual),
+                        y.as_ref().map(|f| f.residual),
+                    ) {
+                        (Some(x), Some(y)) => Some(x.min(y)),
+                        (x, y) => x.or(y),
+                    }
+                })
+                .collect()
+        })
         .collect();
     let paths: Vec<Vec<Option<[f64; 3]>>> = links
         .iter()
@@ -974,7 +981,7 @@ fn build_model(
     let mut joints = Vec::with_capacity(l - 1);
     let mut fits = Vec::with_capacity(l - 1);
     for &(p, c) in &tree.edges {
-        let fit = fit_joint(&links[p], &links[c], cfg.rules, &cfg.fit).ok_or_else(|| {
+        let fit = fit_of[p][c].take().ok_or_else(|| {
             OrigamiError::invalid(format!(
                 "links {p} and {c} are never seen in the same frame"
             ))

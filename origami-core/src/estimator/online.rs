@@ -417,7 +417,7 @@ fn fixed_axis_q(
     }
     let pairs = &*pairs;
     let solve = |keep: &[bool]| -> Option<f64> {
-        let (mut num, mut den, mut n, mut lever) = (0.0, 0.0, 0usize, 0.0);
+        let (mut num, mut den, mut n) = (0.0, 0.0, 0usize);
         for ((x, y), _) in pairs.iter().zip(keep).filter(|(_, k)| **k) {
             n += 1;
             match j.joint_type {
@@ -426,15 +426,16 @@ fn fixed_axis_q(
                     let yp = y - a * a.dot(y);
                     num += a.dot(&xp.cross(&yp));
                     den += xp.dot(&yp);
-                    lever += xp.norm() * yp.norm();
                 }
                 JointType::Prismatic => num += (y - x).dot(&a),
             }
         }
         // Points on the axis line do not turn with it: with every lever arm under about 1 mm
-        // the angle is noise, so the joint is not estimated.
+        // the angle is noise, so the joint is not estimated. For a rigid turn every point's
+        // (num, den) term has the same direction and a length of its two lever arms'
+        // product, so |(num, den)| is their sum, with no square root per point.
         if n < min_points
-            || (j.joint_type == JointType::Revolute && lever < MIN_LEVER_M2 * n as f64)
+            || (j.joint_type == JointType::Revolute && num.hypot(den) < MIN_LEVER_M2 * n as f64)
         {
             return None;
         }
