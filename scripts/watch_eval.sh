@@ -83,8 +83,9 @@ if [[ $once == --once ]]; then
   evaluate_current
   exit 0
 fi
-# A training process names the run directory on its command line (--out or --resume).
-training() { pgrep -f "_sac .*${run%/}( |/?$)" > /dev/null; }
+# A training process names the run directory on its command line (--out or --resume); the
+# binary may be a renamed copy (ruler_sac_v2) so that rebuilding does not touch a long run.
+training() { pgrep -f "_sac[^ /]* .*${run%/}( |/?$)" > /dev/null; }
 while training; do
   evaluate_current
   sleep 60
