@@ -492,3 +492,64 @@ fn a_small_part_far_from_its_hinge_is_still_revolute() {
         );
     }
 }
+
+/// The hinge of [`hinge`] with the child's 40 keypoints along a line, alternately
+/// `width_m` / 2 either side of it, and Gaussian noise of `sigma_m` on every coordinate.
+fn line_hinge(width_m: f64, sigma_m: f64) -> Tracks {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let nt = 60;
+    let mut local = Vec::new();
+    for k in 0..40 {
+        let (u, v, w) = ((k % 5) as f64, ((k / 5) % 4) as f64, (k / 20) as f64);
+        local.push((0, Vector3::new(0.02 * u, 0.012 * v, 0.6 + 0.01 * w)));
+        let side = if k % 2 == 0 { 0.5 } else { -0.5 };
+        local.push((
+            1,
+            Vector3::new(0.11 + 0.002 * k as f64, side * width_m, 0.6),
+        ));
+    }
+    let pivot = Vector3::new(0.1, 0.0, 0.6);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let noise = Normal::new(0.0, sigma_m).unwrap();
+    let mut pts = Vec::new();
+    for t in 0..nt {
+        let r = Rotation3::from_axis_angle(&Vector3::z_axis(), 0.5 * (t as f64 * 0.15).sin());
+        for (l, x) in &local {
+            let y = if *l == 0 { *x } else { r * (x - pivot) + pivot };
+            pts.push([0, 1, 2].map(|a| y[a] + noise.sample(&mut rng)));
+        }
+    }
+    Tracks::new(nt, local.len(), pts, vec![true; nt * local.len()]).unwrap()
+}
+
+#[test]
+fn a_link_thinner_than_the_noise_is_refused_and_a_thin_one_named() {
+    let cfg = DiscoveryConfig::default();
+    // On a line, 1 mm of noise: the child's roll is noise, and its axis came out along the
+    // line (80 degrees off) without a word.
+    for (width_m, sigma_m) in [(0.0, 0.001), (0.001, 0.002)] {
+        match discover(&line_hinge(width_m, sigma_m), &cfg) {
+            Ok(d) => panic!(
+                "width {width_m} at noise {sigma_m} accepted: {:?}",
+                d.model.joints
+            ),
+            Err(err) => assert!(
+                err.is_bad_input() && err.to_string().contains("collinear"),
+                "{err}"
+            ),
+        }
+    }
+    // As wide as the noise: the axis is found but poorly (15 degrees off), and said so.
+    let m = discover(&line_hinge(0.001, 0.001), &cfg).unwrap().model;
+    assert!(
+        m.warnings.len() == 1 && m.warnings[0].contains("of a line"),
+        "{:?}",
+        m.warnings
+    );
+    // Sixteen times wider: the z axis within a degree, no warning.
+    let m = discover(&line_hinge(0.016, 0.001), &cfg).unwrap().model;
+    assert!(m.warnings.is_empty(), "{:?}", m.warnings);
+    assert_eq!(m.joints.len(), 1);
+    assert!(m.joints[0].axis[2].abs() > 1f64.to_radians().cos());
+}

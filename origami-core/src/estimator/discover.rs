@@ -36,7 +36,9 @@ use std::time::Instant;
 /// different model, so that caches of discovered models (origami-sim's) are rebuilt. 2: the
 /// depth-only merge of outline points (2026-12-14). 3: revolute past 20 degrees of turn,
 /// symmetric tree weights, q ranges unwrapped, the unassigned-keypoint warning (2026-12-23).
-pub const DISCOVERY_REVISION: u32 = 3;
+/// 4: reference shapes in the reference frame's coordinates for links mostly unseen there,
+/// never-aligned keypoints unlabelled, nearly collinear links refused or named (2026-12-24).
+pub const DISCOVERY_REVISION: u32 = 4;
 
 /// Every setting of discovery, with the defaults used for the project's figures.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
@@ -353,6 +355,9 @@ fn run(tracks: &Tracks, cfg: &DiscoveryConfig, threads: usize) -> Result<Discove
             labels = labels_of(&clusters, n);
         }
     }
+    if point_rms == 0.0 {
+        point_rms = median_sqrt(&reassign(&smoothed, &links, min_co, None).1);
+    }
     timings.motion_ms = ms(stage);
 
     let stage = Instant::now();
@@ -361,6 +366,7 @@ fn run(tracks: &Tracks, cfg: &DiscoveryConfig, threads: usize) -> Result<Discove
 
     let stage = Instant::now();
     let mut model = model;
+    check_thin_links(&mut model, point_rms)?;
     let q_demo = finish_ranges(&mut model, &smoothed, cfg)?;
     timings.ranges_ms = ms(stage);
     timings.total_ms = ms(start);
@@ -484,7 +490,7 @@ fn calibrate_ransac(tracks: &Tracks, links: &[LinkMotion], mut mcfg: MotionConfi
         for (t, pose) in l.poses.iter().enumerate().step_by(5) {
             let Some(p) = pose else { continue };
             for (k, &i) in l.members.iter().enumerate() {
-                if tracks.is_visible(t, i) {
+                if tracks.is_visible(t, i) && l.aligned[k] {
                     let y = Vector3::from(tracks.point(t, i));
                     res.push((p.apply(&l.reference[k]) - y).norm());
                 }
@@ -694,9 +700,10 @@ fn sequential_ransac_split(
             .iter()
             .take(8)
             .filter(|&&m| residuals[members[m]] > 4.0 * point_rms * point_rms)
+            .filter(|&&m| motion.aligned[m])
         {
             let x0 = motion.reference[seed];
-            let mut near: Vec<usize> = (0..members.len()).collect();
+            let mut near: Vec<usize> = (0..members.len()).filter(|&m| motion.aligned[m]).collect();
             near.sort_by(|&a, &b| {
                 (motion.reference[a] - x0)
                     .norm_squared()
@@ -996,12 +1003,20 @@ fn build_model(
     for lm in links {
         for (k, &i) in lm.members.iter().enumerate() {
             let x = lm.reference[k];
-            reference_points[i] = Some([x.x, x.y, x.z]);
+            reference_points[i] = lm.aligned[k].then_some([x.x, x.y, x.z]);
         }
     }
+    // A keypoint the motion never aligned has no position on its link: it belongs to none.
     let labels: Vec<i64> = labels
         .iter()
-        .map(|&x| if x < 0 { -1 } else { new_id[x as usize] as i64 })
+        .zip(&reference_points)
+        .map(|(&x, r)| {
+            if x < 0 || r.is_none() {
+                -1
+            } else {
+                new_id[x as usize] as i64
+            }
+        })
         .collect();
     let mut link_list: Vec<Link> = (0..l)
         .map(|id| Link {
@@ -1095,6 +1110,73 @@ fn joint_from_fit(
             }
         }
     }
+}
+
+/// A link whose keypoints' RMS distance from a line is below this many times the point noise
+/// is refused: its width cannot be told from the noise (exactly collinear points, after
+/// tracking noise, fit a reference shape about 0.4 sigma wide), its poses' roll about the line
+/// is noise, and the axes fitted to it are tens of degrees off.
+const MIN_WIDTH_SIGMAS: f64 = 1.0;
+/// Below this many sigmas a link gets a warning (axes off by several degrees in tests).
+const WARN_WIDTH_SIGMAS: f64 = 1.5;
+/// Per-frame rotation uncertainty about a link's least-determined axis above which it gets
+/// the same warning (rad).
+const WARN_ROLL_STD_RAD: f64 = 0.1;
+
+/// Refuses or warns about links whose keypoints lie (nearly) on a line at the tracking noise.
+/// Kabsch's rotation about a link's least-determined axis has standard deviation
+/// σ / sqrt(λmin(J)), J = Σ (|d|² I - d dᵀ) over its points' offsets d from their centroid and
+/// σ the per-axis point noise (from `point_rms_m`, the RMS 3D residual: √3 σ); sqrt(λmin / n)
+/// is the points' RMS distance from that axis, their width. Exactly collinear links are
+/// refused earlier, as they have no pose at all.
+fn check_thin_links(model: &mut KinematicModel, point_rms_m: f64) -> Result<()> {
+    let sigma = point_rms_m / 3f64.sqrt();
+    for link in 0..model.num_links() {
+        let pts: Vec<(usize, Vector3<f64>)> = (0..model.num_keypoints)
+            .filter(|&i| model.labels[i] == link as i64)
+            .filter_map(|i| model.reference_points[i].map(|p| (i, Vector3::from(p))))
+            .collect();
+        if pts.len() < 3 || sigma <= 0.0 {
+            continue;
+        }
+        let c = pts.iter().map(|(_, p)| p).sum::<Vector3<f64>>() / pts.len() as f64;
+        let j: nalgebra::Matrix3<f64> = pts
+            .iter()
+            .map(|(_, p)| {
+                let d = p - c;
+                nalgebra::Matrix3::identity() * d.norm_squared() - d * d.transpose()
+            })
+            .sum();
+        let lmin = nalgebra::SymmetricEigen::new(j).eigenvalues.min().max(0.0);
+        let width = (lmin / pts.len() as f64).sqrt();
+        let roll = sigma / lmin.sqrt().max(f64::MIN_POSITIVE);
+        let what = || {
+            let shown: Vec<String> = pts.iter().take(6).map(|(i, _)| i.to_string()).collect();
+            format!(
+                "link {link}'s {} keypoints ({}{}) lie within {:.2} mm (RMS) of a line, {:.1} times the tracking noise (about {:.2} mm): its rotation about that line is uncertain by {:.0} deg per frame",
+                pts.len(),
+                shown.join(", "),
+                if pts.len() > 6 { ", ..." } else { "" },
+                width * 1e3,
+                width / sigma,
+                sigma * 1e3,
+                roll.to_degrees()
+            )
+        };
+        if width < MIN_WIDTH_SIGMAS * sigma {
+            return Err(OrigamiError::invalid(format!(
+                "{}, so no joint axis can be fitted to it (its points are nearly collinear); track keypoints across its width",
+                what()
+            )));
+        }
+        if width < WARN_WIDTH_SIGMAS * sigma || roll > WARN_ROLL_STD_RAD {
+            model.warnings.push(format!(
+                "{}; the axes of its joints may be off by degrees: track keypoints across its width",
+                what()
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Runs the online estimator over the demonstration for q ranges and excitation warnings.

@@ -401,6 +401,7 @@ mod tests {
         let parent = LinkMotion {
             members: (0..12).collect(),
             reference: reference.clone(),
+            aligned: vec![true; 12],
             poses: vec![Some(Pose::identity()); nt],
             centroid,
             size_m,
@@ -422,6 +423,7 @@ mod tests {
         let child = LinkMotion {
             members: (12..24).collect(),
             reference: child_ref,
+            aligned: vec![true; 12],
             poses: (0..nt).map(|t| Some(motion(t).compose(&err))).collect(),
             centroid: cc,
             size_m,

@@ -19,6 +19,10 @@ pub struct LinkMotion {
     pub members: Vec<usize>,
     /// Reference position of each member (camera frame at the reference frame), denoised.
     pub reference: Vec<Vector3<f64>>,
+    /// Whether member k's reference position was estimated: it was seen in some frame where
+    /// the link's pose is known. Those never aligned sit at the centroid and carry no
+    /// information (they count in neither the centroid nor the size).
+    pub aligned: Vec<bool>,
     /// Pose per frame mapping reference coordinates to the camera frame; None where unseen.
     pub poses: Vec<Option<Pose>>,
     /// Centroid of `reference`.
@@ -88,8 +92,9 @@ pub fn link_motions(
         .collect()
 }
 
-/// The anchor frame of a cluster: the reference frame when enough of it is seen there, else the
-/// frame where most of it is seen.
+/// The anchor frame of a cluster, whose observed positions start the reference shape: the
+/// reference frame when enough of it is seen there, else the frame where most of it is seen
+/// (the shape is moved to the reference frame's coordinates at the end).
 fn anchor_frame(tracks: &Tracks, members: &[usize], preferred: usize) -> usize {
     let seen = |t: usize| members.iter().filter(|&&i| tracks.is_visible(t, i)).count();
     if seen(preferred) >= 3.max(members.len() / 2) {
@@ -171,28 +176,83 @@ fn link_motion(tracks: &Tracks, members: &[usize], cfg: &MotionConfig, seed: u64
         gather(tracks, members, &reference, t, &mut xs, &mut ys);
         *pose = kabsch_ransac(&xs, &ys, &cfg.ransac, &mut rng, &mut mask);
     }
-    let reference: Vec<Vector3<f64>> = reference
-        .into_iter()
-        .map(|x| x.unwrap_or_else(Vector3::zeros))
-        .collect();
-    let mut reference = reference;
-    if anchor == cfg.reference_frame {
-        reanchor_smoothed(&mut reference, &mut poses, anchor, cfg.anchor_half_window);
+    let aligned: Vec<bool> = reference.iter().map(Option::is_some).collect();
+    let mut reference: Vec<Vector3<f64>> = {
+        let c = centroid_of(reference.iter().flatten());
+        reference.into_iter().map(|x| x.unwrap_or(c)).collect()
+    };
+    if anchor != cfg.reference_frame {
+        // The shape was built in the anchor frame's coordinates; every link's must be in the
+        // reference frame's, or the relative pose of two links at the reference frame is not
+        // the identity (q = 0 there) and the model's reference points mix two configurations.
+        let c = centroid_of(reference.iter().zip(&aligned).filter(|a| *a.1).map(|a| a.0));
+        if let Some(p0) = pose_at(&poses, cfg.reference_frame, &c) {
+            for x in reference.iter_mut() {
+                *x = p0.apply(x);
+            }
+            let inv = p0.inverse();
+            for p in poses.iter_mut().flatten() {
+                *p = p.compose(&inv);
+            }
+        }
     }
-    let n = reference.len().max(1) as f64;
-    let centroid = reference.iter().sum::<Vector3<f64>>() / n;
-    let size_m = (reference
+    reanchor_smoothed(
+        &mut reference,
+        &mut poses,
+        cfg.reference_frame,
+        cfg.anchor_half_window,
+    );
+    let used: Vec<&Vector3<f64>> = reference
         .iter()
-        .map(|x| (x - centroid).norm_squared())
+        .zip(&aligned)
+        .filter(|a| *a.1)
+        .map(|a| a.0)
+        .collect();
+    let centroid = centroid_of(used.iter().copied());
+    let size_m = (used
+        .iter()
+        .map(|x| (*x - centroid).norm_squared())
         .sum::<f64>()
-        / n)
+        / used.len().max(1) as f64)
         .sqrt();
     LinkMotion {
         members: members.to_vec(),
         reference,
+        aligned,
         poses,
         centroid,
         size_m,
+    }
+}
+
+/// Mean of the points; the origin for none.
+fn centroid_of<'a>(xs: impl Iterator<Item = &'a Vector3<f64>>) -> Vector3<f64> {
+    let (sum, n) = xs.fold((Vector3::zeros(), 0usize), |(s, n), x| (s + x, n + 1));
+    sum / n.max(1) as f64
+}
+
+/// The link's pose at frame `t`: the estimated one, else interpolated between the nearest
+/// frames with a pose on either side (the rotation along the geodesic, `centroid` on a
+/// straight line), else the nearest one's; None for a link with no pose at all.
+fn pose_at(poses: &[Option<Pose>], t: usize, centroid: &Vector3<f64>) -> Option<Pose> {
+    if let Some(p) = poses.get(t).copied().flatten() {
+        return Some(p);
+    }
+    let before = (0..t.min(poses.len())).rev().find(|&k| poses[k].is_some());
+    let after = (t + 1..poses.len()).find(|&k| poses[k].is_some());
+    match (before, after) {
+        (Some(a), Some(b)) => {
+            let (pa, pb) = (poses[a]?, poses[b]?);
+            let s = (t - a) as f64 / (b - a) as f64;
+            let r = super::rigid::exp_so3(&(log_so3(&(pb.r * pa.r.transpose())) * s)) * pa.r;
+            let c = pa.apply(centroid) * (1.0 - s) + pb.apply(centroid) * s;
+            Some(Pose {
+                r,
+                t: c - r * centroid,
+            })
+        }
+        (Some(k), None) | (None, Some(k)) => poses[k],
+        (None, None) => None,
     }
 }
 
@@ -473,6 +533,90 @@ mod tests {
             assert_eq!(l as usize, truth[i], "point {i}");
         }
         assert!(relative_motion_spread(&links[0], &links[1]).unwrap() > 0.01);
+    }
+
+    /// The hinge's tracks with keypoint i hidden at frame t where `hidden(t, i)`.
+    fn hide(tr: &Tracks, hidden: impl Fn(usize, usize) -> bool) -> Tracks {
+        let (nt, n) = (tr.num_frames(), tr.num_points());
+        let pts = (0..nt)
+            .flat_map(|t| (0..n).map(move |i| (t, i)))
+            .map(|(t, i)| tr.point(t, i))
+            .collect();
+        let vis = (0..nt)
+            .flat_map(|t| (0..n).map(move |i| (t, i)))
+            .map(|(t, i)| !hidden(t, i))
+            .collect();
+        Tracks::new(nt, n, pts, vis).unwrap()
+    }
+
+    /// Largest distance of a link's reference points from the keypoints' true positions at t.
+    fn reference_error(tr: &Tracks, link: &LinkMotion, t: usize) -> f64 {
+        link.members
+            .iter()
+            .zip(&link.reference)
+            .map(|(&i, x)| (x - v3(tr.point(t, i))).norm())
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn a_link_mostly_hidden_at_the_reference_frame_is_still_expressed_there() {
+        let (full, truth) = hinge(40);
+        let clusters: Vec<Vec<usize>> = (0..2)
+            .map(|l| (0..truth.len()).filter(|&i| truth[i] == l).collect())
+            .collect();
+        let child = clusters[1].clone();
+        let cfg = MotionConfig {
+            reference_frame: 20,
+            ..cfg()
+        };
+        // Two thirds of the child hidden around the reference frame: its shape starts from
+        // another frame, 0.4 rad away, and must still come out in frame 20's coordinates,
+        // hidden points included.
+        let tr = hide(&full, |t, i| {
+            (15..25).contains(&t) && child[..20].contains(&i)
+        });
+        let links = link_motions(&tr, &clusters, &cfg);
+        assert!(reference_error(&full, &links[1], 20) < 1e-9);
+        let p20 = links[1].poses[20].unwrap();
+        assert!((p20.r - Matrix3::identity()).norm() < 1e-9 && p20.t.norm() < 1e-9);
+        assert!(reference_error(&full, &links[0], 20) < 1e-9);
+        // Wholly hidden there: the pose is interpolated between frames 17 and 23; the child
+        // turns at a constant rate about a pivot 4-9 cm away, so the straight centroid path
+        // misses the arc by r (1 - cos(0.06 rad)) < 0.2 mm.
+        let tr = hide(&full, |t, i| (18..23).contains(&t) && child.contains(&i));
+        let links = link_motions(&tr, &clusters, &cfg);
+        assert!(links[1].poses[20].is_none());
+        let err = reference_error(&full, &links[1], 20);
+        assert!(err > 1e-6 && err < 2e-4, "{err}");
+    }
+
+    #[test]
+    fn a_member_never_seen_beside_its_link_is_left_out_of_its_shape() {
+        let (full, truth) = hinge(40);
+        let clusters: Vec<Vec<usize>> = (0..2)
+            .map(|l| (0..truth.len()).filter(|&i| truth[i] == l).collect())
+            .collect();
+        let child = clusters[1].clone();
+        let lone = child[29];
+        // `lone` is seen only in frames 30-39, where only two other child points are: the
+        // link has no pose there, so nothing places `lone` on it.
+        let tr = hide(&full, |t, i| {
+            if i == lone {
+                t < 30
+            } else {
+                t >= 30 && child[2..].contains(&i)
+            }
+        });
+        let links = link_motions(&tr, &clusters, &cfg());
+        let l = &links[1];
+        assert!(l.poses[30..].iter().all(Option::is_none));
+        assert_eq!(l.aligned.iter().filter(|&&a| !a).count(), 1);
+        assert!(!l.aligned[29]);
+        let seen: Vec<Vector3<f64>> = child[..29].iter().map(|&i| v3(full.point(0, i))).collect();
+        let c = seen.iter().sum::<Vector3<f64>>() / 29.0;
+        let size = (seen.iter().map(|x| (x - c).norm_squared()).sum::<f64>() / 29.0).sqrt();
+        assert!((l.centroid - c).norm() < 1e-9, "{:?} vs {c:?}", l.centroid);
+        assert!((l.size_m - size).abs() < 1e-9);
     }
 
     #[test]
