@@ -319,12 +319,21 @@ pub fn write_generated(
 ) -> Result<(), OrigamiError> {
     origami_core::fsutil::check_output_dir(dir)?;
     std::fs::create_dir_all(dir).map_err(|e| OrigamiError::io(dir, e))?;
-    let names = ["demo.npz", "test.npz", "truth.json", "intrinsics.json"];
-    for name in names {
+    type Write<'a> = &'a dyn Fn(&Path) -> Result<(), OrigamiError>;
+    let files: [(&str, Write); 4] = [
+        ("demo.npz", &|p| npz::write_tracks(p, demo)),
+        ("test.npz", &|p| npz::write_tracks(p, test)),
+        ("truth.json", &|p| truth.save(p)),
+        ("intrinsics.json", &|p| {
+            origami_core::fsutil::write_json_atomic(p, k)
+        }),
+    ];
+    // Every target is checked before the first is written, so a refusal leaves nothing new.
+    for (name, _) in &files {
         origami_core::fsutil::check_output_file(&dir.join(name))?;
     }
-    npz::write_tracks(&dir.join("demo.npz"), demo)?;
-    npz::write_tracks(&dir.join("test.npz"), test)?;
-    truth.save(&dir.join("truth.json"))?;
-    origami_core::fsutil::write_json_atomic(&dir.join("intrinsics.json"), k)
+    for (name, write) in &files {
+        write(&dir.join(name))?;
+    }
+    Ok(())
 }
