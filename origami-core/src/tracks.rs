@@ -90,8 +90,9 @@ impl Tracks {
         &self.visible[t * self.num_points..(t + 1) * self.num_points]
     }
 
-    /// Replaces the position of a point (used by smoothing); visibility is unchanged.
-    pub fn set_point(&mut self, t: usize, i: usize, p: [f64; 3]) {
+    /// Replaces the position of a point (used by smoothing); visibility is unchanged. Crate
+    /// only: a caller could break the invariant that every visible point is finite.
+    pub(crate) fn set_point(&mut self, t: usize, i: usize, p: [f64; 3]) {
         self.points[t * self.num_points + i] = p;
     }
 
@@ -120,7 +121,21 @@ impl Tracks {
         out.timestamps = self
             .timestamps
             .as_ref()
-            .map(|ts| frames.iter().map(|&t| ts[t]).collect());
+            .map(|ts| {
+                frames
+                    .iter()
+                    .map(|&t| {
+                        ts.get(t).copied().ok_or_else(|| {
+                            OrigamiError::invalid(format!(
+                                "timestamps hold {} entries for {} frames",
+                                ts.len(),
+                                self.num_frames
+                            ))
+                        })
+                    })
+                    .collect::<Result<Vec<f64>>>()
+            })
+            .transpose()?;
         Ok(out)
     }
 }
@@ -174,5 +189,10 @@ mod tests {
         let tr = Tracks::new(2, 3, pts, vis).unwrap();
         assert_eq!(tr.visible_count(1), 1);
         assert_eq!(tr.select_frames(&[1]).unwrap().num_frames(), 1);
+        // The public timestamps field can disagree with T: an error, not a panic.
+        let mut short = tr.clone();
+        short.timestamps = Some(vec![0.0]);
+        let err = short.select_frames(&[1]).unwrap_err();
+        assert!(err.to_string().contains("timestamps hold 1"), "{err}");
     }
 }

@@ -256,6 +256,34 @@ fn bad_input_gets_typed_errors() {
 }
 
 #[test]
+fn settings_out_of_range_are_named() {
+    let tracks = hinge(0.5, false);
+    type Set = fn(&mut DiscoveryConfig);
+    let cases: [(&str, Set); 7] = [
+        // A zero rank underflowed into a panic inside the noise floor.
+        ("noise_floor_rank", |c| c.noise_floor_rank = 0),
+        ("kmeans_restarts", |c| c.kmeans_restarts = 0),
+        ("gamma_scale", |c| c.gamma_scale = f64::NAN),
+        ("min_covisible_fraction", |c| c.min_covisible_fraction = 1.5),
+        ("outlier_factor", |c| c.outlier_factor = Some(-1.0)),
+        ("fit.rho", |c| c.fit.rho = 0.0),
+        // 1-3 silently did nothing: the local fit needs 9 frames.
+        ("anchor_half_window", |c| c.anchor_half_window = 2),
+    ];
+    for (field, set) in cases {
+        let mut cfg = DiscoveryConfig::default();
+        set(&mut cfg);
+        let err = discover(&tracks, &cfg).unwrap_err();
+        assert!(
+            err.is_bad_input() && err.to_string().contains(field),
+            "{field}: {err}"
+        );
+    }
+    assert!(DiscoveryConfig::default().validate().is_ok());
+    assert!(DiscoveryConfig::paper().validate().is_ok());
+}
+
+#[test]
 fn identity_swaps_of_a_tenth_of_the_tracks_do_not_break_the_topology() {
     for kind in [MechanismKind::Ruler, MechanismKind::Knife] {
         let mut g = GenerateConfig::new(kind, 1);

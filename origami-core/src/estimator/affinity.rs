@@ -175,7 +175,7 @@ pub fn noise_floor(mad: &MadMatrix, k: usize) -> f32 {
             if row.is_empty() {
                 return None;
             }
-            let kk = k.min(row.len()) - 1;
+            let kk = k.clamp(1, row.len()) - 1;
             let (_, v, _) = row.select_nth_unstable_by(kk, f32::total_cmp);
             Some(*v)
         })

@@ -79,11 +79,16 @@ pub struct DiscoveryConfig {
     /// A prismatic joint that moved less than this gets a warning (m).
     pub min_excitation_m: f64,
     /// Robust: half width (frames) of the local pose fit that anchors reference shapes at the
-    /// reference frame; the reference frame is chosen where the keypoints move least.
+    /// reference frame; the reference frame is chosen where the keypoints move least. 0 turns
+    /// it off; otherwise at least 4, and a link with fewer than 9 posed frames in the window
+    /// keeps its single-frame anchor.
     pub anchor_half_window: usize,
     /// Seed of k-means and RANSAC.
     pub seed: u64,
-    /// Worker threads: 1 runs on the calling thread's pool of one, 0 uses every core.
+    /// Worker threads: 1 runs on the calling thread's pool of one, 0 uses every core. The
+    /// model does not depend on it, but from 512 keypoints up faer's parallel eigensolver sums
+    /// in another order, so the eigenvalues (in the diagnostics) differ in their last bits
+    /// between thread counts, and a k-means tie that close could in principle go either way.
     pub threads: usize,
 }
 
@@ -114,6 +119,67 @@ impl Default for DiscoveryConfig {
 }
 
 impl DiscoveryConfig {
+    /// Checks every setting's range (a config read from a file may hold anything): an error
+    /// naming the first field out of range.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &str, want: &str, got: String| {
+            Err(OrigamiError::invalid(format!(
+                "discovery config: {field} must be {want} (got {got})"
+            )))
+        };
+        let counts = [
+            ("k_max", self.k_max),
+            ("noise_floor_rank", self.noise_floor_rank),
+            ("kmeans_restarts", self.kmeans_restarts),
+        ];
+        for (field, v) in counts {
+            if v == 0 {
+                return bad(field, "at least 1", v.to_string());
+            }
+        }
+        let f = &self.fit;
+        let positive = [
+            ("gamma_scale", self.gamma_scale),
+            ("fit.rho", f.rho),
+            ("fit.rho_paper_rad_per_m", f.rho_paper_rad_per_m),
+        ];
+        for (field, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(field, "a positive number", v.to_string());
+            }
+        }
+        let non_negative = [
+            ("merge_factor", self.merge_factor),
+            ("paper_alpha", self.paper_alpha),
+            ("min_excitation_rad", self.min_excitation_rad),
+            ("min_excitation_m", self.min_excitation_m),
+            ("fit.min_turn_rad", f.min_turn_rad),
+            ("fit.eps_theta_rad", f.eps_theta_rad),
+        ];
+        for (field, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(field, "a number >= 0", v.to_string());
+            }
+        }
+        if let Some(v) = self.outlier_factor
+            && !(v.is_finite() && v > 0.0)
+        {
+            return bad("outlier_factor", "a positive number or none", v.to_string());
+        }
+        if (1..4).contains(&self.anchor_half_window) {
+            return bad(
+                "anchor_half_window",
+                "0 (off) or at least 4 (its local cubic needs 9 posed frames)",
+                self.anchor_half_window.to_string(),
+            );
+        }
+        let c = self.min_covisible_fraction;
+        if !(c > 0.0 && c <= 1.0) {
+            return bad("min_covisible_fraction", "in (0, 1]", c.to_string());
+        }
+        Ok(())
+    }
+
     /// The paper's literal rules (§III), everything else as default.
     pub fn paper() -> Self {
         Self {
@@ -195,6 +261,7 @@ fn check_input(tracks: &Tracks) -> Result<()> {
 
 /// Discovers links, joints and the kinematic tree from one demonstration.
 pub fn discover(tracks: &Tracks, cfg: &DiscoveryConfig) -> Result<Discovery> {
+    cfg.validate()?;
     check_input(tracks)?;
     let threads = if cfg.threads == 0 {
         std::thread::available_parallelism()

@@ -2,7 +2,7 @@
 //! RANSAC Kabsch, reassignment of keypoints to the motion that explains them, and the rigidity
 //! test of the relative motion of two clusters (used to merge over-segmented links).
 
-use super::rigid::{Pose, RansacConfig, kabsch, kabsch_ransac, log_so3};
+use super::rigid::{Pose, RansacConfig, kabsch_ransac, log_so3};
 use crate::tracks::Tracks;
 use nalgebra::{Matrix3, Vector3};
 use rand::SeedableRng;
@@ -140,32 +140,64 @@ fn link_motion(tracks: &Tracks, members: &[usize], cfg: &MotionConfig, seed: u64
         .collect();
     let mut poses = vec![None; nt];
     let (mut xs, mut ys, mut mask) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut mapped, mut scratch) = (Vec::new(), Vec::new());
     for _round in 0..cfg.rounds.max(1) {
         for (t, pose) in poses.iter_mut().enumerate() {
             gather(tracks, members, &reference, t, &mut xs, &mut ys);
             *pose = kabsch_ransac(&xs, &ys, &cfg.ransac, &mut rng, &mut mask);
         }
-        // Reference update: average every member's position mapped back through the poses.
+        // Reference update: average every member's position mapped back through the poses,
+        // skipping frames where it is far from its current estimate (mistracked there, or on
+        // another part while a cluster is still mixed: the anchor frame's position is then the
+        // right reference). Where the median of the mapped positions gathers most frames and
+        // three times as many, the estimate was the mistracked one (a point wrong at the anchor
+        // frame kept its wrong position, every good frame failing the gate), so that centre
+        // serves instead; likewise for members unseen at the anchor frame.
         let thr2 = (2.0 * cfg.ransac.inlier_threshold_m).powi(2);
         let mut next: Vec<Option<Vector3<f64>>> = Vec::with_capacity(members.len());
         for (k, &i) in members.iter().enumerate() {
-            let mut sum = Vector3::zeros();
-            let mut n = 0usize;
+            mapped.clear();
             for (t, pose) in poses.iter().enumerate() {
                 if let (true, Some(p)) = (tracks.is_visible(t, i), pose) {
-                    let x = p.apply_inverse(&v3(tracks.point(t, i)));
-                    // Frames where the point is an outlier of its current estimate are skipped.
-                    if reference[k].is_none_or(|r| (x - r).norm_squared() < thr2) {
-                        sum += x;
-                        n += 1;
-                    }
+                    mapped.push(p.apply_inverse(&v3(tracks.point(t, i))));
                 }
             }
-            next.push((n > 0).then(|| sum / n as f64).or(reference[k]));
+            if mapped.is_empty() {
+                next.push(reference[k]);
+                continue;
+            }
+            let median = Vector3::from_fn(|a, _| {
+                scratch.clear();
+                scratch.extend(mapped.iter().map(|x| x[a]));
+                let mid = scratch.len() / 2;
+                *scratch.select_nth_unstable_by(mid, f64::total_cmp).1
+            });
+            let near = |c: &Vector3<f64>| {
+                mapped
+                    .iter()
+                    .filter(|x| (*x - c).norm_squared() < thr2)
+                    .fold((Vector3::zeros(), 0usize), |(s, n), x| (s + x, n + 1))
+            };
+            let at_median = near(&median);
+            let chosen = match reference[k] {
+                Some(r) => {
+                    let at_current = near(&r);
+                    let consensus =
+                        2 * at_median.1 > mapped.len() && at_median.1 > 3 * at_current.1;
+                    if consensus { at_median } else { at_current }
+                }
+                None => at_median,
+            };
+            next.push(Some(if chosen.1 > 0 {
+                chosen.0 / chosen.1 as f64
+            } else {
+                reference[k].unwrap_or(median)
+            }));
         }
-        // Re-anchor: the averaged shape is expressed in the anchor frame's coordinates again.
+        // Re-anchor: the averaged shape is expressed in the anchor frame's coordinates again,
+        // by a fit that points mistracked there do not tilt.
         gather(tracks, members, &next, anchor, &mut xs, &mut ys);
-        if let Some(a) = kabsch(&xs, &ys) {
+        if let Some(a) = kabsch_ransac(&xs, &ys, &cfg.ransac, &mut rng, &mut mask) {
             for x in next.iter_mut().flatten() {
                 *x = a.apply(x);
             }
@@ -588,6 +620,33 @@ mod tests {
         assert!(links[1].poses[20].is_none());
         let err = reference_error(&full, &links[1], 20);
         assert!(err > 1e-6 && err < 2e-4, "{err}");
+    }
+
+    #[test]
+    fn a_point_mistracked_at_the_anchor_frame_does_not_keep_its_bad_position() {
+        let (full, truth) = hinge(40);
+        let clusters: Vec<Vec<usize>> = (0..2)
+            .map(|l| (0..truth.len()).filter(|&i| truth[i] == l).collect())
+            .collect();
+        let bad = clusters[1][0];
+        // 3 cm off in depth in frames 0-3 (the anchor frame among them), right elsewhere.
+        let (nt, n) = (full.num_frames(), full.num_points());
+        let pts = (0..nt)
+            .flat_map(|t| (0..n).map(move |i| (t, i)))
+            .map(|(t, i)| {
+                let mut p = full.point(t, i);
+                if i == bad && t < 4 {
+                    p[2] += 0.03;
+                }
+                p
+            })
+            .collect();
+        let tr = Tracks::new(nt, n, pts, vec![true; nt * n]).unwrap();
+        let links = link_motions(&tr, &clusters, &cfg());
+        // Every reference point, the mistracked one included, where the truth has it at frame
+        // 0 (the shape was 1 mm off before, tilted by the bad point in the anchor's fit).
+        assert!(reference_error(&full, &links[1], 0) < 1e-9);
+        assert!(reference_error(&full, &links[0], 0) < 1e-9);
     }
 
     #[test]

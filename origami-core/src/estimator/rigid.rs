@@ -217,9 +217,8 @@ pub fn kabsch_ransac(
 /// Rotation vector (axis times angle, |.| <= pi) of a rotation matrix.
 #[inline]
 pub fn log_so3(r: &Matrix3<f64>) -> Vector3<f64> {
-    // atan2 of the skew part and the trace stays finite when rounding pushes the trace past 3
-    // (an acos of the trace alone returns NaN there); near pi the axis comes from nalgebra's
-    // eigen-based extraction instead.
+    // atan2 of the skew part and the trace stays finite when rounding pushes the trace past
+    // ±3 (an acos of the trace alone returns NaN there).
     let v = Vector3::new(
         r[(2, 1)] - r[(1, 2)],
         r[(0, 2)] - r[(2, 0)],
@@ -229,9 +228,23 @@ pub fn log_so3(r: &Matrix3<f64>) -> Vector3<f64> {
     let cos = (r.trace() - 1.0) * 0.5;
     let theta = sin.atan2(cos);
     if theta < std::f64::consts::PI - 1e-3 {
-        if sin < 1e-12 { v } else { v * (theta / sin) }
+        return if sin < 1e-12 { v } else { v * (theta / sin) };
+    }
+    // Near a half-turn the skew part vanishes and carries no axis; the symmetric part does:
+    // (R + Rᵀ)/2 - cos θ I = (1 - cos θ) a aᵀ, whose largest column is along a. The skew
+    // part, sin θ a, still gives the sign where it is not lost in rounding.
+    let b = (r + r.transpose()) * 0.5 - Matrix3::identity() * cos;
+    let j = (0..3)
+        .max_by(|&i, &k| b[(i, i)].total_cmp(&b[(k, k)]))
+        .unwrap_or(0);
+    let col: Vector3<f64> = b.column(j).into_owned();
+    let Some(a) = col.try_normalize(0.0) else {
+        return Vector3::zeros();
+    };
+    if a.dot(&v) < 0.0 {
+        -a * theta
     } else {
-        Rotation3::from_matrix_unchecked(*r).scaled_axis()
+        a * theta
     }
 }
 
@@ -331,6 +344,22 @@ mod tests {
         // Rounding past the identity: finite and zero.
         let near = Matrix3::identity() * (1.0 + 1e-15);
         assert!(log_so3(&near).norm() < 1e-12);
+        // Half-turns and rotations just short of one: the angle is π (it was read as 0) and
+        // the axis the one turned about, up to sign at exactly π.
+        let pi = std::f64::consts::PI;
+        let half = log_so3(&Matrix3::from_diagonal(&Vector3::new(-1.0, -1.0, 1.0)));
+        assert!(
+            (half.norm() - pi).abs() < 1e-12 && half.z.abs() > pi - 1e-12,
+            "{half}"
+        );
+        let axis = Vector3::new(1.0, -2.0, 0.5).normalize();
+        for gap in [1e-4, 1e-7, 1e-9] {
+            let w = axis * (pi - gap);
+            assert!((log_so3(&exp_so3(&w)) - w).norm() < 1e-6, "{gap}");
+            // Rounding past -1 in the trace (was NaN).
+            let r = exp_so3(&w) * (1.0 + 1e-15);
+            assert!(log_so3(&r).iter().all(|x| x.is_finite()), "{gap}");
+        }
         let r = exp_so3(&Vector3::new(0.3, -0.2, 1.1));
         let noisy = r * 3.0 + Matrix3::from_element(1e-9);
         assert!((project_to_so3(&noisy) - r).norm() < 1e-8);

@@ -15,8 +15,8 @@ pub struct Tree {
 }
 
 /// Builds the tree from a symmetric residual matrix (`residual[a][b]`, None where no joint could
-/// be fitted) and the root. Links left disconnected (no finite residual to the rest) are
-/// attached to the root with a missing edge; callers treat them as separate components.
+/// be fitted) and the root. Links left disconnected (no finite residual to the rest) get no
+/// edge: the tree then has fewer than L - 1 edges, which discovery reports as an error.
 pub fn spanning_tree(residual: &[Vec<Option<f64>>], root: usize) -> Tree {
     let l = residual.len();
     let mut g = UnGraph::<usize, f64>::new_undirected();
