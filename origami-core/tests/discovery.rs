@@ -143,26 +143,46 @@ fn discovery_is_deterministic_and_independent_of_the_thread_count() {
 /// Two boxes of keypoints; the second turns about the z axis through (0.1, 0, 0.6) by
 /// `amplitude_rad` x sin over the frames. `collinear` puts the second link's points on a line.
 fn hinge(amplitude_rad: f64, collinear: bool) -> Tracks {
+    let child = |k: usize| {
+        if collinear {
+            Vector3::new(0.11 + 0.002 * k as f64, 0.0, 0.6)
+        } else {
+            let (u, v, w) = ((k % 5) as f64, ((k / 5) % 4) as f64, (k / 20) as f64);
+            Vector3::new(0.11 + 0.02 * u, 0.012 * v, 0.6 + 0.01 * w)
+        }
+    };
+    hinge_tracks(amplitude_rad, child, 0.0)
+}
+
+/// 60 frames of a box of 40 keypoints at rest and a child of 40 keypoints (the k-th at
+/// `child(k)`) turning about the z axis through (0.1, 0, 0.6) by `amplitude_rad` x sin, with
+/// Gaussian noise of `sigma_m` on every coordinate.
+fn hinge_tracks(amplitude_rad: f64, child: impl Fn(usize) -> Vector3<f64>, sigma_m: f64) -> Tracks {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
     let nt = 60;
     let mut local = Vec::new();
     for k in 0..40 {
         let (u, v, w) = ((k % 5) as f64, ((k / 5) % 4) as f64, (k / 20) as f64);
         local.push((0, Vector3::new(0.02 * u, 0.012 * v, 0.6 + 0.01 * w)));
-        let child = if collinear {
-            Vector3::new(0.11 + 0.002 * k as f64, 0.0, 0.6)
-        } else {
-            Vector3::new(0.11 + 0.02 * u, 0.012 * v, 0.6 + 0.01 * w)
-        };
-        local.push((1, child));
+        local.push((1, child(k)));
     }
     let pivot = Vector3::new(0.1, 0.0, 0.6);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let noise = Normal::new(0.0, sigma_m).unwrap();
     let mut pts = Vec::new();
     for t in 0..nt {
         let r =
             Rotation3::from_axis_angle(&Vector3::z_axis(), amplitude_rad * (t as f64 * 0.15).sin());
         for (l, x) in &local {
             let y = if *l == 0 { *x } else { r * (x - pivot) + pivot };
-            pts.push([y.x, y.y, y.z]);
+            pts.push([0, 1, 2].map(|a| {
+                if sigma_m > 0.0 {
+                    y[a] + noise.sample(&mut rng)
+                } else {
+                    y[a]
+                }
+            }));
         }
     }
     Tracks::new(nt, local.len(), pts, vec![true; nt * local.len()]).unwrap()
@@ -524,31 +544,11 @@ fn a_small_part_far_from_its_hinge_is_still_revolute() {
 /// The hinge of [`hinge`] with the child's 40 keypoints along a line, alternately
 /// `width_m` / 2 either side of it, and Gaussian noise of `sigma_m` on every coordinate.
 fn line_hinge(width_m: f64, sigma_m: f64) -> Tracks {
-    use rand::SeedableRng;
-    use rand_distr::{Distribution, Normal};
-    let nt = 60;
-    let mut local = Vec::new();
-    for k in 0..40 {
-        let (u, v, w) = ((k % 5) as f64, ((k / 5) % 4) as f64, (k / 20) as f64);
-        local.push((0, Vector3::new(0.02 * u, 0.012 * v, 0.6 + 0.01 * w)));
+    let child = |k: usize| {
         let side = if k % 2 == 0 { 0.5 } else { -0.5 };
-        local.push((
-            1,
-            Vector3::new(0.11 + 0.002 * k as f64, side * width_m, 0.6),
-        ));
-    }
-    let pivot = Vector3::new(0.1, 0.0, 0.6);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-    let noise = Normal::new(0.0, sigma_m).unwrap();
-    let mut pts = Vec::new();
-    for t in 0..nt {
-        let r = Rotation3::from_axis_angle(&Vector3::z_axis(), 0.5 * (t as f64 * 0.15).sin());
-        for (l, x) in &local {
-            let y = if *l == 0 { *x } else { r * (x - pivot) + pivot };
-            pts.push([0, 1, 2].map(|a| y[a] + noise.sample(&mut rng)));
-        }
-    }
-    Tracks::new(nt, local.len(), pts, vec![true; nt * local.len()]).unwrap()
+        Vector3::new(0.11 + 0.002 * k as f64, side * width_m, 0.6)
+    };
+    hinge_tracks(0.5, child, sigma_m)
 }
 
 #[test]

@@ -534,6 +534,13 @@ mod tests {
         )
     }
 
+    /// The hinge's two links as clusters, from its labels.
+    fn true_clusters(truth: &[usize]) -> Vec<Vec<usize>> {
+        (0..2)
+            .map(|l| (0..truth.len()).filter(|&i| truth[i] == l).collect())
+            .collect()
+    }
+
     fn cfg() -> MotionConfig {
         MotionConfig {
             reference_frame: 0,
@@ -547,9 +554,7 @@ mod tests {
     #[test]
     fn poses_and_reassignment_recover_a_hinge() {
         let (tr, truth) = hinge(40);
-        let clusters: Vec<Vec<usize>> = (0..2)
-            .map(|l| (0..truth.len()).filter(|&i| truth[i] == l).collect())
-            .collect();
+        let clusters = true_clusters(&truth);
         let links = link_motions(&tr, &clusters, &cfg());
         // The child's pose at the last frame is the known rotation about the pivot.
         let r = axis_angle(&Vector3::z(), 0.8 * 39.0 / 40.0);
@@ -593,9 +598,7 @@ mod tests {
     #[test]
     fn a_link_mostly_hidden_at_the_reference_frame_is_still_expressed_there() {
         let (full, truth) = hinge(40);
-        let clusters: Vec<Vec<usize>> = (0..2)
-            .map(|l| (0..truth.len()).filter(|&i| truth[i] == l).collect())
-            .collect();
+        let clusters = true_clusters(&truth);
         let child = clusters[1].clone();
         let cfg = MotionConfig {
             reference_frame: 20,
@@ -625,9 +628,7 @@ mod tests {
     #[test]
     fn a_point_mistracked_at_the_anchor_frame_does_not_keep_its_bad_position() {
         let (full, truth) = hinge(40);
-        let clusters: Vec<Vec<usize>> = (0..2)
-            .map(|l| (0..truth.len()).filter(|&i| truth[i] == l).collect())
-            .collect();
+        let clusters = true_clusters(&truth);
         let bad = clusters[1][0];
         // 3 cm off in depth in frames 0-3 (the anchor frame among them), right elsewhere.
         let (nt, n) = (full.num_frames(), full.num_points());
@@ -652,9 +653,7 @@ mod tests {
     #[test]
     fn a_member_never_seen_beside_its_link_is_left_out_of_its_shape() {
         let (full, truth) = hinge(40);
-        let clusters: Vec<Vec<usize>> = (0..2)
-            .map(|l| (0..truth.len()).filter(|&i| truth[i] == l).collect())
-            .collect();
+        let clusters = true_clusters(&truth);
         let child = clusters[1].clone();
         let lone = child[29];
         // `lone` is seen only in frames 30-39, where only two other child points are: the
