@@ -545,7 +545,7 @@ fn a_small_part_far_from_its_hinge_is_still_revolute() {
 /// `width_m` / 2 either side of it, and Gaussian noise of `sigma_m` on every coordinate.
 fn line_hinge(width_m: f64, sigma_m: f64) -> Tracks {
     let child = |k: usize| {
-        let side = if k % 2 == 0 { 0.5 } else { -0.5 };
+        let side = if k.is_multiple_of(2) { 0.5 } else { -0.5 };
         Vector3::new(0.11 + 0.002 * k as f64, side * width_m, 0.6)
     };
     hinge_tracks(0.5, child, sigma_m)
