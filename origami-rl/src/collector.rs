@@ -102,6 +102,9 @@ struct EpisodeRows {
     terminated: Vec<bool>,
     /// Hindsight only: the stored reward less the task's reward for the episode's own goal.
     rest: Vec<f64>,
+    /// Hindsight only: each transition's discounted next potential of reward shaping
+    /// ([`SHAPING_NEXT`](origami_core::env::SHAPING_NEXT), 0 without shaping).
+    shaping_next: Vec<f64>,
     /// The goal-space state each transition reached, rows of `goal_dim`.
     achieved: Vec<f64>,
     /// The goal each transition was asked for, rows of `goal_dim`.
@@ -167,6 +170,11 @@ impl EpisodeRows {
             }
             let (task, _) = relabel.compute_reward(&goal.achieved, &goal.desired);
             self.rest.push(step.reward - task);
+            self.shaping_next.push(
+                step.info
+                    .extra(origami_core::env::SHAPING_NEXT)
+                    .unwrap_or(0.0),
+            );
             self.achieved.extend_from_slice(&goal.achieved);
             self.desired.extend_from_slice(&goal.desired);
         }
@@ -252,10 +260,15 @@ impl Hindsight {
                     let (task, success) = self
                         .goal
                         .compute_reward(&rows.achieved[j * g..(j + 1) * g], &asked);
-                    (
-                        task + rows.rest[j],
-                        success && self.goal.terminates_on_success(),
-                    )
+                    let done = success && self.goal.terminates_on_success();
+                    // Shaping's next potential counts 0 where an episode ends: a copy that
+                    // ends where its episode went on drops it, one that goes on adds it.
+                    let shaping = match (done, rows.terminated[j]) {
+                        (true, false) => -rows.shaping_next[j],
+                        (false, true) => rows.shaping_next[j],
+                        _ => 0.0,
+                    };
+                    (task + rows.rest[j] + shaping, done)
                 });
                 let last = t + window.1 - 1;
                 obs.clear();
@@ -653,6 +666,72 @@ mod tests {
             let t = if r < 8 { r } else { (r - 8) / k };
             assert_eq!(m, t < 3, "row {r} (step {t})");
         }
+    }
+
+    #[test]
+    fn hindsight_copies_that_end_early_drop_the_shaping_of_the_state_after() {
+        // Shaping by the distance to the episode's own goal: γ Φ(s') with Φ = -|g - p| is
+        // added on every step that does not end the episode (the -Φ(s) half is the same for
+        // a copy and its transition, so it is left out here), and reported.
+        const GAMMA_S: f64 = 0.9;
+        struct Shaped(origami_core::env::TimeLimit<crate::point_mass::PointMass>);
+        impl Env for Shaped {
+            fn observation_space(&self) -> &origami_core::env::Space {
+                self.0.observation_space()
+            }
+            fn action_space(&self) -> &origami_core::env::BoxSpace {
+                self.0.action_space()
+            }
+            fn reset(
+                &mut self,
+                seed: Option<u64>,
+            ) -> Result<(Observation, origami_core::env::Info)> {
+                self.0.reset(seed)
+            }
+            fn step(&mut self, action: &[f32]) -> Result<Step> {
+                let mut s = self.0.step(action)?;
+                let o = s.obs.as_vector().unwrap();
+                let next = GAMMA_S * -f64::from(o[0].hypot(o[1]));
+                s.info.set_extra(origami_core::env::SHAPING_NEXT, next);
+                if !s.terminated {
+                    s.reward += next;
+                }
+                Ok(s)
+            }
+            fn goal_relabel(&self) -> Option<Arc<dyn GoalRelabel>> {
+                self.0.goal_relabel()
+            }
+        }
+        let k = 3;
+        let env = Shaped(point_mass(8).unwrap());
+        let mut c = Collector::new(vec![env], 11).unwrap();
+        c.enable_hindsight(k).unwrap();
+        let mut replay = ReplayBuffer::new(1000, 4, 2).unwrap();
+        for _ in 0..8 {
+            c.step(&[0.3, -0.2], &mut replay).unwrap();
+        }
+        let (obs, next) = (rows(&replay, "obs", 4), rows(&replay, "next_obs", 4));
+        let (rewards, term) = (rows(&replay, "rewards", 1), rows(&replay, "terminated", 1));
+        assert!(term[..8].iter().all(|t| t[0] == 0.0));
+        let reached: Vec<[f32; 2]> = next[..8].iter().map(|o| [o[2], o[3]]).collect();
+        let mut ended = 0;
+        for r in 8..replay.len() {
+            let t = (r - 8) / k;
+            let g = reached[asked_step(&obs, r, t, &reached)];
+            let p = reached[t];
+            let dist = (g[0] - p[0]).hypot(g[1] - p[1]);
+            let success = dist < GOAL_RADIUS_M;
+            // The episode's own shaping of step t, where the copy goes on from it.
+            let own = GAMMA_S * -f64::from(next[t][0].hypot(next[t][1]));
+            let want = -f64::from(dist) + if success { SUCCESS_BONUS } else { own };
+            assert!(
+                (f64::from(rewards[r][0]) - want).abs() < 1e-5,
+                "row {r}: {} vs {want}",
+                rewards[r][0]
+            );
+            ended += success as usize;
+        }
+        assert!(ended >= k, "{ended} copies end at the goal they ask for");
     }
 
     #[test]

@@ -322,6 +322,17 @@ impl SacConfig {
         if self.eval_max_episode_steps == 0 {
             return bad("eval_max_episode_steps", "must be at least 1");
         }
+        // Checked here, before training: an evaluation of 0 episodes fails, and the final
+        // one runs before the final checkpoint is written.
+        if self.final_eval_episodes == 0 {
+            return bad("final_eval_episodes", "must be at least 1");
+        }
+        if self.eval_interval > 0 && self.eval_episodes == 0 {
+            return bad(
+                "eval_episodes",
+                "must be at least 1 (or eval_interval 0 for no periodic evaluations)",
+            );
+        }
         Ok(())
     }
 }
@@ -384,5 +395,28 @@ mod tests {
         assert!(e.contains("n_step") && e.contains("dagger"), "{e}");
         with(|c| c.n_step = 3).unwrap();
         with(|c| c.dagger_steps = 100).unwrap_or_else(|e| panic!("dagger alone: {e}"));
+    }
+
+    #[test]
+    fn evaluations_of_no_episodes_are_refused_before_training() {
+        let e = SacConfig {
+            final_eval_episodes: 0,
+            ..SacConfig::default()
+        };
+        let e = e.validate().unwrap_err().to_string();
+        assert!(e.contains("final_eval_episodes"), "{e}");
+        let periodic = SacConfig {
+            eval_episodes: 0,
+            ..SacConfig::default()
+        };
+        let e = periodic.validate().unwrap_err().to_string();
+        assert!(e.contains("eval_episodes"), "{e}");
+        // No periodic evaluations at all: their episode count does not matter.
+        SacConfig {
+            eval_interval: 0,
+            ..periodic
+        }
+        .validate()
+        .unwrap();
     }
 }

@@ -223,8 +223,19 @@ pub fn run_with_envs<E: Env>(
                         replay.capacity()
                     );
                 }
+                // A checkpoint from before labels were stored: its demonstrations are its
+                // first rows, unless it had wrapped over them; a wrapped buffer that grew is
+                // unrolled oldest first, so its first rows are then no demonstrations.
                 if replay.labelled() == 0 && cfg.her_future_goals == 0 {
-                    replay.label_with_actions(ck.meta.progress.demo_transitions as usize)?;
+                    if grown {
+                        if ck.meta.progress.demo_transitions > 0 {
+                            eprintln!(
+                                "resume: the checkpoint stores no demonstration labels and its buffer had wrapped over its demonstrations: none are marked"
+                            );
+                        }
+                    } else {
+                        replay.label_with_actions(ck.meta.progress.demo_transitions as usize)?;
+                    }
                 }
             }
             _ => eprintln!(

@@ -529,11 +529,14 @@ fn check_shaping(w: f64, gamma: f64) {
         assert_eq!(s.obs, p.obs);
         let task = s.info.extra("task_reward").unwrap();
         assert!((task - p.reward).abs() < 1e-12);
-        let after = if s.terminated {
-            0.0
-        } else {
-            potential(&shaped)
-        };
+        let reached = potential(&shaped);
+        // Reported whether or not the step ended the episode, for hindsight copies.
+        let next = s.info.extra(origami_core::env::SHAPING_NEXT).unwrap();
+        assert!(
+            (next - gamma * reached).abs() < 1e-12,
+            "{next} vs {reached}"
+        );
+        let after = if s.terminated { 0.0 } else { reached };
         let want = gamma * after - before;
         assert!(
             (s.reward - p.reward - want).abs() < 1e-9,

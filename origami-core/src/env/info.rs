@@ -26,6 +26,13 @@ pub struct Info {
 /// (reward shaping) reports the task's own reward, so that evaluations score the task.
 pub const TASK_REWARD: &str = "task_reward";
 
+/// The extra under which an environment with potential-based reward shaping reports
+/// γ_s Φ(s'), the next state's discounted potential, also on a step that ended the episode
+/// (whose reward counted 0 for it). A hindsight copy that ends where the episode went on
+/// takes it out of that step's reward, and one that goes on where the episode ended puts it
+/// in, so that the copy's shaping is the one its own episode would have had.
+pub const SHAPING_NEXT: &str = "shaping_next";
+
 impl Info {
     /// The task's own reward of a step whose reward was `reward`: the [`TASK_REWARD`] extra
     /// when the environment set one, else `reward` itself.

@@ -517,10 +517,16 @@ impl Env for SimEnv {
             let terminated = score.success && self.cfg.terminate_on_success;
             let mut reward = score.reward_of(self.cfg.training_reward);
             if self.cfg.approach_shaping > 0.0 {
-                // A terminal state's potential is zero, so success is not taxed.
-                let next = if terminated { 0.0 } else { self.potential_of() };
+                // A terminal state's potential is zero, so success is not taxed; hindsight
+                // copies that end elsewhere need the potential all the same.
+                let reached = self.potential_of();
+                let next = if terminated { 0.0 } else { reached };
                 reward += self.cfg.shaping_gamma * next - self.potential;
                 self.potential = next;
+                info.set_extra(
+                    origami_core::env::SHAPING_NEXT,
+                    self.cfg.shaping_gamma * reached,
+                );
             }
             if self.cfg.approach_shaping > 0.0 || self.cfg.training_reward != TrainingReward::Paper
             {
