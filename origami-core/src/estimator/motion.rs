@@ -166,33 +166,41 @@ fn link_motion(tracks: &Tracks, members: &[usize], cfg: &MotionConfig, seed: u64
                 next.push(reference[k]);
                 continue;
             }
-            let median = Vector3::from_fn(|a, _| {
-                scratch.clear();
-                scratch.extend(mapped.iter().map(|x| x[a]));
-                let mid = scratch.len() / 2;
-                *scratch.select_nth_unstable_by(mid, f64::total_cmp).1
-            });
+            let mut median = || {
+                Vector3::from_fn(|a, _| {
+                    scratch.clear();
+                    scratch.extend(mapped.iter().map(|x| x[a]));
+                    let mid = scratch.len() / 2;
+                    *scratch.select_nth_unstable_by(mid, f64::total_cmp).1
+                })
+            };
             let near = |c: &Vector3<f64>| {
                 mapped
                     .iter()
                     .filter(|x| (*x - c).norm_squared() < thr2)
                     .fold((Vector3::zeros(), 0usize), |(s, n), x| (s + x, n + 1))
             };
-            let at_median = near(&median);
-            let chosen = match reference[k] {
+            let (sum, n) = match reference[k] {
+                // The median can only win where the current estimate gathers under a third
+                // of the frames: elsewhere (nearly always) it is not computed.
                 Some(r) => {
                     let at_current = near(&r);
-                    let consensus =
-                        2 * at_median.1 > mapped.len() && at_median.1 > 3 * at_current.1;
-                    if consensus { at_median } else { at_current }
+                    if 3 * at_current.1 < mapped.len() {
+                        let at_median = near(&median());
+                        let consensus =
+                            2 * at_median.1 > mapped.len() && at_median.1 > 3 * at_current.1;
+                        if consensus { at_median } else { at_current }
+                    } else {
+                        at_current
+                    }
                 }
-                None => at_median,
+                None => near(&median()),
             };
-            next.push(Some(if chosen.1 > 0 {
-                chosen.0 / chosen.1 as f64
+            next.push(if n > 0 {
+                Some(sum / n as f64)
             } else {
-                reference[k].unwrap_or(median)
-            }));
+                reference[k].or_else(|| Some(median()))
+            });
         }
         // Re-anchor: the averaged shape is expressed in the anchor frame's coordinates again,
         // by a fit that points mistracked there do not tilt.
