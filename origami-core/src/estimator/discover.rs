@@ -1207,13 +1207,7 @@ fn check_thin_links(model: &mut KinematicModel, point_rms_m: f64) -> Result<()> 
             continue;
         }
         let c = pts.iter().map(|(_, p)| p).sum::<Vector3<f64>>() / pts.len() as f64;
-        let j: nalgebra::Matrix3<f64> = pts
-            .iter()
-            .map(|(_, p)| {
-                let d = p - c;
-                nalgebra::Matrix3::identity() * d.norm_squared() - d * d.transpose()
-            })
-            .sum();
+        let j = super::motion::rotation_information(pts.iter().map(|(_, p)| p), &c);
         let lmin = nalgebra::SymmetricEigen::new(j).eigenvalues.min().max(0.0);
         let width = (lmin / pts.len() as f64).sqrt();
         let roll = sigma / lmin.sqrt().max(f64::MIN_POSITIVE);

@@ -36,13 +36,7 @@ impl LinkMotion {
     /// Σ (|d|² I - d dᵀ): a Kabsch rotation estimate has covariance σ² times its inverse (in
     /// the link's reference coordinates), so thin links are uncertain about their long axis.
     pub fn rotation_information(&self) -> Matrix3<f64> {
-        self.reference
-            .iter()
-            .map(|x| {
-                let d = x - self.centroid;
-                Matrix3::identity() * d.norm_squared() - d * d.transpose()
-            })
-            .sum()
+        rotation_information(self.reference.iter(), &self.centroid)
     }
 
     /// Centroid of the link in the camera frame at frame t, where its pose is known.
@@ -263,6 +257,20 @@ fn link_motion(tracks: &Tracks, members: &[usize], cfg: &MotionConfig, seed: u64
         centroid,
         size_m,
     }
+}
+
+/// Σ (|d|² I - d dᵀ) over the offsets d of `points` from `centroid`: the information of a
+/// Kabsch rotation estimate from them, σ⁻² times (see [`LinkMotion::rotation_information`]).
+pub(crate) fn rotation_information<'a>(
+    points: impl Iterator<Item = &'a Vector3<f64>>,
+    centroid: &Vector3<f64>,
+) -> Matrix3<f64> {
+    points
+        .map(|x| {
+            let d = x - centroid;
+            Matrix3::identity() * d.norm_squared() - d * d.transpose()
+        })
+        .sum()
 }
 
 /// Mean of the points; the origin for none.
