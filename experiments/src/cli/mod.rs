@@ -236,6 +236,9 @@ fn run(cli: Cli) -> Result<(), OrigamiError> {
                 ));
             }
             let mut est = OnlineEstimator::new(&m).map_err(|e| name_file(e, &model))?;
+            for w in est.warnings() {
+                eprintln!("origami: warning: {}: {w}", model.display());
+            }
             let (q, valid) = est.estimate_tracks(&tracks)?;
             QEstimates::new(&m, &q, &valid).save(&out)
         }

@@ -38,7 +38,8 @@ use std::time::Instant;
 /// symmetric tree weights, q ranges unwrapped, the unassigned-keypoint warning (2026-12-23).
 /// 4: reference shapes in the reference frame's coordinates for links mostly unseen there,
 /// never-aligned keypoints unlabelled, nearly collinear links refused or named (2026-12-24).
-pub const DISCOVERY_REVISION: u32 = 4;
+/// 5: q ranges over the frames whose q the noise leaves certain enough (2026-12-24).
+pub const DISCOVERY_REVISION: u32 = 5;
 
 /// Every setting of discovery, with the defaults used for the project's figures.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
@@ -434,7 +435,7 @@ fn run(tracks: &Tracks, cfg: &DiscoveryConfig, threads: usize) -> Result<Discove
     let stage = Instant::now();
     let mut model = model;
     check_thin_links(&mut model, point_rms)?;
-    let q_demo = finish_ranges(&mut model, &smoothed, cfg)?;
+    let q_demo = finish_ranges(&mut model, &smoothed, cfg, point_rms)?;
     timings.ranges_ms = ms(stage);
     timings.total_ms = ms(start);
     model.diagnostics = Some(serde_json::json!({
@@ -1245,6 +1246,7 @@ fn finish_ranges(
     model: &mut KinematicModel,
     tracks: &Tracks,
     cfg: &DiscoveryConfig,
+    point_rms_m: f64,
 ) -> Result<Vec<Vec<f64>>> {
     let unassigned = model.labels.iter().filter(|&&l| l < 0).count();
     if unassigned * 10 > model.num_keypoints {
@@ -1264,6 +1266,9 @@ fn finish_ranges(
         return Ok(vec![Vec::new(); tracks.num_frames()]);
     }
     let mut est = OnlineEstimator::new(model)?;
+    // The model's diagnostics, where the estimator reads the noise from, come after this.
+    est.set_point_noise(Some(point_rms_m / 3f64.sqrt()).filter(|s| *s > 0.0))?;
+    model.warnings.extend(est.warnings().iter().cloned());
     let (qs, valid) = est.estimate_tracks(tracks)?;
     for (k, joint) in model.joints.iter_mut().enumerate() {
         let mut vals: Vec<f64> = qs

@@ -11,6 +11,12 @@
 //! visible keypoints are bit for bit those of the frame before keeps its pose, and a joint
 //! whose two links both kept theirs keeps its q: a tracker reports a still link unchanged, and
 //! most links lie still most of the time (the result is the same as computing afresh).
+//! Where the tracking noise is known (the model's `point_rms_m` diagnostic, or
+//! [`OnlineEstimator::set_point_noise`]), a joint is also invalid in a frame where its parent's
+//! visible keypoints lie so nearly on a line that their pose's rotation leaves q uncertain by
+//! more than [`MAX_Q_STD_RAD`] or [`MAX_Q_STD_M`] (occlusion can leave a link's visible points
+//! on a line even where the link as a whole is wide), and [`OnlineEstimator::warnings`] names
+//! the joints whose q is noisy even with every keypoint visible.
 
 use super::rigid::{Pose, rotation_if_determined};
 use crate::error::{OrigamiError, Result};
@@ -24,6 +30,18 @@ struct OnlineLink {
     centred: Vec<Vector3<f64>>,
     centroid: Vector3<f64>,
 }
+
+/// A revolute joint whose q a frame's poses leave uncertain by more than this (standard
+/// deviation, rad) is invalid in that frame: three times the 0.1 rad that moves a 10 cm
+/// link's far end by the paper's 1 cm success tolerance, a q that is not an estimate.
+pub const MAX_Q_STD_RAD: f64 = 0.3;
+/// The same for a prismatic joint (m): three times the paper's 1 cm success tolerance.
+pub const MAX_Q_STD_M: f64 = 0.03;
+/// With every keypoint visible, a q uncertain by more than this gets a warning (rad): the
+/// 0.1 rad of discovery's thin-link warning.
+const WARN_Q_STD_RAD: f64 = 0.1;
+/// The same for a prismatic joint (m).
+const WARN_Q_STD_M: f64 = 0.01;
 
 struct OnlineJoint {
     parent: usize,
@@ -61,6 +79,13 @@ pub struct OnlineEstimator {
     method: OnlineMethod,
     is_parent: Vec<bool>,
     poses: Vec<Option<Pose>>,
+    /// Per link, the rotation information of the keypoints its pose was fitted to and their
+    /// centroid (reference coordinates), valid where `poses` holds a pose.
+    spreads: Vec<PoseSpread>,
+    /// Per-axis tracking noise σ (m), where known.
+    sigma_m: Option<f64>,
+    /// Joints whose q is too uncertain even with every keypoint visible.
+    warnings: Vec<String>,
     residuals: Vec<f64>,
     keep: Vec<bool>,
     pairs: Vec<(Vector3<f64>, Vector3<f64>)>,
@@ -71,6 +96,8 @@ pub struct OnlineEstimator {
     link_changed: Vec<bool>,
     /// The last frame's q.
     last_q: Vec<f64>,
+    /// The last frame's q uncertainty from the poses (see [`OnlineEstimator::last_q_std`]).
+    last_q_std: Vec<f64>,
     /// Whether the last_* fields hold a frame estimated with the current settings.
     memo_ready: bool,
 }
@@ -125,9 +152,19 @@ impl OnlineEstimator {
         let is_parent = (0..links.len())
             .map(|l| model.joints.iter().any(|j| j.parent == l))
             .collect();
-        Ok(Self {
+        let sigma_m = model
+            .diagnostics
+            .as_ref()
+            .and_then(|d| d.get("point_rms_m"))
+            .and_then(|v| v.as_f64())
+            .map(|rms| rms / 3f64.sqrt())
+            .filter(|s| s.is_finite() && *s > 0.0);
+        let mut est = Self {
             is_parent,
             poses: vec![None; links.len()],
+            spreads: vec![PoseSpread::default(); links.len()],
+            sigma_m,
+            warnings: Vec::new(),
             links,
             joints,
             num_keypoints: model.num_keypoints,
@@ -141,8 +178,86 @@ impl OnlineEstimator {
             last_frame: PointMemo::new(model.num_keypoints),
             link_changed: vec![true; model.num_links()],
             last_q: vec![f64::NAN; model.joints.len()],
+            last_q_std: vec![f64::NAN; model.joints.len()],
             memo_ready: false,
-        })
+        };
+        est.note_uncertain_joints();
+        Ok(est)
+    }
+
+    /// Joints whose q the tracking noise leaves noisy (by more than 0.1 rad or 1 cm, standard
+    /// deviation) even in a frame where every keypoint is visible; beyond [`MAX_Q_STD_RAD`] or
+    /// [`MAX_Q_STD_M`] such a joint is never valid. Empty where the noise is unknown.
+    pub fn warnings(&self) -> &[String] {
+        &self.warnings
+    }
+
+    /// Sets the per-axis tracking noise σ (m) that the per-frame certainty check uses; None
+    /// turns the check off. By default the model's `point_rms_m` diagnostic over √3.
+    pub fn set_point_noise(&mut self, sigma_m: Option<f64>) -> Result<()> {
+        if let Some(s) = sigma_m
+            && !(s.is_finite() && s > 0.0)
+        {
+            return Err(OrigamiError::invalid(format!(
+                "the point noise must be a positive number of metres, got {s}"
+            )));
+        }
+        self.sigma_m = sigma_m;
+        self.memo_ready = false;
+        self.note_uncertain_joints();
+        Ok(())
+    }
+
+    /// Per joint, the standard deviation of the last frame's q that the tracking noise leaves
+    /// through the poses of the links it was read from (rad or m; the parent's, and with
+    /// [`OnlineMethod::Eq9`] the child's): σ √(aᵀ J⁻¹ a) for a revolute axis a, J the rotation
+    /// information of the keypoints the pose was fitted to. NaN where the joint is invalid or
+    /// the noise unknown. The child's own points add about σ / √(Σ lever arm²), not included.
+    pub fn last_q_std(&self) -> &[f64] {
+        &self.last_q_std
+    }
+
+    /// Fills `warnings` from every link's full reference shape.
+    fn note_uncertain_joints(&mut self) {
+        self.warnings.clear();
+        let Some(sigma) = self.sigma_m else {
+            return;
+        };
+        let full: Vec<PoseSpread> = self
+            .links
+            .iter()
+            .map(|l| PoseSpread::of(l.centred.iter(), &l.centroid))
+            .collect();
+        for (k, j) in self.joints.iter().enumerate() {
+            let mut std = j.q_std_from(&full[j.parent], &self.links[j.child].centroid, sigma);
+            if self.method == OnlineMethod::Eq9 && j.joint_type == JointType::Revolute {
+                std = std.hypot(j.q_std_from(&full[j.child], &self.links[j.child].centroid, sigma));
+            }
+            let (warn, limit, unit, scale) = match j.joint_type {
+                JointType::Revolute => (
+                    WARN_Q_STD_RAD,
+                    MAX_Q_STD_RAD,
+                    "deg",
+                    180.0 / std::f64::consts::PI,
+                ),
+                JointType::Prismatic => (WARN_Q_STD_M, MAX_Q_STD_M, "mm", 1e3),
+            };
+            if std > warn {
+                let what = if std <= limit {
+                    "it is estimated, noisily"
+                } else {
+                    "it is never estimated"
+                };
+                self.warnings.push(format!(
+                    "joint {k} ({} -> {}): at {:.2} mm of tracking noise its links' keypoints leave q uncertain by {:.1} {unit} per frame even with all of them visible ({what}; frames beyond {:.0} {unit} are invalid): they lie too nearly on a line",
+                    j.parent,
+                    j.child,
+                    sigma * 1e3,
+                    std * scale,
+                    limit * scale
+                ));
+            }
+        }
     }
 
     /// Number of joints J (length of q).
@@ -154,6 +269,7 @@ impl OnlineEstimator {
     pub fn set_method(&mut self, method: OnlineMethod) {
         self.method = method;
         self.memo_ready = false;
+        self.note_uncertain_joints();
     }
 
     /// Sets the fewest visible keypoints a link needs for its pose (default 4, at least 3).
@@ -163,7 +279,8 @@ impl OnlineEstimator {
     }
 
     /// Estimates q for one frame: `points` and `visible` have N entries; `q` and `valid` get J.
-    /// A joint is invalid (q = NaN) when either of its links has too few visible keypoints.
+    /// A joint is invalid (q = NaN) when either of its links has too few visible keypoints, or
+    /// (with a known noise) when its parent's visible keypoints leave q too uncertain.
     pub fn estimate(
         &mut self,
         points: &[[f64; 3]],
@@ -193,11 +310,15 @@ impl OnlineEstimator {
             // The fixed-axis method needs the poses of parents only; a leaf link enters through
             // its keypoints.
             let needed = self.method == OnlineMethod::Eq9 || self.is_parent[l];
-            self.poses[l] = if needed {
+            let fit = if needed {
                 self.link_pose(l, points, visible)
             } else {
                 None
             };
+            self.poses[l] = fit.map(|(pose, spread)| {
+                self.spreads[l] = spread;
+                pose
+            });
         }
         for (k, j) in self.joints.iter().enumerate() {
             if !(self.link_changed[j.parent] || self.link_changed[j.child]) {
@@ -242,6 +363,25 @@ impl OnlineEstimator {
                     .unwrap_or(f64::NAN)
                 }
             };
+            self.last_q_std[k] = f64::NAN;
+            if let Some(sigma) = self.sigma_m
+                && q[k].is_finite()
+            {
+                let c = &self.links[j.child].centroid;
+                let mut std = j.q_std_from(&self.spreads[j.parent], c, sigma);
+                if self.method == OnlineMethod::Eq9 && j.joint_type == JointType::Revolute {
+                    std = std.hypot(j.q_std_from(&self.spreads[j.child], c, sigma));
+                }
+                let limit = match j.joint_type {
+                    JointType::Revolute => MAX_Q_STD_RAD,
+                    JointType::Prismatic => MAX_Q_STD_M,
+                };
+                if std <= limit {
+                    self.last_q_std[k] = std;
+                } else {
+                    q[k] = f64::NAN;
+                }
+            }
             valid[k] = q[k].is_finite();
         }
         self.last_q.copy_from_slice(q);
@@ -263,7 +403,12 @@ impl OnlineEstimator {
 
     /// Pose of link `l` (reference -> current): Kabsch on the visible keypoints, then a refit
     /// without those whose residual exceeds `trim_factor` times the median.
-    fn link_pose(&mut self, l: usize, points: &[[f64; 3]], visible: &[bool]) -> Option<Pose> {
+    fn link_pose(
+        &mut self,
+        l: usize,
+        points: &[[f64; 3]],
+        visible: &[bool],
+    ) -> Option<(Pose, PoseSpread)> {
         let link = &self.links[l];
         self.keep.clear();
         for &i in &link.members {
@@ -282,7 +427,7 @@ impl OnlineEstimator {
                     .enumerate()
                     .map(|(k, (&i, &kept))| {
                         if kept {
-                            (first.apply(&(link.centred[k] + link.centroid))
+                            (first.0.apply(&(link.centred[k] + link.centroid))
                                 - Vector3::from(points[i]))
                             .norm()
                         } else {
@@ -473,12 +618,57 @@ fn fixed_axis_q(
     }
 }
 
-/// One-pass Kabsch over the kept members: H = Σ x yᵀ - n x̄ ȳᵀ with centred reference x.
-fn solve(link: &OnlineLink, points: &[[f64; 3]], keep: &[bool], min_points: usize) -> Option<Pose> {
+/// What a pose's rotation uncertainty follows from: the rotation information
+/// J = Σ (|d|² I - d dᵀ) of the keypoints it was fitted to (offsets d from their centroid, in
+/// reference coordinates; a Kabsch rotation has covariance σ² J⁻¹) and that centroid, the point
+/// the rotation error turns about.
+#[derive(Clone, Copy, Debug, Default)]
+struct PoseSpread {
+    information: Matrix3<f64>,
+    centroid: Vector3<f64>,
+}
+
+impl PoseSpread {
+    /// The spread of centred reference points `centred` of a link whose centroid is `centroid`.
+    fn of<'a>(centred: impl Iterator<Item = &'a Vector3<f64>>, centroid: &Vector3<f64>) -> Self {
+        let pts: Vec<Vector3<f64>> = centred.copied().collect();
+        let c = pts.iter().sum::<Vector3<f64>>() / pts.len().max(1) as f64;
+        Self {
+            information: super::motion::rotation_information(pts.iter(), &c),
+            centroid: c + centroid,
+        }
+    }
+}
+
+impl OnlineJoint {
+    /// Standard deviation of q that a pose with `spread`'s rotation uncertainty leaves, at
+    /// per-axis point noise `sigma` (rad or m); infinite where the rotation is undetermined.
+    /// A rotation error δθ turns q by a·δθ (revolute) or moves the child's centroid `child_c`
+    /// along the axis by (r × a)·δθ, r its offset from the pose's centroid (prismatic).
+    fn q_std_from(&self, spread: &PoseSpread, child_c: &Vector3<f64>, sigma: f64) -> f64 {
+        let lever = match self.joint_type {
+            JointType::Revolute => self.axis,
+            JointType::Prismatic => (child_c - spread.centroid).cross(&self.axis),
+        };
+        match spread.information.cholesky() {
+            Some(ch) => sigma * lever.dot(&ch.solve(&lever)).max(0.0).sqrt(),
+            None => f64::INFINITY,
+        }
+    }
+}
+
+/// One-pass Kabsch over the kept members: H = Σ x yᵀ - n x̄ ȳᵀ with centred reference x; the
+/// pose and the spread of the points it was fitted to.
+fn solve(
+    link: &OnlineLink,
+    points: &[[f64; 3]],
+    keep: &[bool],
+    min_points: usize,
+) -> Option<(Pose, PoseSpread)> {
     let mut n = 0usize;
     let (mut sx, mut sy) = (Vector3::zeros(), Vector3::zeros());
     let mut sxy = Matrix3::zeros();
-    let mut sxx = 0.0;
+    let mut sxx = Matrix3::zeros();
     for (k, &i) in link.members.iter().enumerate() {
         if !keep[k] {
             continue;
@@ -489,7 +679,7 @@ fn solve(link: &OnlineLink, points: &[[f64; 3]], keep: &[bool], min_points: usiz
         sx += x;
         sy += y;
         sxy += x * y.transpose();
-        sxx += x.norm_squared();
+        sxx += x * x.transpose();
     }
     if n < min_points {
         return None;
@@ -497,13 +687,20 @@ fn solve(link: &OnlineLink, points: &[[f64; 3]], keep: &[bool], min_points: usiz
     let inv = 1.0 / n as f64;
     let (mx, my) = (sx * inv, sy * inv);
     let h = sxy - (mx * my.transpose()) * n as f64;
-    let spread = sxx - mx.norm_squared() * n as f64;
+    let scatter = sxx - (mx * mx.transpose()) * n as f64;
+    let spread = scatter.trace();
     // Nearly collinear visible points leave the rotation about their line undetermined.
     let r = rotation_if_determined(&h, spread)?;
     // y = R (x_ref - c) + t'  with t' = ȳ - R x̄ (x̄ of the centred points).
     let tp = my - r * mx;
-    Some(Pose {
-        r,
-        t: tp - r * link.centroid,
-    })
+    Some((
+        Pose {
+            r,
+            t: tp - r * link.centroid,
+        },
+        PoseSpread {
+            information: Matrix3::identity() * spread - scatter,
+            centroid: mx + link.centroid,
+        },
+    ))
 }
