@@ -41,6 +41,41 @@ impl ShapeSpec {
         }
     }
 
+    /// Why the shape cannot be simulated (a size not finite and positive, a pose or point not
+    /// finite, a hull of under 4 points), or None: a zero or NaN size gives a NaN mass share
+    /// and NaN poses downstream.
+    pub fn problem(&self) -> Option<String> {
+        let finite = |v: &[f64]| v.iter().all(|c| c.is_finite());
+        match self {
+            Self::Cuboid {
+                pose,
+                half_extents_m: h,
+            } => {
+                let pose_ok = finite(pose.translation.vector.as_slice())
+                    && finite(pose.rotation.coords.as_slice());
+                (!(pose_ok && h.iter().all(|&e| e.is_finite() && e > 0.0))).then(|| {
+                    format!("box with half extents {h:?} m (finite, > 0) at a finite pose")
+                })
+            }
+            Self::Capsule { a_m, b_m, radius_m } => (!(finite(a_m)
+                && finite(b_m)
+                && radius_m.is_finite()
+                && *radius_m > 0.0))
+                .then(|| {
+                    format!("capsule {a_m:?} - {b_m:?} m, radius {radius_m} m (finite, radius > 0)")
+                }),
+            // A flat hull is refused where the collider is built (the hull itself says so).
+            Self::ConvexHull { points_m } => {
+                (points_m.len() < 4 || !points_m.iter().all(|p| finite(p))).then(|| {
+                    format!(
+                        "convex hull of {} points (4 or more, all finite)",
+                        points_m.len()
+                    )
+                })
+            }
+        }
+    }
+
     /// Volume, m^3 (of the hull's bounding box for hulls: used only to share a link's mass
     /// between its shapes).
     pub fn volume_m3(&self) -> f64 {
@@ -200,6 +235,9 @@ impl ObjectSpec {
             if l.shapes.is_empty() {
                 return bad(format!("link {} has no collision shape", l.name));
             }
+            if let Some(p) = l.shapes.iter().find_map(ShapeSpec::problem) {
+                return bad(format!("link {}: {p}", l.name));
+            }
         }
         if self.joints.len() + 1 != n {
             return bad(format!(
@@ -227,6 +265,11 @@ impl ObjectSpec {
                 ));
             }
             posed[j.child] = true;
+            let origin_ok = j.origin.translation.vector.iter().all(|c| c.is_finite())
+                && j.origin.rotation.coords.iter().all(|c| c.is_finite());
+            if !origin_ok {
+                return bad(format!("joint {}: origin {} not finite", j.name, j.origin));
+            }
             if let Some([lo, hi]) = j.limits
                 && !(lo.is_finite() && hi.is_finite() && lo <= hi)
             {

@@ -561,6 +561,8 @@ pub struct PixelVecEnv {
     space: Space,
     tally: EpisodeTally,
     running: bool,
+    /// Whether `reset` has been called (see `vec_reset_seed`).
+    reset_before: bool,
 }
 
 impl PixelVecEnv {
@@ -581,6 +583,7 @@ impl PixelVecEnv {
             space,
             tally: EpisodeTally::new(n),
             running: false,
+            reset_before: false,
         })
     }
 
@@ -694,6 +697,8 @@ impl VecEnv for PixelVecEnv {
 
     fn reset(&mut self, seed: Option<u64>) -> Result<VecReset> {
         self.running = false;
+        let seed = origami_core::env::vec_reset_seed(seed, self.reset_before);
+        self.reset_before = true;
         let mut proprio = Vec::with_capacity(self.copies.len());
         let mut infos = Vec::with_capacity(self.copies.len());
         for (i, c) in self.copies.iter_mut().enumerate() {

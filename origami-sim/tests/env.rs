@@ -2,7 +2,7 @@
 //! the closed form, the vector env against origami-core's SyncVecEnv.
 
 use origami_core::env::{Env, Observation, SyncVecEnv, VecEnv};
-use origami_sim::env::task::{sample_episode, score};
+use origami_sim::env::task::{Placement, sample_episode, score};
 use origami_sim::objects::knife::KnifeParams;
 use origami_sim::objects::ruler::RulerParams;
 use origami_sim::scene::arm::fingertip_radius_m;
@@ -217,6 +217,28 @@ fn observations_lie_in_the_space_and_root_pose_is_switchable() {
     let e = SimEnv::new(cfg, ObsMode::Gt).unwrap();
     assert_eq!(e.observation_space().flat_dim(), Some(15 + 2));
     assert!(ObsMode::parse("origami").unwrap_err().is_bad_input());
+}
+
+/// A vector env's first reset without a seed is its reset with seed 0: copies get seeds 0, 1,
+/// 2 (every fresh env starts from seed 0's stream, so they had the same episodes), and later
+/// unseeded resets continue each copy's stream.
+#[test]
+fn a_first_unseeded_vector_reset_gives_each_copy_its_own_episodes() {
+    let make = || SimEnv::new(EnvConfig::new(Task::KnifeB), ObsMode::Gt).unwrap();
+    let mut par = ParVecEnv::new((0..3).map(|_| make()).collect(), 2).unwrap();
+    let mut sync = SyncVecEnv::new((0..3).map(|_| make()).collect()).unwrap();
+    let mut seeded = SyncVecEnv::new((0..3).map(|_| make()).collect()).unwrap();
+    let (rp, rs, r0) = (
+        par.reset(None).unwrap(),
+        sync.reset(None).unwrap(),
+        seeded.reset(Some(0)).unwrap(),
+    );
+    assert_eq!(rs, r0);
+    assert_eq!(rp, r0);
+    assert!(rs.obs[0] != rs.obs[1] && rs.obs[1] != rs.obs[2]);
+    let (next_s, next_0) = (sync.reset(None).unwrap(), seeded.reset(None).unwrap());
+    assert_eq!(next_s, next_0);
+    assert!(next_s.obs[0] != rs.obs[0]);
 }
 
 #[test]
@@ -449,6 +471,33 @@ fn near_goals_lie_within_their_displacement_unsolved_and_only_in_their_share() {
     let mut cfg = EnvConfig::new(task);
     cfg.placement.near_goal_fraction = 1.5;
     assert!(SimEnv::new(cfg, ObsMode::Gt).unwrap_err().is_bad_input());
+}
+
+/// A reversed or NaN placement range is refused when the env is built (rand panicked on it at
+/// the first reset), and by `sample_episode` itself.
+#[test]
+fn bad_placement_ranges_are_refused_not_panicked_on() {
+    let task = Task::Ruler;
+    for bad in [
+        |p: &mut Placement| p.x_m = [0.3, 0.1],
+        |p: &mut Placement| p.y_m = [f64::NAN, 0.1],
+        |p: &mut Placement| p.yaw_rad = [0.0, f64::INFINITY],
+        |p: &mut Placement| p.max_radius_m = f64::NAN,
+        |p: &mut Placement| p.min_displacement = -0.1,
+    ] {
+        let mut cfg = EnvConfig::new(task);
+        bad(&mut cfg.placement);
+        let err = SimEnv::new(cfg.clone(), ObsMode::Gt).unwrap_err();
+        assert!(
+            err.is_bad_input() && err.to_string().contains("placement"),
+            "{err}"
+        );
+        let object = task.object();
+        let coms = vec![nalgebra::Point3::origin(); object.links.len()];
+        let mut rng = origami_core::env::env_rng(0);
+        let err = sample_episode(task, &object, &coms, &cfg.placement, &mut rng).unwrap_err();
+        assert!(err.is_bad_input(), "{err}");
+    }
 }
 
 /// `reset(Some(seed))` names one episode whatever ran before it in the same environment: what

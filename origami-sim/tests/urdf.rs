@@ -170,6 +170,23 @@ fn bad_urdf_files_name_the_file_and_the_element() {
         m.contains("joint joint_knob") && m.contains("nowhere"),
         "{m}"
     );
+    // Sizes and origins the physics cannot use: a zero box (its mass share 0/0) and a NaN
+    // origin (Rust parses "nan").
+    let m = msg(
+        &URDF.replace("size=\"0.08 0.06 0.02\"", "size=\"0 0 0\"").replace(
+            "<link name=\"drawer\">",
+            "<link name=\"drawer\"><inertial><mass value=\"0.02\"/><inertia ixx=\"1e-6\" ixy=\"0\" ixz=\"0\" iyy=\"1e-6\" iyz=\"0\" izz=\"1e-6\"/></inertial>",
+        ),
+    );
+    assert!(
+        m.contains("link drawer") && m.contains("half extents"),
+        "{m}"
+    );
+    let m = msg(&URDF.replace("xyz=\"0.05 0 -0.01\"", "xyz=\"nan 0 -0.01\""));
+    assert!(
+        m.contains("joint joint_drawer") && m.contains("not finite"),
+        "{m}"
+    );
     std::fs::write(
         dir.path().join("textured_objs/lid.obj"),
         "v 0 0 0\nv 1 x 0\n",

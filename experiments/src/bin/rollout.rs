@@ -80,6 +80,12 @@ fn xy_range_m<'a>(positions: impl IntoIterator<Item = &'a [f64; 3]>) -> f64 {
 
 /// Columns of `--trace`: positions in the arm base frame, m; `contact_*` is NaN when nothing
 /// is left to push; `joint_error` as [`joint_error`].
+/// A stricter success than the paper's, also reported: solved with the root turned no more
+/// than this from its target (rad). The paper's test bounds only the links' centres of mass,
+/// and a knife's two lie about 1 cm apart, so a knife turned far about them still passes
+/// (at goal q = 0 any heading does).
+const HEADING_TOL_RAD: f64 = 0.1;
+
 const TRACE_HEADER: &str = "episode,step,action_x,action_y,action_z,tool_x_m,tool_y_m,tool_z_m,contact_x_m,contact_y_m,contact_z_m,contact_distance_m,joint_error,max_link_error_m,reward,task_reward,success";
 
 enum Policy {
@@ -205,6 +211,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
     let mut episodes = Vec::with_capacity(args.episodes);
     let mut returns = Vec::with_capacity(args.episodes);
     let (mut total_steps, mut successes, mut blow_ups) = (0usize, 0usize, 0usize);
+    let mut heading_successes = 0usize;
     let mut standstills = 0usize;
     let mut tool_window = std::collections::VecDeque::with_capacity(STILL_WINDOW);
     let t0 = Instant::now();
@@ -251,6 +258,8 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
         let end_error = joint_error(&env);
         total_steps += steps;
         successes += usize::from(last.info.success);
+        let heading_rad = last.info.extra("root_angle_error_rad").unwrap_or(f64::NAN);
+        heading_successes += usize::from(last.info.success && heading_rad <= HEADING_TOL_RAD);
         blow_ups += usize::from(last.info.blow_up);
         let still_m = xy_range_m(&tool_window);
         standstills += usize::from(!last.info.success && !last.info.blow_up && still_m < STILL_M);
@@ -262,6 +271,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
             "blow_up": last.info.blow_up,
             "max_link_error_m": last.info.extra("max_link_error_m"),
             "root_position_error_m": last.info.extra("root_position_error_m"),
+            "root_angle_error_rad": heading_rad,
             "closest_contact_m": closest_m,
             "joint_error_start": start_error,
             "joint_error_end": end_error,
@@ -282,6 +292,8 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
         "roll_in": args.roll_in,
         "episodes": episodes,
         "success_rate": successes as f64 / args.episodes as f64,
+        "success_heading_rate": heading_successes as f64 / args.episodes as f64,
+        "heading_tolerance_rad": HEADING_TOL_RAD,
         "return_mean": return_mean,
         "return_std": return_std,
         "blow_ups": blow_ups,
@@ -369,6 +381,14 @@ mod tests {
         let rate = r["success_rate"].as_f64().unwrap();
         let solved = eps.iter().filter(|e| e["success"] == true).count();
         assert_eq!(rate, solved as f64 / 2.0);
+        let square = eps
+            .iter()
+            .filter(|e| e["success"] == true && e["root_angle_error_rad"].as_f64().unwrap() <= 0.1)
+            .count();
+        assert_eq!(
+            r["success_heading_rate"].as_f64().unwrap(),
+            square as f64 / 2.0
+        );
         let rets: Vec<f64> = eps.iter().map(|e| e["return"].as_f64().unwrap()).collect();
         let mean = (rets[0] + rets[1]) / 2.0;
         assert!((r["return_mean"].as_f64().unwrap() - mean).abs() < 1e-9);

@@ -648,6 +648,15 @@ pub fn train_main<E: Env, F: Fn(EnvOptions) -> Result<E>>(
     let obs = args.obs_mode()?;
     let dir = args.run_dir(task, obs, cfg.seed);
     let env = args.env_options()?;
+    if env.shaping.weight > 0.0 && cfg.her_future_goals > 0 {
+        // The potential is the tool's distance to the contact point of the episode's own goal;
+        // a hindsight copy keeps those shaping terms under a goal it does not see, so they are
+        // no longer a potential difference of its state (Ng et al.'s invariance is lost).
+        eprintln!(
+            "warning: approach shaping (--shaping {}) with hindsight goals (her_future_goals = {}): relabelled transitions keep the shaping of the episode's own goal, which is not potential-based for the relabelled one",
+            env.shaping.weight, cfg.her_future_goals
+        );
+    }
     let mut extra = env.extras();
     extra.insert("task".to_owned(), serde_json::json!(task));
     extra.insert("obs".to_owned(), serde_json::json!(obs.name()));

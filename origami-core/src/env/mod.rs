@@ -35,7 +35,7 @@ pub use space::{BoxSpace, DictSpace, ImageSpace, Space};
 pub use time_limit::TimeLimit;
 pub use vector::{
     EnvStep, EpisodeStats, EpisodeTally, Recorded, SyncVecEnv, VecEnv, VecReset, VecStep,
-    check_batch_actions, random_steps_per_s,
+    check_batch_actions, random_steps_per_s, vec_reset_seed,
 };
 
 use crate::error::OrigamiError;

@@ -107,11 +107,20 @@ pub trait VecEnv {
     fn action_space(&self) -> &BoxSpace;
 
     /// Resets every sub-environment; with `Some(seed)`, sub-environment `i` gets `seed + i`
-    /// (wrapping), with `None` each continues its own stream.
+    /// (wrapping), with `None` each continues its own stream, and a first reset with `None`
+    /// is one with `Some(0)` ([`vec_reset_seed`]).
     fn reset(&mut self, seed: Option<u64>) -> Result<VecReset>;
 
     /// Steps every sub-environment; `actions` is `num_envs x action_dim`, row-major.
     fn step(&mut self, actions: &[f32]) -> Result<VecStep>;
+}
+
+/// The seed a vector env's `reset` hands on, copy i getting it plus i: `seed`, or 0 at a first
+/// reset without one. Every copy starts from `env_rng(0)` until seeded, so a first
+/// `reset(None)` would give all of them the same episodes; this one gives them the streams of
+/// seeds 0, 1, 2, ... (deterministic, where Gymnasium draws from OS entropy).
+pub fn vec_reset_seed(seed: Option<u64>, reset_before: bool) -> Option<u64> {
+    seed.or((!reset_before).then_some(0))
 }
 
 /// Checks a `n x action_dim` batch of actions against `space` before any environment steps,
@@ -227,6 +236,8 @@ pub struct SyncVecEnv<E> {
     envs: Vec<E>,
     tally: EpisodeTally,
     running: bool,
+    /// Whether `reset` has been called (see [`vec_reset_seed`]).
+    reset_before: bool,
 }
 
 impl<E: Env> SyncVecEnv<E> {
@@ -249,6 +260,7 @@ impl<E: Env> SyncVecEnv<E> {
             envs,
             tally: EpisodeTally::new(n),
             running: false,
+            reset_before: false,
         })
     }
 
@@ -295,6 +307,8 @@ impl<E: Env> VecEnv for SyncVecEnv<E> {
 
     fn reset(&mut self, seed: Option<u64>) -> Result<VecReset> {
         self.running = false;
+        let seed = vec_reset_seed(seed, self.reset_before);
+        self.reset_before = true;
         let mut out = VecReset {
             obs: Vec::new(),
             infos: Vec::new(),

@@ -247,16 +247,7 @@ impl SimEnv {
                 cfg.shaping_gamma
             )));
         }
-        let p = &cfg.placement;
-        let share_ok = (0.0..=1.0).contains(&p.near_goal_fraction);
-        let displacement_ok = p.near_goal_displacement > 0.0 && p.near_goal_displacement <= 1.0;
-        if !(share_ok && displacement_ok) {
-            return Err(OrigamiError::invalid(format!(
-                "env: near_goal_fraction = {}, near_goal_displacement = {} (a share in [0, 1] \
-                 and a share of each joint's range in (0, 1])",
-                p.near_goal_fraction, p.near_goal_displacement
-            )));
-        }
+        cfg.placement.validate()?;
         let object = cfg.task.object();
         let arm = So101::new();
         let (mut low, mut high) = so101::arm_bounds(&cfg.workspace_m);
@@ -437,6 +428,9 @@ impl Env for SimEnv {
     }
 
     fn reset(&mut self, seed: Option<u64>) -> Result<(Observation, Info)> {
+        // A reset that fails below leaves no episode to step: the old one's scene may already
+        // be half replaced (a camera source takes the new goal first).
+        self.guard = EpisodeGuard::new();
         if let Some(s) = seed {
             self.rng = env_rng(s);
         }

@@ -110,6 +110,50 @@ impl Placement {
         }
     }
 
+    /// Checks that every range is finite and ordered and every share within its bounds: rand
+    /// panics on a reversed or NaN range, and a NaN radius rejects every draw.
+    pub fn validate(&self) -> Result<()> {
+        for (name, [lo, hi]) in [
+            ("x_m", self.x_m),
+            ("y_m", self.y_m),
+            ("yaw_rad", self.yaw_rad),
+        ] {
+            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+                return Err(OrigamiError::invalid(format!(
+                    "placement: {name} = [{lo}, {hi}] (a finite range, low <= high)"
+                )));
+            }
+        }
+        let radii_ok = self.min_radius_m.is_finite()
+            && self.max_radius_m.is_finite()
+            && 0.0 <= self.min_radius_m
+            && self.min_radius_m <= self.max_radius_m;
+        if !(radii_ok && self.max_abs_y_m.is_finite() && self.max_abs_y_m >= 0.0) {
+            return Err(OrigamiError::invalid(format!(
+                "placement: min_radius_m = {}, max_radius_m = {}, max_abs_y_m = {} (finite, \
+                 0 <= min <= max, |y| bound >= 0)",
+                self.min_radius_m, self.max_radius_m, self.max_abs_y_m
+            )));
+        }
+        if !(0.0..=1.0).contains(&self.min_displacement) {
+            return Err(OrigamiError::invalid(format!(
+                "placement: min_displacement = {} (a share of each joint's range in [0, 1])",
+                self.min_displacement
+            )));
+        }
+        let share_ok = (0.0..=1.0).contains(&self.near_goal_fraction);
+        let displacement_ok =
+            self.near_goal_displacement > 0.0 && self.near_goal_displacement <= 1.0;
+        if !(share_ok && displacement_ok) {
+            return Err(OrigamiError::invalid(format!(
+                "placement: near_goal_fraction = {}, near_goal_displacement = {} (a share in \
+                 [0, 1] and a share of each joint's range in (0, 1])",
+                self.near_goal_fraction, self.near_goal_displacement
+            )));
+        }
+        Ok(())
+    }
+
     fn reachable(&self, p: &Point3<f64>) -> bool {
         let r = p.x.hypot(p.y);
         p.x > 0.05
@@ -187,6 +231,7 @@ pub fn sample_episode(
     placement: &Placement,
     rng: &mut EnvRng,
 ) -> Result<Episode> {
+    placement.validate()?;
     let limits = object.q_limits();
     let ends: Vec<[Point3<f64>; 2]> = object.links.iter().map(link_ends).collect();
     // Drawn once, before the draws that placement rejects (far goals more often than near

@@ -125,6 +125,8 @@ pub struct ParVecEnv<E: Env + Send + 'static> {
     observation_space: Space,
     action_space: BoxSpace,
     running: bool,
+    /// Whether `reset` has been called (see `vec_reset_seed`).
+    reset_before: bool,
 }
 
 impl<E: Env + Send + 'static> ParVecEnv<E> {
@@ -186,6 +188,7 @@ impl<E: Env + Send + 'static> ParVecEnv<E> {
             observation_space,
             action_space,
             running: false,
+            reset_before: false,
         })
     }
 
@@ -281,6 +284,8 @@ impl<E: Env + Send + 'static> VecEnv for ParVecEnv<E> {
             obs: Vec::with_capacity(n),
             infos: Vec::with_capacity(n),
         };
+        let seed = origami_core::env::vec_reset_seed(seed, self.reset_before);
+        self.reset_before = true;
         self.run(Job::Reset(seed));
         for r in self.answers(|s| s.reset.take()) {
             let r = r?;
