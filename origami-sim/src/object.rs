@@ -332,6 +332,14 @@ impl ObjectSpec {
                 self.name
             )));
         }
+        let root_ok = root_pose.translation.vector.iter().all(|c| c.is_finite())
+            && root_pose.rotation.coords.iter().all(|c| c.is_finite());
+        if !root_ok {
+            return Err(OrigamiError::invalid(format!(
+                "object {}: root pose {root_pose} is not finite",
+                self.name
+            )));
+        }
         let mut poses = vec![Isometry3::identity(); self.links.len()];
         poses[self.root] = *root_pose;
         let mut k = 0;

@@ -160,6 +160,16 @@ fn posing_the_object_right_after_building_keeps_queries_and_physics_sound() {
             .unwrap_err()
             .is_bad_input()
     );
+    // A NaN root pose is refused (it gave NaN link poses), and the object stays where it was.
+    let bad = Isometry3::translation(f64::NAN, 0.0, 0.0);
+    assert!(
+        scene
+            .set_object_state(&bad, &[0.02])
+            .unwrap_err()
+            .is_bad_input()
+    );
+    assert!(Scene::new(&obj, &SceneConfig::default(), &bad, &[0.0], &parked()).is_err());
+    assert!((scene.object_configuration()[0] - 0.03).abs() < 1e-6);
     scene.set_object_configuration(&[0.02]).unwrap();
     assert!(scene.settle(5).unwrap().is_none());
     let got = scene.object_link_pose(0);

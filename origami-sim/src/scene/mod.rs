@@ -397,6 +397,7 @@ impl Scene {
     }
 
     /// The frame of object link `l` in the world.
+    /// Panics when `l` is not a link of the object, as slice indexing does.
     pub fn object_link_pose(&self, l: usize) -> Isometry3<f64> {
         convert::pose_from_rapier(self.world.bodies[self.object_bodies[l]].position())
     }
@@ -415,11 +416,13 @@ impl Scene {
     }
 
     /// The centre of mass of object link `l` in the world (the link's position in the rewards).
+    /// Panics when `l` is not a link of the object, as slice indexing does.
     pub fn object_link_com(&self, l: usize) -> Point3<f64> {
         convert::point_from_rapier(self.world.bodies[self.object_bodies[l]].center_of_mass())
     }
 
     /// The centre of mass of object link `l` in its own frame.
+    /// Panics when `l` is not a link of the object, as slice indexing does.
     pub fn object_link_local_com(&self, l: usize) -> Point3<f64> {
         convert::point_from_rapier(self.world.bodies[self.object_bodies[l]].local_center_of_mass())
     }
@@ -465,6 +468,7 @@ impl Scene {
 
     /// Applies `impulse_n_s` at the world point `point_m` of object link `l` (a disturbance or a
     /// test's push).
+    /// Panics when `l` is not a link of the object, as slice indexing does.
     pub fn push_object_link(
         &mut self,
         l: usize,
@@ -480,6 +484,7 @@ impl Scene {
     }
 
     /// Applies the angular impulse `impulse_n_m_s` (world frame) to object link `l`.
+    /// Panics when `l` is not a link of the object, as slice indexing does.
     pub fn twist_object_link(&mut self, l: usize, impulse_n_m_s: &Vector3<f64>) {
         let b = &mut self.world.bodies[self.object_bodies[l]];
         b.apply_torque_impulse(convert::vec_to_rapier(impulse_n_m_s), true);
