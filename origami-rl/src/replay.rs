@@ -29,6 +29,9 @@ pub struct ReplayBuffer {
     /// whose reward sums m discounted rewards and whose next observation is m steps on
     /// (`SacConfig::n_step`), so that its bootstrap is discounted by `gamma^m`.
     horizons: Vec<f32>,
+    /// Whether the rows came from a wrapped checkpoint unrolled into a larger buffer: its
+    /// first rows are then its oldest surviving ones, not the run's first.
+    unrolled: bool,
 }
 
 impl ReplayBuffer {
@@ -53,6 +56,7 @@ impl ReplayBuffer {
             labels: Vec::new(),
             guided: vec![0.0; capacity],
             horizons: vec![1.0; capacity],
+            unrolled: false,
         })
     }
 
@@ -116,7 +120,9 @@ impl ReplayBuffer {
     }
 
     /// Labels the first `rows` rows with their own actions (demonstrations from a checkpoint
-    /// written before labels were stored), unless the buffer has wrapped over them.
+    /// written before labels were stored), unless the buffer has wrapped over them (before or
+    /// since it was saved: a wrapped checkpoint restored into a larger buffer is unrolled, its
+    /// demonstrations gone).
     pub fn label_with_actions(&mut self, rows: usize) -> Result<()> {
         if rows > self.len {
             return Err(OrigamiError::invalid(format!(
@@ -124,7 +130,7 @@ impl ReplayBuffer {
                 self.len
             )));
         }
-        if self.len < self.capacity {
+        if self.len < self.capacity && !self.unrolled {
             self.labels = self.actions[..rows * self.act_dim].to_vec();
         }
         Ok(())
@@ -389,6 +395,7 @@ impl ReplayBuffer {
         self.horizons[len..].fill(1.0);
         self.len = len;
         self.pos = if len == self.capacity { pos } else { len };
+        self.unrolled = grown;
         Ok(grown)
     }
 }
@@ -631,7 +638,13 @@ mod tests {
                 .unwrap();
             want.set_last_horizon(i % 4 + 1).unwrap();
         }
+        want.unrolled = true;
         assert_eq!(big, want);
+        // A checkpoint from before labels were stored: its first rows were demonstrations,
+        // but they were overwritten before it was saved, so none are marked now.
+        let mut legacy = big.clone();
+        legacy.label_with_actions(2).unwrap();
+        assert_eq!(legacy.labelled(), 0);
         // Transition 6 goes after 5, and nothing is overwritten until 10 are held.
         big.push(&[6.0, -6.0], &[0.6], 6.0, &[7.0, -7.0], true)
             .unwrap();

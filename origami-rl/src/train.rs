@@ -213,8 +213,15 @@ pub fn run_with_envs<E: Env>(
                 // are labelled by their own actions), those from before roll-in marks none
                 // (their rows read as unmarked), and those from before n-step rows no
                 // horizons (their rows are one step each).
+                // Checkpoints since labels were stored carry the array, empty or not.
+                let mut legacy = true;
                 let grown = replay.restore(len, pos, |k| match k {
-                    "labels" | "guided" | "horizons" => Ok(arrays.take_optional(k)),
+                    "labels" => {
+                        let v = arrays.take_optional(k);
+                        legacy = v.is_none();
+                        Ok(v)
+                    }
+                    "guided" | "horizons" => Ok(arrays.take_optional(k)),
                     _ => arrays.take(k, &path).map(Some),
                 })?;
                 if grown {
@@ -226,16 +233,13 @@ pub fn run_with_envs<E: Env>(
                 // A checkpoint from before labels were stored: its demonstrations are its
                 // first rows, unless it had wrapped over them; a wrapped buffer that grew is
                 // unrolled oldest first, so its first rows are then no demonstrations.
-                if replay.labelled() == 0 && cfg.her_future_goals == 0 {
-                    if grown {
-                        if ck.meta.progress.demo_transitions > 0 {
-                            eprintln!(
-                                "resume: the checkpoint stores no demonstration labels and its buffer had wrapped over its demonstrations: none are marked"
-                            );
-                        }
-                    } else {
-                        replay.label_with_actions(ck.meta.progress.demo_transitions as usize)?;
+                if legacy && cfg.her_future_goals == 0 {
+                    if grown && ck.meta.progress.demo_transitions > 0 {
+                        eprintln!(
+                            "resume: the checkpoint stores no demonstration labels and its buffer had wrapped over its demonstrations: none are marked"
+                        );
                     }
+                    replay.label_with_actions(ck.meta.progress.demo_transitions as usize)?;
                 }
             }
             _ => eprintln!(
