@@ -209,10 +209,12 @@ impl OnlineEstimator {
     }
 
     /// Per joint, the standard deviation of the last frame's q that the tracking noise leaves
-    /// through the poses of the links it was read from (rad or m; the parent's, and with
-    /// [`OnlineMethod::Eq9`] the child's): σ √(aᵀ J⁻¹ a) for a revolute axis a, J the rotation
-    /// information of the keypoints the pose was fitted to. NaN where the joint is invalid or
-    /// the noise unknown. The child's own points add about σ / √(Σ lever arm²), not included.
+    /// through the rotations of the poses of the links it was read from (rad or m; the
+    /// parent's, and with [`OnlineMethod::Eq9`] the child's): σ √(aᵀ J⁻¹ a) for a revolute
+    /// axis a, J the rotation information of the keypoints the pose was fitted to. NaN where
+    /// the joint is invalid or the noise unknown. Not included, as they are small beside a
+    /// thin link's roll: the child's own points (about σ / √(Σ lever arm²)) and the poses'
+    /// translations (about σ / √n, n the parent's visible keypoints).
     pub fn last_q_std(&self) -> &[f64] {
         &self.last_q_std
     }
