@@ -110,3 +110,79 @@ fn calibrate_runs_lerobots_procedure_with_an_operator_at_the_keyboard() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("standard input closed"));
     assert!(!out2.exists());
 }
+
+#[test]
+fn ctrl_c_at_the_mid_range_prompt_ends_calibrate_and_missing_motors_exit_1() {
+    let ids: Vec<u8> = JOINTS.iter().map(|j| j.motor_id).collect();
+    let bus: SharedBus = Arc::new(Mutex::new(VirtualBus::new(&ids).unwrap()));
+    let server = PtyServer::start(bus.clone(), None).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("cal.json");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_calibrate"))
+        .args(["--port", server.path().to_str().unwrap(), "--out"])
+        .arg(&out)
+        .stdin(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // stdin stays open: the operator is there but never presses Enter.
+    let _stdin = child.stdin.take().unwrap();
+    let (tx, rx) = mpsc::channel();
+    let err = child.stderr.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        let mut all = String::new();
+        for l in std::io::BufReader::new(err).lines().map_while(Result::ok) {
+            all.push_str(&l);
+            all.push('\n');
+            let _ = tx.send(l);
+        }
+        all
+    });
+    wait_for(&rx, "middle of every joint");
+    let pid = libc::pid_t::try_from(child.id()).unwrap();
+    // SAFETY: kill(2) on the child this test started, which has not been waited for yet.
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGINT) }, 0);
+    // It must end by itself within a few seconds; otherwise the test stops it and fails.
+    let start = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break Some(s);
+        }
+        if start.elapsed() > Duration::from_secs(10) {
+            child.kill().unwrap();
+            child.wait().unwrap();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let log = reader.join().unwrap();
+    let status = status.unwrap_or_else(|| panic!("Ctrl-C did not end calibrate: {log}"));
+    assert_eq!(status.code(), Some(1), "{log}");
+    assert!(log.contains("interrupted; no calibration written"), "{log}");
+    assert!(!out.exists());
+    // The arm was left limp.
+    let b = lock(&bus);
+    assert!(ids.iter().all(|&id| {
+        b.servo(id)
+            .unwrap()
+            .get(&origami_hw::protocol::registers::TORQUE_ENABLE)
+            == 0
+    }));
+    drop(b);
+    drop(server);
+
+    // A motor missing: hardware, not bad input: exit 1, one line naming it, no file.
+    let bus: SharedBus = Arc::new(Mutex::new(VirtualBus::new(&ids[..5]).unwrap()));
+    let server = PtyServer::start(bus, None).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_calibrate"))
+        .args(["--port", server.path().to_str().unwrap(), "--out"])
+        .arg(&out)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("gripper (id 6)"), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(!out.exists());
+}

@@ -12,6 +12,12 @@ use origami_core::arm::{ArmCalibration, JOINTS, NUM_JOINTS, RawMapping};
 /// Model number of the STS3215.
 pub const STS3215_MODEL: u16 = 777;
 
+/// Max_Torque_Limit (0.1 % of the stall torque) of each motor, joint order: the factory 1000
+/// for the body joints, LeRobot's 500 for the gripper (ROBOT.md), which [`So101Arm::configure`]
+/// writes. The servo copies Max_Torque_Limit into Torque_Limit only at power-on and then obeys
+/// Torque_Limit alone, so [`So101Arm::set_torque_limit`] keeps every motor under its cap itself.
+pub const MAX_TORQUE_LIMIT_PERMILLE: [u16; NUM_JOINTS] = [1000, 1000, 1000, 1000, 1000, 500];
+
 /// Bus ids in joint order.
 pub fn motor_ids() -> [u8; NUM_JOINTS] {
     JOINTS.map(|j| j.motor_id)
@@ -35,14 +41,14 @@ pub fn check_motors<T: Transport>(bus: &mut Bus<T>) -> Result<()> {
         .map(|&id| format!("{} (id {id})", motor_name(id)))
         .collect();
     if !missing.is_empty() {
-        return Err(HwError::invalid(format!(
+        return Err(HwError::hardware(format!(
             "SO-101 motors not answering on {}: {}",
             bus.transport().name(),
             missing.join(", ")
         )));
     }
     if let Some((id, m)) = found.iter().find(|(_, m)| *m != STS3215_MODEL) {
-        return Err(HwError::invalid(format!(
+        return Err(HwError::hardware(format!(
             "{} (id {id}) is model {m}, not an STS3215 ({STS3215_MODEL})",
             motor_name(*id)
         )));
@@ -52,7 +58,7 @@ pub fn check_motors<T: Transport>(bus: &mut Bus<T>) -> Result<()> {
     let minor = bus.sync_read_register(&reg::FIRMWARE_MINOR, &ids)?;
     let first = (major[0], minor[0]);
     if let Some(k) = (0..NUM_JOINTS).find(|&k| (major[k], minor[k]) != first) {
-        return Err(HwError::invalid(format!(
+        return Err(HwError::hardware(format!(
             "firmware {}.{} of {} differs from {}.{} of {}: LeRobot requires one version",
             major[k], minor[k], JOINTS[k].name, first.0, first.1, JOINTS[0].name
         )));
@@ -128,7 +134,9 @@ impl<T: Transport> So101Arm<T> {
 
     /// Writes LeRobot's settings: the calibration (homing offsets, position limits) into EEPROM
     /// with torque off, position mode, return delay 0, P/I/D 16/0/32, full acceleration, and the
-    /// gripper's current and torque limits. Leaves torque off.
+    /// gripper's current and torque limits (its Max_Torque_Limit, and the same value as its
+    /// Torque_Limit, which the servo would otherwise load from it only at power-on). Leaves
+    /// torque off.
     pub fn configure(&mut self) -> Result<()> {
         self.set_torque(false)?;
         let ids = motor_ids();
@@ -160,8 +168,13 @@ impl<T: Transport> So101Arm<T> {
             &reg::MAX_POSITION_LIMIT,
             &each(&|k| i32::from(cal[k].range_max)),
         )?;
-        let g = ids[origami_core::arm::GRIPPER];
-        self.bus.write_register(g, &reg::MAX_TORQUE_LIMIT, 500)?;
+        let gripper = origami_core::arm::GRIPPER;
+        let g = ids[gripper];
+        let cap = i32::from(MAX_TORQUE_LIMIT_PERMILLE[gripper]);
+        self.bus.write_register(g, &reg::MAX_TORQUE_LIMIT, cap)?;
+        // The servo loads Max_Torque_Limit into Torque_Limit only at power-on: without this
+        // the cap would wait for the next power cycle.
+        self.bus.write_register(g, &reg::TORQUE_LIMIT, cap)?;
         self.bus.write_register(g, &reg::PROTECTION_CURRENT, 250)?;
         self.bus.write_register(g, &reg::OVERLOAD_TORQUE, 25)?;
         self.bus.sync_write_register(&reg::LOCK, &all(1))?;
@@ -169,7 +182,7 @@ impl<T: Transport> So101Arm<T> {
         let back = self.bus.sync_read_register(&reg::HOMING_OFFSET, &ids)?;
         for k in 0..NUM_JOINTS {
             if back[k] != cal[k].homing_offset {
-                return Err(HwError::invalid(format!(
+                return Err(HwError::hardware(format!(
                     "{}: Homing_Offset reads {} after writing {}",
                     JOINTS[k].name, back[k], cal[k].homing_offset
                 )));
@@ -237,17 +250,27 @@ impl<T: Transport> So101Arm<T> {
             .sync_write_register(&reg::ACCELERATION, &ids.map(|id| (id, i32::from(accel))))
     }
 
-    /// Writes the Torque_Limit register (0.1 % units) of all motors.
-    pub fn set_torque_limit(&mut self, permille: u16) -> Result<()> {
+    /// Writes the Torque_Limit register (0.1 % units) of every motor: `permille`, but never
+    /// more than that motor's cap ([`MAX_TORQUE_LIMIT_PERMILLE`]) or the Max_Torque_Limit its
+    /// EEPROM holds (the servo would not lower a later Torque_Limit write to it). Returns the
+    /// values written, joint order.
+    pub fn set_torque_limit(&mut self, permille: u16) -> Result<[u16; NUM_JOINTS]> {
         if permille > 1000 {
             return Err(HwError::invalid(format!(
                 "torque limit {permille} exceeds 1000 (100 %)"
             )));
         }
-        self.bus.sync_write_register(
-            &reg::TORQUE_LIMIT,
-            &motor_ids().map(|id| (id, i32::from(permille))),
-        )
+        let ids = motor_ids();
+        let eeprom = self.bus.sync_read_register(&reg::MAX_TORQUE_LIMIT, &ids)?;
+        let limits: [u16; NUM_JOINTS] = std::array::from_fn(|k| {
+            let cap = eeprom[k].clamp(0, 1000) as u16;
+            permille.min(MAX_TORQUE_LIMIT_PERMILLE[k]).min(cap)
+        });
+        let values: Vec<(u8, i32)> = (0..NUM_JOINTS)
+            .map(|k| (ids[k], i32::from(limits[k])))
+            .collect();
+        self.bus.sync_write_register(&reg::TORQUE_LIMIT, &values)?;
+        Ok(limits)
     }
 
     /// Position, velocity, load, voltage, temperature, status and current of all six in one

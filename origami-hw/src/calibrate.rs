@@ -73,7 +73,7 @@ pub fn calibrate<T: Transport>(
     for k in 0..NUM_JOINTS {
         offsets[k] = pos[k] - HALF_TURN;
         if offsets[k].abs() > origami_core::arm::calibration::MAX_HOMING_OFFSET {
-            return Err(HwError::invalid(format!(
+            return Err(HwError::hardware(format!(
                 "{} reads {} at mid-range: its homing offset {} exceeds +-2047; turn the horn",
                 JOINTS[k].name, pos[k], offsets[k]
             )));
@@ -95,7 +95,7 @@ pub fn calibrate<T: Transport>(
             break;
         }
         if reads >= cfg.max_reads {
-            return Err(HwError::invalid(format!(
+            return Err(HwError::hardware(format!(
                 "the sweep did not end after {reads} reads"
             )));
         }
@@ -127,7 +127,7 @@ pub fn calibrate<T: Transport>(
     bus.sync_write_register(&reg::LOCK, &all(1))?;
     let back = bus.sync_read_register(&reg::MAX_POSITION_LIMIT, &ids)?;
     if let Some(k) = (0..NUM_JOINTS).find(|&k| back[k] != i32::from(motors[k].range_max)) {
-        return Err(HwError::invalid(format!(
+        return Err(HwError::hardware(format!(
             "{}: Max_Position_Limit reads {} after writing {}",
             JOINTS[k].name, back[k], motors[k].range_max
         )));

@@ -96,6 +96,11 @@ pub enum HwError {
     /// Input that cannot be used as given (ids, values, calibration ranges, options).
     #[error("invalid input: {0}")]
     InvalidInput(String),
+    /// The hardware is not what it should be or does not do what it was told: motors missing
+    /// or of another model, a register that reads back something else than was written, a
+    /// procedure that never ended. Not the user's input: exit status 1 of the command lines.
+    #[error("{0}")]
+    Hardware(String),
     /// A file could not be read, parsed or written.
     #[error("{}: {msg}", path.display())]
     BadFile {
@@ -142,6 +147,11 @@ impl HwError {
     /// Shorthand for [`HwError::InvalidInput`].
     pub fn invalid(msg: impl Into<String>) -> Self {
         Self::InvalidInput(msg.into())
+    }
+
+    /// Shorthand for [`HwError::Hardware`].
+    pub fn hardware(msg: impl Into<String>) -> Self {
+        Self::Hardware(msg.into())
     }
 
     /// Shorthand for [`HwError::Os`].

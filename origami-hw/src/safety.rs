@@ -45,7 +45,8 @@ pub struct SafetyConfig {
     pub max_step_rad: f64,
     /// Where the tool point may go.
     pub workspace: WorkspaceBox,
-    /// Torque_Limit written to every servo, 0.1 % of the maximum torque.
+    /// Torque_Limit written to every servo, 0.1 % of the maximum torque; a motor with a lower
+    /// cap (the gripper's Max_Torque_Limit 500) gets its cap instead.
     pub torque_limit_permille: u16,
     /// Stop above this servo temperature, Celsius.
     pub max_temperature_c: f64,
@@ -184,8 +185,9 @@ pub struct SafeArm<T: Transport> {
 }
 
 impl<T: Transport> SafeArm<T> {
-    /// Starts: writes the torque limit, takes the present position as the first goal, and
-    /// switches torque on (holding where the arm is).
+    /// Starts: writes the torque limit (each motor's capped at its own Max_Torque_Limit), takes
+    /// the present position as the first goal, and switches torque on (holding where the arm
+    /// is).
     pub fn start(
         mut arm: So101Arm<T>,
         config: SafetyConfig,

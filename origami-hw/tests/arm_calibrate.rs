@@ -175,7 +175,12 @@ fn goals_in_radians_move_the_joints_there() {
     assert_eq!(t.position_raw.map(|p| p as u16), raw);
     assert!(t.voltage_v.iter().all(|&v| (v - 12.0).abs() < 1e-9));
     assert!(t.temperature_c.iter().all(|&c| (20.0..40.0).contains(&c)));
-    assert!(t.status.iter().all(|s| s.is_ok()));
+    assert!(
+        t.status.iter().all(|s| s.is_ok()),
+        "{:?} {:?}",
+        t.status,
+        t.load
+    );
     // A push on the wrist shows as load and current.
     lock(server.bus())
         .servo_mut(4)
@@ -199,10 +204,16 @@ fn missing_motor_and_unswept_joint_are_named() {
     };
     let e = calibrate(&mut bus, &mut op, &quick()).unwrap_err();
     assert!(e.to_string().contains("gripper (id 6)"), "{e}");
+    // Missing hardware is not bad input (exit status 1 of the command lines, not 2).
+    assert!(
+        matches!(e, HwError::Hardware(_)) && !e.is_bad_input(),
+        "{e:?}"
+    );
     let e = So101Arm::connect(bus, ArmCalibration::nominal())
         .err()
         .unwrap();
     assert!(e.to_string().contains("gripper (id 6)"), "{e}");
+    assert!(!e.is_bad_input(), "{e:?}");
 
     /// An operator who never moves the arm.
     struct Idle;
@@ -244,5 +255,51 @@ fn impossible_calibration_is_refused_before_anything_is_written() {
     assert!(
         e.is_bad_input() && e.to_string().contains("empty range"),
         "{e}"
+    );
+}
+
+#[test]
+fn hardware_that_misbehaves_is_a_hardware_error_not_bad_input() {
+    // A servo of another model on the bus.
+    let (server, bus) = serve(&[1, 2, 3, 4, 5, 6]);
+    lock(server.bus())
+        .servo_mut(4)
+        .unwrap()
+        .set(&reg::MODEL_NUMBER, 1020);
+    let e = So101Arm::connect(bus, ArmCalibration::nominal())
+        .err()
+        .unwrap();
+    assert!(
+        matches!(e, HwError::Hardware(_))
+            && e.to_string().contains("wrist_flex (id 4) is model 1020"),
+        "{e:?}"
+    );
+
+    /// An operator whose sweep never ends.
+    struct Endless;
+    impl Operator for Endless {
+        fn place_mid_range(&mut self) -> origami_hw::Result<()> {
+            Ok(())
+        }
+        fn sweep_step(
+            &mut self,
+            _: &[i32; NUM_JOINTS],
+            _: &[(i32, i32); NUM_JOINTS],
+        ) -> origami_hw::Result<bool> {
+            Ok(false)
+        }
+    }
+    let (_server, mut bus) = serve(&[1, 2, 3, 4, 5, 6]);
+    let cfg = CalibrateConfig {
+        poll: Duration::from_millis(1),
+        max_reads: 5,
+    };
+    let e = calibrate(&mut bus, &mut Endless, &cfg).unwrap_err();
+    assert!(
+        matches!(e, HwError::Hardware(_))
+            && !e.is_bad_input()
+            && e.to_string()
+                .contains("the sweep did not end after 5 reads"),
+        "{e:?}"
     );
 }

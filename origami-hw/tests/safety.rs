@@ -290,3 +290,46 @@ fn bad_settings_are_refused() {
             .is_bad_input()
     );
 }
+
+#[test]
+fn start_keeps_the_gripper_under_its_max_torque_limit() {
+    let bus: SharedBus = Arc::new(Mutex::new(VirtualBus::new(&motor_ids()).unwrap()));
+    let t = MemoryTransport::new(bus.clone());
+    let mut arm =
+        So101Arm::connect(Bus::new(t, BusConfig::default()), ArmCalibration::nominal()).unwrap();
+    // configure writes LeRobot's Max_Torque_Limit 500 for the gripper; the servo copies it to
+    // Torque_Limit only at power-on, so SafeArm's 80 % must not override it.
+    arm.configure().unwrap();
+    let mut safe = SafeArm::start(arm, wide(), Box::new(HandClock::default())).unwrap();
+    {
+        let b = lock(&bus);
+        for id in motor_ids() {
+            let want = if id == 6 { 500 } else { 800 };
+            assert_eq!(
+                b.servo(id).unwrap().get(&reg::TORQUE_LIMIT),
+                want,
+                "id {id}"
+            );
+        }
+    }
+    // A load of 60 % is more than the gripper may push, so it stalls (its current and
+    // overload protections, LeRobot's 250 / 25 %, are set back to the factory's here so that
+    // they do not switch it off first, which would stop it too).
+    {
+        let mut b = lock(&bus);
+        let g = b.servo_mut(6).unwrap();
+        g.set(&reg::PROTECTION_CURRENT, 500);
+        g.set(&reg::OVERLOAD_TORQUE, 80);
+        g.surroundings.external_load_permille = 600.0;
+    }
+    let start = lock(&bus).servo(6).unwrap().get(&reg::PRESENT_POSITION);
+    let mut q = safe.last_goal_rad();
+    q[5] += 0.3;
+    safe.command(&q).unwrap();
+    lock(&bus).advance(1.0);
+    let b = lock(&bus);
+    let g = b.servo(6).unwrap();
+    assert_eq!(g.get(&reg::TORQUE_ENABLE), 1);
+    assert_eq!(g.get(&reg::PRESENT_POSITION), start);
+    assert!(g.get(&reg::GOAL_POSITION) > start + 150);
+}

@@ -9,8 +9,8 @@ use origami_hw::calibrate::{CalibrateConfig, Operator, calibrate};
 use origami_hw::{Bus, BusConfig, DEFAULT_BAUD, HwError, SerialTransport};
 use std::io::BufRead;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, mpsc};
+use std::sync::mpsc;
+use std::time::Duration;
 
 /// Command-line arguments.
 #[derive(Parser, Debug)]
@@ -63,9 +63,23 @@ impl Terminal {
 impl Operator for Terminal {
     fn place_mid_range(&mut self) -> origami_hw::Result<()> {
         eprintln!("Move the arm to the middle of every joint's range, then press Enter.");
-        self.lines
-            .recv()
-            .map_err(|_| HwError::invalid("standard input closed before the arm was placed"))
+        // The signal handler only raises a flag, so a blocking wait would never see Ctrl-C:
+        // wait in short slices and look at the flag between them.
+        loop {
+            match self.lines.recv_timeout(Duration::from_millis(50)) {
+                Ok(()) => return Ok(()),
+                Err(mpsc::RecvTimeoutError::Timeout) => {
+                    if origami_hw::signal::stop_requested() {
+                        return Err(interrupted());
+                    }
+                }
+                Err(mpsc::RecvTimeoutError::Disconnected) => {
+                    return Err(HwError::invalid(
+                        "standard input closed before the arm was placed",
+                    ));
+                }
+            }
+        }
     }
 
     fn sweep_step(
@@ -103,10 +117,8 @@ fn run(args: &Args) -> origami_hw::Result<()> {
     origami_hw::signal::install().map_err(|e| HwError::os("install signal handlers", e))?;
     let port = SerialTransport::open(&args.port, args.baud)?;
     let mut bus = Bus::new(port, BusConfig::default());
-    let stopped = Arc::new(AtomicBool::new(false));
     let mut op = Interruptible {
         inner: Terminal::new(),
-        stopped: stopped.clone(),
     };
     let cal = calibrate(&mut bus, &mut op, &CalibrateConfig::default())?;
     cal.write(&args.out)?;
@@ -114,19 +126,20 @@ fn run(args: &Args) -> origami_hw::Result<()> {
     Ok(())
 }
 
+/// The error of a procedure ended by Ctrl-C or SIGTERM (exit status 1).
+fn interrupted() -> HwError {
+    HwError::SafetyStop("interrupted; no calibration written".into())
+}
+
 /// Ends the procedure (arm left limp, nothing written) on Ctrl-C.
 struct Interruptible {
     inner: Terminal,
-    stopped: Arc<AtomicBool>,
 }
 
 impl Interruptible {
     fn check(&self) -> origami_hw::Result<()> {
         if origami_hw::signal::stop_requested() {
-            self.stopped.store(true, Ordering::SeqCst);
-            return Err(HwError::SafetyStop(
-                "interrupted; no calibration written".into(),
-            ));
+            return Err(interrupted());
         }
         Ok(())
     }

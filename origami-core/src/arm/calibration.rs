@@ -3,12 +3,23 @@
 //! A raw count is the servo's Present_Position / Goal_Position (0..4095, 4096 per revolution),
 //! which the servo already reports relative to its Homing_Offset. The encoder is a circle, so a
 //! count is taken modulo 4096 and placed within the calibrated range `range_min..range_max`
-//! walking up from `range_min`; `range_min > range_max` is a range that wraps through 4095 -> 0.
-//! A count in the gap outside the range belongs to the nearer end (the joint went past it).
+//! walking up from `range_min`. A count in the gap outside the range belongs to the nearer end
+//! (the joint went past it). One joint's mapping ([`JointMapping`]) also handles a range with
+//! `range_min > range_max`, wrapping through 4095 -> 0, but an arm's calibration
+//! ([`ArmCalibration`]) refuses one: the servo enforces Min/Max_Position_Limit as the plain
+//! interval min..max, so a wrapped range written there would pin the joint to its gap.
 //!
 //! Joint angle: `q = sign * (d - span / 2) * 2 pi / 4096 + offset_rad`, where `d` is the count's
 //! distance above `range_min`, `span` the range's length in counts and `sign` the joint's
-//! [`JointConvention::sign`], negated when LeRobot's `drive_mode` is 1.
+//! [`JointConvention::sign`], negated when LeRobot's `drive_mode` is 1. That is LeRobot's
+//! degrees normalisation of body joints, `(raw - mid) * 360 / 4095` with
+//! `mid = (range_min + range_max) / 2` (ROBOT.md), in radians, with one difference kept on
+//! purpose: the project divides a turn into 4096 counts (the encoder's true resolution, what
+//! the simulator and the tests use), LeRobot into 4095, so the two differ by 1/4096 of the
+//! angle (0.04 degrees at 2000 counts from mid-range). LeRobot's degrees mode has no
+//! drive_mode term for body joints, so an arm's calibration refuses drive_mode 1 on them; the
+//! gripper, which LeRobot maps to 0..100 (100 - x when drive_mode is set), may have it: its
+//! angle is then mirrored about mid-range, as 100 - x mirrors LeRobot's value.
 
 use super::chain::{JOINTS, NUM_JOINTS};
 use crate::error::{OrigamiError, Result};
@@ -17,7 +28,8 @@ use std::collections::BTreeMap;
 use std::f64::consts::TAU;
 use std::path::Path;
 
-/// Encoder steps per revolution of the STS3215 output shaft.
+/// Encoder steps per revolution of the STS3215 output shaft (12-bit encoder). LeRobot's degrees
+/// normalisation divides by 4095 instead (its `max_res`); the project keeps 4096 (module notes).
 pub const COUNTS_PER_REV: i32 = 4096;
 /// Largest raw count.
 pub const MAX_COUNT: u16 = 4095;
@@ -38,7 +50,8 @@ pub struct MotorCalibration {
     pub homing_offset: i32,
     /// Lowest count of the calibrated range.
     pub range_min: u16,
-    /// Highest count of the calibrated range (below `range_min` when the range wraps).
+    /// Highest count of the calibrated range (an arm's calibration needs it above
+    /// `range_min`; one joint's mapping also takes a wrapping range, below it).
     pub range_max: u16,
 }
 
@@ -128,10 +141,14 @@ impl ArmCalibration {
         Self { motors }
     }
 
-    /// Checks every entry and that each id is the joint's bus id.
+    /// Checks every entry, that each id is the joint's bus id, that no range wraps and that
+    /// only the gripper has drive_mode 1 (see the module notes).
     pub fn validate(&self) -> Result<()> {
-        for (m, j) in self.motors.iter().zip(JOINTS.iter()) {
+        for (k, (m, j)) in self.motors.iter().zip(JOINTS.iter()).enumerate() {
             m.validate(j.name)?;
+            check_on_arm(m, k).map_err(|msg| {
+                OrigamiError::invalid(format!("calibration of {}: {msg}", j.name))
+            })?;
             if m.id != j.motor_id {
                 return Err(OrigamiError::invalid(format!(
                     "calibration of {}: id {} but the SO-101 uses id {}",
@@ -166,9 +183,10 @@ impl ArmCalibration {
             ));
         }
         let cal = Self { motors };
-        for (m, j) in cal.motors.iter().zip(JOINTS.iter()) {
+        for (k, (m, j)) in cal.motors.iter().zip(JOINTS.iter()).enumerate() {
             let e = |msg: String| OrigamiError::bad_file(path, Some(j.name), msg);
             m.validate(j.name).map_err(|err| e(err.to_string()))?;
+            check_on_arm(m, k).map_err(e)?;
             if m.id != j.motor_id {
                 return Err(e(format!("id {} but the SO-101 uses {}", m.id, j.motor_id)));
             }
@@ -209,6 +227,24 @@ impl ArmCalibration {
         self.validate()?;
         crate::fsutil::write_atomic(path, self.to_json_string().as_bytes())
     }
+}
+
+/// What a motor's entry must satisfy on the SO-101 beyond [`MotorCalibration::validate`]:
+/// `joint` is its index in [`JOINTS`]; the error is the problem in words.
+fn check_on_arm(m: &MotorCalibration, joint: usize) -> std::result::Result<(), String> {
+    if m.wraps() {
+        return Err(format!(
+            "range_min {} > range_max {}: the servo enforces Min/Max_Position_Limit as the plain interval min..max, so a range through 4095 -> 0 cannot be written (LeRobot records min <= max; wrist_roll gets 0..4095)",
+            m.range_min, m.range_max
+        ));
+    }
+    if m.drive_mode == 1 && joint != super::chain::GRIPPER {
+        return Err(
+            "drive_mode 1 on a body joint: LeRobot's degrees normalisation of body joints, which the model's radians follow, has no drive_mode term (ROBOT.md), so an inverted body joint cannot be honoured; only the gripper may have drive_mode 1"
+                .to_owned(),
+        );
+    }
+    Ok(())
 }
 
 /// The model's side of a joint's mapping: which way positive counts turn it, and the angle at
@@ -383,3 +419,76 @@ fn check_len(n: usize, what: &str) -> Result<()> {
 #[cfg(test)]
 #[path = "calibration_tests.rs"]
 mod tests;
+
+/// The checks of a whole arm's calibration that one joint's mapping does not make.
+#[cfg(test)]
+mod arm_checks {
+    use super::*;
+
+    fn key_and_message(text: &str) -> (Option<String>, String) {
+        match ArmCalibration::from_json_str(text, Path::new("cal.json")) {
+            Err(e @ OrigamiError::BadFile { .. }) => {
+                let msg = e.to_string();
+                let OrigamiError::BadFile { key, .. } = e else {
+                    unreachable!()
+                };
+                (key, msg)
+            }
+            other => panic!("not a BadFile: {other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_wrapping_range_is_refused_naming_the_motor() {
+        let mut cal = ArmCalibration::nominal();
+        cal.motors[1].range_min = 3500;
+        cal.motors[1].range_max = 600;
+        let e = cal.validate().unwrap_err();
+        assert!(e.is_bad_input());
+        let msg = e.to_string();
+        assert!(
+            msg.contains("shoulder_lift") && msg.contains("range_min 3500 > range_max 600"),
+            "{msg}"
+        );
+        assert!(RawMapping::new(&cal).is_err());
+        let (key, msg) = key_and_message(&cal.to_json_string());
+        assert_eq!(key.as_deref(), Some("shoulder_lift"));
+        assert!(msg.contains("plain interval"), "{msg}");
+        // wrist_roll's whole turn is a plain range.
+        assert!(ArmCalibration::nominal().validate().is_ok());
+    }
+
+    #[test]
+    fn drive_mode_1_is_refused_on_body_joints_and_mirrors_the_gripper() {
+        for (k, joint) in JOINTS.iter().enumerate().take(GRIPPER_INDEX) {
+            let mut cal = ArmCalibration::nominal();
+            cal.motors[k].drive_mode = 1;
+            let msg = cal.validate().unwrap_err().to_string();
+            assert!(
+                msg.contains(joint.name) && msg.contains("drive_mode 1"),
+                "{msg}"
+            );
+            let (key, _) = key_and_message(&cal.to_json_string());
+            assert_eq!(key.as_deref(), Some(joint.name));
+        }
+        // The gripper: LeRobot's 0..100 becomes 100 - x, i.e. the angle mirrored in its range.
+        let mut cal = ArmCalibration::nominal();
+        cal.motors[GRIPPER_INDEX].drive_mode = 1;
+        let mirrored = RawMapping::new(&cal).unwrap().joints[GRIPPER_INDEX];
+        let plain = RawMapping::new(&ArmCalibration::nominal()).unwrap().joints[GRIPPER_INDEX];
+        let c = cal.motors[GRIPPER_INDEX];
+        let (lo, hi) = mirrored.range_rad();
+        for raw in [c.range_min, c.range_min + 100, 2048, c.range_max] {
+            let x = f64::from(raw - c.range_min) / f64::from(c.range_max - c.range_min) * 100.0;
+            let q = mirrored.rad_from_raw(i32::from(raw));
+            assert!(
+                ((q - lo) / (hi - lo) * 100.0 - (100.0 - x)).abs() < 1e-9,
+                "{raw}"
+            );
+            let q0 = plain.rad_from_raw(i32::from(raw));
+            assert!(((q0 - lo) / (hi - lo) * 100.0 - x).abs() < 1e-9, "{raw}");
+        }
+    }
+
+    const GRIPPER_INDEX: usize = super::super::chain::GRIPPER;
+}

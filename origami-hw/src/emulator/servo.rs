@@ -33,6 +33,10 @@ pub struct Surroundings {
     pub ambient_c: f64,
     /// Torque the load puts on the shaft, 0.1 % of the maximum (signed).
     pub external_load_permille: f64,
+    /// Steady-state error of the servo's position loop under a constant load (gravity on an
+    /// arm joint), steps, signed: in position mode with torque on the shaft settles at
+    /// Goal_Position + `droop_steps` instead of at the goal (0: it reaches the goal).
+    pub droop_steps: f64,
 }
 
 impl Default for Surroundings {
@@ -41,6 +45,7 @@ impl Default for Surroundings {
             supply_v: 12.0,
             ambient_c: 25.0,
             external_load_permille: 0.0,
+            droop_steps: 0.0,
         }
     }
 }
@@ -115,8 +120,32 @@ impl Servo {
             surroundings: Surroundings::default(),
             hand: None,
         };
+        s.power_on_ram();
         s.refresh_present();
         s
+    }
+
+    /// Switches the servo's supply off and on: the RAM registers (address 40 on) go back to
+    /// their factory values, except Torque_Limit, which the servo loads from Max_Torque_Limit
+    /// as it powers up; the EEPROM area and the shaft's position stay, torque is off, a
+    /// latched fault and a pending REG_WRITE are gone.
+    pub fn power_cycle(&mut self) {
+        self.pending = None;
+        self.latched = 0;
+        self.timed_speed = None;
+        self.vel = 0.0;
+        self.accel = 0.0;
+        self.power_on_ram();
+        self.refresh_present();
+    }
+
+    /// The RAM area as the servo sets it at power-on.
+    fn power_on_ram(&mut self) {
+        for r in TABLE.iter().filter(|r| r.area == Area::Ram) {
+            write_word(&mut self.regs, r, r.default);
+        }
+        let cap = self.get(&reg::MAX_TORQUE_LIMIT);
+        write_word(&mut self.regs, &reg::TORQUE_LIMIT, cap);
     }
 
     /// Current bus id (the ID register).
@@ -274,6 +303,11 @@ impl Servo {
         g
     }
 
+    /// Where the position loop brings the shaft: the goal, short by the droop under load.
+    fn settle_steps(&self) -> f64 {
+        self.goal_steps() + self.surroundings.droop_steps
+    }
+
     fn max_speed(&self) -> f64 {
         MAX_SPEED_STEPS_S_AT_12V * (self.surroundings.supply_v / 12.0).clamp(0.0, 1.5)
     }
@@ -314,10 +348,8 @@ impl Servo {
     }
 
     fn powered_step(&mut self, h: f64) {
-        let torque_limit = f64::from(
-            self.get(&reg::TORQUE_LIMIT)
-                .min(self.get(&reg::MAX_TORQUE_LIMIT)),
-        );
+        // The real servo obeys Torque_Limit alone; Max_Torque_Limit only seeds it at power-on.
+        let torque_limit = f64::from(self.get(&reg::TORQUE_LIMIT));
         let spare = (torque_limit - self.surroundings.external_load_permille.abs()) / 1000.0;
         if spare <= 0.0 {
             // The load is stronger than the motor may push: the shaft stalls.
@@ -340,7 +372,7 @@ impl Servo {
                 (0.0, None) => vmax,
                 (v, _) => v.abs().min(vmax),
             };
-            let d = self.goal_steps() - self.pos;
+            let d = self.settle_steps() - self.pos;
             // Fastest speed from which the shaft can still stop at the goal.
             d.signum() * v_lim.min((2.0 * a * d.abs()).sqrt())
         };
@@ -348,9 +380,9 @@ impl Servo {
         self.vel += dv;
         self.pos += self.vel * h;
         if self.get(&reg::OPERATING_MODE) != 1 {
-            let d = self.goal_steps() - self.pos;
+            let d = self.settle_steps() - self.pos;
             if d.abs() < 0.5 && self.vel.abs() < a * h * 2.0 {
-                self.pos = self.goal_steps();
+                self.pos = self.settle_steps();
                 self.vel = 0.0;
             }
         }
@@ -435,7 +467,7 @@ impl Servo {
         );
         write_word(&mut self.regs, &reg::PRESENT_CURRENT, current);
         let moving = self.vel.abs() > 1.0
-            || (self.torque_on() && (self.goal_steps() - self.pos).abs() > 1.0);
+            || (self.torque_on() && (self.settle_steps() - self.pos).abs() > 1.0);
         self.regs[usize::from(reg::MOVING.address)] = u8::from(moving);
     }
 }
@@ -507,6 +539,49 @@ mod tests {
         s.surroundings.supply_v = 3.0;
         s.advance(0.001);
         assert!(s.status().has(ErrorBits::VOLTAGE));
+    }
+
+    #[test]
+    fn torque_limit_alone_is_obeyed_and_power_on_loads_it_from_max_torque_limit() {
+        let mut s = Servo::new(6, 2048);
+        // Power-on copies Max_Torque_Limit into Torque_Limit (factory: 1000 both).
+        assert_eq!(s.get(&reg::TORQUE_LIMIT), 1000);
+        s.set(&reg::MAX_TORQUE_LIMIT, 500);
+        s.set(&reg::TORQUE_LIMIT, 800);
+        s.set(&reg::TORQUE_ENABLE, 1);
+        s.surroundings.external_load_permille = 600.0;
+        s.set(&reg::GOAL_POSITION, 2548);
+        // The spare 20 % of torque accelerates the shaft at a fifth of the full rate: 0.63 s.
+        s.advance(1.0);
+        // Torque_Limit 800 beats the load of 600: Max_Torque_Limit 500 does not cap it.
+        assert_eq!(s.get(&reg::PRESENT_POSITION), 2548);
+        s.set(&reg::ACCELERATION, 7);
+        s.power_cycle();
+        assert_eq!(s.get(&reg::TORQUE_LIMIT), 500);
+        assert_eq!(s.get(&reg::MAX_TORQUE_LIMIT), 500);
+        assert_eq!(s.get(&reg::TORQUE_ENABLE), 0);
+        assert_eq!(s.get(&reg::ACCELERATION), 0);
+        assert_eq!(s.get(&reg::PRESENT_POSITION), 2548);
+        s.set(&reg::TORQUE_ENABLE, 1);
+        s.set(&reg::GOAL_POSITION, 2048);
+        s.advance(0.5);
+        // Now 500 is below the load: the shaft stalls where it was.
+        assert_eq!(s.get(&reg::PRESENT_POSITION), 2548);
+    }
+
+    #[test]
+    fn droop_settles_the_shaft_short_of_its_goal() {
+        let mut s = Servo::new(2, 2048);
+        s.surroundings.droop_steps = -20.0;
+        s.set(&reg::TORQUE_ENABLE, 1);
+        s.advance(0.2);
+        // Torque on holds where the shaft was, less the droop.
+        assert_eq!(s.get(&reg::GOAL_POSITION), 2048);
+        assert_eq!(s.get(&reg::PRESENT_POSITION), 2028);
+        s.set(&reg::GOAL_POSITION, 2500);
+        s.advance(0.5);
+        assert_eq!(s.get(&reg::PRESENT_POSITION), 2480);
+        assert_eq!(s.get(&reg::MOVING), 0);
     }
 
     #[test]
