@@ -2,9 +2,9 @@
 //! ruler's model from the simulator's cached demo discovery, fault injection through the
 //! emulator, bad input, and the observation it builds against the simulator's own.
 
-use experiments::deploy::control::{Controller, Goal, LoopConfig, ObjectParts, Policy};
+use experiments::deploy::control::{Controller, Goal, LoopConfig, ObjectParts, Outcome, Policy};
 use experiments::deploy::dry_run::{BusClock, DryRunWorld};
-use experiments::deploy::feed::{format_frame, parse_frame};
+use experiments::deploy::feed::{FeedItem, KeypointFeed, format_frame, parse_frame};
 use experiments::deploy::log::StepLog;
 use experiments::deploy::{DeployError, run_on, safety_config, task_interface};
 use experiments::tasks::DEMO_SEED;
@@ -480,13 +480,29 @@ fn bad_frames_are_skipped_or_stop_the_run_and_bad_input_exits_2() {
     assert_eq!(skipped.len(), 1);
     assert!(skipped[0]["faults"][0].as_str().unwrap().contains("NaN"));
     assert_eq!(lines.iter().filter(|l| l.get("obs").is_some()).count(), 20);
-    // A frame with a point missing: bad input, exit 2, the arm stopped, the log kept.
+    // A frame with a point missing: bad input, exit 2, the log kept, and the arm held with
+    // torque on (the SO-101 has no brakes: a bad stream line must not drop it).
     let (out, lines) = s.injected(&goal, "20", "short@3", &[]);
     assert_eq!(out.status.code(), Some(2));
     assert!(stderr(&out).contains("keypoints"), "{}", stderr(&out));
     assert_eq!(
         lines.iter().find(|l| l["event"] == "stop").unwrap()["safe_state"],
+        "hold"
+    );
+    assert_eq!(
+        lines.iter().find(|l| l["event"] == "dry_run_end").unwrap()["torque_enable"],
+        Value::from(vec![true; 6])
+    );
+    // --on-loop-error torque-off asks for the limp arm instead.
+    let (out, lines) = s.injected(&goal, "20", "short@3", &["--on-loop-error", "torque-off"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(
+        lines.iter().find(|l| l["event"] == "stop").unwrap()["safe_state"],
         "torque_off"
+    );
+    assert_eq!(
+        lines.iter().find(|l| l["event"] == "dry_run_end").unwrap()["torque_enable"],
+        Value::from(vec![false; 6])
     );
 
     // Bad command lines and files: exit 2, one line naming the problem, no log written.
@@ -849,8 +865,12 @@ fn the_arm_path_runs_over_a_pty_with_keypoints_from_a_socket_and_stdin() {
         .unwrap();
     let mut stdin = child.stdin.take().unwrap();
     // The arm first goes back home from where the last run left it (one frame per step), then
-    // takes 5 policy steps; the pipe breaks when it exits.
-    for l in frames.iter().cycle().take(400) {
+    // takes 5 policy steps; the pipe breaks when it exits. The tracker's clock runs on (a t
+    // that goes back is a stale frame).
+    let more: Vec<String> = (0..400)
+        .map(|k| format_frame(0.05 * f64::from(k), gp, gv))
+        .collect();
+    for l in &more {
         if writeln!(stdin, "{l}").is_err() {
             break;
         }
@@ -882,4 +902,267 @@ fn the_arm_path_runs_over_a_pty_with_keypoints_from_a_socket_and_stdin() {
         "{}",
         stderr(&out)
     );
+}
+
+/// The policy that never moves the tool (or, with `nan`, gives a non-finite action).
+struct Constant(Vec<f32>);
+
+impl Policy for Constant {
+    fn act(&mut self, _obs: &[f32]) -> Result<Vec<f32>, DeployError> {
+        Ok(self.0.clone())
+    }
+}
+
+/// Runs the deploy loop in process on `world`'s emulated bus with keypoints from `feed`
+/// (the world itself, or a wrapper around it), the goal q̂ = 0 and `policy`: the outcome,
+/// the log's lines and each servo's Torque_Enable at the end.
+fn run_in_process<F: KeypointFeed>(
+    world_bus: origami_hw::emulator::SharedBus,
+    feed: &mut F,
+    policy: Box<dyn Policy>,
+    cfg: &LoopConfig,
+) -> (Result<Outcome, DeployError>, Vec<Value>, Vec<bool>) {
+    let m = model_for(&EnvConfig::new(Task::Ruler), DEMO_SEED).unwrap();
+    let iface = task_interface(Task::Ruler);
+    let mut ctl = Controller::new(
+        &m.model,
+        Goal::Q(&[0.0, 0.0]),
+        ObjectParts::default(),
+        &iface,
+        policy,
+    )
+    .unwrap();
+    let mut transport = MemoryTransport::new(world_bus.clone());
+    transport.step_s = 0.0;
+    let args = <experiments::deploy::Args as clap::Parser>::parse_from([
+        "deploy",
+        "--dry-run",
+        "--calibration",
+        "c",
+        "--model",
+        "m",
+        "--policy",
+        "p",
+        "--goal-q",
+        "0,0",
+    ]);
+    let dir = tempfile::tempdir().unwrap();
+    let log_path = dir.path().join("log.jsonl");
+    let mut log = StepLog::create(&log_path).unwrap();
+    let clock = BusClock(world_bus.clone());
+    let out = run_on(
+        transport,
+        Box::new(BusClock(world_bus.clone())),
+        &clock,
+        feed,
+        &mut ctl,
+        &mut log,
+        cfg,
+        &ArmCalibration::nominal(),
+        safety_config(&iface, &args),
+    );
+    drop(log);
+    let b = origami_hw::emulator::lock(&world_bus);
+    let torque = JOINTS
+        .iter()
+        .map(|j| {
+            b.servo(j.motor_id)
+                .unwrap()
+                .get(&origami_hw::protocol::registers::TORQUE_ENABLE)
+                == 1
+        })
+        .collect();
+    (out, read_log(&log_path), torque)
+}
+
+fn unpaced(steps: u64) -> LoopConfig {
+    LoopConfig {
+        steps: Some(steps),
+        pace: false,
+        ..LoopConfig::default()
+    }
+}
+
+#[test]
+fn an_error_of_the_loop_holds_the_arm_with_torque_on() {
+    let mut world = DryRunWorld::nominal_ruler(0).unwrap();
+    let bus = world.bus();
+    let nan = Box::new(Constant(vec![f32::NAN, 0.0, 0.0]));
+    let (out, lines, torque) = run_in_process(bus, &mut world, nan, &unpaced(20));
+    let e = out.unwrap_err();
+    assert!(!e.bad_input && e.msg.contains("non-finite action"), "{e}");
+    let stop = lines.iter().find(|l| l["event"] == "stop").unwrap();
+    assert_eq!(stop["safe_state"], "hold");
+    // The SO-101 has no brakes: the software's error must not drop it.
+    assert_eq!(torque, vec![true; NUM_JOINTS]);
+}
+
+/// The servos at `ids` settle `droop` counts short of every goal, as position servos under
+/// gravity do.
+fn sag(bus: &origami_hw::emulator::SharedBus, ids: &[u8], droop: f64) {
+    let mut b = origami_hw::emulator::lock(bus);
+    for &id in ids {
+        b.servo_mut(id).unwrap().surroundings.droop_steps = droop;
+    }
+}
+
+#[test]
+fn a_sagging_arm_holds_its_pose_under_a_zero_action() {
+    let mut world = DryRunWorld::nominal_ruler(0).unwrap();
+    let bus = world.bus();
+    // Shoulder and elbow 40 counts (0.061 rad) short: more than the goal's home tolerance,
+    // less than the measured position's.
+    sag(&bus, &[2, 3], -40.0);
+    {
+        // The gripper (which does not move the tool) starts 60 counts open, so the run begins
+        // with an approach to home.
+        let mut b = origami_hw::emulator::lock(&bus);
+        let s = b.servo_mut(6).unwrap();
+        let e = s.encoder();
+        s.place_encoder(e + 60.0);
+    }
+    let still = Box::new(Constant(vec![0.0; 3]));
+    let (out, lines, torque) = run_in_process(bus, &mut world, still, &unpaced(60));
+    let out = out.unwrap();
+    assert_eq!(out.steps, 60);
+    assert!(
+        (1..10).contains(&out.home_steps),
+        "{} approach steps",
+        out.home_steps
+    );
+    assert_eq!(torque, vec![true; NUM_JOINTS]);
+    let home = origami_sim::env::home_q();
+    let count = std::f64::consts::TAU / 4096.0;
+    let steps: Vec<&Value> = lines.iter().filter(|l| l.get("step").is_some()).collect();
+    assert_eq!(steps.len(), 60);
+    for st in &steps {
+        // The IK starts from the last goal, so a zero action keeps the goal at home...
+        let goal = floats(&st["goal_rad"]);
+        let q = floats(&st["q"]);
+        for k in 0..NUM_JOINTS {
+            assert!(
+                (goal[k] - home[k]).abs() < 1e-3,
+                "step {}: {} goal {} rad, home {}",
+                st["step"],
+                JOINTS[k].name,
+                goal[k],
+                home[k]
+            );
+            // ... and the arm stays where its droop leaves it, instead of sinking a droop
+            // further every step.
+            assert!(
+                (q[k] - home[k]).abs() < 41.0 * count,
+                "step {}: {} at {} rad, home {}",
+                st["step"],
+                JOINTS[k].name,
+                q[k],
+                home[k]
+            );
+        }
+    }
+}
+
+#[test]
+fn a_joint_that_cannot_reach_its_goal_stops_the_run_holding() {
+    let mut world = DryRunWorld::nominal_ruler(0).unwrap();
+    let bus = world.bus();
+    // The elbow 250 counts (0.38 rad) short: past the 0.3 rad bound on the distance from the
+    // goal.
+    sag(&bus, &[3], -250.0);
+    let still = Box::new(Constant(vec![0.0; 3]));
+    let (out, lines, torque) = run_in_process(bus, &mut world, still, &unpaced(60));
+    let e = out.unwrap_err();
+    assert!(!e.bad_input, "{e}");
+    assert!(
+        e.msg.contains("elbow_flex is 0.38") && e.msg.contains("rad from its goal"),
+        "{e}"
+    );
+    let stop = lines.iter().find(|l| l["event"] == "stop").unwrap();
+    assert_eq!(stop["safe_state"], "hold");
+    assert_eq!(torque, vec![true; NUM_JOINTS]);
+    // It was reported at each frame before the run stopped, about 0.5 s of them.
+    let reported = lines
+        .iter()
+        .filter(|l| {
+            l["faults"].as_array().is_some_and(|f| {
+                f.iter()
+                    .any(|x| x.as_str().unwrap().contains("from its goal"))
+            })
+        })
+        .count();
+    assert!(
+        (9..=12).contains(&reported),
+        "{reported} frames reported it"
+    );
+}
+
+/// The dry run's keypoints with the tracker's clock stopped from frame `from` on: the same `t`
+/// on every later line, the points still moving.
+struct FrozenClock {
+    world: DryRunWorld,
+    from: u64,
+    frames: u64,
+    frozen_t: f64,
+}
+
+impl KeypointFeed for FrozenClock {
+    fn next(&mut self, wait: std::time::Duration) -> Result<FeedItem, String> {
+        let item = self.world.next(wait)?;
+        let FeedItem::Line { text, dropped } = item else {
+            return Ok(item);
+        };
+        let mut v: Value = serde_json::from_str(&text).unwrap();
+        if self.frames == self.from {
+            self.frozen_t = v["t"].as_f64().unwrap();
+        }
+        if self.frames >= self.from {
+            v["t"] = Value::from(self.frozen_t);
+        }
+        self.frames += 1;
+        Ok(FeedItem::Line {
+            text: v.to_string(),
+            dropped,
+        })
+    }
+}
+
+#[test]
+fn a_tracker_whose_clock_stands_still_is_stale_then_frozen() {
+    let frozen = |max_skipped: usize| {
+        let world = DryRunWorld::nominal_ruler(0).unwrap();
+        let bus = world.bus();
+        let mut feed = FrozenClock {
+            world,
+            from: 5,
+            frames: 0,
+            frozen_t: 0.0,
+        };
+        let cfg = LoopConfig {
+            max_skipped_frames: max_skipped,
+            ..unpaced(60)
+        };
+        let still = Box::new(Constant(vec![0.0; 3]));
+        run_in_process(bus, &mut feed, still, &cfg)
+    };
+    // Every frame after frame 5 repeats its t (0.25 s): skipped as stale, the 11th in a row
+    // stops the run; frames 0 to 5 were used.
+    let (out, lines, torque) = frozen(10);
+    let e = out.unwrap_err();
+    assert!(
+        e.msg.contains("11 unusable frames in a row")
+            && e.msg.contains("stale frame: t = 0.25 s repeats"),
+        "{e}"
+    );
+    let skipped = lines.iter().filter(|l| l.get("skipped").is_some()).count();
+    assert_eq!(skipped, 10);
+    assert_eq!(lines.iter().filter(|l| l.get("obs").is_some()).count(), 6);
+    assert_eq!(torque, vec![true; NUM_JOINTS]);
+    // With more skips allowed, t standing still for the frame timeout (1 s) ends the run as a
+    // silent tracker does (not bad input: exit 1).
+    let (out, lines, _) = frozen(100);
+    let e = out.unwrap_err();
+    assert!(!e.bad_input, "{e}");
+    assert!(e.msg.contains("the tracker is frozen"), "{e}");
+    let skipped = lines.iter().filter(|l| l.get("skipped").is_some()).count();
+    assert!((19..=21).contains(&skipped), "{skipped} frames skipped");
 }

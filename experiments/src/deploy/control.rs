@@ -4,7 +4,7 @@
 //! functions the simulator's `origami` mode and control use.
 
 use super::DeployError;
-use super::feed::{FeedItem, Frame, FrameError, KeypointFeed, parse_frame};
+use super::feed::{FeedItem, Frame, FrameClock, FrameError, FrameTime, KeypointFeed, parse_frame};
 use super::log::StepLog;
 use nalgebra::{Isometry3, Vector3};
 use origami_core::arm::{GRIPPER, IkConfig, IkSolver, JOINTS, NUM_JOINTS, So101};
@@ -259,7 +259,11 @@ impl Controller {
     }
 
     /// The policy's action for `obs` (clipped to [-1, 1]) and the joint goal the IK makes of
-    /// it from `q_rad` (the gripper held at its home value, as in the simulator).
+    /// it from `q_rad` (the gripper held at its home value, as in the simulator). `q_rad` is
+    /// the last goal the arm was sent, as the simulator steps its IK from the arm's last
+    /// commanded q: a position servo under load settles short of its goal, and an IK from the
+    /// measured q would make every step's shortfall the next goal (the arm sinking step by
+    /// step with the action at zero). The measured q is the observation's.
     pub fn act(
         &mut self,
         q_rad: &[f64; NUM_JOINTS],
@@ -307,15 +311,28 @@ pub struct LoopConfig {
     pub max_skipped_frames: usize,
     /// What the arm does at the end of a run that went well.
     pub on_end: StopAction,
-    /// What the arm does after an error of the loop itself (bad frame, policy, IK); also the
-    /// safety layer's fault action.
+    /// What the arm does after an error of the loop itself, with the bus and the servos
+    /// well: a bad stream line, too many skipped frames, a frozen or silent tracker, a
+    /// non-finite action, an IK failure, home not reached, a joint far from its goal. Hold by
+    /// default: the SO-101 has no brakes, so torque off drops it.
+    pub on_loop_error: StopAction,
+    /// The safety layer's fault action (servo fault bits, overheat, voltage, a servo or the
+    /// port lost), which the safety layer carries out itself; here for the log.
     pub on_fault: StopAction,
     /// The safety layer's interrupt action (for the log).
     pub on_interrupt: StopAction,
     /// Before the policy runs, the arm is brought to the home pose at this joint speed, rad/s.
     pub home_speed_rad_s: f64,
-    /// Home counts as reached within this, rad (every joint).
+    /// Home counts as reached when every joint's goal is within this of home, rad ...
     pub home_tolerance_rad: f64,
+    /// ... and every joint's measured position within this (looser: a joint under load
+    /// settles short of its goal), rad.
+    pub home_settle_rad: f64,
+    /// A joint measured further than this from its last goal, rad ...
+    pub max_goal_error_rad: f64,
+    /// ... for longer than this, s, stops the run: the joint is blocked, stalled or sags under
+    /// a load its torque limit cannot carry.
+    pub max_goal_error_s: f64,
 }
 
 impl Default for LoopConfig {
@@ -327,10 +344,14 @@ impl Default for LoopConfig {
             frame_timeout_s: 1.0,
             max_skipped_frames: 10,
             on_end: StopAction::Hold,
+            on_loop_error: StopAction::Hold,
             on_fault: StopAction::TorqueOff,
             on_interrupt: StopAction::Hold,
             home_speed_rad_s: 0.4,
             home_tolerance_rad: 0.03,
+            home_settle_rad: 0.1,
+            max_goal_error_rad: 0.3,
+            max_goal_error_s: 0.5,
         }
     }
 }
@@ -365,8 +386,8 @@ fn clamp_name(k: ClampKind) -> &'static str {
 
 /// Runs the loop until `cfg.steps`, the end of the stream, a fault or an interrupt. Every
 /// step is one line of `log`; on any error the arm is brought to its safe state (the safety
-/// layer's for bus faults and interrupts, `cfg.on_fault` for the loop's own errors) and a
-/// `stop` line names the reason.
+/// layer's for servo and bus faults and interrupts, `cfg.on_loop_error` for the loop's own
+/// errors) and a `stop` line names the reason.
 pub fn run_loop<T: Transport, F: KeypointFeed + ?Sized>(
     safe: &mut SafeArm<T>,
     feed: &mut F,
@@ -388,9 +409,11 @@ pub fn run_loop<T: Transport, F: KeypointFeed + ?Sized>(
             (cfg.on_end, reason.clone(), err)
         }
         Err(e) => {
+            // The safety layer stops the arm itself on what it watches (servo faults, bus);
+            // what is left is the loop's own error, with the servos well.
             let action = match safe.state() {
                 SafetyState::Stopped(_) => None,
-                _ => Some(cfg.on_fault),
+                _ => Some(cfg.on_loop_error),
             };
             let mut msg = e.msg.clone();
             if let Some(a) = action
@@ -436,6 +459,10 @@ struct LoopState {
     skipped: u64,
     skipped_in_row: usize,
     prev: Option<(f64, [f64; NUM_JOINTS])>,
+    /// The tracker's clock (frames' `t`).
+    frame_clock: FrameClock,
+    /// Loop time since which a joint has been further than `max_goal_error_rad` from its goal.
+    diverged_since: Option<f64>,
 }
 
 /// Waits for the next frame line, keeping the watchdog fed with telemetry reads meanwhile.
@@ -486,7 +513,21 @@ fn drive<T: Transport, F: KeypointFeed + ?Sized>(
             return Ok(format!("keypoint stream ended after {} steps", st.steps));
         };
         let busy = Instant::now();
-        let frame = match parse_frame(&line, ctl.num_keypoints()) {
+        let parsed = match parse_frame(&line, ctl.num_keypoints()) {
+            Ok(f) => match st
+                .frame_clock
+                .check(f.t_s, clock.now_s(), cfg.frame_timeout_s)
+            {
+                FrameTime::Fresh => Ok(f),
+                FrameTime::Stale(m) => Err(FrameError::Skip(m)),
+                // A tracker whose clock stands still sees nothing new: as if no frame came.
+                FrameTime::Frozen(m) => {
+                    return Err(DeployError::other(format!("keypoint stream: {m}")));
+                }
+            },
+            Err(e) => Err(e),
+        };
+        let frame = match parsed {
             Ok(f) => Some(f),
             Err(FrameError::Fatal(m)) => {
                 return Err(DeployError::bad(format!(
@@ -526,23 +567,33 @@ fn drive<T: Transport, F: KeypointFeed + ?Sized>(
                 _ => [0.0; NUM_JOINTS],
             };
             st.prev = Some((t, q));
-            let far = (0..NUM_JOINTS).any(|k| (q[k] - home[k]).abs() > cfg.home_tolerance_rad);
             let mut faults: Vec<String> = Vec::new();
             if *safe.state() == SafetyState::Holding {
                 faults.push("watchdog fired: position was held".into());
             }
-            if st.steps == 0 && far {
+            let last = safe.last_goal_rad();
+            if let Some(f) = check_goal_error(&q, &last, t, cfg, &mut st.diverged_since)? {
+                faults.push(f);
+            }
+            // Home is reached when the goal is there and the arm has settled near it (a joint
+            // under load stays short of its goal, so the measured q gets the looser bound).
+            let at_home = (0..NUM_JOINTS).all(|k| {
+                (last[k] - home[k]).abs() <= cfg.home_tolerance_rad
+                    && (q[k] - home[k]).abs() <= cfg.home_settle_rad
+            });
+            if st.steps == 0 && !at_home {
                 // Approach: the policy was trained from the home pose.
-                let last = safe.last_goal_rad();
                 let goal: [f64; NUM_JOINTS] = std::array::from_fn(|k| {
                     last[k] + (home[k] - last[k]).clamp(-home_step, home_step)
                 });
                 let report = safe.command(&goal)?;
                 st.home_steps += 1;
                 if st.home_steps as f64 > 30.0 * cfg.rate_hz {
-                    return Err(DeployError::other(
-                        "the arm did not reach its home pose within 30 s",
-                    ));
+                    let (k, d) = worst_joint(&q, &home);
+                    return Err(DeployError::other(format!(
+                        "the arm did not reach its home pose within 30 s ({} still {d:.3} rad from it; the goal is within {} rad, the measured position must come within {} rad)",
+                        JOINTS[k].name, cfg.home_tolerance_rad, cfg.home_settle_rad
+                    )));
                 }
                 log.write(&json!({
                     "t": t,
@@ -556,7 +607,8 @@ fn drive<T: Transport, F: KeypointFeed + ?Sized>(
                 }))?;
             } else {
                 let obs = ctl.observation(&q, &qvel, &frame)?;
-                let (action, q_goal) = ctl.act(&q, &obs)?;
+                // The IK steps from the last goal, as the simulator's from its commanded q.
+                let (action, q_goal) = ctl.act(&last, &obs)?;
                 let report = safe.command(&q_goal)?;
                 let dq = ctl.delta_q();
                 let mut line = json!({
@@ -599,6 +651,44 @@ fn drive<T: Transport, F: KeypointFeed + ?Sized>(
             }
         }
     }
+}
+
+/// The joint furthest from `to`, and how far, rad.
+fn worst_joint(q: &[f64; NUM_JOINTS], to: &[f64; NUM_JOINTS]) -> (usize, f64) {
+    (0..NUM_JOINTS)
+        .map(|k| (k, (q[k] - to[k]).abs()))
+        .fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a })
+}
+
+/// The stall and sag watch: a joint measured further than `cfg.max_goal_error_rad` from its
+/// last goal is reported (the fault text), and stops the run once that lasted longer than
+/// `cfg.max_goal_error_s`. `since` keeps when it began.
+fn check_goal_error(
+    q: &[f64; NUM_JOINTS],
+    goal: &[f64; NUM_JOINTS],
+    t: f64,
+    cfg: &LoopConfig,
+    since: &mut Option<f64>,
+) -> Result<Option<String>, DeployError> {
+    let (k, d) = worst_joint(q, goal);
+    if d <= cfg.max_goal_error_rad {
+        *since = None;
+        return Ok(None);
+    }
+    let start = *since.get_or_insert(t);
+    let what = format!(
+        "{} is {d:.3} rad from its goal (measured {:.3} rad, goal {:.3} rad)",
+        JOINTS[k].name, q[k], goal[k]
+    );
+    if t - start > cfg.max_goal_error_s {
+        return Err(DeployError::other(format!(
+            "{what} for {:.2} s (limit {} rad for {} s): the joint is blocked, stalled or sags under a load it cannot carry",
+            t - start,
+            cfg.max_goal_error_rad,
+            cfg.max_goal_error_s
+        )));
+    }
+    Ok(Some(what))
 }
 
 fn clamps_json(clamps: &[origami_hw::safety::Clamp]) -> serde_json::Value {

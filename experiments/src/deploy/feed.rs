@@ -31,6 +31,60 @@ pub enum FrameError {
     Fatal(String),
 }
 
+/// Watches the tracker's clock, the frames' `t` (FORMATS.md §1: the tracker's timestamp of the
+/// frame, seconds): each frame must be later than the one before it. A repeated or backwards
+/// `t` is a stale frame (the tracker sent an old frame again), and a `t` that has not advanced
+/// for the frame timeout is a frozen tracker, however many lines it still writes.
+#[derive(Clone, Debug, Default)]
+pub struct FrameClock {
+    /// The latest `t` seen, s.
+    last_t_s: Option<f64>,
+    /// Loop time when `t` last advanced, s.
+    advanced_at_s: f64,
+}
+
+/// What [`FrameClock::check`] makes of a frame's `t`.
+#[derive(Clone, Debug, PartialEq)]
+pub enum FrameTime {
+    /// Later than every frame before: a new frame.
+    Fresh,
+    /// Repeated or backwards: skip the frame (the message says which).
+    Stale(String),
+    /// Stale, and `t` has not advanced for longer than the timeout: as if no frame came.
+    Frozen(String),
+}
+
+impl FrameClock {
+    /// Checks the `t_s` of a frame that arrived at loop time `now_s`, with `timeout_s` the
+    /// longest the tracker's clock may stand still; a fresh `t` is remembered.
+    pub fn check(&mut self, t_s: f64, now_s: f64, timeout_s: f64) -> FrameTime {
+        let Some(last) = self.last_t_s else {
+            self.last_t_s = Some(t_s);
+            self.advanced_at_s = now_s;
+            return FrameTime::Fresh;
+        };
+        if t_s > last {
+            self.last_t_s = Some(t_s);
+            self.advanced_at_s = now_s;
+            return FrameTime::Fresh;
+        }
+        let still = now_s - self.advanced_at_s;
+        if still > timeout_s {
+            return FrameTime::Frozen(format!(
+                "frame time t has not advanced past {last} s for {still:.2} s (frame timeout {timeout_s} s): the tracker is frozen"
+            ));
+        }
+        let how = if t_s == last {
+            "repeats"
+        } else {
+            "goes back from"
+        };
+        FrameTime::Stale(format!(
+            "stale frame: t = {t_s} s {how} the last frame's {last} s"
+        ))
+    }
+}
+
 /// What a feed has for the loop.
 #[derive(Clone, Debug, PartialEq)]
 pub enum FeedItem {
@@ -213,6 +267,33 @@ mod tests {
             parse_frame(r#"{"t": 1, "points": [[NaN, 0, 0], null]}"#, 2),
             Err(FrameError::Skip(_))
         ));
+    }
+
+    #[test]
+    fn frame_time_must_advance() {
+        let mut c = FrameClock::default();
+        assert_eq!(c.check(10.0, 0.0, 1.0), FrameTime::Fresh);
+        assert_eq!(c.check(10.05, 0.05, 1.0), FrameTime::Fresh);
+        // A repeat and a step back are stale, and name both times.
+        let FrameTime::Stale(m) = c.check(10.05, 0.1, 1.0) else {
+            panic!("a repeated t is stale")
+        };
+        assert!(
+            m.contains("t = 10.05 s repeats the last frame's 10.05 s"),
+            "{m}"
+        );
+        let FrameTime::Stale(m) = c.check(9.0, 0.5, 1.0) else {
+            panic!("a backwards t is stale")
+        };
+        assert!(m.contains("goes back from"), "{m}");
+        // Still at 10.05 more than the timeout after it arrived: frozen.
+        let FrameTime::Frozen(m) = c.check(10.05, 1.1, 1.0) else {
+            panic!("a t that stands still past the timeout is a frozen tracker")
+        };
+        assert!(m.contains("not advanced past 10.05 s"), "{m}");
+        // Moving on again is fresh, and restarts the timer.
+        assert_eq!(c.check(10.1, 1.2, 1.0), FrameTime::Fresh);
+        assert!(matches!(c.check(10.1, 2.0, 1.0), FrameTime::Stale(_)));
     }
 
     #[test]

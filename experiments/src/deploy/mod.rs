@@ -150,9 +150,15 @@ pub struct Args {
     /// Baud rate of the bus.
     #[arg(long, default_value_t = DEFAULT_BAUD)]
     pub baud: u32,
-    /// Safe state after a fault.
+    /// Safe state after a servo or bus fault (fault bits, overheat, voltage, a servo or the
+    /// port lost).
     #[arg(long, value_enum, default_value_t = StopArg::TorqueOff)]
     pub on_fault: StopArg,
+    /// Safe state after an error of the loop with the servos well (a bad or stale keypoint
+    /// stream, the policy, the IK, home not reached, a joint far from its goal). The SO-101 has
+    /// no brakes: torque-off drops the arm.
+    #[arg(long, value_enum, default_value_t = StopArg::Hold)]
+    pub on_loop_error: StopArg,
     /// Safe state after Ctrl-C (and at the end of a run).
     #[arg(long, value_enum, default_value_t = StopArg::Hold)]
     pub on_interrupt: StopArg,
@@ -527,6 +533,7 @@ pub fn main_with(args: &Args) -> Result<(), DeployError> {
         steps: args.steps,
         pace: !args.dry_run || args.realtime,
         frame_timeout_s: args.frame_timeout_s,
+        on_loop_error: args.on_loop_error.into(),
         on_fault: args.on_fault.into(),
         on_interrupt: args.on_interrupt.into(),
         on_end: args.on_interrupt.into(),
@@ -550,6 +557,7 @@ pub fn main_with(args: &Args) -> Result<(), DeployError> {
         "workspace_min_m": safety.workspace.min_m,
         "workspace_max_m": safety.workspace.max_m,
         "on_fault": format!("{:?}", args.on_fault),
+        "on_loop_error": format!("{:?}", args.on_loop_error),
         "on_interrupt": format!("{:?}", args.on_interrupt),
     }))?;
     let result = match &mut world {
