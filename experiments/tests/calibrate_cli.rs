@@ -39,20 +39,30 @@ fn wait_for(rx: &mpsc::Receiver<String>, needle: &str) {
     }
 }
 
-#[test]
-fn calibrate_runs_lerobots_procedure_with_an_operator_at_the_keyboard() {
-    let ids: Vec<u8> = JOINTS.iter().map(|j| j.motor_id).collect();
-    let bus: SharedBus = Arc::new(Mutex::new(VirtualBus::new(&ids).unwrap()));
+/// A virtual bus of motors `ids` served on a pty, and `calibrate` started on it writing `out`,
+/// its stdin (the operator's Enter) and stderr piped.
+fn start_calibrate(
+    ids: &[u8],
+    out: &std::path::Path,
+) -> (SharedBus, PtyServer, std::process::Child) {
+    let bus: SharedBus = Arc::new(Mutex::new(VirtualBus::new(ids).unwrap()));
     let server = PtyServer::start(bus.clone(), None).unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("cal.json");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_calibrate"))
+    let child = Command::new(env!("CARGO_BIN_EXE_calibrate"))
         .args(["--port", server.path().to_str().unwrap(), "--out"])
-        .arg(&out)
+        .arg(out)
         .stdin(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
+    (bus, server, child)
+}
+
+#[test]
+fn calibrate_runs_lerobots_procedure_with_an_operator_at_the_keyboard() {
+    let ids: Vec<u8> = JOINTS.iter().map(|j| j.motor_id).collect();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("cal.json");
+    let (bus, server, mut child) = start_calibrate(&ids, &out);
     let (tx, rx) = mpsc::channel();
     let err = child.stderr.take().unwrap();
     let reader = std::thread::spawn(move || {
@@ -114,17 +124,9 @@ fn calibrate_runs_lerobots_procedure_with_an_operator_at_the_keyboard() {
 #[test]
 fn ctrl_c_at_the_mid_range_prompt_ends_calibrate_and_missing_motors_exit_1() {
     let ids: Vec<u8> = JOINTS.iter().map(|j| j.motor_id).collect();
-    let bus: SharedBus = Arc::new(Mutex::new(VirtualBus::new(&ids).unwrap()));
-    let server = PtyServer::start(bus.clone(), None).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("cal.json");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_calibrate"))
-        .args(["--port", server.path().to_str().unwrap(), "--out"])
-        .arg(&out)
-        .stdin(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let (bus, server, mut child) = start_calibrate(&ids, &out);
     // stdin stays open: the operator is there but never presses Enter.
     let _stdin = child.stdin.take().unwrap();
     let (tx, rx) = mpsc::channel();

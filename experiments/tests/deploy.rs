@@ -345,18 +345,7 @@ fn the_simulated_object_responds_to_the_arm_the_loop_drives() {
         pace: false,
         ..LoopConfig::default()
     };
-    let args = <experiments::deploy::Args as clap::Parser>::parse_from([
-        "deploy",
-        "--dry-run",
-        "--calibration",
-        "c",
-        "--model",
-        "m",
-        "--policy",
-        "p",
-        "--goal-q",
-        "0,0",
-    ]);
+    let args = dry_run_args();
     let clock = BusClock(world.bus());
     let dir = tempfile::tempdir().unwrap();
     let log_path = dir.path().join("log.jsonl");
@@ -934,18 +923,7 @@ fn run_in_process<F: KeypointFeed>(
     .unwrap();
     let mut transport = MemoryTransport::new(world_bus.clone());
     transport.step_s = 0.0;
-    let args = <experiments::deploy::Args as clap::Parser>::parse_from([
-        "deploy",
-        "--dry-run",
-        "--calibration",
-        "c",
-        "--model",
-        "m",
-        "--policy",
-        "p",
-        "--goal-q",
-        "0,0",
-    ]);
+    let args = dry_run_args();
     let dir = tempfile::tempdir().unwrap();
     let log_path = dir.path().join("log.jsonl");
     let mut log = StepLog::create(&log_path).unwrap();
@@ -1165,4 +1143,21 @@ fn a_tracker_whose_clock_stands_still_is_stale_then_frozen() {
     assert!(e.msg.contains("the tracker is frozen"), "{e}");
     let skipped = lines.iter().filter(|l| l.get("skipped").is_some()).count();
     assert!((19..=21).contains(&skipped), "{skipped} frames skipped");
+}
+
+/// Deploy's command line for a dry run with placeholder files: what the loop tests need of it
+/// (its defaults), nothing being read.
+fn dry_run_args() -> experiments::deploy::Args {
+    <experiments::deploy::Args as clap::Parser>::parse_from([
+        "deploy",
+        "--dry-run",
+        "--calibration",
+        "c",
+        "--model",
+        "m",
+        "--policy",
+        "p",
+        "--goal-q",
+        "0,0",
+    ])
 }

@@ -215,22 +215,8 @@ fn missing_motor_and_unswept_joint_are_named() {
     assert!(e.to_string().contains("gripper (id 6)"), "{e}");
     assert!(!e.is_bad_input(), "{e:?}");
 
-    /// An operator who never moves the arm.
-    struct Idle;
-    impl Operator for Idle {
-        fn place_mid_range(&mut self) -> origami_hw::Result<()> {
-            Ok(())
-        }
-        fn sweep_step(
-            &mut self,
-            _: &[i32; NUM_JOINTS],
-            _: &[(i32, i32); NUM_JOINTS],
-        ) -> origami_hw::Result<bool> {
-            Ok(true)
-        }
-    }
     let (server, mut bus) = serve(&[1, 2, 3, 4, 5, 6]);
-    let e = calibrate(&mut bus, &mut Idle, &quick()).unwrap_err();
+    let e = calibrate(&mut bus, &mut Still { sweep_done: true }, &quick()).unwrap_err();
     assert!(
         matches!(e, HwError::InvalidInput(_))
             && e.to_string().contains("shoulder_pan was not swept"),
@@ -275,26 +261,12 @@ fn hardware_that_misbehaves_is_a_hardware_error_not_bad_input() {
         "{e:?}"
     );
 
-    /// An operator whose sweep never ends.
-    struct Endless;
-    impl Operator for Endless {
-        fn place_mid_range(&mut self) -> origami_hw::Result<()> {
-            Ok(())
-        }
-        fn sweep_step(
-            &mut self,
-            _: &[i32; NUM_JOINTS],
-            _: &[(i32, i32); NUM_JOINTS],
-        ) -> origami_hw::Result<bool> {
-            Ok(false)
-        }
-    }
     let (_server, mut bus) = serve(&[1, 2, 3, 4, 5, 6]);
     let cfg = CalibrateConfig {
         poll: Duration::from_millis(1),
         max_reads: 5,
     };
-    let e = calibrate(&mut bus, &mut Endless, &cfg).unwrap_err();
+    let e = calibrate(&mut bus, &mut Still { sweep_done: false }, &cfg).unwrap_err();
     assert!(
         matches!(e, HwError::Hardware(_))
             && !e.is_bad_input()
@@ -302,4 +274,23 @@ fn hardware_that_misbehaves_is_a_hardware_error_not_bad_input() {
                 .contains("the sweep did not end after 5 reads"),
         "{e:?}"
     );
+}
+
+/// An operator who never moves the arm; `sweep_done` is what it answers when asked whether
+/// the sweep is over (true: at once, with nothing swept; false: never).
+struct Still {
+    sweep_done: bool,
+}
+
+impl Operator for Still {
+    fn place_mid_range(&mut self) -> origami_hw::Result<()> {
+        Ok(())
+    }
+    fn sweep_step(
+        &mut self,
+        _: &[i32; NUM_JOINTS],
+        _: &[(i32, i32); NUM_JOINTS],
+    ) -> origami_hw::Result<bool> {
+        Ok(self.sweep_done)
+    }
 }
