@@ -1074,6 +1074,72 @@ fn a_joint_that_cannot_reach_its_goal_stops_the_run_holding() {
     );
 }
 
+/// The dry run's keypoints, with the elbow made to settle `droop` steps off its goal from
+/// frame `from` on: an arm that is blocked (or gives way) in the middle of a run.
+struct BlockedFrom {
+    world: DryRunWorld,
+    bus: origami_hw::emulator::SharedBus,
+    from: u64,
+    frames: u64,
+    droop: f64,
+}
+
+impl KeypointFeed for BlockedFrom {
+    fn next(&mut self, wait: std::time::Duration) -> Result<FeedItem, String> {
+        if self.frames == self.from {
+            sag(&self.bus, &[3], self.droop);
+        }
+        self.frames += 1;
+        self.world.next(wait)
+    }
+}
+
+#[test]
+fn a_blocked_joint_keeps_its_goal_instead_of_winding_up() {
+    let world = DryRunWorld::nominal_ruler(0).unwrap();
+    let bus = world.bus();
+    let mut feed = BlockedFrom {
+        world,
+        bus: bus.clone(),
+        from: 20,
+        frames: 0,
+        droop: -250.0,
+    };
+    // The policy pushes the tool along +x every step, so every goal differs from the last
+    // until the elbow falls 0.38 rad behind its goal.
+    let push = Box::new(Constant(vec![1.0, 0.0, 0.0]));
+    let (out, lines, torque) = run_in_process(bus, &mut feed, push, &unpaced(200));
+    let e = out.unwrap_err();
+    assert!(
+        e.msg.contains("elbow_flex") && e.msg.contains("rad from its goal"),
+        "{e}"
+    );
+    assert_eq!(torque, vec![true; NUM_JOINTS]);
+    let steps: Vec<&Value> = lines.iter().filter(|l| l.get("step").is_some()).collect();
+    let far = |l: &Value| {
+        l["faults"].as_array().is_some_and(|f| {
+            f.iter()
+                .any(|x| x.as_str().unwrap().contains("from its goal"))
+        })
+    };
+    let first = steps
+        .iter()
+        .position(|l| far(l))
+        .expect("the block is reported");
+    assert!(
+        first > 5,
+        "the push moved the goal before the block ({first} steps)"
+    );
+    // Before the block the goal moved with the push; from its report on, it is held.
+    let goal = |i: usize| floats(&steps[i]["goal_rad"]);
+    assert_ne!(goal(first - 2), goal(first - 1));
+    let held = goal(first - 1);
+    for (i, l) in steps.iter().enumerate().skip(first) {
+        assert!(far(l), "step {i} is still reported");
+        assert_eq!(goal(i), held, "step {i}: the goal moved on");
+    }
+}
+
 /// The dry run's keypoints with the tracker's clock stopped from frame `from` on: the same `t`
 /// on every later line, the points still moving.
 struct FrozenClock {
@@ -1106,43 +1172,42 @@ impl KeypointFeed for FrozenClock {
 
 #[test]
 fn a_tracker_whose_clock_stands_still_is_stale_then_frozen() {
-    let frozen = |max_skipped: usize| {
-        let world = DryRunWorld::nominal_ruler(0).unwrap();
-        let bus = world.bus();
-        let mut feed = FrozenClock {
-            world,
-            from: 5,
-            frames: 0,
-            frozen_t: 0.0,
-        };
-        let cfg = LoopConfig {
-            max_skipped_frames: max_skipped,
-            ..unpaced(60)
-        };
-        let still = Box::new(Constant(vec![0.0; 3]));
-        run_in_process(bus, &mut feed, still, &cfg)
+    let world = DryRunWorld::nominal_ruler(0).unwrap();
+    let bus = world.bus();
+    let mut feed = FrozenClock {
+        world,
+        from: 5,
+        frames: 0,
+        frozen_t: 0.0,
     };
-    // Every frame after frame 5 repeats its t (0.25 s): skipped as stale, the 11th in a row
-    // stops the run; frames 0 to 5 were used.
-    let (out, lines, torque) = frozen(10);
-    let e = out.unwrap_err();
-    assert!(
-        e.msg.contains("11 unusable frames in a row")
-            && e.msg.contains("stale frame: t = 0.25 s repeats"),
-        "{e}"
-    );
-    let skipped = lines.iter().filter(|l| l.get("skipped").is_some()).count();
-    assert_eq!(skipped, 10);
-    assert_eq!(lines.iter().filter(|l| l.get("obs").is_some()).count(), 6);
-    assert_eq!(torque, vec![true; NUM_JOINTS]);
-    // With more skips allowed, t standing still for the frame timeout (1 s) ends the run as a
-    // silent tracker does (not bad input: exit 1).
-    let (out, lines, _) = frozen(100);
+    // The default limit of 10 unusable frames in a row: stale frames do not count toward it
+    // (it would end the run as bad input after 0.55 s); the frame clock does.
+    let cfg = unpaced(60);
+    let still = Box::new(Constant(vec![0.0; 3]));
+    let (out, lines, torque) = run_in_process(bus, &mut feed, still, &cfg);
+    // Every frame after frame 5 repeats its t (0.25 s): each is skipped as stale, and t
+    // standing still for the frame timeout (1 s, 20 frames at 20 Hz) ends the run as a
+    // failure, not bad input, the arm held; frames 0 to 5 were used.
     let e = out.unwrap_err();
     assert!(!e.bad_input, "{e}");
     assert!(e.msg.contains("the tracker is frozen"), "{e}");
-    let skipped = lines.iter().filter(|l| l.get("skipped").is_some()).count();
-    assert!((19..=21).contains(&skipped), "{skipped} frames skipped");
+    let skipped: Vec<_> = lines
+        .iter()
+        .filter(|l| l.get("skipped").is_some())
+        .collect();
+    assert!(
+        (19..=21).contains(&skipped.len()),
+        "{} frames skipped",
+        skipped.len()
+    );
+    assert!(
+        skipped[0]["skipped"]
+            .as_str()
+            .unwrap()
+            .contains("stale frame: t = 0.25 s repeats")
+    );
+    assert_eq!(lines.iter().filter(|l| l.get("obs").is_some()).count(), 6);
+    assert_eq!(torque, vec![true; NUM_JOINTS]);
 }
 
 /// Deploy's command line for a dry run with placeholder files: what the loop tests need of it

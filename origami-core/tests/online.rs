@@ -283,6 +283,14 @@ fn a_frame_whose_parent_shows_only_a_line_along_the_axis_is_invalid() {
     est.estimate(&pts, &[true; 50], &mut q, &mut v).unwrap();
     assert!(v[0] && (q[0] - 0.3).abs() < 1e-9, "{q:?}");
     assert!(est.last_q_std()[0] < 0.05, "{}", est.last_q_std()[0]);
+    // The rod's pose lost (3 visible keypoints, under the 4 needed): its q and std are gone.
+    let few: Vec<bool> = (0..50).map(|i| i >= 7).collect();
+    est.estimate(&pts, &few, &mut q, &mut v).unwrap();
+    assert!(
+        !v[0] && est.last_q_std()[0].is_nan(),
+        "{:?}",
+        est.last_q_std()
+    );
     // Without a noise level the check is off.
     est.set_point_noise(None).unwrap();
     est.estimate(&pts, &rod_visible(), &mut q, &mut v).unwrap();

@@ -698,7 +698,6 @@ impl VecEnv for PixelVecEnv {
     fn reset(&mut self, seed: Option<u64>) -> Result<VecReset> {
         self.running = false;
         let seed = origami_core::env::vec_reset_seed(seed, self.reset_before);
-        self.reset_before = true;
         let mut proprio = Vec::with_capacity(self.copies.len());
         let mut infos = Vec::with_capacity(self.copies.len());
         for (i, c) in self.copies.iter_mut().enumerate() {
@@ -709,6 +708,7 @@ impl VecEnv for PixelVecEnv {
         let ids: Vec<usize> = (0..self.copies.len()).collect();
         let obs = self.first_observations(&ids, proprio)?;
         self.tally.reset();
+        self.reset_before = true;
         self.running = true;
         Ok(VecReset { obs, infos })
     }

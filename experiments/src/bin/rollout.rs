@@ -78,14 +78,14 @@ fn xy_range_m<'a>(positions: impl IntoIterator<Item = &'a [f64; 3]>) -> f64 {
     (hi[0] - lo[0]) + (hi[1] - lo[1])
 }
 
-/// Columns of `--trace`: positions in the arm base frame, m; `contact_*` is NaN when nothing
-/// is left to push; `joint_error` as [`joint_error`].
 /// A stricter success than the paper's, also reported: solved with the root turned no more
 /// than this from its target (rad). The paper's test bounds only the links' centres of mass,
 /// and a knife's two lie about 1 cm apart, so a knife turned far about them still passes
 /// (at goal q = 0 any heading does).
 const HEADING_TOL_RAD: f64 = 0.1;
 
+/// Columns of `--trace`: positions in the arm base frame, m; `contact_*` is NaN when nothing
+/// is left to push; `joint_error` as [`joint_error`].
 const TRACE_HEADER: &str = "episode,step,action_x,action_y,action_z,tool_x_m,tool_y_m,tool_z_m,contact_x_m,contact_y_m,contact_z_m,contact_distance_m,joint_error,max_link_error_m,reward,task_reward,success";
 
 enum Policy {

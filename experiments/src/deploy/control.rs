@@ -513,13 +513,20 @@ fn drive<T: Transport, F: KeypointFeed + ?Sized>(
             return Ok(format!("keypoint stream ended after {} steps", st.steps));
         };
         let busy = Instant::now();
+        // A stale frame (its t not past the last one's) is the frame clock's to judge: it
+        // calls the tracker frozen after the frame timeout (exit 1), whereas the bad-input
+        // limit on unusable frames in a row would have ended the run first, as bad input.
+        let mut stale = false;
         let parsed = match parse_frame(&line, ctl.num_keypoints()) {
             Ok(f) => match st
                 .frame_clock
                 .check(f.t_s, clock.now_s(), cfg.frame_timeout_s)
             {
                 FrameTime::Fresh => Ok(f),
-                FrameTime::Stale(m) => Err(FrameError::Skip(m)),
+                FrameTime::Stale(m) => {
+                    stale = true;
+                    Err(FrameError::Skip(m))
+                }
                 // A tracker whose clock stands still sees nothing new: as if no frame came.
                 FrameTime::Frozen(m) => {
                     return Err(DeployError::other(format!("keypoint stream: {m}")));
@@ -537,7 +544,7 @@ fn drive<T: Transport, F: KeypointFeed + ?Sized>(
             }
             Err(FrameError::Skip(m)) => {
                 st.skipped += 1;
-                st.skipped_in_row += 1;
+                st.skipped_in_row += usize::from(!stale);
                 if st.skipped_in_row > cfg.max_skipped_frames {
                     return Err(DeployError::bad(format!(
                         "keypoint stream: {} unusable frames in a row (last: {m})",
@@ -572,9 +579,9 @@ fn drive<T: Transport, F: KeypointFeed + ?Sized>(
                 faults.push("watchdog fired: position was held".into());
             }
             let last = safe.last_goal_rad();
-            if let Some(f) = check_goal_error(&q, &last, t, cfg, &mut st.diverged_since)? {
-                faults.push(f);
-            }
+            let diverged = check_goal_error(&q, &last, t, cfg, &mut st.diverged_since)?;
+            let held = diverged.is_some();
+            faults.extend(diverged);
             // Home is reached when the goal is there and the arm has settled near it (a joint
             // under load stays short of its goal, so the measured q gets the looser bound).
             let at_home = (0..NUM_JOINTS).all(|k| {
@@ -607,9 +614,13 @@ fn drive<T: Transport, F: KeypointFeed + ?Sized>(
                 }))?;
             } else {
                 let obs = ctl.observation(&q, &qvel, &frame)?;
-                // The IK steps from the last goal, as the simulator's from its commanded q.
+                // The IK steps from the last goal, as the simulator's from its commanded q. A
+                // joint already beyond max_goal_error_rad of its goal (blocked, or sagging past
+                // it) keeps the last goal instead, until it comes back or the run stops: a goal
+                // stepped on would wind up against a block (the simulator's arm goes where it is
+                // told), and one reset toward the measured q would sink with the sag.
                 let (action, q_goal) = ctl.act(&last, &obs)?;
-                let report = safe.command(&q_goal)?;
+                let report = safe.command(if held { &last } else { &q_goal })?;
                 let dq = ctl.delta_q();
                 let mut line = json!({
                     "t": t,

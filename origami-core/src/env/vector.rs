@@ -308,7 +308,6 @@ impl<E: Env> VecEnv for SyncVecEnv<E> {
     fn reset(&mut self, seed: Option<u64>) -> Result<VecReset> {
         self.running = false;
         let seed = vec_reset_seed(seed, self.reset_before);
-        self.reset_before = true;
         let mut out = VecReset {
             obs: Vec::new(),
             infos: Vec::new(),
@@ -319,6 +318,7 @@ impl<E: Env> VecEnv for SyncVecEnv<E> {
             out.infos.push(info);
         }
         self.tally.reset();
+        self.reset_before = true;
         self.running = true;
         Ok(out)
     }

@@ -1267,8 +1267,9 @@ fn finish_ranges(
     }
     let mut est = OnlineEstimator::new(model)?;
     // The model's diagnostics, where the estimator reads the noise from, come after this.
+    // Its warnings are not added: a joint over their bound has a parent whose roll is at
+    // least as uncertain, which check_thin_links has named already.
     est.set_point_noise(Some(point_rms_m / 3f64.sqrt()).filter(|s| *s > 0.0))?;
-    model.warnings.extend(est.warnings().iter().cloned());
     let (qs, valid) = est.estimate_tracks(tracks)?;
     for (k, joint) in model.joints.iter_mut().enumerate() {
         let mut vals: Vec<f64> = qs

@@ -328,6 +328,7 @@ impl OnlineEstimator {
                 valid[k] = q[k].is_finite();
                 continue;
             }
+            self.last_q_std[k] = f64::NAN;
             let Some(pa) = self.poses[j.parent] else {
                 q[k] = f64::NAN;
                 valid[k] = false;
@@ -365,7 +366,6 @@ impl OnlineEstimator {
                     .unwrap_or(f64::NAN)
                 }
             };
-            self.last_q_std[k] = f64::NAN;
             if let Some(sigma) = self.sigma_m
                 && q[k].is_finite()
             {

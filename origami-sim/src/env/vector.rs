@@ -285,13 +285,13 @@ impl<E: Env + Send + 'static> VecEnv for ParVecEnv<E> {
             infos: Vec::with_capacity(n),
         };
         let seed = origami_core::env::vec_reset_seed(seed, self.reset_before);
-        self.reset_before = true;
         self.run(Job::Reset(seed));
         for r in self.answers(|s| s.reset.take()) {
             let r = r?;
             out.obs.extend(r.obs);
             out.infos.extend(r.infos);
         }
+        self.reset_before = true;
         self.running = true;
         Ok(out)
     }
