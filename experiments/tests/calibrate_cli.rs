@@ -57,12 +57,11 @@ fn start_calibrate(
     (bus, server, child)
 }
 
-#[test]
-fn calibrate_runs_lerobots_procedure_with_an_operator_at_the_keyboard() {
-    let ids: Vec<u8> = JOINTS.iter().map(|j| j.motor_id).collect();
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("cal.json");
-    let (bus, server, mut child) = start_calibrate(&ids, &out);
+/// Reads `child`'s stderr on a thread: each line is sent on the channel as it comes, and the
+/// thread returns them all when the stream ends.
+fn read_stderr(
+    child: &mut std::process::Child,
+) -> (mpsc::Receiver<String>, std::thread::JoinHandle<String>) {
     let (tx, rx) = mpsc::channel();
     let err = child.stderr.take().unwrap();
     let reader = std::thread::spawn(move || {
@@ -74,6 +73,16 @@ fn calibrate_runs_lerobots_procedure_with_an_operator_at_the_keyboard() {
         }
         all
     });
+    (rx, reader)
+}
+
+#[test]
+fn calibrate_runs_lerobots_procedure_with_an_operator_at_the_keyboard() {
+    let ids: Vec<u8> = JOINTS.iter().map(|j| j.motor_id).collect();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("cal.json");
+    let (bus, server, mut child) = start_calibrate(&ids, &out);
+    let (rx, reader) = read_stderr(&mut child);
     let mut stdin = child.stdin.take().unwrap();
     wait_for(&rx, "middle of every joint");
     place(&bus, |_| 0.0);
@@ -129,17 +138,7 @@ fn ctrl_c_at_the_mid_range_prompt_ends_calibrate_and_missing_motors_exit_1() {
     let (bus, server, mut child) = start_calibrate(&ids, &out);
     // stdin stays open: the operator is there but never presses Enter.
     let _stdin = child.stdin.take().unwrap();
-    let (tx, rx) = mpsc::channel();
-    let err = child.stderr.take().unwrap();
-    let reader = std::thread::spawn(move || {
-        let mut all = String::new();
-        for l in std::io::BufReader::new(err).lines().map_while(Result::ok) {
-            all.push_str(&l);
-            all.push('\n');
-            let _ = tx.send(l);
-        }
-        all
-    });
+    let (rx, reader) = read_stderr(&mut child);
     wait_for(&rx, "middle of every joint");
     let pid = libc::pid_t::try_from(child.id()).unwrap();
     // SAFETY: kill(2) on the child this test started, which has not been waited for yet.

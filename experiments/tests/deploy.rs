@@ -444,14 +444,7 @@ fn a_silent_servo_stops_the_arm_and_keeps_the_log() {
     let (out, lines) = s.injected(&goal, "40", "sigint@4", &[]);
     assert_eq!(out.status.code(), Some(1));
     assert!(stderr(&out).contains("interrupted"), "{}", stderr(&out));
-    assert_eq!(
-        lines.iter().find(|l| l["event"] == "stop").unwrap()["safe_state"],
-        "hold"
-    );
-    assert_eq!(
-        lines.iter().find(|l| l["event"] == "dry_run_end").unwrap()["torque_enable"],
-        Value::from(vec![true; 6])
-    );
+    assert_stopped(&lines, "hold", true);
 }
 
 #[test]
@@ -474,25 +467,11 @@ fn bad_frames_are_skipped_or_stop_the_run_and_bad_input_exits_2() {
     let (out, lines) = s.injected(&goal, "20", "short@3", &[]);
     assert_eq!(out.status.code(), Some(2));
     assert!(stderr(&out).contains("keypoints"), "{}", stderr(&out));
-    assert_eq!(
-        lines.iter().find(|l| l["event"] == "stop").unwrap()["safe_state"],
-        "hold"
-    );
-    assert_eq!(
-        lines.iter().find(|l| l["event"] == "dry_run_end").unwrap()["torque_enable"],
-        Value::from(vec![true; 6])
-    );
+    assert_stopped(&lines, "hold", true);
     // --on-loop-error torque-off asks for the limp arm instead.
     let (out, lines) = s.injected(&goal, "20", "short@3", &["--on-loop-error", "torque-off"]);
     assert_eq!(out.status.code(), Some(2));
-    assert_eq!(
-        lines.iter().find(|l| l["event"] == "stop").unwrap()["safe_state"],
-        "torque_off"
-    );
-    assert_eq!(
-        lines.iter().find(|l| l["event"] == "dry_run_end").unwrap()["torque_enable"],
-        Value::from(vec![false; 6])
-    );
+    assert_stopped(&lines, "torque_off", false);
 
     // Bad command lines and files: exit 2, one line naming the problem, no log written.
     let bad_cal = s.path("bad-cal.json");
@@ -1225,4 +1204,16 @@ fn dry_run_args() -> experiments::deploy::Args {
         "--goal-q",
         "0,0",
     ])
+}
+
+/// Checks a dry run's log: its stop line's safe state and, at its end, every servo's torque.
+fn assert_stopped(lines: &[Value], safe_state: &str, torque_on: bool) {
+    let stop = lines.iter().find(|l| l["event"] == "stop").unwrap();
+    assert_eq!(stop["safe_state"], safe_state, "{stop}");
+    let end = lines.iter().find(|l| l["event"] == "dry_run_end").unwrap();
+    assert_eq!(
+        end["torque_enable"],
+        Value::from(vec![torque_on; 6]),
+        "{end}"
+    );
 }
