@@ -228,21 +228,14 @@ impl OnlineEstimator {
         let full: Vec<PoseSpread> = self
             .links
             .iter()
-            .map(|l| PoseSpread::of(l.centred.iter(), &l.centroid))
+            .map(|l| PoseSpread::of(&l.centred, &l.centroid))
             .collect();
         for (k, j) in self.joints.iter().enumerate() {
-            let mut std = j.q_std_from(&full[j.parent], &self.links[j.child].centroid, sigma);
-            if self.method == OnlineMethod::Eq9 && j.joint_type == JointType::Revolute {
-                std = std.hypot(j.q_std_from(&full[j.child], &self.links[j.child].centroid, sigma));
-            }
-            let (warn, limit, unit, scale) = match j.joint_type {
-                JointType::Revolute => (
-                    WARN_Q_STD_RAD,
-                    MAX_Q_STD_RAD,
-                    "deg",
-                    180.0 / std::f64::consts::PI,
-                ),
-                JointType::Prismatic => (WARN_Q_STD_M, MAX_Q_STD_M, "mm", 1e3),
+            let std = j.q_std(&full, &self.links[j.child].centroid, sigma, self.method);
+            let limit = j.max_q_std();
+            let (warn, unit, scale) = match j.joint_type {
+                JointType::Revolute => (WARN_Q_STD_RAD, "deg", 180.0 / std::f64::consts::PI),
+                JointType::Prismatic => (WARN_Q_STD_M, "mm", 1e3),
             };
             if std > warn {
                 let what = if std <= limit {
@@ -370,15 +363,8 @@ impl OnlineEstimator {
                 && q[k].is_finite()
             {
                 let c = &self.links[j.child].centroid;
-                let mut std = j.q_std_from(&self.spreads[j.parent], c, sigma);
-                if self.method == OnlineMethod::Eq9 && j.joint_type == JointType::Revolute {
-                    std = std.hypot(j.q_std_from(&self.spreads[j.child], c, sigma));
-                }
-                let limit = match j.joint_type {
-                    JointType::Revolute => MAX_Q_STD_RAD,
-                    JointType::Prismatic => MAX_Q_STD_M,
-                };
-                if std <= limit {
+                let std = j.q_std(&self.spreads, c, sigma, self.method);
+                if std <= j.max_q_std() {
                     self.last_q_std[k] = std;
                 } else {
                     q[k] = f64::NAN;
@@ -632,17 +618,41 @@ struct PoseSpread {
 
 impl PoseSpread {
     /// The spread of centred reference points `centred` of a link whose centroid is `centroid`.
-    fn of<'a>(centred: impl Iterator<Item = &'a Vector3<f64>>, centroid: &Vector3<f64>) -> Self {
-        let pts: Vec<Vector3<f64>> = centred.copied().collect();
-        let c = pts.iter().sum::<Vector3<f64>>() / pts.len().max(1) as f64;
+    fn of(centred: &[Vector3<f64>], centroid: &Vector3<f64>) -> Self {
+        let c = centred.iter().sum::<Vector3<f64>>() / centred.len().max(1) as f64;
         Self {
-            information: super::motion::rotation_information(pts.iter(), &c),
+            information: super::motion::rotation_information(centred.iter(), &c),
             centroid: c + centroid,
         }
     }
 }
 
 impl OnlineJoint {
+    /// The q standard deviation beyond which a frame's q is invalid (rad or m).
+    fn max_q_std(&self) -> f64 {
+        match self.joint_type {
+            JointType::Revolute => MAX_Q_STD_RAD,
+            JointType::Prismatic => MAX_Q_STD_M,
+        }
+    }
+
+    /// Standard deviation of q from the rotations of the poses `method` reads it from, their
+    /// links' spreads in `spreads`: the parent's, and for Eq. 9's revolute q the child's too.
+    fn q_std(
+        &self,
+        spreads: &[PoseSpread],
+        child_c: &Vector3<f64>,
+        sigma: f64,
+        method: OnlineMethod,
+    ) -> f64 {
+        let std = self.q_std_from(&spreads[self.parent], child_c, sigma);
+        if method == OnlineMethod::Eq9 && self.joint_type == JointType::Revolute {
+            std.hypot(self.q_std_from(&spreads[self.child], child_c, sigma))
+        } else {
+            std
+        }
+    }
+
     /// Standard deviation of q that a pose with `spread`'s rotation uncertainty leaves, at
     /// per-axis point noise `sigma` (rad or m); infinite where the rotation is undetermined.
     /// A rotation error δθ turns q by a·δθ (revolute) or moves the child's centroid `child_c`
