@@ -50,13 +50,8 @@ impl ShapeSpec {
             Self::Cuboid {
                 pose,
                 half_extents_m: h,
-            } => {
-                let pose_ok = finite(pose.translation.vector.as_slice())
-                    && finite(pose.rotation.coords.as_slice());
-                (!(pose_ok && h.iter().all(|&e| e.is_finite() && e > 0.0))).then(|| {
-                    format!("box with half extents {h:?} m (finite, > 0) at a finite pose")
-                })
-            }
+            } => (!(pose_is_finite(pose) && h.iter().all(|&e| e.is_finite() && e > 0.0)))
+                .then(|| format!("box with half extents {h:?} m (finite, > 0) at a finite pose")),
             Self::Capsule { a_m, b_m, radius_m } => (!(finite(a_m)
                 && finite(b_m)
                 && radius_m.is_finite()
@@ -195,6 +190,12 @@ impl JointSpec {
     }
 }
 
+/// Whether every number of `pose` (translation and quaternion) is finite.
+fn pose_is_finite(pose: &Isometry3<f64>) -> bool {
+    pose.translation.vector.iter().all(|c| c.is_finite())
+        && pose.rotation.coords.iter().all(|c| c.is_finite())
+}
+
 /// A whole articulated object.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ObjectSpec {
@@ -265,9 +266,7 @@ impl ObjectSpec {
                 ));
             }
             posed[j.child] = true;
-            let origin_ok = j.origin.translation.vector.iter().all(|c| c.is_finite())
-                && j.origin.rotation.coords.iter().all(|c| c.is_finite());
-            if !origin_ok {
+            if !pose_is_finite(&j.origin) {
                 return bad(format!("joint {}: origin {} not finite", j.name, j.origin));
             }
             if let Some([lo, hi]) = j.limits
@@ -332,9 +331,7 @@ impl ObjectSpec {
                 self.name
             )));
         }
-        let root_ok = root_pose.translation.vector.iter().all(|c| c.is_finite())
-            && root_pose.rotation.coords.iter().all(|c| c.is_finite());
-        if !root_ok {
+        if !pose_is_finite(root_pose) {
             return Err(OrigamiError::invalid(format!(
                 "object {}: root pose {root_pose} is not finite",
                 self.name
