@@ -98,10 +98,16 @@ impl Intrinsics {
         ]
     }
 
-    /// Whether pixel coordinates fall inside the image.
+    /// Whether pixel coordinates fall inside the image. Pixel centres lie at integer
+    /// coordinates (cx = 127.5 is the middle of a 256-wide image), so the image spans
+    /// (-0.5, width - 0.5) and the pixel holding uv is the rounded one (Rust rounds -0.5 to
+    /// -1, off the image).
     #[inline]
     pub fn contains(&self, uv: [f64; 2]) -> bool {
-        uv[0] >= 0.0 && uv[1] >= 0.0 && uv[0] < self.width as f64 && uv[1] < self.height as f64
+        uv[0] > -0.5
+            && uv[1] > -0.5
+            && uv[0] < self.width as f64 - 0.5
+            && uv[1] < self.height as f64 - 0.5
     }
 
     /// Reads an intrinsics JSON file, naming the file and the field on error.
@@ -120,6 +126,27 @@ impl Intrinsics {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_image_spans_half_a_pixel_beyond_the_outer_pixel_centres() {
+        let k = Intrinsics::default_256();
+        // The principal point of a 256-wide image lies between pixels 127 and 128.
+        assert_eq!(k.cx, 127.5);
+        let (w, h) = (k.width as f64, k.height as f64);
+        for (uv, inside) in [
+            ([-0.5, 0.0], false),
+            ([-0.49, -0.3], true),
+            ([-0.51, 10.0], false),
+            ([w - 0.51, h - 0.51], true),
+            ([w - 0.5, 10.0], false),
+            ([10.0, h - 0.3], false),
+        ] {
+            assert_eq!(k.contains(uv), inside, "{uv:?}");
+            // Inside exactly where the rounded pixel exists.
+            let (x, y) = (uv[0].round(), uv[1].round());
+            assert_eq!(x >= 0.0 && y >= 0.0 && x < w && y < h, inside, "{uv:?}");
+        }
+    }
 
     #[test]
     fn project_backproject_round_trip() {

@@ -46,10 +46,10 @@ pub struct LiftConfig {
     /// Side of the square look-up window in pixels (odd; 1 reads the single rounded pixel).
     pub window: usize,
     /// A pixel is on the reference plane when its depth is within this (metres) of the plane.
-    /// 2.5 mm: 2.5 standard deviations of a depth camera's noise at arm's length (about 1 mm
-    /// at 0.6 m), below the 3.4 mm depth step of a 4 mm thin part on a table seen from the
-    /// scene camera. (Measured on recorded ruler demos: 2 mm drops a third of the points as
-    /// noise pushes pixels of their own surface off the plane.)
+    /// Default 1.5 mm: 1.5 standard deviations of a depth camera's noise at arm's length
+    /// (about 1 mm at 0.6 m), well below the 3.4 mm depth step of a 4 mm thin part on a table
+    /// seen from the scene camera, so a window straddling the part and the table never fits
+    /// one plane. MSAC scoring weighs pixels near the limit down rather than cutting them off.
     pub plane_tolerance: f64,
     /// Least number of window pixels on the reference plane for the depth to be trusted.
     /// 7 exceeds a line of flying pixels across a 5 x 5 window (5 pixels).

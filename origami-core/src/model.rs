@@ -127,6 +127,26 @@ impl KinematicModel {
         if let Some(&x) = self.labels.iter().find(|&&x| x < -1 || x >= l as i64) {
             return bad(format!("label {x} is not a link id nor -1 (L = {l})"));
         }
+        for (k, link) in self.links.iter().enumerate() {
+            // Joints, labels and truth matching index links by position.
+            if link.id != k {
+                return bad(format!("links[{k}] has id {}, expected {k}", link.id));
+            }
+            let labelled = self.labels.iter().filter(|&&x| x == k as i64).count();
+            if link.num_keypoints != labelled {
+                return bad(format!(
+                    "link {k} says num_keypoints = {}, but {labelled} keypoints are labelled with it",
+                    link.num_keypoints
+                ));
+            }
+        }
+        if let Some(i) = self
+            .reference_points
+            .iter()
+            .position(|p| p.is_some_and(|p| !p.iter().all(|v| v.is_finite())))
+        {
+            return bad(format!("reference_points[{i}] is not finite"));
+        }
         if self.joints.len() + 1 != l {
             return bad(format!(
                 "a tree of {l} links needs {} joints, found {}",
@@ -161,6 +181,28 @@ impl KinematicModel {
                     "joint {k}: a revolute joint needs origin and reference_vector"
                 ));
             }
+            if j.origin.is_some_and(|o| !o.iter().all(|v| v.is_finite())) {
+                return bad(format!("joint {k}: origin {:?} is not finite", j.origin));
+            }
+            if let Some(v) = j.reference_vector {
+                // q = 0 of Eq. 9 is measured from it in the plane normal to the axis.
+                let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+                let along = v.iter().zip(&j.axis).map(|(a, b)| a * b).sum::<f64>();
+                if !((norm - 1.0).abs() < 1e-6 && along.abs() < 1e-6) {
+                    return bad(format!(
+                        "joint {k}: reference_vector {v:?} is not a unit vector perpendicular to the axis"
+                    ));
+                }
+            }
+            if !(j.q_range.iter().all(|v| v.is_finite()) && j.q_range[0] <= j.q_range[1]) {
+                return bad(format!(
+                    "joint {k}: q_range {:?} is not a finite [min, max]",
+                    j.q_range
+                ));
+            }
+            if !j.residual.is_finite() {
+                return bad(format!("joint {k}: residual {} is not finite", j.residual));
+            }
         }
         // One parent per link is not yet a tree: joints 1 -> 2 and 2 -> 1 pass it as a cycle
         // cut off from the root. Every link must be reached from the root.
@@ -184,8 +226,10 @@ impl KinematicModel {
         Ok(())
     }
 
-    /// Writes the model as JSON, atomically.
+    /// Writes the model as JSON, atomically, after [`validate`](Self::validate): JSON has no
+    /// NaN (serde_json writes null), so a model the loader would refuse is never saved.
     pub fn save(&self, path: &Path) -> Result<()> {
+        self.validate()?;
         fsutil::write_json_atomic(path, self)
     }
 
@@ -221,7 +265,9 @@ pub struct QEstimates {
     pub q: Vec<Vec<Option<f64>>>,
     /// Whether every joint of the frame was estimated.
     pub valid: Vec<bool>,
-    /// Per-joint validity, T x J.
+    /// Per-joint validity, T x J (optional in files: [`load`](Self::load) derives it from
+    /// the nulls of `q` where it is absent).
+    #[serde(default)]
     pub valid_joints: Vec<Vec<bool>>,
 }
 
@@ -264,6 +310,38 @@ impl QEstimates {
     /// Writes the estimates as JSON, atomically.
     pub fn save(&self, path: &Path) -> Result<()> {
         fsutil::write_json_atomic(path, self)
+    }
+
+    /// Reads an estimates file, checking its shapes (one row of J values per frame).
+    pub fn load(path: &Path) -> Result<Self> {
+        let mut e: Self = fsutil::read_json(path)?;
+        let bad = |m: String| Err(OrigamiError::bad_file(path, None, m));
+        if e.format != Q_FORMAT {
+            return bad(format!("format is {:?}, expected {Q_FORMAT:?}", e.format));
+        }
+        let (t, j) = (e.q.len(), e.joints.len());
+        if let Some(r) = e.q.iter().position(|row| row.len() != j) {
+            return bad(format!("q[{r}] has {} values for {j} joints", e.q[r].len()));
+        }
+        if e.q.iter().flatten().flatten().any(|x| !x.is_finite()) {
+            return bad("q holds a value that is not finite".into());
+        }
+        if e.valid.len() != t {
+            return bad(format!(
+                "valid has {} entries for {t} frames",
+                e.valid.len()
+            ));
+        }
+        if e.valid_joints.is_empty() && t > 0 {
+            e.valid_joints =
+                e.q.iter()
+                    .map(|row| row.iter().map(Option::is_some).collect())
+                    .collect();
+        }
+        if e.valid_joints.len() != t || e.valid_joints.iter().any(|v| v.len() != j) {
+            return bad(format!("valid_joints is not {t} x {j}"));
+        }
+        Ok(e)
     }
 }
 
@@ -330,5 +408,70 @@ mod tests {
             .validate()
             .unwrap_err();
         assert!(e.to_string().contains("not two distinct links"), "{e}");
+    }
+
+    #[test]
+    fn a_model_breaking_its_own_rules_is_refused_naming_the_rule() {
+        let refused = |m: KinematicModel, what: &str| {
+            let e = m.validate().unwrap_err();
+            assert!(
+                e.is_bad_input() && e.to_string().contains(what),
+                "{what}: {e}"
+            );
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("model.json");
+            assert!(m.save(&path).is_err() && !path.exists(), "{what}: saved");
+        };
+        let ok = || three_links(vec![prismatic(0, 1), prismatic(1, 2)]);
+        let mut m = ok();
+        m.links[1].id = 7;
+        refused(m, "links[1] has id 7");
+        let mut m = ok();
+        m.links[2].num_keypoints = 99;
+        refused(m, "but 1 keypoints are labelled");
+        let mut m = ok();
+        m.joints[0].q_range = [5.0, -5.0];
+        refused(m, "q_range [5.0, -5.0]");
+        let mut m = ok();
+        m.joints[1].residual = f64::NAN;
+        refused(m, "residual NaN");
+        let mut m = ok();
+        m.reference_points[0] = Some([f64::NAN, 0.0, 0.0]);
+        refused(m, "reference_points[0]");
+        let revolute = |v: [f64; 3]| {
+            let mut m = ok();
+            m.joints[0].joint_type = JointType::Revolute;
+            m.joints[0].origin = Some([0.0; 3]);
+            m.joints[0].reference_vector = Some(v);
+            m
+        };
+        // The axis is x: a reference along it, or of zero length, defines no angle.
+        revolute([0.0, 1.0, 0.0]).validate().unwrap();
+        refused(revolute([0.6, 0.8, 0.0]), "not a unit vector perpendicular");
+        refused(revolute([0.0; 3]), "not a unit vector perpendicular");
+    }
+
+    #[test]
+    fn estimates_without_the_optional_valid_joints_read_it_from_the_nulls() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("q.json");
+        let text = r#"{"format": "origami-q/1",
+            "joints": [{"parent": 0, "child": 1, "type": "revolute"},
+                       {"parent": 1, "child": 2, "type": "prismatic"}],
+            "q": [[0.12, null], [0.15, 0.01]],
+            "valid": [false, true]}"#;
+        std::fs::write(&path, text).unwrap();
+        let e = QEstimates::load(&path).unwrap();
+        assert_eq!(e.valid_joints, [[true, false], [true, true]]);
+        assert_eq!(e.q[1], [Some(0.15), Some(0.01)]);
+        // Written and read again: the same estimates.
+        e.save(&path).unwrap();
+        assert_eq!(QEstimates::load(&path).unwrap(), e);
+        std::fs::write(&path, text.replace("[0.15, 0.01]", "[0.15]")).unwrap();
+        let err = QEstimates::load(&path).unwrap_err();
+        assert!(
+            err.to_string().contains("q[1] has 1 values for 2 joints"),
+            "{err}"
+        );
     }
 }

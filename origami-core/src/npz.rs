@@ -135,8 +135,11 @@ fn write_array<T: npyz::AutoSerialize, W: Write + Seek>(
     let count: usize = shape.iter().product();
     // Members past 4 GiB need zip64 headers, which zip refuses to add unless asked up front.
     let large = count.saturating_mul(std::mem::size_of::<T>()) > (u32::MAX / 2) as usize;
+    // A fixed member time (zip's epoch, 1980-01-01): another crate turns on zip's clock,
+    // and the same tracks should give the same bytes.
     let options = FileOptions::default()
         .compression_method(zip::CompressionMethod::Stored)
+        .last_modified_time(zip::DateTime::default())
         .large_file(large);
     let shape: Vec<u64> = shape.iter().map(|&d| d as u64).collect();
     let mut w = npz

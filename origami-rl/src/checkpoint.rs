@@ -56,6 +56,12 @@ pub struct Progress {
     /// Training episodes finished since the success-paced cap last fell (or the run began).
     #[serde(default)]
     pub guide_episodes: u64,
+    /// Entries each log held when the checkpoint was saved, [progress.csv rows, eval.csv
+    /// rows, event records], which a resume cuts them back to (a final evaluation logged at
+    /// the checkpoint's own step comes after it); None in checkpoints from before them, whose
+    /// logs are cut by step.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub log_lengths: Option<[u64; 3]>,
 }
 
 /// The part of a checkpoint that is JSON.
@@ -137,6 +143,12 @@ impl Checkpoint {
         let cur = run_dir.join("checkpoint");
         let old = run_dir.join("checkpoint.old");
         let io = |p: &Path, e| OrigamiError::io(p, e);
+        // A save killed between its two renames left the only complete checkpoint as
+        // `checkpoint.old`: back under its own name first, or removing it below would leave
+        // none until this save's last rename.
+        if !cur.exists() && old.exists() {
+            std::fs::rename(&old, &cur).map_err(|e| io(&old, e))?;
+        }
         if tmp.exists() {
             std::fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
         }

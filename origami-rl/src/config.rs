@@ -187,6 +187,9 @@ impl Default for SacConfig {
 }
 
 impl SacConfig {
+    /// The settings a resumed run may change: its budget and a success-paced roll-in rate.
+    pub const RESUMABLE_KEYS: [&str; 2] = ["total_steps", "guide_success"];
+
     /// Reads a TOML file; keys left out keep their defaults, unknown keys are errors.
     pub fn from_toml_file(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path)
@@ -202,6 +205,30 @@ impl SacConfig {
     pub fn to_toml(&self) -> Result<String> {
         toml::to_string(self)
             .map_err(|e| OrigamiError::Numerical(format!("cannot write config as TOML: {e}")))
+    }
+
+    /// The settings (keys other than those in `ignore`) on which `self` differs from `other`,
+    /// each as `key = value (OTHER_NAME: value)`.
+    pub fn differences(
+        &self,
+        other: &Self,
+        ignore: &[&str],
+        other_name: &str,
+    ) -> Result<Vec<String>> {
+        let table = |c: &Self| -> Result<toml::Table> {
+            toml::from_str(&c.to_toml()?)
+                .map_err(|e| OrigamiError::Numerical(format!("config as TOML: {e}")))
+        };
+        let (mine, theirs) = (table(self)?, table(other)?);
+        let keys: std::collections::BTreeSet<&String> = mine.keys().chain(theirs.keys()).collect();
+        Ok(keys
+            .into_iter()
+            .filter(|k| !ignore.contains(&k.as_str()) && mine.get(*k) != theirs.get(*k))
+            .map(|k| {
+                let show = |t: &toml::Table| t.get(k).map_or("none".to_owned(), |v| v.to_string());
+                format!("{k} = {} ({other_name}: {})", show(&mine), show(&theirs))
+            })
+            .collect())
     }
 
     /// Fails with a message naming the first setting that cannot work.

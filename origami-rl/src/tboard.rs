@@ -8,6 +8,7 @@
 //! Record framing (TFRecord): `u64 len`, `u32 masked_crc32c(len)`, `data`,
 //! `u32 masked_crc32c(data)`, all little-endian; `data` is a serialised `tensorflow.Event`.
 
+use crate::runlog::Keep;
 use origami_core::error::{OrigamiError, Result};
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
@@ -90,7 +91,7 @@ fn record(data: &[u8]) -> Vec<u8> {
 
 /// The records of an event file as (step, raw record bytes); stops at a torn last record (a
 /// run killed mid-write) and fails on a corrupt one.
-fn read_records(path: &Path) -> Result<Vec<(i64, Vec<u8>)>> {
+pub(crate) fn read_records(path: &Path) -> Result<Vec<(i64, Vec<u8>)>> {
     let bytes = origami_core::fsutil::read_input(path)?;
     let bad = |msg: &str| OrigamiError::bad_file(path, None, msg.to_owned());
     let mut out = Vec::new();
@@ -162,61 +163,65 @@ fn event_step(data: &[u8]) -> Option<i64> {
 pub struct EventWriter {
     path: PathBuf,
     out: BufWriter<File>,
+    records: u64,
 }
 
 impl EventWriter {
-    /// Opens `dir/EVENT_FILE`, starting it with a file-version event when new; with
-    /// `keep_up_to = Some(step)`, first drops the events after `step` left by a run that was
-    /// stopped after its last checkpoint, so that a resumed run writes one unbroken curve.
-    pub fn open(dir: &Path, keep_up_to: Option<i64>) -> Result<Self> {
-        Self::create(dir, Self::kept_records(dir, keep_up_to)?)
+    /// Opens `dir/EVENT_FILE` with the records `keep` names of an existing one (dropping the
+    /// events a run stopped after its last checkpoint wrote, so that a resumed run writes one
+    /// unbroken curve), or afresh with a file-version event.
+    pub fn open(dir: &Path, keep: Keep) -> Result<Self> {
+        Self::create(dir, Self::kept_records(dir, keep)?)
     }
 
-    /// The records [`open`](Self::open) keeps of an existing event file (`None`: nothing to
-    /// rewrite), read and checked without writing anything.
-    pub fn kept_records(dir: &Path, keep_up_to: Option<i64>) -> Result<Option<Vec<u8>>> {
+    /// The records [`open`](Self::open) keeps of an existing event file, read and checked
+    /// without writing anything.
+    pub fn kept_records(dir: &Path, keep: Keep) -> Result<Vec<Vec<u8>>> {
         let path = dir.join(EVENT_FILE);
-        match keep_up_to {
-            Some(step) if path.exists() => Ok(Some(
-                read_records(&path)?
-                    .into_iter()
-                    .filter(|(s, _)| *s <= step)
-                    .flat_map(|(_, r)| r)
-                    .collect(),
-            )),
-            _ => Ok(None),
+        if keep == Keep::Nothing || !path.exists() {
+            return Ok(Vec::new());
         }
+        Ok(read_records(&path)?
+            .into_iter()
+            .enumerate()
+            .filter(|(i, (s, _))| keep.keeps(*i as u64, u64::try_from(*s).ok()))
+            .map(|(_, (_, r))| r)
+            .collect())
     }
 
-    /// Opens `dir/EVENT_FILE` for appending, first replaced by `kept` when given (from
-    /// [`kept_records`](Self::kept_records)).
-    pub fn create(dir: &Path, kept: Option<Vec<u8>>) -> Result<Self> {
+    /// Writes `dir/EVENT_FILE` anew with `kept` (from [`kept_records`](Self::kept_records); a
+    /// file-version event when empty) and opens it for appending.
+    pub fn create(dir: &Path, kept: Vec<Vec<u8>>) -> Result<Self> {
         std::fs::create_dir_all(dir).map_err(|e| OrigamiError::io(dir, e))?;
         let path = dir.join(EVENT_FILE);
-        let exists = path.exists();
-        if let Some(kept) = kept {
-            origami_core::fsutil::write_atomic(&path, &kept)?;
-        }
+        let kept = if kept.is_empty() {
+            vec![record(&event(now_s(), 0, Some("brain.Event:2"), None))]
+        } else {
+            kept
+        };
+        origami_core::fsutil::write_atomic(&path, &kept.concat())?;
         let file = OpenOptions::new()
-            .create(true)
             .append(true)
             .open(&path)
             .map_err(|e| OrigamiError::io(&path, e))?;
-        let mut w = Self {
+        Ok(Self {
             path,
             out: BufWriter::new(file),
-        };
-        if !exists {
-            w.write(&event(now_s(), 0, Some("brain.Event:2"), None))?;
-            w.flush()?;
-        }
-        Ok(w)
+            records: kept.len() as u64,
+        })
+    }
+
+    /// Records the file holds, written or buffered (the file-version event counted).
+    pub fn records(&self) -> u64 {
+        self.records
     }
 
     fn write(&mut self, data: &[u8]) -> Result<()> {
         self.out
             .write_all(&record(data))
-            .map_err(|e| OrigamiError::io(&self.path, e))
+            .map_err(|e| OrigamiError::io(&self.path, e))?;
+        self.records += 1;
+        Ok(())
     }
 
     /// Adds one scalar at an environment step.
@@ -257,7 +262,7 @@ mod tests {
     #[test]
     fn resume_drops_events_past_the_checkpoint_and_keeps_a_torn_file_readable() {
         let dir = tempfile::tempdir().unwrap();
-        let mut w = EventWriter::open(dir.path(), None).unwrap();
+        let mut w = EventWriter::open(dir.path(), Keep::Nothing).unwrap();
         for s in [10u64, 20, 30, 40] {
             w.scalar("a/b", s as f64, s).unwrap();
         }
@@ -268,7 +273,7 @@ mod tests {
         let mut bytes = std::fs::read(&path).unwrap();
         bytes.extend_from_slice(&[7, 0, 0]);
         std::fs::write(&path, bytes).unwrap();
-        let mut w = EventWriter::open(dir.path(), Some(20)).unwrap();
+        let mut w = EventWriter::open(dir.path(), Keep::UpToStep(20)).unwrap();
         w.scalar("a/b", 25.0, 25).unwrap();
         w.flush().unwrap();
         let steps: Vec<i64> = read_records(&path).unwrap().iter().map(|r| r.0).collect();
@@ -276,9 +281,33 @@ mod tests {
     }
 
     #[test]
+    fn resume_by_count_keeps_the_records_the_checkpoint_saw() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut w = EventWriter::open(dir.path(), Keep::Nothing).unwrap();
+        w.scalar("eval/success_rate", 0.1, 10).unwrap();
+        w.scalar("eval/success_rate", 0.2, 20).unwrap();
+        let saved = w.records();
+        assert_eq!(saved, 3, "the file-version event and two scalars");
+        // The final evaluation at the checkpoint's own step, logged after the checkpoint.
+        w.scalar("eval/success_rate", 0.3, 20).unwrap();
+        w.flush().unwrap();
+        drop(w);
+        let path = dir.path().join(EVENT_FILE);
+        let w = EventWriter::open(dir.path(), Keep::First(saved)).unwrap();
+        assert_eq!(w.records(), 3);
+        let steps: Vec<i64> = read_records(&path).unwrap().iter().map(|r| r.0).collect();
+        assert_eq!(steps, [0, 10, 20]);
+        drop(w);
+        // Fresh: the file-version event alone.
+        let w = EventWriter::open(dir.path(), Keep::Nothing).unwrap();
+        assert_eq!(w.records(), 1);
+        assert_eq!(read_records(&path).unwrap().len(), 1);
+    }
+
+    #[test]
     fn a_corrupt_length_is_refused_before_anything_is_rewritten() {
         let dir = tempfile::tempdir().unwrap();
-        let mut w = EventWriter::open(dir.path(), None).unwrap();
+        let mut w = EventWriter::open(dir.path(), Keep::Nothing).unwrap();
         w.scalar("a/b", 1.0, 10).unwrap();
         w.flush().unwrap();
         drop(w);
@@ -289,7 +318,9 @@ mod tests {
         let mut bad = good.clone();
         bad[first..first + 8].copy_from_slice(&(u64::MAX - 11).to_le_bytes());
         std::fs::write(&path, &bad).unwrap();
-        let e = EventWriter::open(dir.path(), Some(10)).err().unwrap();
+        let e = EventWriter::open(dir.path(), Keep::UpToStep(10))
+            .err()
+            .unwrap();
         assert!(
             e.is_bad_input() && e.to_string().contains("length checksum"),
             "{e}"

@@ -17,7 +17,7 @@ use crate::collector::Collector;
 use crate::config::SacConfig;
 use crate::evaluate::{EvalResult, evaluate};
 use crate::replay::ReplayBuffer;
-use crate::runlog::{Csv, cell, git_revision};
+use crate::runlog::{Csv, Keep, cell, git_revision};
 use crate::sac::{Batch, Sac, UpdateStats};
 use crate::tboard::EventWriter;
 use origami_core::env::Env;
@@ -96,6 +96,13 @@ struct Logs {
     tb: EventWriter,
 }
 
+impl Logs {
+    /// What each log holds now, for [`Progress::log_lengths`].
+    fn lengths(&self) -> [u64; 3] {
+        [self.progress.rows(), self.eval.rows(), self.tb.records()]
+    }
+}
+
 /// An expert that acts from an environment's own state (e.g. a scripted policy reading the
 /// simulator's ground truth), for the first [`SacConfig::demo_steps`] steps of a run, and
 /// labels the states of the next [`SacConfig::dagger_steps`].
@@ -154,7 +161,8 @@ pub fn run_with_envs<E: Env>(
         }
     };
     needs_demonstrator(cfg)?;
-    let (cfg, rewrite_config) = settle_config(cfg, run_dir, opts.resume)?;
+    let (cfg, write_config) = settle_config(cfg, run_dir, opts.resume)?;
+    let _lock = lock_run_dir(run_dir)?;
     needs_demonstrator(&cfg)?;
     let device = cfg.backend.device()?;
     let envs = (0..cfg.num_envs)
@@ -186,6 +194,35 @@ pub fn run_with_envs<E: Env>(
             ))
         })?;
         let ck = Checkpoint::read(&dir, true)?;
+        // A setting edited into config.toml forks the run (a larger buffer, roll-in cloning
+        // switched on: documented uses), which it should say; a checkpoint of another task or
+        // observation mode has nothing to go on from.
+        let changed = cfg.differences(
+            &ck.meta.config,
+            &SacConfig::RESUMABLE_KEYS,
+            "the checkpoint's",
+        )?;
+        if !changed.is_empty() {
+            eprintln!(
+                "resume: config.toml differs from the checkpoint's config in {}: the run goes on as a fork with the edited settings",
+                changed.join(", ")
+            );
+        }
+        let other: Vec<String> = opts
+            .extra
+            .iter()
+            .filter_map(|(k, v)| {
+                let saved = ck.meta.extra.get(k)?;
+                (saved != v).then(|| format!("{k} = {v} (the checkpoint's: {saved})"))
+            })
+            .collect();
+        if !other.is_empty() {
+            return Err(OrigamiError::invalid(format!(
+                "{}: the checkpoint was trained for something else than this resume: {}",
+                dir.display(),
+                other.join(", ")
+            )));
+        }
         if (ck.meta.obs_dim, ck.meta.act_dim) != (obs_dim, act_dim)
             || ck.meta.action_low != space.low()
             || ck.meta.action_high != space.high()
@@ -253,9 +290,12 @@ pub fn run_with_envs<E: Env>(
         progress = ck.meta.progress;
         // A completed run's last checkpoint says "no more"; continued, it checkpoints on.
         progress.next_checkpoint = next_boundary(progress.step, cfg.checkpoint_interval);
-        Some(progress.step)
+        match progress.log_lengths {
+            Some(n) => n.map(Keep::First),
+            None => [Keep::UpToStep(progress.step); 3],
+        }
     } else {
-        None
+        [Keep::Nothing; 3]
     };
     // Every log is read and checked before any file changes: a resume refused on a corrupt
     // one leaves the run as it was.
@@ -264,10 +304,10 @@ pub fn run_with_envs<E: Env>(
         run_dir.join("eval.csv"),
         run_dir.join("tb"),
     );
-    let progress_text = Csv::start_text(&progress_csv, PROGRESS_HEADER, keep)?;
-    let eval_text = Csv::start_text(&eval_csv, EVAL_HEADER, keep)?;
-    let tb_kept = EventWriter::kept_records(&tb_dir, keep.map(|s| s as i64))?;
-    if rewrite_config {
+    let progress_text = Csv::start_text(&progress_csv, PROGRESS_HEADER, keep[0])?;
+    let eval_text = Csv::start_text(&eval_csv, EVAL_HEADER, keep[1])?;
+    let tb_kept = EventWriter::kept_records(&tb_dir, keep[2])?;
+    if write_config {
         origami_core::fsutil::write_atomic(
             &run_dir.join("config.toml"),
             cfg.to_toml()?.as_bytes(),
@@ -400,6 +440,7 @@ pub fn run_with_envs<E: Env>(
         if progress.step >= progress.next_checkpoint {
             progress.next_checkpoint = next_boundary(progress.step, cfg.checkpoint_interval);
             progress.wall_s = wall_before + session.elapsed().as_secs_f64();
+            progress.log_lengths = Some(logs.lengths());
             logs.tb.flush()?;
             save(
                 run_dir, &cfg, &progress, &sac, &collector, &replay, &rng, &space, opts,
@@ -415,6 +456,9 @@ pub fn run_with_envs<E: Env>(
         cfg.seed,
         cfg.eval_max_episode_steps,
     )?;
+    // The final checkpoint's logs end before the final evaluation: resumed, the run
+    // evaluates again (or trains on) and logs it once.
+    progress.log_lengths = Some(logs.lengths());
     log_eval(&mut logs, progress.step, &final_eval, true)?;
     logs.tb.flush()?;
     progress.wall_s = wall_before + session.elapsed().as_secs_f64();
@@ -518,8 +562,8 @@ fn guide_len(cfg: &SacConfig, progress: &Progress, episode_seed: u64) -> usize {
 /// they changed). The success-paced cap's rate may change mid-run (e.g. lowered where the cap
 /// stalled: the cap and its episode count carry on), not whether the cap is paced at all,
 /// which would restart a linear run's cap at the horizon.
-/// The run's config, and on a resume whether `config.toml` must be rewritten with it (a new
-/// budget or pace), which the caller does only once everything else of the resume checked.
+/// The run's config, and whether `config.toml` must be written with it (a new run, or a
+/// resume's new budget or pace), which the caller does only once everything else checked.
 fn settle_config(cfg: &SacConfig, run_dir: &Path, resume: bool) -> Result<(SacConfig, bool)> {
     cfg.validate()?;
     let path = run_dir.join("config.toml");
@@ -560,9 +604,28 @@ fn settle_config(cfg: &SacConfig, run_dir: &Path, resume: bool) -> Result<(SacCo
             )));
         }
     }
+    // config.toml is written with the logs, once the device and environments are built: a run
+    // refused before then leaves at most this empty folder, which a new run may use.
     std::fs::create_dir_all(run_dir).map_err(|e| OrigamiError::io(run_dir, e))?;
-    origami_core::fsutil::write_atomic(&path, cfg.to_toml()?.as_bytes())?;
-    Ok((cfg.clone(), false))
+    Ok((cfg.clone(), true))
+}
+
+/// Holds `run_dir` for this process: a second process training in it (a job requeued while
+/// the first still runs) would interleave its logs and race its checkpoint renames. The lock
+/// is the directory's own (flock), released when the returned handle drops or the process
+/// ends; where the file system has no locks the run goes on unguarded.
+fn lock_run_dir(run_dir: &Path) -> Result<Option<std::fs::File>> {
+    let Ok(dir) = std::fs::File::open(run_dir) else {
+        return Ok(None);
+    };
+    match dir.try_lock() {
+        Ok(()) => Ok(Some(dir)),
+        Err(std::fs::TryLockError::WouldBlock) => Err(OrigamiError::invalid(format!(
+            "{}: another process is training in this run directory (wait for it to end, or stop it)",
+            run_dir.display()
+        ))),
+        Err(std::fs::TryLockError::Error(_)) => Ok(None),
+    }
 }
 
 fn write_run_json(

@@ -824,3 +824,161 @@ fn a_resume_refused_on_a_corrupt_log_leaves_the_run_as_it_was() {
     assert_eq!(before, after, "a refused resume changed the run");
     assert_eq!(std::fs::read(&events).unwrap(), bytes);
 }
+
+/// A short run that checkpoints and evaluates every 500 steps, finishing with a final
+/// evaluation of 2 episodes.
+fn short_config(total_steps: u64) -> SacConfig {
+    SacConfig {
+        total_steps,
+        learning_starts: 200,
+        env_steps_per_update: 8,
+        eval_interval: 500,
+        eval_episodes: 2,
+        checkpoint_interval: 500,
+        final_eval_episodes: 2,
+        ..point_mass_config()
+    }
+}
+
+#[test]
+fn a_finished_run_resumed_logs_its_final_evaluation_once() {
+    let make = |_seed: u64| point_mass(50);
+    let root = tempfile::tempdir().unwrap();
+    let (straight, grown) = (root.path().join("straight"), root.path().join("grown"));
+    let resume = RunOptions {
+        resume: true,
+        ..RunOptions::default()
+    };
+    run(
+        make,
+        &short_config(1_000),
+        &straight,
+        &RunOptions::default(),
+    )
+    .unwrap();
+    // Finished at 500 (its final evaluation logged at the last checkpoint's step), then
+    // continued to 1000: the curves are those of the run never stopped, no final row mid-way.
+    run(make, &short_config(500), &grown, &RunOptions::default()).unwrap();
+    run(make, &short_config(1_000), &grown, &resume).unwrap();
+    for f in ["progress.csv", "eval.csv", "final_eval.json"] {
+        assert_eq!(read(&straight, f), read(&grown, f), "{f} differs");
+    }
+    let finals = |d: &Path| {
+        read(d, "eval.csv")
+            .lines()
+            .filter(|l| l.ends_with(",1"))
+            .count()
+    };
+    assert_eq!(finals(&grown), 1);
+    // Resumed once more with nothing left to train: it evaluates again and logs it once, in
+    // the event file too.
+    let events = |d: &Path| {
+        crate::tboard::read_records(&d.join("tb").join(crate::tboard::EVENT_FILE))
+            .unwrap()
+            .len()
+    };
+    let (rows, records) = (read(&grown, "eval.csv"), events(&grown));
+    run(make, &short_config(1_000), &grown, &resume).unwrap();
+    assert_eq!(read(&grown, "eval.csv"), rows);
+    assert_eq!(events(&grown), records);
+}
+
+#[test]
+fn a_resume_refuses_a_task_the_checkpoint_was_not_trained_for() {
+    let make = |_seed: u64| point_mass(50);
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("r");
+    let task = |name: &str| RunOptions {
+        stop_after_steps: Some(700),
+        extra: [("task".to_owned(), serde_json::json!(name))].into(),
+        ..RunOptions::default()
+    };
+    let cfg = short_config(1_000);
+    run(make, &cfg, &dir, &task("a")).unwrap();
+    let resume = |name: &str| RunOptions {
+        resume: true,
+        stop_after_steps: None,
+        ..task(name)
+    };
+    let before = read(&dir, "eval.csv");
+    let e = run(make, &cfg, &dir, &resume("b")).unwrap_err();
+    assert!(
+        e.is_bad_input()
+            && e.to_string()
+                .contains(r#"task = "b" (the checkpoint's: "a")"#),
+        "{e}"
+    );
+    assert_eq!(read(&dir, "eval.csv"), before);
+    // Its own task goes on.
+    assert_eq!(run(make, &cfg, &dir, &resume("a")).unwrap().steps, 1_000);
+}
+
+#[test]
+fn a_run_directory_in_use_by_another_process_is_refused() {
+    let make = |_seed: u64| point_mass(50);
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("r");
+    let cfg = short_config(500);
+    run(make, &cfg, &dir, &RunOptions::default()).unwrap();
+    let before = read(&dir, "eval.csv");
+    // Another training process holds the directory (flock conflicts between open files, in
+    // one process as between two).
+    let other = std::fs::File::open(&dir).unwrap();
+    other.try_lock().unwrap();
+    let resume = RunOptions {
+        resume: true,
+        ..RunOptions::default()
+    };
+    let e = run(make, &cfg, &dir, &resume).unwrap_err();
+    assert!(e.to_string().contains("another process is training"), "{e}");
+    assert_eq!(read(&dir, "eval.csv"), before);
+    other.unlock().unwrap();
+    run(make, &cfg, &dir, &resume).unwrap();
+}
+
+#[test]
+fn a_save_after_one_killed_between_its_renames_keeps_a_complete_checkpoint() {
+    let make = |_seed: u64| point_mass(50);
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("r");
+    run(make, &short_config(500), &dir, &RunOptions::default()).unwrap();
+    let (cur, old) = (dir.join("checkpoint"), dir.join("checkpoint.old"));
+    let ck = Checkpoint::read(&cur, true).unwrap();
+    // Killed after its first rename: the complete checkpoint is the old one alone.
+    std::fs::rename(&cur, &old).unwrap();
+    // The next save fails part way (its scratch folder cannot be cleared): the complete
+    // checkpoint is back under its own name, and read whole.
+    let tmp = dir.join("checkpoint.tmp");
+    std::fs::write(&tmp, b"not a folder").unwrap();
+    assert!(ck.write(&dir).is_err());
+    assert_eq!(checkpoint::find(&dir), Some(cur.clone()));
+    assert_eq!(Checkpoint::read(&cur, true).unwrap(), ck);
+    std::fs::remove_file(&tmp).unwrap();
+    ck.write(&dir).unwrap();
+    assert!(cur.is_dir() && !old.exists() && !tmp.exists());
+    assert_eq!(Checkpoint::read(&cur, true).unwrap(), ck);
+}
+
+#[test]
+fn a_new_run_refused_before_training_leaves_its_folder_free() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("r");
+    let cfg = short_config(500);
+    let broken =
+        |_seed: u64| -> Result<PointMass> { Err(OrigamiError::invalid("no environment here")) };
+    let e = run(broken, &cfg, &dir, &RunOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("no environment here"), "{e}");
+    assert_eq!(
+        std::fs::read_dir(&dir).unwrap().count(),
+        0,
+        "the refused run wrote files"
+    );
+    // The same folder takes the run, not "not empty: resume this one".
+    run(
+        |_seed: u64| point_mass(50),
+        &cfg,
+        &dir,
+        &RunOptions::default(),
+    )
+    .unwrap();
+}

@@ -114,11 +114,31 @@ fn joint(
         joint_type,
         axis,
         origin,
-        reference_vector: origin.map(|_| [1.0, 0.0, 0.0]),
+        // Any unit vector normal to the axis: scoring takes q as given.
+        reference_vector: origin.map(|_| {
+            let a = Vector3::from(axis);
+            let e = if a.x.abs() < 0.9 {
+                Vector3::x()
+            } else {
+                Vector3::y()
+            };
+            (e - a * e.dot(&a)).normalize().into()
+        }),
         residual: 0.0,
         q_range: [0.0, 1.0],
         warning: None,
     }
+}
+
+/// A unit vector normal to `axis`, any one: scoring takes q as given.
+fn normal_to(axis: [f64; 3]) -> [f64; 3] {
+    let a = Vector3::from(axis);
+    let e = if a.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    (e - a * e.dot(&a)).normalize().into()
 }
 
 fn model(labels: Vec<i64>, root: usize, joints: Vec<Joint>) -> KinematicModel {
@@ -468,6 +488,7 @@ fn aggregation_over_seeds_and_the_table() {
         .map(|&deg| {
             let mut m = perfect_model();
             m.joints[0].axis = tilted(REV_AXIS_AT_2, Vector3::z(), deg);
+            m.joints[0].reference_vector = Some(normal_to(m.joints[0].axis));
             run(&m, &q_from(&[&q0_test, &q1_test]))
         })
         .collect();
