@@ -29,7 +29,11 @@ fn discovery_ms(n: usize, threads: usize, reps: usize) -> Result<(f64, StageTimi
     Ok((median(&mut times), stages))
 }
 
-fn online_us(reps: usize) -> Result<f64, String> {
+/// Median microseconds of one online estimate: over 100 different test frames per rep
+/// (`moving`: every link moved since the frame before), and of one frame repeated
+/// (`unchanged`: the estimator reuses the poses of links whose keypoints did not change, as
+/// in a simulator where the object rests).
+fn online_us(reps: usize) -> Result<(f64, f64), String> {
     let data =
         generate(&GenerateConfig::new(MechanismKind::Ruler, 7)).map_err(|e| e.to_string())?;
     let model = discover(&data.demo, &DiscoveryConfig::default())
@@ -39,18 +43,23 @@ fn online_us(reps: usize) -> Result<f64, String> {
     let j = est.num_joints();
     let (mut q, mut v) = (vec![0.0; j], vec![false; j]);
     let frames = data.test.num_frames();
-    let mut times = Vec::with_capacity(reps);
-    for r in 0..reps {
-        let t = r % frames;
-        let (p, vis) = (data.test.frame_points(t), data.test.frame_visible(t));
+    let (mut moving, mut unchanged) = (Vec::with_capacity(reps), Vec::with_capacity(reps));
+    let mut time = |frame_of: &dyn Fn(usize) -> usize, out: &mut Vec<f64>| {
         let t0 = Instant::now();
-        for _ in 0..100 {
+        for i in 0..100 {
+            let t = frame_of(i) % frames;
+            let (p, vis) = (data.test.frame_points(t), data.test.frame_visible(t));
             est.estimate(std::hint::black_box(p), vis, &mut q, &mut v)
                 .map_err(|e| e.to_string())?;
         }
-        times.push(t0.elapsed().as_secs_f64() * 1e6 / 100.0);
+        out.push(t0.elapsed().as_secs_f64() * 1e6 / 100.0);
+        Ok::<(), String>(())
+    };
+    for r in 0..reps {
+        time(&|i| r * 100 + i, &mut moving)?;
+        time(&|_| r, &mut unchanged)?;
     }
-    Ok(median(&mut times))
+    Ok((median(&mut moving), median(&mut unchanged)))
 }
 
 impl Section for CoreEstimator {
@@ -92,12 +101,13 @@ impl Section for CoreEstimator {
         report.set("discovery_ms", one.into());
         report.set("discovery_ms_all", all.into());
         report.set("discovery_stages_ms", stages.into());
-        let us = online_us(if opts.quick { 50 } else { 500 })?;
+        let (us, still_us) = online_us(if opts.quick { 50 } else { 500 })?;
         report.set("online_us", json!(us));
+        report.set("online_us_unchanged", json!(still_us));
         report.row(
             "core",
             "online estimate, N=256, 3 links",
-            format!("{us:.2} us"),
+            format!("{us:.2} us (a frame whose links all rest: {still_us:.2} us)"),
         );
         Ok(())
     }
