@@ -1,7 +1,7 @@
 //! The `pixels` observation mode: the scene's colliders rendered from the scene camera as u8
-//! RGB-D images, the current view stacked over the last frames and the goal view taken once per
-//! episode, for pixel baselines (DrQ-v2 style encoders), plus the drawing of whole episodes
-//! with the target configuration as a ghost.
+//! or f32 RGB-D images, the current view stacked over the last frames and the goal view taken
+//! once per episode, for pixel baselines (DrQ-v2 style encoders), plus the drawing of whole
+//! episodes with the target configuration as a ghost.
 //!
 //! Observation of [`PixelEnv`] (a [`Space::Dict`], parts in name order):
 //! - `goal`: one RGB-D frame of the scene posed at the goal configuration with the arm parked
@@ -17,6 +17,13 @@
 //! axis in metres and [`PixelConfig::depth_near_m`], [`PixelConfig::depth_far_m`] the range
 //! (0.3 .. 1.3 m by default: 3.9 mm per level; the default camera sees the objects at about
 //! 0.6 m and the table from 0.36 m at the image's bottom edge to 1.55 m at its top, clamped).
+//!
+//! With [`PixelConfig::dtype`] = [`PixelDtype::F32`] the `goal` and `pixels` parts are f32
+//! tensors instead ([`Space::Box`] of shape `[channels, size, size]`, [`Observation::Vector`]
+//! of its values row-major): the same CHW layout, channel order and frame stacking as the u8
+//! images, R, G, B = the u8 value / 255 (in 0..=1) and D = the renderer's metric depth
+//! ([`RgbdFrame::depth_m`]: metres along the optical axis, not the 8-bit code, no range
+//! clamp), 0 where no surface is seen as in the renderer's depth outputs.
 
 use crate::config::CameraConfig;
 use crate::convert::pose_to_rapier;
@@ -33,6 +40,7 @@ use origami_core::env::{
     Observation, Recorded, Space, Step, VecEnv, VecReset, VecStep, check_batch_actions,
 };
 use origami_core::{OrigamiError, Result};
+use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
 
 /// Channels of one frame: R, G, B, D.
@@ -48,6 +56,16 @@ pub const LINK_COLOURS: [[f32; 3]; 2] = [[0.95, 0.75, 0.1], [0.15, 0.45, 0.9]];
 /// Colour the goal ghost is tinted towards.
 pub const GHOST_COLOUR: [f32; 3] = [0.1, 0.95, 0.2];
 
+/// Element type of the `goal` and `pixels` observation parts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum PixelDtype {
+    /// [`ImageObs`] bytes: RGB as rendered, depth as the 8-bit code of [`PixelConfig::depth_code`].
+    #[default]
+    U8,
+    /// f32 tensors: RGB in 0..=1, depth in metres (0: no surface); see the module docs.
+    F32,
+}
+
 /// Settings of the pixel observations.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PixelConfig {
@@ -59,6 +77,8 @@ pub struct PixelConfig {
     pub depth_near_m: f32,
     /// Depth mapped to D = 255 (and beyond, saturated), m.
     pub depth_far_m: f32,
+    /// u8 images (the default) or f32 tensors with metric depth.
+    pub dtype: PixelDtype,
 }
 
 impl Default for PixelConfig {
@@ -68,6 +88,7 @@ impl Default for PixelConfig {
             frame_stack: 3,
             depth_near_m: 0.3,
             depth_far_m: 1.3,
+            dtype: PixelDtype::U8,
         }
     }
 }
@@ -286,14 +307,7 @@ pub struct SceneView<'a> {
 /// A rendered frame as a 4-channel CHW u8 image (R, G, B, D coded by `cfg`).
 pub fn frame_to_image(frame: &RgbdFrame, cfg: &PixelConfig) -> Result<ImageObs> {
     let (w, h) = (frame.width as usize, frame.height as usize);
-    let n = w * h;
-    if frame.rgb.len() != 3 * n || frame.depth_m.len() != n {
-        return Err(OrigamiError::invalid(format!(
-            "frame of {w} x {h} has {} RGB bytes and {} depths",
-            frame.rgb.len(),
-            frame.depth_m.len()
-        )));
-    }
+    let n = check_frame(frame)?;
     let mut data = vec![0u8; FRAME_CHANNELS * n];
     let (rgb, depth) = data.split_at_mut(3 * n);
     for i in 0..n {
@@ -303,6 +317,105 @@ pub fn frame_to_image(frame: &RgbdFrame, cfg: &PixelConfig) -> Result<ImageObs> 
         depth[i] = cfg.depth_code(frame.depth_m[i]);
     }
     ImageObs::new(FRAME_CHANNELS, h, w, data)
+}
+
+/// A rendered frame as a 4-channel CHW f32 tensor in the layout of [`frame_to_image`]: R, G, B
+/// as the u8 value / 255, D the metric depth in metres (0 where no surface; a non-finite or
+/// negative depth, which the renderer does not produce, is 0 too, as in `depth_code`).
+pub fn frame_to_f32(frame: &RgbdFrame) -> Result<Vec<f32>> {
+    let n = check_frame(frame)?;
+    let mut data = vec![0f32; FRAME_CHANNELS * n];
+    let (rgb, depth) = data.split_at_mut(3 * n);
+    for i in 0..n {
+        for c in 0..3 {
+            rgb[c * n + i] = frame.rgb[3 * i + c] as f32 / 255.0;
+        }
+        let z = frame.depth_m[i];
+        depth[i] = if z.is_finite() && z > 0.0 { z } else { 0.0 };
+    }
+    Ok(data)
+}
+
+/// Pixels of a frame whose buffers match its size.
+fn check_frame(frame: &RgbdFrame) -> Result<usize> {
+    let (w, h) = (frame.width as usize, frame.height as usize);
+    let n = w * h;
+    if frame.rgb.len() != 3 * n || frame.depth_m.len() != n {
+        return Err(OrigamiError::invalid(format!(
+            "frame of {w} x {h} has {} RGB bytes and {} depths",
+            frame.rgb.len(),
+            frame.depth_m.len()
+        )));
+    }
+    Ok(n)
+}
+
+/// The f32 space of `frames` stacked frames of `size` x `size`: RGB in 0..=1, depth in
+/// 0..inf metres.
+fn f32_space(size: usize, frames: usize) -> Result<BoxSpace> {
+    let n = size * size;
+    let mut high = Vec::with_capacity(FRAME_CHANNELS * n * frames);
+    for _ in 0..frames {
+        high.extend(std::iter::repeat_n(1.0, 3 * n));
+        high.extend(std::iter::repeat_n(f32::INFINITY, n));
+    }
+    BoxSpace::with_shape(
+        vec![0.0; high.len()],
+        high,
+        vec![FRAME_CHANNELS * frames, size, size],
+    )
+}
+
+/// The last frames of an episode, stacked oldest first, in the configured element type.
+enum Stack {
+    U8(FrameStacker),
+    F32 {
+        frames: VecDeque<Vec<f32>>,
+        len: usize,
+    },
+}
+
+impl Stack {
+    /// Starts an episode with `frame` in every slot.
+    fn reset(&mut self, frame: &RgbdFrame, cfg: &PixelConfig) -> Result<Observation> {
+        match self {
+            Stack::U8(s) => Ok(Observation::Image(s.reset(frame_to_image(frame, cfg)?)?)),
+            Stack::F32 { frames, len } => {
+                let f = frame_to_f32(frame)?;
+                frames.clear();
+                frames.extend(std::iter::repeat_n(f, *len));
+                Ok(Self::joined(frames))
+            }
+        }
+    }
+
+    /// Adds the newest frame and drops the oldest.
+    fn push(&mut self, frame: &RgbdFrame, cfg: &PixelConfig) -> Result<Observation> {
+        match self {
+            Stack::U8(s) => Ok(Observation::Image(s.push(frame_to_image(frame, cfg)?)?)),
+            Stack::F32 { frames, .. } => {
+                if frames.is_empty() {
+                    return Err(OrigamiError::Env("frame stacker: push before reset".into()));
+                }
+                let f = frame_to_f32(frame)?;
+                if f.len() != frames[0].len() {
+                    return Err(OrigamiError::invalid(format!(
+                        "frame stacker: frame of {} values, expected {}",
+                        f.len(),
+                        frames[0].len()
+                    )));
+                }
+                frames.pop_front();
+                frames.push_back(f);
+                Ok(Self::joined(frames))
+            }
+        }
+    }
+
+    /// CHW makes stacking along channels a concatenation of the frames.
+    fn joined(frames: &VecDeque<Vec<f32>>) -> Observation {
+        Observation::Vector(frames.iter().flatten().copied().collect())
+    }
 }
 
 /// Object link poses of the goal configuration, written at every reset by [`GoalPoseSource`].
@@ -363,8 +476,9 @@ struct PixelCopy {
     inner: SimEnv,
     cfg: PixelConfig,
     goal_poses: GoalPoses,
-    stacker: FrameStacker,
-    goal: Option<ImageObs>,
+    stacker: Stack,
+    /// The goal frame of the episode: an image (u8) or a vector (f32).
+    goal: Option<Observation>,
     last: Option<Observation>,
 }
 
@@ -376,21 +490,36 @@ impl PixelCopy {
         let s = cfg.size as usize;
         let frame_space = ImageSpace::new(FRAME_CHANNELS, s, s)?;
         let stacked = frame_space.with_frame_stack(cfg.frame_stack)?;
+        let (goal_space, pixels_space, stacker) = match cfg.dtype {
+            PixelDtype::U8 => (
+                Space::Image(frame_space),
+                Space::Image(stacked),
+                Stack::U8(FrameStacker::new(stacked)),
+            ),
+            PixelDtype::F32 => (
+                Space::Box(f32_space(s, 1)?),
+                Space::Box(f32_space(s, cfg.frame_stack)?),
+                Stack::F32 {
+                    frames: VecDeque::with_capacity(cfg.frame_stack),
+                    len: cfg.frame_stack,
+                },
+            ),
+        };
         let proprio = inner
             .observation_space()
             .as_box()
             .cloned()
             .ok_or_else(|| OrigamiError::Env("SimEnv space is not a box".into()))?;
         let space = Space::dict([
-            ("goal", Space::Image(frame_space)),
-            ("pixels", Space::Image(stacked)),
+            ("goal", goal_space),
+            ("pixels", pixels_space),
             ("proprio", Space::Box(proprio)),
         ]);
         let copy = Self {
             inner,
             cfg,
             goal_poses,
-            stacker: FrameStacker::new(stacked),
+            stacker,
             goal: None,
             last: None,
         };
@@ -428,8 +557,11 @@ impl PixelCopy {
         current: &RgbdFrame,
         proprio: Observation,
     ) -> Result<Observation> {
-        self.goal = Some(frame_to_image(goal, &self.cfg)?);
-        let stacked = self.stacker.reset(frame_to_image(current, &self.cfg)?)?;
+        self.goal = Some(match self.cfg.dtype {
+            PixelDtype::U8 => Observation::Image(frame_to_image(goal, &self.cfg)?),
+            PixelDtype::F32 => Observation::Vector(frame_to_f32(goal)?),
+        });
+        let stacked = self.stacker.reset(current, &self.cfg)?;
         let obs = self.observation(stacked, proprio)?;
         self.last = Some(obs.clone());
         Ok(obs)
@@ -444,7 +576,7 @@ impl PixelCopy {
                 .clone()
                 .ok_or_else(|| OrigamiError::Env("step before reset".into()))?,
             Some(f) => {
-                let stacked = self.stacker.push(frame_to_image(f, &self.cfg)?)?;
+                let stacked = self.stacker.push(f, &self.cfg)?;
                 let obs = self.observation(stacked, step.obs)?;
                 self.last = Some(obs.clone());
                 obs
@@ -453,14 +585,14 @@ impl PixelCopy {
         Ok(step)
     }
 
-    fn observation(&self, stacked: ImageObs, proprio: Observation) -> Result<Observation> {
+    fn observation(&self, stacked: Observation, proprio: Observation) -> Result<Observation> {
         let goal = self
             .goal
             .clone()
             .ok_or_else(|| OrigamiError::Env("observation before reset".into()))?;
         Ok(Observation::dict([
-            ("goal", Observation::Image(goal)),
-            ("pixels", Observation::Image(stacked)),
+            ("goal", goal),
+            ("pixels", stacked),
             ("proprio", proprio),
         ]))
     }
@@ -515,9 +647,16 @@ impl PixelEnv {
         self.copy.goal_link_poses()
     }
 
-    /// The goal frame of the current episode.
+    /// The goal frame of the current episode with u8 storage (None before the first reset
+    /// and with [`PixelDtype::F32`]; see [`PixelEnv::goal_frame_f32`]).
     pub fn goal_frame(&self) -> Option<&ImageObs> {
-        self.copy.goal.as_ref()
+        self.copy.goal.as_ref().and_then(Observation::as_image)
+    }
+
+    /// The goal frame of the current episode with [`PixelDtype::F32`] storage, CHW (None
+    /// before the first reset and with u8 storage).
+    pub fn goal_frame_f32(&self) -> Option<&[f32]> {
+        self.copy.goal.as_ref().and_then(Observation::as_vector)
     }
 }
 

@@ -5,12 +5,14 @@
 //! set (scripts/test.sh sets it where lavapipe is installed).
 
 use origami_core::env::{Env, ImageObs, Observation};
-use origami_sim::perception::PARKED_ARM_Q;
+use origami_sim::perception::{PARKED_ARM_Q, goal_view};
 use origami_sim::pixels::{
-    FRAME_CHANNELS, PixelConfig, PixelEnv, SceneRenderer, SceneView, frame_to_image,
+    FRAME_CHANNELS, PixelConfig, PixelDtype, PixelEnv, SceneRenderer, SceneView, frame_to_image,
 };
-use origami_sim::render::is_no_adapter;
+use origami_sim::render::{Camera, is_no_adapter};
 use origami_sim::{EnvConfig, Scene, ScriptedPolicy, Task};
+use rapier3d::glamx::Vec3;
+use rapier3d::parry::query::Ray;
 
 fn env(task: Task, cfg: PixelConfig) -> Option<PixelEnv> {
     match PixelEnv::new(EnvConfig::new(task), cfg) {
@@ -299,4 +301,216 @@ fn a_pixel_vector_env_renders_in_batches_what_single_pixel_envs_render() {
         batched.step(&[0.0; 9]).is_ok(),
         "a refused batch leaves it usable"
     );
+}
+
+/// Ray-cast depth (camera z), normal and collider of the drawn colliders (table, arm, object)
+/// through pixel centre (u, v).
+fn cast(scene: &Scene, cam: &Camera, u: usize, v: usize) -> Option<(f32, Vec3, usize)> {
+    let k = &cam.intrinsics;
+    let d = Vec3::new(
+        ((u as f64 - k.cx) / k.fx) as f32,
+        ((v as f64 - k.cy) / k.fy) as f32,
+        1.0,
+    );
+    // Unit camera z: the time of impact is the depth along the optical axis.
+    let ray = Ray::new(
+        cam.world_from_camera.translation,
+        cam.world_from_camera.rotation * d,
+    );
+    scene
+        .world()
+        .colliders
+        .iter()
+        .enumerate()
+        .filter(|(_, (h, _))| scene.body_of_collider(*h).is_some())
+        .filter_map(|(i, (_, c))| {
+            c.shape()
+                .cast_ray_and_get_normal(c.position(), &ray, 100.0, true)
+                .map(|hit| (hit.time_of_impact, hit.normal, i))
+        })
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+}
+
+/// Checks the depth channel of an f32 frame (CHW, 4 channels) against ray casts of `scene`
+/// at pixels away from edges and grazing views; returns (surface, background) pixels compared.
+fn check_metric_depth(
+    frame: &[f32],
+    scene: &Scene,
+    view: &SceneRenderer,
+    s: usize,
+) -> (usize, usize) {
+    let cam = view.camera(scene.camera(), &scene.world_from_camera());
+    let truth: Vec<_> = (0..s * s)
+        .map(|i| cast(scene, &cam, i % s, i / s))
+        .collect();
+    let depth = &frame[3 * s * s..4 * s * s];
+    let (mut surface, mut background) = (0, 0);
+    for v in 1..s - 1 {
+        for u in 1..s - 1 {
+            let centre = truth[v * s + u];
+            let smooth = (v - 1..=v + 1).all(|y| {
+                (u - 1..=u + 1).all(|x| match (truth[y * s + x], centre) {
+                    (Some((a, na, i)), Some((b, nb, j))) => {
+                        i == j && (a - b).abs() < 0.01 && na.dot(nb) > 0.9
+                    }
+                    (None, None) => true,
+                    _ => false,
+                })
+            });
+            if !smooth {
+                continue;
+            }
+            let got = depth[v * s + u];
+            match centre {
+                None => {
+                    assert_eq!(got, 0.0, "pixel ({u}, {v}) sees nothing");
+                    background += 1;
+                }
+                Some((z, n, _)) => {
+                    let k = &cam.intrinsics;
+                    let dir = (cam.world_from_camera.rotation
+                        * Vec3::new(
+                            ((u as f64 - k.cx) / k.fx) as f32,
+                            ((v as f64 - k.cy) / k.fy) as f32,
+                            1.0,
+                        ))
+                    .normalize();
+                    if n.dot(dir).abs() < 0.7 {
+                        continue;
+                    }
+                    assert!(
+                        (got - z).abs() < 1e-3,
+                        "pixel ({u}, {v}): f32 depth {got} m, ray cast {z} m"
+                    );
+                    surface += 1;
+                }
+            }
+        }
+    }
+    (surface, background)
+}
+
+fn vector<'a>(obs: &'a Observation, part: &str) -> &'a [f32] {
+    obs.get(part).and_then(|o| o.as_vector()).unwrap()
+}
+
+/// f32 storage: the same layout and stacking as u8, RGB = u8 / 255 exactly, depth the metric
+/// depth (within 1 mm of Rapier ray casts away from edges, 0 where nothing is hit, finer than
+/// the 8-bit code, whose code it gives back), for the current and the goal frames.
+#[test]
+fn f32_pixels_are_rgb_over_255_and_metric_depth() {
+    let f32_cfg = PixelConfig {
+        dtype: PixelDtype::F32,
+        ..PixelConfig::default()
+    };
+    let (Some(mut bytes), Some(mut floats)) = (
+        env(Task::Ruler, PixelConfig::default()),
+        env(Task::Ruler, f32_cfg),
+    ) else {
+        return;
+    };
+    let s = 84;
+    let hw = s * s;
+    let stack = f32_cfg.frame_stack;
+    let space = floats.observation_space().as_dict().unwrap();
+    let shape = |part| space.get(part).unwrap().as_box().unwrap().shape().to_vec();
+    assert_eq!(shape("goal"), [4, s, s]);
+    assert_eq!(shape("pixels"), [4 * stack, s, s]);
+    let view = SceneRenderer::new(s as u32).unwrap();
+    let (ob, _) = bytes.reset(Some(3)).unwrap();
+    let (of, _) = floats.reset(Some(3)).unwrap();
+    let mut steps = vec![(ob, of)];
+    for a in [[1.0, 0.0, 1.0], [0.3, 0.5, -1.0]] {
+        let sb = bytes.step(&a).unwrap().obs;
+        let sf = floats.step(&a).unwrap().obs;
+        steps.push((sb, sf));
+    }
+    for (t, (ob, of)) in steps.iter().enumerate() {
+        floats.observation_space().check(of).unwrap();
+        for part in ["goal", "pixels"] {
+            let (b, f) = (image(ob, part).data(), vector(of, part));
+            assert_eq!(b.len(), f.len(), "{part}");
+            for (k, (bk, fk)) in b.chunks(4 * hw).zip(f.chunks(4 * hw)).enumerate() {
+                for i in 0..3 * hw {
+                    assert_eq!(
+                        fk[i],
+                        bk[i] as f32 / 255.0,
+                        "step {t} {part} frame {k} value {i}"
+                    );
+                }
+                for i in 0..hw {
+                    let z = fk[3 * hw + i];
+                    assert_eq!(
+                        f32_cfg.depth_code(z),
+                        bk[3 * hw + i],
+                        "step {t} {part} frame {k} pixel {i}: {z} m"
+                    );
+                }
+            }
+        }
+        if t > 0 {
+            // Oldest first: the stack moved by one frame.
+            let (prev, now) = (vector(&steps[t - 1].1, "pixels"), vector(of, "pixels"));
+            assert_eq!(now[..4 * hw * (stack - 1)], prev[4 * hw..]);
+        }
+        assert_eq!(vector(of, "goal"), floats.goal_frame_f32().unwrap());
+    }
+    assert!(floats.goal_frame().is_none() && bytes.goal_frame_f32().is_none());
+    // Metric depth against ray casts: the newest frame and the goal frame.
+    let scene = floats.inner().scene().unwrap();
+    let newest = &vector(&steps[2].1, "pixels")[4 * hw * (stack - 1)..];
+    let (surface, background) = check_metric_depth(newest, scene, &view, s);
+    assert!(
+        surface > hw / 4 && background > 20,
+        "{surface} {background}"
+    );
+    let goal_scene = goal_view(scene, floats.inner().episode().unwrap()).unwrap();
+    let (surface, _) = check_metric_depth(vector(&steps[2].1, "goal"), &goal_scene, &view, s);
+    assert!(surface > hw / 4, "{surface}");
+    // Finer than the code: depths that share one code differ by more than a millimetre.
+    let depths = &newest[3 * hw..];
+    let mut by_code = std::collections::HashMap::<u8, (f32, f32)>::new();
+    for &z in depths.iter().filter(|z| **z > 0.0) {
+        let e = by_code.entry(f32_cfg.depth_code(z)).or_insert((z, z));
+        *e = (e.0.min(z), e.1.max(z));
+    }
+    let spread = by_code.values().map(|(a, b)| b - a).fold(0.0, f32::max);
+    assert!(spread > 1e-3, "{spread}");
+}
+
+/// The vector env's f32 observations equal those of single f32 pixel envs.
+#[test]
+fn an_f32_pixel_vector_env_equals_single_f32_pixel_envs() {
+    use origami_core::env::{SyncVecEnv, VecEnv};
+    use origami_sim::pixels::PixelVecEnv;
+    let cfg = EnvConfig::new(Task::KnifeB);
+    let pixels = PixelConfig {
+        dtype: PixelDtype::F32,
+        frame_stack: 2,
+        ..PixelConfig::default()
+    };
+    let mut batched = match PixelVecEnv::new(cfg.clone(), pixels, 2) {
+        Ok(v) => v,
+        Err(e) if is_no_adapter(&e) && std::env::var_os("ORIGAMI_REQUIRE_GPU").is_none() => {
+            eprintln!("skipping the pixels test: {e}");
+            return;
+        }
+        Err(e) => panic!("cannot create the pixel vector env: {e}"),
+    };
+    let singles = (0..2)
+        .map(|_| PixelEnv::new(cfg.clone(), pixels).unwrap())
+        .collect();
+    let mut one_by_one = SyncVecEnv::new(singles).unwrap();
+    assert_eq!(batched.observation_space(), one_by_one.observation_space());
+    let r = batched.reset(Some(7)).unwrap();
+    assert_eq!(r, one_by_one.reset(Some(7)).unwrap());
+    batched.observation_space().check(&r.obs[0]).unwrap();
+    for t in 0..2 {
+        let a: Vec<f32> = (0..6).map(|k| ((t * 6 + k) as f32 * 0.41).cos()).collect();
+        assert_eq!(
+            batched.step(&a).unwrap(),
+            one_by_one.step(&a).unwrap(),
+            "step {t}"
+        );
+    }
 }

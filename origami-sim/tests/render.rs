@@ -686,6 +686,95 @@ fn compounds_and_triangle_meshes_draw_like_their_primitives() {
     assert!(none.is_empty());
 }
 
+/// Every reset (and goal view) builds a new scene whose colliders are new shapes of the same
+/// geometry: their meshes are uploaded once, the renderer's mesh count stays put, and the
+/// cache keeps none of the dropped shapes alive.
+#[test]
+fn fresh_scenes_of_the_same_shapes_upload_their_meshes_once() {
+    let (w, h) = (48, 36);
+    let Some(mut r) = renderer(RenderConfig::new(w, h)) else {
+        return;
+    };
+    let hull: Vec<Vec3> = [
+        [0.03, 0.0, 0.0],
+        [-0.02, 0.025, 0.0],
+        [-0.02, -0.025, 0.01],
+        [0.0, 0.0, 0.05],
+        [0.01, 0.01, -0.02],
+        [-0.015, 0.0, 0.03],
+    ]
+    .map(Vec3::from)
+    .to_vec();
+    let (verts, tris) =
+        rapier3d::parry::shape::Cuboid::new(Vec3::new(0.02, 0.03, 0.01)).to_trimesh();
+    let scene = |hull: &[Vec3]| {
+        let mut set = ColliderSet::new();
+        set.insert(
+            ColliderBuilder::convex_hull(hull)
+                .unwrap()
+                .position(Pose::from_translation(Vec3::new(-0.04, 0.0, 0.0)))
+                .build(),
+        );
+        set.insert(
+            ColliderBuilder::trimesh(verts.clone(), tris.clone())
+                .unwrap()
+                .position(Pose::from_translation(Vec3::new(0.05, 0.0, 0.0)))
+                .build(),
+        );
+        set
+    };
+    let cam = camera(w, h, Vec3::new(0.0, -0.15, 0.08), Vec3::ZERO);
+    let mut drawer = ColliderDrawer::new();
+    let built_in = r.num_meshes();
+    let mut first: Option<RgbdFrame> = None;
+    let mut dropped = Vec::new();
+    for reset in 0..200 {
+        let set = scene(&hull);
+        let mut inst = Vec::new();
+        drawer
+            .instances(&mut r, &set, |_, _| Some([0.7, 0.5, 0.3]), &mut inst)
+            .unwrap();
+        let f = r.render(&frame(cam, &inst)).unwrap();
+        match &first {
+            None => first = Some(f),
+            Some(f0) => assert!(*f0 == f, "reset {reset} draws another picture"),
+        }
+        assert_eq!(r.num_meshes(), built_in + 2, "reset {reset}");
+        dropped.extend(
+            set.iter()
+                .map(|(_, c)| std::sync::Arc::downgrade(&c.shared_shape().0)),
+        );
+    }
+    let seen = first.unwrap().depth_m.iter().filter(|z| **z > 0.0).count();
+    assert!(seen > 100, "{seen} pixels see the shapes");
+    assert_eq!(drawer.num_cached_meshes(), 2);
+    assert!(
+        dropped.iter().all(|s| s.strong_count() == 0),
+        "the mesh cache keeps dropped shapes alive"
+    );
+    assert!(
+        drawer.num_tracked_shapes() < 100,
+        "{}",
+        drawer.num_tracked_shapes()
+    );
+    // A hull of other points is another mesh.
+    let mut other = hull.clone();
+    other[3].z = 0.06;
+    let mut inst = Vec::new();
+    drawer
+        .instances(
+            &mut r,
+            &scene(&other),
+            |_, _| Some([0.7, 0.5, 0.3]),
+            &mut inst,
+        )
+        .unwrap();
+    assert_eq!(
+        (drawer.num_cached_meshes(), r.num_meshes()),
+        (3, built_in + 3)
+    );
+}
+
 /// A camera of `w` x `h` pixels at `eye` looking at `target`.
 fn camera(w: u32, h: u32, eye: Vec3, target: Vec3) -> Camera {
     Camera {

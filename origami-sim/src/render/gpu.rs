@@ -217,6 +217,34 @@ pub(crate) struct Gpu {
     /// Per frame: (start, ghost start, end) in `draws`.
     frame_draws: Vec<(usize, usize, usize)>,
     order: Vec<(Class, u32, u32)>,
+    /// Resource creations made to fail (unit tests only; all false otherwise).
+    faults: Faults,
+}
+
+/// Which resource creations produce an invalid resource: the unit tests' way to inject the
+/// device errors (out of memory, lost allocations) that cannot be provoked on purpose.
+#[derive(Clone, Copy, Debug, Default)]
+struct Faults {
+    targets: bool,
+    instances: bool,
+}
+
+/// Unmaps the readback buffer when dropped: every exit of a batch after `map_async` (a failed
+/// poll, an error logged by the submission, a failed mapping) leaves the buffer unmapped, so
+/// the next batch can copy into it again.
+struct Unmap<'a> {
+    device: &'a wgpu::Device,
+    buffer: &'a wgpu::Buffer,
+}
+
+impl Drop for Unmap<'_> {
+    fn drop(&mut self) {
+        // A map that failed leaves the buffer unmapped, and unmapping it again is a
+        // validation error: caught here, so it is not reported against the next batch.
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        self.buffer.unmap();
+        drop(scope.pop());
+    }
 }
 
 fn device_error(what: &str, e: impl std::fmt::Display) -> OrigamiError {
@@ -345,6 +373,7 @@ impl Gpu {
             draws: Vec::new(),
             frame_draws: Vec::new(),
             order: Vec::new(),
+            faults: Faults::default(),
         };
         gpu.check_errors("creating pipelines")?;
         Ok(gpu)
@@ -352,6 +381,24 @@ impl Gpu {
 
     pub(crate) fn num_meshes(&self) -> usize {
         self.meshes.len()
+    }
+
+    /// Runs `make` (resource creation) inside error scopes and fails with the first error it
+    /// caused: a resource that failed to be created is invalid, and a caller must not keep it
+    /// (the uncaptured-error log would report it only after the resource was in use).
+    fn scoped<T>(&self, what: &str, make: impl FnOnce() -> T) -> Result<T> {
+        let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let internal = self.device.push_error_scope(wgpu::ErrorFilter::Internal);
+        let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let value = make();
+        // Scopes pop in reverse order of their pushes; native futures are ready at once.
+        let validation = block_on(validation.pop());
+        let internal = block_on(internal.pop());
+        let oom = block_on(oom.pop());
+        match validation.or(internal).or(oom) {
+            Some(e) => Err(device_error(what, e)),
+            None => Ok(value),
+        }
     }
 
     fn check_errors(&self, what: &str) -> Result<()> {
@@ -381,23 +428,28 @@ impl Gpu {
                 normal: *n,
             })
             .collect();
-        let vb = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("mesh vertices"),
-            size: std::mem::size_of_val(vertices.as_slice()) as u64,
-            usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        self.queue
-            .write_buffer(&vb, 0, bytemuck::cast_slice(&vertices));
-        // Index buffers must be a multiple of 4 bytes long: u32 indices always are.
-        let ib = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("mesh indices"),
-            size: 4 * mesh.indices.len() as u64,
-            usage: wgpu::BufferUsages::INDEX | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        self.queue
-            .write_buffer(&ib, 0, bytemuck::cast_slice(&mesh.indices));
+        // Only a mesh whose buffers were created is kept: an invalid one would fail every
+        // batch that draws it.
+        let (vb, ib) = self.scoped("uploading a mesh", || {
+            let vb = self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("mesh vertices"),
+                size: std::mem::size_of_val(vertices.as_slice()) as u64,
+                usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            self.queue
+                .write_buffer(&vb, 0, bytemuck::cast_slice(&vertices));
+            // Index buffers must be a multiple of 4 bytes long: u32 indices always are.
+            let ib = self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("mesh indices"),
+                size: 4 * mesh.indices.len() as u64,
+                usage: wgpu::BufferUsages::INDEX | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            self.queue
+                .write_buffer(&ib, 0, bytemuck::cast_slice(&mesh.indices));
+            (vb, ib)
+        })?;
         self.meshes.push(GpuMesh {
             vertices: vb,
             indices: ib,
@@ -410,7 +462,6 @@ impl Gpu {
             geometry: id,
             shape: [0.0; 4],
         });
-        self.check_errors("uploading a mesh")?;
         Ok(MeshId(id))
     }
 
@@ -432,10 +483,22 @@ impl Gpu {
         Ok(MeshId(id))
     }
 
-    fn ensure_targets(&mut self, cfg: &RenderConfig, frames: u32) {
+    /// Makes the targets hold `frames` frames. On failure no targets are kept (the old ones
+    /// were too small and their memory may be what the new ones lacked), so the next batch
+    /// tries afresh instead of drawing into invalid textures.
+    fn ensure_targets(&mut self, cfg: &RenderConfig, frames: u32) -> Result<()> {
         if self.targets.as_ref().is_some_and(|t| t.frames >= frames) {
-            return;
+            return Ok(());
         }
+        self.targets = None;
+        let targets = self.scoped("creating the render targets", || {
+            self.make_targets(cfg, frames)
+        })?;
+        self.targets = Some(targets);
+        Ok(())
+    }
+
+    fn make_targets(&self, cfg: &RenderConfig, frames: u32) -> Targets {
         // Grow to the full capacity at once so that a second size never reallocates.
         let frames = self.capacity.max(frames);
         let size = wgpu::Extent3d {
@@ -455,7 +518,12 @@ impl Gpu {
                 view_formats: &[],
             })
         };
-        let attach_copy = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
+        let attach_copy = if self.faults.targets {
+            // No usage at all: creation fails validation.
+            wgpu::TextureUsages::empty()
+        } else {
+            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC
+        };
         let colour = texture("colour layers", COLOUR_FORMAT, attach_copy, size);
         let depth_bits = texture("depth layers", DEPTH_BITS_FORMAT, attach_copy, size);
         let zbuffer = texture(
@@ -488,7 +556,7 @@ impl Gpu {
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        self.targets = Some(Targets {
+        Targets {
             frames,
             colour_layers: layers(&colour),
             colour,
@@ -498,7 +566,7 @@ impl Gpu {
             readback,
             row_bytes,
             depth_offset: part,
-        });
+        }
     }
 
     /// Fills the uniform bytes, the instance data and the draw list of a chunk.
@@ -581,23 +649,35 @@ impl Gpu {
         out: &mut [RgbdFrame],
     ) -> Result<()> {
         let n = specs.len() as u32;
-        self.ensure_targets(cfg, n);
+        self.ensure_targets(cfg, n)?;
         self.prepare(cfg, specs);
         self.queue
             .write_buffer(&self.uniforms, 0, &self.uniform_bytes);
         let inst_bytes: &[u8] = bytemuck::cast_slice(&self.instance_data);
         if inst_bytes.len() as u64 > self.instances.size() {
-            self.instances = self.device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("instances"),
-                size: (inst_bytes.len() as u64).next_power_of_two(),
-                usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            });
+            let usage = if self.faults.instances {
+                // Vertex use of a mappable buffer needs a feature the device lacks: invalid.
+                wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::MAP_READ
+            } else {
+                wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST
+            };
+            // Swapped in only once created: on failure the old (valid, smaller) buffer stays
+            // and the next batch tries to grow it again.
+            self.instances = self.scoped("growing the instance buffer", || {
+                self.device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("instances"),
+                    size: (inst_bytes.len() as u64).next_power_of_two(),
+                    usage,
+                    mapped_at_creation: false,
+                })
+            })?;
         }
         if !inst_bytes.is_empty() {
             self.queue.write_buffer(&self.instances, 0, inst_bytes);
         }
-        let t = self.targets.as_ref().expect("targets were just ensured");
+        let Some(t) = self.targets.as_ref() else {
+            return Err(device_error("rendering", "no render targets"));
+        };
         let mut encoder = self
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
@@ -698,6 +778,10 @@ impl Gpu {
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
         });
+        let _unmap = Unmap {
+            device: &self.device,
+            buffer: &t.readback,
+        };
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| device_error("waiting for the frames", e))?;
@@ -734,7 +818,7 @@ impl Gpu {
                 out.iter_mut().enumerate().for_each(unpack);
             }
         }
-        t.readback.unmap();
+        // `_unmap` unmaps here, after the mapped views above were dropped.
         Ok(())
     }
 }
@@ -905,7 +989,133 @@ fn make_pipeline(
 
 #[cfg(test)]
 mod tests {
+    use super::super::{Camera, Instance, Pose, is_no_adapter};
     use super::*;
+
+    /// A device, or None (the test returns) where there is no adapter and
+    /// ORIGAMI_REQUIRE_GPU is unset.
+    fn gpu(cfg: &RenderConfig) -> Option<Gpu> {
+        match Gpu::new(cfg) {
+            Ok(g) => Some(g),
+            Err(e) if is_no_adapter(&e) && std::env::var_os("ORIGAMI_REQUIRE_GPU").is_none() => {
+                eprintln!("skipping the device test: {e}");
+                None
+            }
+            Err(e) => panic!("cannot open the render device: {e}"),
+        }
+    }
+
+    /// `n` cubes in a row in front of a camera at the origin looking along +z.
+    fn scene(g: &mut Gpu, cfg: &RenderConfig, n: usize) -> (Camera, Vec<Instance>) {
+        let cube = g.add_mesh(&MeshData::cuboid([1.0; 3]).unwrap()).unwrap();
+        let k = Intrinsics {
+            width: cfg.width,
+            height: cfg.height,
+            fx: 30.0,
+            fy: 30.0,
+            cx: (cfg.width as f64 - 1.0) / 2.0,
+            cy: (cfg.height as f64 - 1.0) / 2.0,
+            depth_scale: 0.001,
+        };
+        let instances = (0..n)
+            .map(|i| Instance {
+                mesh: cube,
+                world_from_mesh: Pose::from_translation(Vec3::new(
+                    (i as f32 / n as f32 - 0.5) * 0.8,
+                    0.0,
+                    0.6 + 0.001 * i as f32,
+                )),
+                // Side by side, touching: every cube covers pixels.
+                scale: [0.4 / n as f32, 0.1, 0.01],
+                colour: [0.8, 0.5, 0.2],
+            })
+            .collect();
+        let camera = Camera {
+            intrinsics: k,
+            world_from_camera: Pose::IDENTITY,
+        };
+        (camera, instances)
+    }
+
+    fn draw(
+        g: &mut Gpu,
+        cfg: &RenderConfig,
+        camera: Camera,
+        inst: &[Instance],
+    ) -> Result<RgbdFrame> {
+        let spec = FrameSpec {
+            camera,
+            instances: inst,
+            ghosts: &[],
+        };
+        let mut out = vec![RgbdFrame::default()];
+        g.render_chunk(cfg, &[spec], &mut out)?;
+        Ok(out.pop().unwrap())
+    }
+
+    /// An error reported by a submission after its readback was mapped fails that batch
+    /// only: the buffer is unmapped again, so the next batch copies into it as before.
+    #[test]
+    fn a_batch_failing_after_its_readback_was_mapped_leaves_the_device_usable() {
+        let cfg = RenderConfig::new(32, 24);
+        let Some(mut g) = gpu(&cfg) else {
+            return;
+        };
+        let (camera, inst) = scene(&mut g, &cfg, 4);
+        let good = draw(&mut g, &cfg, camera, &inst).unwrap();
+        assert!(good.depth_m.iter().filter(|&&z| z > 0.0).count() > 100);
+        // What the uncaptured-error handler does when the device reports an error.
+        g.errors
+            .lock()
+            .unwrap()
+            .push("injected device error".into());
+        let e = draw(&mut g, &cfg, camera, &inst).unwrap_err().to_string();
+        assert!(e.contains("injected device error"), "{e}");
+        for _ in 0..2 {
+            assert_eq!(draw(&mut g, &cfg, camera, &inst).unwrap(), good);
+        }
+    }
+
+    /// Render targets whose creation failed are not kept: the next batch makes them afresh.
+    #[test]
+    fn failed_target_creation_is_retried_by_the_next_batch() {
+        let cfg = RenderConfig::new(32, 24);
+        let (Some(mut g), Some(mut reference)) = (gpu(&cfg), gpu(&cfg)) else {
+            return;
+        };
+        let (camera, inst) = scene(&mut g, &cfg, 4);
+        let _ = scene(&mut reference, &cfg, 4);
+        let want = draw(&mut reference, &cfg, camera, &inst).unwrap();
+        assert!(want.depth_m.iter().filter(|&&z| z > 0.0).count() > 100);
+        g.faults.targets = true;
+        let e = draw(&mut g, &cfg, camera, &inst).unwrap_err().to_string();
+        assert!(e.contains("render targets"), "{e}");
+        g.faults.targets = false;
+        assert_eq!(draw(&mut g, &cfg, camera, &inst).unwrap(), want);
+    }
+
+    /// An instance buffer whose growth failed is not swapped in: the old one stays and the
+    /// next batch grows it again.
+    #[test]
+    fn failed_instance_buffer_growth_is_retried_by_the_next_batch() {
+        let cfg = RenderConfig::new(32, 24);
+        let (Some(mut g), Some(mut reference)) = (gpu(&cfg), gpu(&cfg)) else {
+            return;
+        };
+        // More instances than the first buffer holds (64).
+        let (camera, inst) = scene(&mut g, &cfg, 100);
+        let _ = scene(&mut reference, &cfg, 100);
+        let want = draw(&mut reference, &cfg, camera, &inst).unwrap();
+        assert!(want.depth_m.iter().filter(|&&z| z > 0.0).count() > 100);
+        // A frame that fits the first buffer draws, with and without the fault.
+        g.faults.instances = true;
+        let few = draw(&mut g, &cfg, camera, &inst[..10]).unwrap();
+        let e = draw(&mut g, &cfg, camera, &inst).unwrap_err().to_string();
+        assert!(e.contains("instance buffer"), "{e}");
+        g.faults.instances = false;
+        assert_eq!(draw(&mut g, &cfg, camera, &inst).unwrap(), want);
+        assert_eq!(draw(&mut g, &cfg, camera, &inst[..10]).unwrap(), few);
+    }
 
     /// The projection sends a camera point to the window position of its pinhole pixel
     /// centre (independent check against `Intrinsics::project`).

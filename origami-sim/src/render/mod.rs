@@ -330,6 +330,12 @@ impl Renderer {
         self.unit.cones[(n - MIN_SEGMENTS) as usize]
     }
 
+    /// Number of meshes on the device, the built-in primitives and analytic shapes included;
+    /// each stays there until the renderer is dropped.
+    pub fn num_meshes(&self) -> usize {
+        self.gpu.num_meshes()
+    }
+
     /// Uploads a mesh once; instances refer to it by the returned id.
     pub fn add_mesh(&mut self, mesh: &MeshData) -> Result<MeshId> {
         self.gpu.add_mesh(mesh)

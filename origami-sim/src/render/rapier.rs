@@ -5,15 +5,49 @@ use super::{Instance, MeshData, MeshId, Pose, Renderer};
 use origami_core::error::{OrigamiError, Result};
 use rapier3d::geometry::{Collider, ColliderHandle, ColliderSet, SharedShape, TypedShape};
 use rapier3d::glamx::{Quat, Vec3};
+use rapier3d::parry::shape::Shape;
 use std::collections::HashMap;
-use std::sync::Arc;
+use std::sync::{Arc, Weak};
 
-/// Makes instances of colliders; remembers the meshes of triangle meshes, convex polyhedra
-/// and height fields (keyed by the shape's allocation, which the cache keeps alive so the key
-/// cannot be reused by another shape).
+/// A mesh's exact content (f32 bits), the key under which it is uploaded once.
+#[derive(PartialEq, Eq, Hash)]
+struct MeshKey {
+    positions: Vec<[u32; 3]>,
+    normals: Vec<[u32; 3]>,
+    indices: Vec<u32>,
+    two_sided: bool,
+}
+
+impl MeshKey {
+    fn of(m: &MeshData) -> Self {
+        let bits = |v: &Vec<[f32; 3]>| v.iter().map(|p| p.map(f32::to_bits)).collect();
+        Self {
+            positions: bits(&m.positions),
+            normals: bits(&m.normals),
+            indices: m.indices.clone(),
+            two_sided: m.two_sided,
+        }
+    }
+}
+
+/// Makes instances of colliders; uploads the meshes of triangle meshes, convex polyhedra,
+/// height fields and triangles once per distinct content.
+///
+/// Why by content: every reset (and every goal view) builds a new scene whose colliders are
+/// new shapes of the same geometry; a cache keyed by shape would upload each of them again
+/// and never free any. Shapes already seen are also remembered by allocation, through weak
+/// references (not keeping dropped shapes alive), so a shape drawn every frame skips
+/// rebuilding its mesh.
 #[derive(Default)]
 pub struct ColliderDrawer {
-    meshes: HashMap<usize, (SharedShape, MeshId)>,
+    /// Uploaded meshes by content.
+    by_content: HashMap<MeshKey, MeshId>,
+    /// Shapes seen, by the address of their allocation. The weak reference keeps the
+    /// allocation (not the shape) alive, so no other shape can take the address while the
+    /// entry exists; entries of dropped shapes are pruned once they are half the map.
+    by_shape: HashMap<usize, (Weak<dyn Shape>, MeshId)>,
+    /// Size of `by_shape` that triggers the next pruning.
+    prune_at: usize,
 }
 
 impl ColliderDrawer {
@@ -22,9 +56,16 @@ impl ColliderDrawer {
         Self::default()
     }
 
-    /// Number of cached shape meshes.
+    /// Number of distinct meshes this drawer uploaded (each stays on the device until the
+    /// renderer is dropped).
     pub fn num_cached_meshes(&self) -> usize {
-        self.meshes.len()
+        self.by_content.len()
+    }
+
+    /// Number of shapes remembered by allocation (live ones and not yet pruned dropped ones).
+    #[doc(hidden)]
+    pub fn num_tracked_shapes(&self) -> usize {
+        self.by_shape.len()
     }
 
     /// Appends to `out` the instances of every enabled collider that `colour_of` gives a
@@ -70,11 +111,27 @@ impl ColliderDrawer {
         make: impl FnOnce() -> Result<MeshData>,
     ) -> Result<MeshId> {
         let key = Arc::as_ptr(&shape.0) as *const u8 as usize;
-        if let Some((_, id)) = self.meshes.get(&key) {
+        if let Some((seen, id)) = self.by_shape.get(&key)
+            && seen.strong_count() > 0
+        {
             return Ok(*id);
         }
-        let id = renderer.add_mesh(&make()?)?;
-        self.meshes.insert(key, (shape.clone(), id));
+        let mesh = make()?;
+        let content = MeshKey::of(&mesh);
+        let id = match self.by_content.get(&content) {
+            Some(&id) => id,
+            None => {
+                let id = renderer.add_mesh(&mesh)?;
+                self.by_content.insert(content, id);
+                id
+            }
+        };
+        self.by_shape.insert(key, (Arc::downgrade(&shape.0), id));
+        if self.by_shape.len() > self.prune_at {
+            self.by_shape.retain(|_, (seen, _)| seen.strong_count() > 0);
+            // Amortised: a pruning at most every (live shapes + 64) new shapes.
+            self.prune_at = 2 * self.by_shape.len() + 64;
+        }
         Ok(id)
     }
 
