@@ -618,14 +618,22 @@ fn lock_run_dir(run_dir: &Path) -> Result<Option<std::fs::File>> {
     let Ok(dir) = std::fs::File::open(run_dir) else {
         return Ok(None);
     };
-    match dir.try_lock() {
-        Ok(()) => Ok(Some(dir)),
-        Err(std::fs::TryLockError::WouldBlock) => Err(OrigamiError::invalid(format!(
-            "{}: another process is training in this run directory (wait for it to end, or stop it)",
-            run_dir.display()
-        ))),
-        Err(std::fs::TryLockError::Error(_)) => Ok(None),
+    // A child process forked by another thread (git, a test's binary) holds a copy of every
+    // open file until its exec, the lock of a run that just ended included: a few tries
+    // outlast that, while a run that trains holds the lock for good.
+    for _ in 0..60 {
+        match dir.try_lock() {
+            Ok(()) => return Ok(Some(dir)),
+            Err(std::fs::TryLockError::WouldBlock) => {
+                std::thread::sleep(std::time::Duration::from_millis(50));
+            }
+            Err(std::fs::TryLockError::Error(_)) => return Ok(None),
+        }
     }
+    Err(OrigamiError::invalid(format!(
+        "{}: another process is training in this run directory (wait for it to end, or stop it)",
+        run_dir.display()
+    )))
 }
 
 fn write_run_json(
