@@ -1,6 +1,9 @@
 //! The `origami` and `perf` command lines, run as a user would (through CARGO_BIN_EXE_*), on
 //! files the generator writes.
 
+mod common;
+
+use common::run_within;
 use std::path::Path;
 use std::process::{Command, Output};
 
@@ -470,4 +473,75 @@ fn discover_writes_the_figures_and_a_bad_intrinsics_file_writes_nothing() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("bad_k.json"), "{err}");
     assert!(!model2.exists() && !d.join("figs2").exists());
+}
+
+#[test]
+fn demo_and_discover_refuse_a_bad_output_path_or_thread_count_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let bin = env!("CARGO_BIN_EXE_origami");
+    // 100000 seeds take hours: a scores file that cannot be written is refused first.
+    let missing = dir.path().join("no-such-folder").join("s.json");
+    let out = run_within(
+        bin,
+        &[
+            "demo",
+            "--seeds",
+            "100000",
+            "--json",
+            missing.to_str().unwrap(),
+        ],
+        120,
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("s.json"), "{err}");
+
+    // One thread too many for the limit: refused by name, with the limit, for both commands.
+    generate(dir.path(), "ruler");
+    let model = dir.path().join("model.json");
+    let demo = dir.path().join("demo.npz");
+    for args in [
+        vec![
+            "demo",
+            "--seeds",
+            "1",
+            "--n",
+            "32",
+            "--t",
+            "40",
+            "--threads",
+            "1025",
+        ],
+        vec![
+            "discover",
+            demo.to_str().unwrap(),
+            "--out",
+            model.to_str().unwrap(),
+            "--threads",
+            "1025",
+        ],
+    ] {
+        let out = run_within(bin, &args, 120);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains("--threads") && err.contains("1024"),
+            "{args:?}: {err}"
+        );
+    }
+    assert!(!model.exists());
+    // The limit itself is taken.
+    let out = origami(&[
+        "discover",
+        demo.to_str().unwrap(),
+        "--out",
+        model.to_str().unwrap(),
+        "--threads",
+        "1024",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }

@@ -220,3 +220,40 @@ fn bad_input_exits_2_and_writes_nothing() {
     assert!(String::from_utf8_lossy(&r.stderr).contains("scene.json"));
     assert!(!out.exists());
 }
+
+#[test]
+fn a_shorter_raw_recording_over_a_longer_one_still_lifts() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("rec");
+    let o = out.to_str().unwrap();
+    let rec = env!("CARGO_BIN_EXE_record_demo");
+    let record = |t: &str| {
+        let r = run(
+            rec,
+            &[
+                "--task", "ruler", "--seed", "2", "--out", o, "--raw", "--t", t, "--n", "128",
+                "--m", "3",
+            ],
+        );
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    };
+    record("40");
+    std::fs::write(out.join("depth").join("notes.txt"), "mine").unwrap();
+    record("30");
+    let mut pngs: Vec<String> = std::fs::read_dir(out.join("depth"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".png"))
+        .collect();
+    pngs.sort();
+    let want: Vec<String> = (0..30).map(|t| format!("{t:06}.png")).collect();
+    assert_eq!(pngs, want);
+    assert_eq!(
+        std::fs::read_to_string(out.join("depth").join("notes.txt")).unwrap(),
+        "mine"
+    );
+    // The 30 depth frames fit the new 2D tracks: lift takes them.
+    let lifted =
+        origami_core::npz::read_tracks(&lift(env!("CARGO_BIN_EXE_origami"), &out)).unwrap();
+    assert_eq!(lifted.num_frames(), 30);
+}

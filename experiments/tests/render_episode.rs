@@ -213,3 +213,80 @@ fn a_link_obs_checkpoint_drives_the_episode_on_its_own_observation() {
         serde_json::from_slice(&std::fs::read(out.join("episode.json")).unwrap()).unwrap();
     assert_eq!(summary["obs"], "gt");
 }
+
+#[test]
+fn a_shorter_episode_drawn_over_a_longer_one_leaves_only_its_own_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("ep");
+    let o = out.to_str().unwrap();
+    let episode = |steps: &str| {
+        render_episode(&[
+            "--task",
+            "ruler",
+            "--policy",
+            "scripted",
+            "--out",
+            o,
+            "--size",
+            "32",
+            "--max-steps",
+            steps,
+        ])
+    };
+    let r = episode("6");
+    if no_adapter(&r) {
+        return;
+    }
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    // The user's own files in the folder, one of them named like a frame but not one.
+    std::fs::write(out.join("notes.txt"), "mine").unwrap();
+    std::fs::write(out.join("frame_12.png"), "mine").unwrap();
+    let r = episode("2");
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let mut names: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(
+        names,
+        [
+            "episode.gif",
+            "episode.json",
+            "frame_0000.png",
+            "frame_0001.png",
+            "frame_0002.png",
+            "frame_12.png",
+            "goal.png",
+            "notes.txt"
+        ]
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("frame_12.png")).unwrap(),
+        "mine"
+    );
+}
+
+#[test]
+fn an_output_path_that_is_a_file_is_refused_before_the_episode_is_drawn() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("afile");
+    std::fs::write(&file, "mine").unwrap();
+    let r = render_episode(&[
+        "--task",
+        "ruler",
+        "--policy",
+        "scripted",
+        "--out",
+        file.to_str().unwrap(),
+        "--size",
+        "32",
+    ]);
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("afile") && stderr.contains("is a file"),
+        "{stderr}"
+    );
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "mine");
+}

@@ -2,6 +2,9 @@
 //! networks, a few thousand steps): the files of the run directory, the summary's keys, a
 //! resumed run that ends where asked, and the evaluation of the saved policy.
 
+mod common;
+
+use common::run_within;
 use std::path::Path;
 use std::process::{Command, Output};
 
@@ -303,4 +306,135 @@ fn a_resumed_run_keeps_its_observation_mode() {
     let run_json = json(&run_dir.join("run.json"));
     assert_eq!(run_json["extra"]["obs"], "gt");
     assert_ne!(run_json["git_revision"], "unknown");
+}
+
+#[test]
+fn a_resumed_knife_run_keeps_its_knife_and_its_directory() {
+    let (dir, cfg) = small_config();
+    let run_dir = dir.path().join("knife");
+    let (c, r) = (cfg.to_str().unwrap(), run_dir.to_str().unwrap());
+    let bin = env!("CARGO_BIN_EXE_knife_sac");
+    run(
+        bin,
+        &[
+            "--knife", "b", "--obs", "gt", "--steps", "600", "--config", c, "--out", r,
+        ],
+    );
+    // Without --knife the run goes on with its own knife-b (it was rebuilt as knife-a, whose
+    // episodes differ, and refused as "not deterministic").
+    run(bin, &["--steps", "900", "--resume", r]);
+    let s = json(&run_dir.join("summary.json"));
+    assert_eq!((&s["task"], &s["steps"]), (&"knife-b".into(), &900.into()));
+    run(bin, &["--knife", "b", "--steps", "1000", "--resume", r]);
+
+    let refused = |bin: &str, args: &[&str], want: &str| {
+        let out = Command::new(bin).args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+    };
+    refused(
+        bin,
+        &["--knife", "c", "--steps", "1200", "--resume", r],
+        &format!("--knife c cannot resume {r}: that run is knife-b"),
+    );
+    refused(
+        env!("CARGO_BIN_EXE_ruler_sac"),
+        &["--steps", "1200", "--resume", r],
+        "resume it with knife_sac",
+    );
+    // --out beside --resume would be ignored: the run trains in its own directory.
+    let other = dir.path().join("other");
+    refused(
+        bin,
+        &[
+            "--steps",
+            "1200",
+            "--resume",
+            r,
+            "--out",
+            other.to_str().unwrap(),
+        ],
+        "leave out --out",
+    );
+    assert!(!other.exists());
+    assert_eq!(json(&run_dir.join("summary.json"))["steps"], 1000);
+}
+
+#[test]
+fn output_paths_and_a_keypoint_run_with_hindsight_goals_are_refused_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("afile");
+    std::fs::write(&file, "mine").unwrap();
+    let f = file.to_str().unwrap();
+    let ruler = env!("CARGO_BIN_EXE_ruler_sac");
+    let out = run_within(ruler, &["--obs", "gt", "--out", f], 120);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("afile") && err.contains("is a file"), "{err}");
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "mine");
+
+    // The keypoint observation has no goal displacement to relabel, and ruler_sac's
+    // defaults ask for 4 hindsight goals per step: refused with the setting to change, and
+    // nothing written.
+    let run_dir = dir.path().join("kp");
+    let out = run_within(
+        ruler,
+        &["--obs", "keypoints", "--out", run_dir.to_str().unwrap()],
+        300,
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--obs keypoints") && err.contains("her_future_goals = 0"),
+        "{err}"
+    );
+    assert!(!run_dir.exists());
+
+    // 100000 episodes take hours; a trace file that cannot be written is refused first.
+    let missing = dir.path().join("no-such-folder").join("t.csv");
+    let out = run_within(
+        env!("CARGO_BIN_EXE_rollout"),
+        &[
+            "--task",
+            "ruler",
+            "--policy",
+            "random",
+            "--episodes",
+            "100000",
+            "--trace",
+            missing.to_str().unwrap(),
+        ],
+        120,
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("t.csv"), "{err}");
+}
+
+#[test]
+fn an_unknown_observation_mode_lists_the_modes_there_are() {
+    let rollout = env!("CARGO_BIN_EXE_rollout");
+    for (obs, want) in [
+        ("foo", "(known: gt, origami, keypoints)"),
+        ("pixels", "PixelVecEnv"),
+    ] {
+        let out = Command::new(rollout)
+            .args([
+                "--task",
+                "ruler",
+                "--obs",
+                obs,
+                "--policy",
+                "random",
+                "--episodes",
+                "1",
+            ])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{obs}: {err}");
+        assert!(err.contains(want) && err.contains(obs), "{obs}: {err}");
+    }
 }

@@ -1,5 +1,5 @@
 //! `knife_sac --knife a|b|c`: SAC on a utility knife, with the flags of `ruler_sac`
-//! (FORMATS.md §6).
+//! (FORMATS.md §6); `--resume DIR` goes on with the run's own knife.
 
 use clap::{Parser, ValueEnum};
 use experiments::tasks::{ScriptedDemonstrator, knife_defaults, make_env_with};
@@ -24,9 +24,9 @@ enum Knife {
     about = "SAC on a simulated utility knife (ORIGAMI §IV-A)"
 )]
 struct Cli {
-    /// Which knife.
-    #[arg(long, value_enum, default_value_t = Knife::A)]
-    knife: Knife,
+    /// Which knife [default: a; with --resume, the run's own].
+    #[arg(long, value_enum)]
+    knife: Option<Knife>,
     #[command(flatten)]
     train: TrainArgs,
 }
@@ -34,12 +34,17 @@ struct Cli {
 fn main() {
     experiments::process_setup();
     let cli = Cli::parse();
-    let task = match cli.knife {
+    let given = cli.knife.map(|k| match k {
         Knife::A => Task::KnifeA,
         Knife::B => Task::KnifeB,
         Knife::C => Task::KnifeC,
-    };
-    let result = cli.train.obs_mode().and_then(|obs| {
+    });
+    // As typed: `--knife c`, not the task's name `knife-c`.
+    let flag = |t: Task| format!("--knife {}", t.name().trim_start_matches("knife-"));
+    let knives = [Task::KnifeA, Task::KnifeB, Task::KnifeC];
+    let result = cli.train.check_out().and_then(|()| {
+        let task = cli.train.task("knife_sac", &knives, given, flag)?;
+        let obs = cli.train.obs_mode()?;
         let mut expert = ScriptedDemonstrator::new(cli.train.demo_policy()?);
         train_main(
             &cli.train,

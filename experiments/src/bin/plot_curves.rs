@@ -1,5 +1,6 @@
-//! `plot_curves`: learning curves (success rate and return against environment steps, mean and
-//! one standard deviation over seeds per task and observation mode) from run directories.
+//! `plot_curves`: learning curves (success rate and return of the periodic evaluations against
+//! environment steps, mean and one sample standard deviation over seeds per task and observation
+//! mode) from run directories.
 
 use clap::Parser;
 use experiments::train_cli::{exit_code, plot};
@@ -7,7 +8,9 @@ use std::path::PathBuf;
 
 /// Draws learning curves from SAC run directories into a PNG.
 #[derive(Parser)]
-#[command(about = "Learning curves of SAC runs (mean +- 1 s.d. over seeds) as a PNG")]
+#[command(
+    about = "Learning curves of SAC runs (periodic evaluations, mean +- 1 sample s.d. over seeds) as a PNG"
+)]
 struct Args {
     /// Run directories (each with eval.csv and run.json).
     #[arg(required = true)]

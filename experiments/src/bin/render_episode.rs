@@ -1,6 +1,7 @@
 //! `render_episode`: one episode of a simulated task drawn from the scene camera, with the
 //! target configuration as a green ghost: `DIR/frame_NNNN.png` (step 0 = after reset),
-//! `DIR/goal.png` (the scene at the goal), `DIR/episode.gif` and `DIR/episode.json`.
+//! `DIR/goal.png` (the scene at the goal), `DIR/episode.gif` and `DIR/episode.json`; frames
+//! of a longer episode drawn into DIR before are removed.
 //!
 //! `render_episode --task ruler --policy random|scripted|CHECKPOINT --out DIR [--size 256] [--seed S]`;
 //! a checkpoint acts on the observation mode, root displacement, link observation and root
@@ -13,6 +14,7 @@ use origami_core::env::Env;
 use origami_core::image::RgbImage;
 use origami_core::{OrigamiError, Result};
 use origami_sim::env::home_q;
+use origami_sim::perception::recorder::remove_numbered_from;
 use origami_sim::pixels::SceneRenderer;
 use origami_sim::render::{RgbdFrame, write_gif};
 use origami_sim::{Scene, ScriptedPolicy, Task};
@@ -88,6 +90,8 @@ fn run(args: &Args) -> Result<serde_json::Value> {
             args.fps
         )));
     }
+    // Rendering takes seconds to minutes: an output folder that cannot be made fails first.
+    origami_core::fsutil::check_output_dir(&args.out)?;
     let mut policy = policy(args, task)?;
     let saved = match &policy {
         Policy::Sac(p) => Some(p.as_ref()),
@@ -132,8 +136,12 @@ fn run(args: &Args) -> Result<serde_json::Value> {
         obs = s.obs;
     }
     std::fs::create_dir_all(&args.out).map_err(|e| OrigamiError::io(&args.out, e))?;
+    let frame_name = |i: usize| format!("frame_{i:04}.png");
+    // A longer episode drawn into this folder before would otherwise leave its last frames
+    // beside this one's, as if they followed it.
+    remove_numbered_from(&args.out, frames.len(), frame_name)?;
     for (i, f) in frames.iter().enumerate() {
-        f.write_png(&args.out.join(format!("frame_{i:04}.png")))?;
+        f.write_png(&args.out.join(frame_name(i)))?;
     }
     goal.write_png(&args.out.join("goal.png"))?;
     write_gif(&args.out.join("episode.gif"), &frames, args.fps)?;

@@ -174,6 +174,10 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
     if args.episodes == 0 {
         return Err(OrigamiError::invalid("--episodes must be at least 1"));
     }
+    // The trace is written after every episode has run: a path it cannot take fails first.
+    if let Some(path) = &args.trace {
+        origami_core::fsutil::check_output_file(path)?;
+    }
     if args.stochastic
         && matches!(
             args.policy.as_str(),

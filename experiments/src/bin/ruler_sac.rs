@@ -20,13 +20,18 @@ struct Cli {
 fn main() {
     experiments::process_setup();
     let cli = Cli::parse();
-    let result = cli.train.obs_mode().and_then(|obs| {
+    let result = cli.train.check_out().and_then(|()| {
+        // A knife's run given to --resume is refused here, not after it has loaded.
+        let task = cli
+            .train
+            .task("ruler_sac", &[Task::Ruler], None, |t| t.name().to_owned())?;
+        let obs = cli.train.obs_mode()?;
         let mut expert = ScriptedDemonstrator::new(cli.train.demo_policy()?);
         train_main(
             &cli.train,
-            Task::Ruler.name(),
+            task.name(),
             &ruler_defaults(),
-            |opts| make_env_with(Task::Ruler, obs.name(), opts),
+            |opts| make_env_with(task, obs.name(), opts),
             Some(&mut expert),
         )
     });

@@ -50,8 +50,8 @@ pub struct DemoArgs {
     /// Fault rates of the sweep (shares of tracks).
     #[arg(long, value_delimiter = ',', default_value = "0,0.05,0.1,0.2,0.3")]
     pub rates: Vec<f64>,
-    /// Worker threads of discovery (0 = all cores).
-    #[arg(long, default_value_t = 0)]
+    /// Worker threads of discovery (0 = all cores; at most 1024).
+    #[arg(long, default_value_t = 0, value_parser = super::parse_threads)]
     pub threads: usize,
     /// Also write every score as JSON to this file.
     #[arg(long)]
@@ -149,6 +149,10 @@ pub fn run(args: &DemoArgs) -> Result<(), OrigamiError> {
     let kinds = kinds(&args.kind)?;
     if args.seeds == 0 {
         return Err(OrigamiError::invalid("--seeds must be at least 1"));
+    }
+    // The scores are written after every seed has run: a path they cannot take fails first.
+    if let Some(path) = &args.json {
+        fsutil::check_output_file(path)?;
     }
     let rates: Vec<f64> = if args.fault.is_some() {
         args.rates.clone()

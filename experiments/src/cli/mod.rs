@@ -59,8 +59,8 @@ pub enum Command {
         /// Use the paper's literal rules instead of the robust ones.
         #[arg(long)]
         paper_rules: bool,
-        /// Worker threads (0 = all cores).
-        #[arg(long, default_value_t = 0)]
+        /// Worker threads (0 = all cores; at most 1024).
+        #[arg(long, default_value_t = 0, value_parser = parse_threads)]
         threads: usize,
         /// Seed of k-means and RANSAC.
         #[arg(long, default_value_t = 0)]
@@ -135,6 +135,24 @@ pub enum Command {
     },
     /// Generate, discover and score: the paper's Table I over seeds, per kind.
     Demo(demo::DemoArgs),
+}
+
+/// The most worker threads `--threads` takes: each is an OS thread with its own stack, and
+/// a typo such as 100000 would start that many before any work, where no machine this runs
+/// on has a tenth as many cores.
+pub const MAX_THREADS: usize = 1024;
+
+/// Parses `--threads`: a count of worker threads, 0 (all cores) to [`MAX_THREADS`].
+pub fn parse_threads(s: &str) -> Result<usize, String> {
+    let n: usize = s
+        .parse()
+        .map_err(|e| format!("{s:?} is not a count of threads: {e}"))?;
+    if n > MAX_THREADS {
+        return Err(format!(
+            "at most {MAX_THREADS} worker threads (0 = all cores), got {n}"
+        ));
+    }
+    Ok(n)
 }
 
 /// Parses a mechanism kind, listing the valid names on error.

@@ -9,7 +9,7 @@ use clap::{Args, ValueEnum};
 use origami_core::env::Env;
 use origami_core::error::{OrigamiError, Result};
 use origami_rl::{Backend, Demonstrator, EvalResult, RunOptions, SacConfig, Summary};
-use origami_sim::{PlacementKind, TrainingReward};
+use origami_sim::{PlacementKind, Task, TrainingReward};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -278,24 +278,7 @@ impl TrainArgs {
             ..saved.clone()
         };
         if asked != kept {
-            let table = |c: &SacConfig| -> Result<toml::Table> {
-                toml::from_str(&c.to_toml()?)
-                    .map_err(|e| OrigamiError::Numerical(format!("config as TOML: {e}")))
-            };
-            let (asked_t, saved_t) = (table(&asked)?, table(&saved)?);
-            let changed: Vec<String> = asked_t
-                .iter()
-                .filter(|(k, v)| {
-                    saved_t.get(*k) != Some(v)
-                        && !["total_steps", "guide_success"].contains(&k.as_str())
-                })
-                .map(|(k, v)| {
-                    format!(
-                        "{k} = {v} (the run's: {})",
-                        saved_t.get(k).map_or("none".to_owned(), |s| s.to_string())
-                    )
-                })
-                .collect();
+            let changed = asked.differences(&saved, &SacConfig::RESUMABLE_KEYS, "the run's")?;
             return Err(OrigamiError::invalid(format!(
                 "--resume {} keeps the run's config ({}); only --steps and --guide-success change it on resume, not {}",
                 dir.display(),
@@ -529,6 +512,67 @@ impl TrainArgs {
         })
     }
 
+    /// The task of the run, for a binary that trains the tasks `own` (the first its default):
+    /// `given` (its task flag, spelt as typed by `flag`, as `--knife c`), else (with
+    /// `--resume`) the run's own `extra.task`. A resumed run must keep its task, and be one
+    /// of `own`: its checkpoint, replay buffer and determinism check were made on that
+    /// task's environment, and any other fails only after the run has loaded, with a
+    /// message that does not say why.
+    pub fn task(
+        &self,
+        binary: &str,
+        own: &[Task],
+        given: Option<Task>,
+        flag: impl Fn(Task) -> String,
+    ) -> Result<Task> {
+        let Some(run) = self.resumed_run()? else {
+            return given
+                .or_else(|| own.first().copied())
+                .ok_or_else(|| OrigamiError::invalid(format!("{binary} trains no task")));
+        };
+        let saved = run.named("task", Task::parse)?.ok_or_else(|| {
+            OrigamiError::bad_file(
+                &run.path,
+                Some("extra.task"),
+                "the run does not name its task",
+            )
+        })?;
+        if !own.contains(&saved) {
+            let trainer = if saved == Task::Ruler {
+                "ruler_sac"
+            } else {
+                "knife_sac"
+            };
+            return Err(OrigamiError::invalid(format!(
+                "{binary} cannot resume {}: that run is {}, which {binary} does not train; resume it with {trainer}",
+                run.dir.display(),
+                saved.name()
+            )));
+        }
+        match given {
+            Some(g) if g != saved => Err(OrigamiError::invalid(format!(
+                "{} cannot resume {}: that run is {}",
+                flag(g),
+                run.dir.display(),
+                saved.name()
+            ))),
+            _ => Ok(saved),
+        }
+    }
+
+    /// Refuses `--out` beside `--resume` when they name different folders: a resumed run
+    /// goes on in its own directory, and would otherwise ignore `--out` without a word.
+    pub fn check_out(&self) -> Result<()> {
+        match (&self.resume, &self.out) {
+            (Some(dir), Some(out)) if dir != out => Err(OrigamiError::invalid(format!(
+                "--out {} cannot go with --resume {}: a resumed run goes on in its own directory; leave out --out",
+                out.display(),
+                dir.display()
+            ))),
+            _ => Ok(()),
+        }
+    }
+
     fn resumed_run(&self) -> Result<Option<SavedRun>> {
         let Some(dir) = &self.resume else {
             return Ok(None);
@@ -643,11 +687,26 @@ pub fn train_main<E: Env, F: Fn(EnvOptions) -> Result<E>>(
     make_env: F,
     demonstrator: Option<&mut dyn Demonstrator<E>>,
 ) -> Result<Summary> {
+    args.check_out()?;
     let args = &args.with_defaults(defaults);
     let cfg = args.run_config(defaults.sac.clone())?;
     let obs = args.obs_mode()?;
     let dir = args.run_dir(task, obs, cfg.seed);
+    if args.resume.is_none() {
+        // Before the environments are built and the run's first file is written, so that a
+        // plain file in the way is bad input with nothing written.
+        origami_core::fsutil::check_output_dir(&dir)?;
+    }
     let env = args.env_options()?;
+    if cfg.her_future_goals > 0 && make_env(env)?.goal_relabel().is_none() {
+        // The run itself would refuse too, but only after writing its config into the run
+        // directory, and without saying which setting to change.
+        return Err(OrigamiError::invalid(format!(
+            "--obs {} cannot learn from hindsight goals (her_future_goals = {}, from the defaults or --config): its observation does not carry the goal as a displacement to relabel; give a --config FILE.toml with `her_future_goals = 0`",
+            obs.name(),
+            cfg.her_future_goals
+        )));
+    }
     if env.shaping.weight > 0.0 && cfg.her_future_goals > 0 {
         // The potential is the tool's distance to the contact point of the episode's own goal;
         // a hindsight copy keeps those shaping terms under a goal it does not see, so they are

@@ -1,7 +1,8 @@
 //! Learning curves from run directories (`plot_curves`): success rate and return of the
-//! deterministic evaluations against environment steps, mean and one standard deviation over
-//! the seeds of each group (task and observation mode, and any setting the runs given do not
-//! share, so that an ablation's arms are curves of their own), as the paper's Fig. 3.
+//! periodic deterministic evaluations against environment steps, mean and one sample standard
+//! deviation over the seeds of each group (task and observation mode, and any setting the runs
+//! given do not share, so that an ablation's arms are curves of their own), as the paper's
+//! Fig. 3.
 
 use origami_core::error::{OrigamiError, Result};
 use plotters::prelude::*;
@@ -18,16 +19,22 @@ pub struct Curve {
     pub runs: usize,
     /// Environment steps.
     pub steps: Vec<u64>,
-    /// Mean and standard deviation over runs of the success rate, per step.
+    /// Mean and sample standard deviation over runs of the success rate, per step (see
+    /// [`mean_sample_sd`]).
     pub success: Vec<(f64, f64)>,
-    /// Mean and standard deviation over runs of the mean return, per step.
+    /// Mean and sample standard deviation over runs of the mean return, per step.
     pub ret: Vec<(f64, f64)>,
 }
 
 /// One run's evaluations: step -> (success rate, mean return).
 type EvalRows = BTreeMap<u64, (f64, f64)>;
 
-/// Evaluation rows of one run; a final evaluation replaces a periodic one at the same step.
+/// `eval.csv`'s column that tells a run's final evaluation (1) from a periodic one (0).
+const FINAL_COLUMN: usize = 5;
+
+/// The periodic evaluation rows of one run. Its final evaluation (`final` = 1: more episodes,
+/// another seed) is left out: at the run's last step it would stand in for the periodic one
+/// and change the protocol of the curve's last point.
 fn read_eval(dir: &Path) -> Result<EvalRows> {
     let path = dir.join("eval.csv");
     let text = std::fs::read_to_string(&path)
@@ -43,14 +50,27 @@ fn read_eval(dir: &Path) -> Result<EvalRows> {
                     OrigamiError::bad_file(&path, Some(&format!("line {}", i + 1)), "not a number")
                 })
         };
+        let is_final = match f.get(FINAL_COLUMN).map(|s| s.trim()) {
+            Some("0") => false,
+            Some("1") => true,
+            _ => {
+                return Err(OrigamiError::bad_file(
+                    &path,
+                    Some(&format!("line {}", i + 1)),
+                    "the final column is not 0 or 1",
+                ));
+            }
+        };
         let step = parse(0)? as u64;
-        rows.insert(step, (parse(2)?, parse(3)?));
+        if !is_final {
+            rows.insert(step, (parse(2)?, parse(3)?));
+        }
     }
     if rows.is_empty() {
         return Err(OrigamiError::bad_file(
             &path,
             None,
-            "no evaluation rows yet",
+            "no periodic evaluation rows yet",
         ));
     }
     Ok(rows)
@@ -168,11 +188,7 @@ pub fn load_curves(run_dirs: &[PathBuf]) -> Result<Vec<Curve>> {
             let stat = |pick: fn(&(f64, f64)) -> f64| {
                 steps
                     .iter()
-                    .map(|s| {
-                        origami_rl::evaluate::mean_std(
-                            &runs.iter().map(|r| pick(&r[s])).collect::<Vec<_>>(),
-                        )
-                    })
+                    .map(|s| mean_sample_sd(&runs.iter().map(|r| pick(&r[s])).collect::<Vec<_>>()))
                     .collect()
             };
             Ok(Curve {
@@ -184,6 +200,19 @@ pub fn load_curves(run_dirs: &[PathBuf]) -> Result<Vec<Curve>> {
             })
         })
         .collect()
+}
+
+/// Mean and sample standard deviation (divided by n - 1) of `values`, the spread the README's
+/// tables give over seeds; the deviation is 0 for a single value, which has no spread to
+/// estimate (the curve is drawn without a band).
+pub fn mean_sample_sd(values: &[f64]) -> (f64, f64) {
+    let n = values.len();
+    let mean = values.iter().sum::<f64>() / n as f64;
+    if n < 2 {
+        return (mean, 0.0);
+    }
+    let ss: f64 = values.iter().map(|x| (x - mean).powi(2)).sum();
+    (mean, (ss / (n - 1) as f64).sqrt())
 }
 
 fn plot_err(e: impl std::fmt::Display) -> OrigamiError {
@@ -295,12 +324,11 @@ fn draw(curves: &[Curve], path: &Path, size: (u32, u32)) -> Result<()> {
                     color.stroke_width(2),
                 ))
                 .map_err(plot_err)?
-                .label(format!(
-                    "{} ({} seed{})",
-                    c.label,
-                    c.runs,
-                    if c.runs == 1 { "" } else { "s" }
-                ))
+                .label(if c.runs == 1 {
+                    format!("{} (1 seed)", c.label)
+                } else {
+                    format!("{} ({} seeds, ± 1 sample s.d.)", c.label, c.runs)
+                })
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
                 });
@@ -335,6 +363,56 @@ mod tests {
         }
         std::fs::write(dir.join("eval.csv"), csv).unwrap();
         dir
+    }
+
+    #[test]
+    fn curves_are_the_periodic_evaluations_with_the_sample_sd_over_seeds() {
+        let tmp = tempfile::tempdir().unwrap();
+        let (a, b, c) = (
+            run(
+                tmp.path(),
+                "s1",
+                "seed = 1\n",
+                &[(100, 0.2, -5.0), (200, 0.4, -3.0)],
+            ),
+            run(
+                tmp.path(),
+                "s2",
+                "seed = 2\n",
+                &[(100, 0.4, -7.0), (200, 0.6, -1.0)],
+            ),
+            run(
+                tmp.path(),
+                "s3",
+                "seed = 3\n",
+                &[(100, 0.9, -3.0), (200, 0.8, -2.0)],
+            ),
+        );
+        // Each run's final evaluation at its last step, 100 episodes of other seeds: not a
+        // point of the periodic curve.
+        for (dir, ok) in [(&a, 0.0), (&b, 1.0), (&c, 0.5)] {
+            let mut csv = std::fs::read_to_string(dir.join("eval.csv")).unwrap();
+            csv.push_str(&format!("200,100,{ok},-50.0,1.0,1\n"));
+            std::fs::write(dir.join("eval.csv"), csv).unwrap();
+        }
+        let curves = load_curves(&[a, b, c]).unwrap();
+        assert_eq!(curves.len(), 1);
+        let k = &curves[0];
+        assert_eq!((k.runs, k.steps.as_slice()), (3, &[100, 200][..]));
+        // Step 200: success 0.4, 0.6, 0.8 (mean 0.6, squared deviations 0.04 + 0 + 0.04,
+        // over n - 1 = 2: sd 0.2); return -3, -1, -2 (mean -2, sd 1).
+        let (m, sd) = k.success[1];
+        assert!(
+            (m - 0.6).abs() < 1e-12 && (sd - 0.2).abs() < 1e-12,
+            "{m} +- {sd}"
+        );
+        let (m, sd) = k.ret[1];
+        assert!(
+            (m + 2.0).abs() < 1e-12 && (sd - 1.0).abs() < 1e-12,
+            "{m} +- {sd}"
+        );
+        // One seed has no spread to estimate.
+        assert_eq!(mean_sample_sd(&[0.7]), (0.7, 0.0));
     }
 
     #[test]
@@ -394,15 +472,16 @@ mod tests {
         assert_eq!(labels, ["ruler gt n_step=3", "ruler gt n_step=5"]);
         let a = &curves[0];
         assert_eq!((a.runs, a.steps.as_slice()), (2, &[100, 200][..]));
-        // Mean and (population) standard deviation of (0.2, 0.4) and of (-5, -7).
+        // Mean and sample standard deviation of (0.2, 0.4) and of (-5, -7): the deviations
+        // from the mean are +-0.1 and +-1, so the sd is sqrt(2 * 0.1^2 / 1) and sqrt(2).
         let close = |(m, sd): (f64, f64), want: (f64, f64)| {
             assert!(
                 (m - want.0).abs() < 1e-12 && (sd - want.1).abs() < 1e-12,
                 "{m} +- {sd}, want {want:?}"
             );
         };
-        close(a.success[0], (0.3, 0.1));
-        close(a.ret[0], (-6.0, 1.0));
+        close(a.success[0], (0.3, 0.02f64.sqrt()));
+        close(a.ret[0], (-6.0, 2f64.sqrt()));
         assert_eq!((curves[1].runs, curves[1].success[1].0), (1, 1.0));
 
         // Seeds of one arm alone: no setting differs, so the label is the task and observation.

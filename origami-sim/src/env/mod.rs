@@ -42,12 +42,20 @@ pub enum ObsMode {
 
 impl ObsMode {
     /// The mode called `name`. Modes built on the simulated camera (`origami`, `keypoints`)
-    /// come as [`ObservationSource`]s given to [`SimEnv::with_source`].
+    /// come as [`ObservationSource`]s given to [`SimEnv::with_source`]
+    /// ([`crate::perception::make_env`] builds all three by name), so the error names every
+    /// mode a vector environment has, and where `pixels` lives.
     pub fn parse(name: &str) -> Result<Self> {
         match name {
             "gt" => Ok(Self::Gt),
+            "origami" | "keypoints" => Err(OrigamiError::invalid(format!(
+                "observation mode {name:?} is built on the simulated camera, not into the simulator: origami_sim::perception::make_env builds it"
+            ))),
+            "pixels" => Err(OrigamiError::invalid(
+                "observation mode \"pixels\": pixel observations are served by origami-sim's PixelVecEnv (origami_sim::pixels), not by the vector environments of these tools (modes: gt, origami, keypoints)",
+            )),
             other => Err(OrigamiError::invalid(format!(
-                "observation mode {other:?} is not built into the simulator (known: gt)"
+                "unknown observation mode {other:?} (known: gt, origami, keypoints)"
             ))),
         }
     }

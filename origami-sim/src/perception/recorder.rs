@@ -430,12 +430,32 @@ fn build_truth(
 
 /// Writes the raw part of a recording into `dir`: `tracks2d.npz` (FORMATS.md §1 2D tracks)
 /// and `depth/000000.png`, ... (16-bit millimetre PNGs, lexical order = frame order).
+/// Frames of a longer recording left in `depth/` are removed first: `origami lift` reads every
+/// PNG of the folder, and would refuse the new tracks for their frame count.
 pub fn write_raw(dir: &Path, raw: &RawRecording) -> Result<()> {
     let depth_dir = dir.join("depth");
     std::fs::create_dir_all(&depth_dir).map_err(|e| OrigamiError::io(&depth_dir, e))?;
+    let name = |t: usize| format!("{t:06}.png");
+    remove_numbered_from(&depth_dir, raw.depth.len(), name)?;
     origami_core::npz::write_tracks2d(&dir.join("tracks2d.npz"), &raw.tracks2d)?;
     for (t, img) in raw.depth.iter().enumerate() {
-        img.write(&depth_dir.join(format!("{t:06}.png")))?;
+        img.write(&depth_dir.join(name(t)))?;
+    }
+    Ok(())
+}
+
+/// Removes the numbered files `name(from)`, `name(from + 1)`, ... of `dir` up to the first
+/// that does not exist: what an earlier, longer run of a writer of `name(0)`, `name(1)`, ...
+/// left beyond the `from` files a new one writes. Only those exact names are touched, never
+/// another file of the folder.
+pub fn remove_numbered_from(dir: &Path, from: usize, name: impl Fn(usize) -> String) -> Result<()> {
+    for i in from.. {
+        let path = dir.join(name(i));
+        match std::fs::remove_file(&path) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+            Err(e) => return Err(OrigamiError::io(&path, e)),
+        }
     }
     Ok(())
 }
