@@ -4,6 +4,9 @@
 //! Without any graphics adapter a test prints why and returns, unless ORIGAMI_REQUIRE_GPU is
 //! set (scripts/test.sh sets it where lavapipe is installed).
 
+mod common;
+
+use common::{away_from_edges, pixel_ray};
 use origami_core::env::{Env, ImageObs, Observation};
 use origami_sim::perception::{PARKED_ARM_Q, goal_view};
 use origami_sim::pixels::{
@@ -348,16 +351,11 @@ fn check_metric_depth(
     for v in 1..s - 1 {
         for u in 1..s - 1 {
             let centre = truth[v * s + u];
-            let smooth = (v - 1..=v + 1).all(|y| {
-                (u - 1..=u + 1).all(|x| match (truth[y * s + x], centre) {
-                    (Some((a, na, i)), Some((b, nb, j))) => {
-                        i == j && (a - b).abs() < 0.01 && na.dot(nb) > 0.9
-                    }
-                    (None, None) => true,
-                    _ => false,
-                })
-            });
-            if !smooth {
+            if !away_from_edges(
+                |x, y| truth[y as usize * s + x as usize],
+                u as i64,
+                v as i64,
+            ) {
                 continue;
             }
             let got = depth[v * s + u];
@@ -367,14 +365,7 @@ fn check_metric_depth(
                     background += 1;
                 }
                 Some((z, n, _)) => {
-                    let k = &cam.intrinsics;
-                    let dir = (cam.world_from_camera.rotation
-                        * Vec3::new(
-                            ((u as f64 - k.cx) / k.fx) as f32,
-                            ((v as f64 - k.cy) / k.fy) as f32,
-                            1.0,
-                        ))
-                    .normalize();
+                    let dir = pixel_ray(&cam, u as f64, v as f64);
                     if n.dot(dir).abs() < 0.7 {
                         continue;
                     }

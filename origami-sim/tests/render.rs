@@ -4,6 +4,9 @@
 //! Without any graphics adapter a test prints why and returns, unless ORIGAMI_REQUIRE_GPU is
 //! set (scripts/test.sh sets it where lavapipe is installed).
 
+mod common;
+
+use common::{away_from_edges, pixel_ray};
 use origami_core::camera::Intrinsics;
 use origami_core::depth::DepthImage;
 use origami_core::error::OrigamiError;
@@ -161,18 +164,7 @@ fn depth_agrees_with_rapier_ray_casts_away_from_edges() {
     for v in 1..h as i64 - 1 {
         for u in 1..w as i64 - 1 {
             let centre = at(u, v);
-            // Away from edges: all 8 neighbours hit the same face of the same collider
-            // (normals within 25 degrees, so no crease such as a cylinder's rim), or all miss.
-            let smooth = (-1..=1).all(|dv| {
-                (-1..=1).all(|du| match (at(u + du, v + dv), centre) {
-                    (Some((a, na, i)), Some((b, nb, j))) => {
-                        i == j && (a - b).abs() < 0.01 && na.dot(nb) > 0.9
-                    }
-                    (None, None) => true,
-                    _ => false,
-                })
-            });
-            if !smooth {
+            if !away_from_edges(at, u, v) {
                 continue;
             }
             let got = f.depth_at(u as u32, v as u32);
@@ -185,13 +177,7 @@ fn depth_agrees_with_rapier_ray_casts_away_from_edges() {
                 Some((z, n, _)) => {
                     // Facets of round shapes are chords: compare where the view is not
                     // grazing, as a depth camera's own tolerance would.
-                    let dir = cam.world_from_camera.rotation
-                        * Vec3::new(
-                            ((u as f64 - cam.intrinsics.cx) / cam.intrinsics.fx) as f32,
-                            ((v as f64 - cam.intrinsics.cy) / cam.intrinsics.fy) as f32,
-                            1.0,
-                        )
-                        .normalize();
+                    let dir = pixel_ray(&cam, u as f64, v as f64);
                     if n.dot(dir).abs() < 0.7 {
                         continue;
                     }

@@ -114,16 +114,7 @@ fn joint(
         joint_type,
         axis,
         origin,
-        // Any unit vector normal to the axis: scoring takes q as given.
-        reference_vector: origin.map(|_| {
-            let a = Vector3::from(axis);
-            let e = if a.x.abs() < 0.9 {
-                Vector3::x()
-            } else {
-                Vector3::y()
-            };
-            (e - a * e.dot(&a)).normalize().into()
-        }),
+        reference_vector: origin.map(|_| normal_to(axis)),
         residual: 0.0,
         q_range: [0.0, 1.0],
         warning: None,
