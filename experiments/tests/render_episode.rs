@@ -265,6 +265,20 @@ fn a_shorter_episode_drawn_over_a_longer_one_leaves_only_its_own_frames() {
         std::fs::read_to_string(out.join("frame_12.png")).unwrap(),
         "mine"
     );
+    // A folder of someone else's numbered pictures (no episode.json of ours) keeps them all;
+    // the episode's own frames overwrite theirs of the same name.
+    std::fs::remove_file(out.join("episode.json")).unwrap();
+    for i in 3..6 {
+        std::fs::write(out.join(format!("frame_{i:04}.png")), "theirs").unwrap();
+    }
+    let r = episode("2");
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    for i in 3..6 {
+        assert_eq!(
+            std::fs::read_to_string(out.join(format!("frame_{i:04}.png"))).unwrap(),
+            "theirs"
+        );
+    }
 }
 
 #[test]

@@ -184,7 +184,10 @@ impl KinematicModel {
             if j.origin.is_some_and(|o| !o.iter().all(|v| v.is_finite())) {
                 return bad(format!("joint {k}: origin {:?} is not finite", j.origin));
             }
-            if let Some(v) = j.reference_vector {
+            if let Some(v) = j
+                .reference_vector
+                .filter(|_| j.joint_type == JointType::Revolute)
+            {
                 // q = 0 of Eq. 9 is measured from it in the plane normal to the axis.
                 let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
                 let along = v.iter().zip(&j.axis).map(|(a, b)| a * b).sum::<f64>();

@@ -161,8 +161,13 @@ pub fn run_with_envs<E: Env>(
         }
     };
     needs_demonstrator(cfg)?;
-    let (cfg, write_config) = settle_config(cfg, run_dir, opts.resume)?;
+    // Locked before settle_config looks at the folder: two new runs into one folder would
+    // both find it empty, and the second overwrite the first's logs once it had ended.
+    if !opts.resume {
+        std::fs::create_dir_all(run_dir).map_err(|e| OrigamiError::io(run_dir, e))?;
+    }
     let _lock = lock_run_dir(run_dir)?;
+    let (cfg, write_config) = settle_config(cfg, run_dir, opts.resume)?;
     needs_demonstrator(&cfg)?;
     let device = cfg.backend.device()?;
     let envs = (0..cfg.num_envs)
@@ -208,20 +213,34 @@ pub fn run_with_envs<E: Env>(
                 changed.join(", ")
             );
         }
-        let other: Vec<String> = opts
-            .extra
-            .iter()
-            .filter_map(|(k, v)| {
-                let saved = ck.meta.extra.get(k)?;
-                (saved != v).then(|| format!("{k} = {v} (the checkpoint's: {saved})"))
-            })
-            .collect();
+        // The task and observation mode are what the networks and buffer were made for; the
+        // caller's other keys (a reward's shaping edited into run.json) fork the run.
+        let (mut other, mut forked) = (Vec::new(), Vec::new());
+        for (k, v) in &opts.extra {
+            match ck.meta.extra.get(k) {
+                Some(saved) if saved != v => {
+                    let d = format!("{k} = {v} (the checkpoint's: {saved})");
+                    if RUN_IDENTITY_KEYS.contains(&k.as_str()) {
+                        other.push(d);
+                    } else {
+                        forked.push(d);
+                    }
+                }
+                _ => {}
+            }
+        }
         if !other.is_empty() {
             return Err(OrigamiError::invalid(format!(
                 "{}: the checkpoint was trained for something else than this resume: {}",
                 dir.display(),
                 other.join(", ")
             )));
+        }
+        if !forked.is_empty() {
+            eprintln!(
+                "resume: the run's settings differ from the checkpoint's in {}: the run goes on as a fork with them",
+                forked.join(", ")
+            );
         }
         if (ck.meta.obs_dim, ck.meta.act_dim) != (obs_dim, act_dim)
             || ck.meta.action_low != space.low()
@@ -605,10 +624,14 @@ fn settle_config(cfg: &SacConfig, run_dir: &Path, resume: bool) -> Result<(SacCo
         }
     }
     // config.toml is written with the logs, once the device and environments are built: a run
-    // refused before then leaves at most this empty folder, which a new run may use.
+    // refused before then leaves at most an empty folder, which a new run may use.
     std::fs::create_dir_all(run_dir).map_err(|e| OrigamiError::io(run_dir, e))?;
     Ok((cfg.clone(), true))
 }
+
+/// The caller's extra keys a checkpoint cannot be resumed without: what its networks and
+/// replay buffer were made for.
+const RUN_IDENTITY_KEYS: [&str; 2] = ["task", "obs"];
 
 /// Holds `run_dir` for this process: a second process training in it (a job requeued while
 /// the first still runs) would interleave its logs and race its checkpoint renames. The lock

@@ -890,7 +890,11 @@ fn a_resume_refuses_a_task_the_checkpoint_was_not_trained_for() {
     let dir = root.path().join("r");
     let task = |name: &str| RunOptions {
         stop_after_steps: Some(700),
-        extra: [("task".to_owned(), serde_json::json!(name))].into(),
+        extra: [
+            ("task".to_owned(), serde_json::json!(name)),
+            ("shaping".to_owned(), serde_json::json!(0.0)),
+        ]
+        .into(),
         ..RunOptions::default()
     };
     let cfg = short_config(1_000);
@@ -909,8 +913,13 @@ fn a_resume_refuses_a_task_the_checkpoint_was_not_trained_for() {
         "{e}"
     );
     assert_eq!(read(&dir, "eval.csv"), before);
-    // Its own task goes on.
-    assert_eq!(run(make, &cfg, &dir, &resume("a")).unwrap().steps, 1_000);
+    // Its own task goes on, a setting of the caller's other than task and obs (a shaping
+    // edited into run.json) forking it.
+    let mut forked = resume("a");
+    forked
+        .extra
+        .insert("shaping".into(), serde_json::json!(50.0));
+    assert_eq!(run(make, &cfg, &dir, &forked).unwrap().steps, 1_000);
 }
 
 #[test]

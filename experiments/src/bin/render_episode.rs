@@ -138,8 +138,11 @@ fn run(args: &Args) -> Result<serde_json::Value> {
     std::fs::create_dir_all(&args.out).map_err(|e| OrigamiError::io(&args.out, e))?;
     let frame_name = |i: usize| format!("frame_{i:04}.png");
     // A longer episode drawn into this folder before would otherwise leave its last frames
-    // beside this one's, as if they followed it.
-    remove_numbered_from(&args.out, frames.len(), frame_name)?;
+    // beside this one's, as if they followed it; only a folder this command wrote (its
+    // episode.json) is cleared, never numbered pictures of someone else's.
+    if args.out.join("episode.json").is_file() {
+        remove_numbered_from(&args.out, frames.len(), frame_name)?;
+    }
     for (i, f) in frames.iter().enumerate() {
         f.write_png(&args.out.join(frame_name(i)))?;
     }
