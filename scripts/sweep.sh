@@ -25,16 +25,18 @@ shaping=${SHAPING:-0}
 jobs=${JOBS:-2}
 cd "$(dirname "$0")/.."
 cargo build --release -p experiments --bin ruler_sac --bin knife_sac --bin plot_curves --bin evaluate
+# cargo builds into CARGO_TARGET_DIR when it is set: run what it built.
+rel="${CARGO_TARGET_DIR:-target}/release"
 case "$task" in
-  ruler) bin=(target/release/ruler_sac) ;;
-  knife-a|knife-b|knife-c) bin=(target/release/knife_sac --knife "${task#knife-}") ;;
+  ruler) bin=("$rel/ruler_sac") ;;
+  knife-a|knife-b|knife-c) bin=("$rel/knife_sac" --knife "${task#knife-}") ;;
   *) echo "sweep.sh: unknown task $task (ruler, knife-a, knife-b, knife-c)" >&2; exit 2 ;;
 esac
 mkdir -p "$runs"
 # The README's protocol on a finished run: 100 deterministic episodes of seed 0.
 evaluate() {
   local out="$1.evaluate-$steps.json"
-  if RAYON_NUM_THREADS=1 target/release/evaluate "$1" --episodes 100 --seed 0 --json > "$out.part"; then
+  if RAYON_NUM_THREADS=1 "$rel/evaluate" "$1" --episodes 100 --seed 0 --json > "$out.part"; then
     mv "$out.part" "$out"
   else
     rm -f "$out.part"
@@ -80,7 +82,7 @@ for seed in $seeds; do
   done
 done
 wait
-target/release/plot_curves "$runs"/"$task"-*-s*/ --out "$runs/$task-curves.png"
+"$rel/plot_curves" "$runs"/"$task"-*-s*/ --out "$runs/$task-curves.png"
 python3 - "$runs" "$task" "$steps" <<'PY'
 import glob, json, os, statistics, sys
 runs, task, steps = sys.argv[1], sys.argv[2], sys.argv[3]

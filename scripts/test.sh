@@ -13,7 +13,7 @@ if [ ! -x "$VENV/bin/python" ] || ! "$VENV/bin/python" -c 'import numpy, scipy, 
   python3 -m venv "$VENV"
   "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check "${PY_PACKAGES[@]}"
 fi
-export ORIGAMI_PYTHON="$PWD/$VENV/bin/python"
+export ORIGAMI_PYTHON="$(cd "$VENV" && pwd)/bin/python"
 export ORIGAMI_REQUIRE_PYTHON=1
 
 # The renderer's tests need a Vulkan driver: Debian's lavapipe (software Vulkan) where none is.

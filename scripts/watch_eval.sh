@@ -15,7 +15,9 @@ set -euo pipefail
 run=${1:?usage: watch_eval.sh RUN_DIR [--once]}
 once=${2:-}
 cd "$(dirname "$0")/.."
-for b in target/release/evaluate target/release/rollout; do
+# Where cargo builds (CARGO_TARGET_DIR when set).
+rel="${CARGO_TARGET_DIR:-target}/release"
+for b in "$rel/evaluate" "$rel/rollout"; do
   if [[ ! -x $b ]]; then
     echo "watch_eval.sh: $b is missing: cargo build --release -p experiments --bin evaluate --bin rollout" >&2
     exit 2
@@ -66,8 +68,8 @@ evaluate_current() {
   tag=$(($(step_of "$scratch/ck/meta.json") / 1000))k
   local e=$out/evaluate-$tag-100eps-seed0.json r=$out/rollout-$tag-from-start.json
   [[ -f $e && -f $r ]] && return 0
-  report "$e" target/release/evaluate "$scratch/ck" --episodes 100 --seed 0 --json || return 0
-  report "$r" target/release/rollout --task "$task" --policy "$scratch/ck" --roll-in 0 \
+  report "$e" "$rel/evaluate" "$scratch/ck" --episodes 100 --seed 0 --json || return 0
+  report "$r" "$rel/rollout" --task "$task" --policy "$scratch/ck" --roll-in 0 \
     --episodes 40 --seed 1000 --json || return 0
   python3 - "$e" "$r" "$tag" >> "$out/summary.txt" <<'PY'
 import json, sys

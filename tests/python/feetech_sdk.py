@@ -9,6 +9,10 @@ import sys
 
 import scservo_sdk as sdk
 
+# The SDK waits for a reply twice its 16 ms latency timer and never retries: a loaded 2-core
+# machine can stall the emulator's thread for longer. The wait changes nothing checked.
+sdk.port_handler.LATENCY_TIMER = 250
+
 req = json.load(sys.stdin)
 port = sdk.PortHandler(req["port"])
 if not port.openPort() or not port.setBaudRate(1000000):
