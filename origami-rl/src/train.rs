@@ -611,21 +611,20 @@ fn settle_config(cfg: &SacConfig, run_dir: &Path, resume: bool) -> Result<(SacCo
         }
         return Ok((saved, changed));
     }
-    if run_dir.exists() {
-        let used = std::fs::read_dir(run_dir)
-            .map_err(|e| OrigamiError::io(run_dir, e))?
-            .next()
-            .is_some();
-        if used {
-            return Err(OrigamiError::invalid(format!(
-                "{} is not empty: choose a new run directory, or resume this one",
-                run_dir.display()
-            )));
-        }
+    // The caller made the folder, to lock it before this looks inside.
+    let used = std::fs::read_dir(run_dir)
+        .map_err(|e| OrigamiError::io(run_dir, e))?
+        .next()
+        .is_some();
+    if used {
+        return Err(OrigamiError::invalid(format!(
+            "{} is not empty: choose a new run directory, or resume this one",
+            run_dir.display()
+        )));
     }
-    // config.toml is written with the logs, once the device and environments are built: a run
-    // refused before then leaves at most an empty folder, which a new run may use.
-    std::fs::create_dir_all(run_dir).map_err(|e| OrigamiError::io(run_dir, e))?;
+    // config.toml is written with the logs, once the
+    // device and environments are built: a run refused before then leaves an empty folder,
+    // which a new run may use.
     Ok((cfg.clone(), true))
 }
 
