@@ -387,7 +387,7 @@ fn output_paths_and_a_keypoint_run_with_hindsight_goals_are_refused_before_any_w
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(
-        err.contains("--obs keypoints") && err.contains("her_future_goals = 0"),
+        err.contains("hindsight") && err.contains("her_future_goals = 0"),
         "{err}"
     );
     assert!(!run_dir.exists());

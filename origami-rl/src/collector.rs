@@ -353,9 +353,9 @@ impl<E: Env> Collector<E> {
             return Ok(());
         }
         let goal = self.envs[0].goal_relabel().ok_or_else(|| {
-            OrigamiError::invalid(
-                "hindsight relabelling (her_future_goals > 0) needs an environment that can relabel its goals; this one cannot (its observation does not carry the goal as a displacement)",
-            )
+            OrigamiError::invalid(format!(
+                "hindsight relabelling (her_future_goals = {k}) needs an environment that can relabel its goals; this one cannot (its observation does not carry the goal as a displacement): set `her_future_goals = 0` in the run's config"
+            ))
         })?;
         self.hindsight = Some(Hindsight { k, goal });
         self.keep_episodes();

@@ -161,13 +161,17 @@ pub fn run_with_envs<E: Env>(
         }
     };
     needs_demonstrator(cfg)?;
-    // Locked before settle_config looks at the folder: two new runs into one folder would
-    // both find it empty, and the second overwrite the first's logs once it had ended.
-    if !opts.resume {
-        std::fs::create_dir_all(run_dir).map_err(|e| OrigamiError::io(run_dir, e))?;
-    }
-    let _lock = lock_run_dir(run_dir)?;
-    let (cfg, write_config) = settle_config(cfg, run_dir, opts.resume)?;
+    // A resumed run's settings are its folder's, read under its lock. A new run's folder is
+    // made once its device and environments are built, so that a run refused for them (no
+    // device, hindsight goals its observation cannot relabel) leaves nothing behind.
+    let mut lock = None;
+    let (cfg, write_config) = if opts.resume {
+        lock = lock_run_dir(run_dir)?;
+        settle_config(cfg, run_dir, true)?
+    } else {
+        cfg.validate()?;
+        (cfg.clone(), true)
+    };
     needs_demonstrator(&cfg)?;
     let device = cfg.backend.device()?;
     let envs = (0..cfg.num_envs)
@@ -177,6 +181,14 @@ pub fn run_with_envs<E: Env>(
     let mut collector = Collector::new(envs, cfg.seed)?;
     collector.enable_hindsight(cfg.her_future_goals)?;
     collector.enable_n_step(cfg.n_step, cfg.gamma)?;
+    if !opts.resume {
+        // Locked before settle_config looks inside: two new runs into one folder would both
+        // find it empty, and the second overwrite the first's logs once it had ended.
+        std::fs::create_dir_all(run_dir).map_err(|e| OrigamiError::io(run_dir, e))?;
+        lock = lock_run_dir(run_dir)?;
+        settle_config(&cfg, run_dir, false)?;
+    }
+    let _lock = lock;
     let space = collector.env().action_space().clone();
     let (obs_dim, act_dim) = (collector.obs_dim(), space.dim());
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
@@ -622,9 +634,7 @@ fn settle_config(cfg: &SacConfig, run_dir: &Path, resume: bool) -> Result<(SacCo
             run_dir.display()
         )));
     }
-    // config.toml is written with the logs, once the
-    // device and environments are built: a run refused before then leaves an empty folder,
-    // which a new run may use.
+    // config.toml is written with the logs.
     Ok((cfg.clone(), true))
 }
 

@@ -977,6 +977,11 @@ fn a_new_run_refused_before_training_leaves_its_folder_free() {
         |_seed: u64| -> Result<PointMass> { Err(OrigamiError::invalid("no environment here")) };
     let e = run(broken, &cfg, &dir, &RunOptions::default()).unwrap_err();
     assert!(e.to_string().contains("no environment here"), "{e}");
+    assert!(!dir.exists(), "the refused run made its folder");
+    // An empty folder made beforehand is left as it was, and takes the run.
+    std::fs::create_dir(&dir).unwrap();
+    let e = run(broken, &cfg, &dir, &RunOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("no environment here"), "{e}");
     assert_eq!(
         std::fs::read_dir(&dir).unwrap().count(),
         0,
@@ -990,4 +995,49 @@ fn a_new_run_refused_before_training_leaves_its_folder_free() {
         &RunOptions::default(),
     )
     .unwrap();
+}
+
+#[test]
+fn hindsight_goals_on_an_environment_that_cannot_relabel_are_refused_with_the_fix_and_no_folder() {
+    /// The point mass with its goal relabelling hidden, as an observation without the goal
+    /// displacement would be.
+    struct NoRelabel(origami_core::env::TimeLimit<PointMass>);
+    impl Env for NoRelabel {
+        fn observation_space(&self) -> &origami_core::env::Space {
+            self.0.observation_space()
+        }
+        fn action_space(&self) -> &origami_core::env::BoxSpace {
+            self.0.action_space()
+        }
+        fn reset(
+            &mut self,
+            seed: Option<u64>,
+        ) -> Result<(origami_core::env::Observation, origami_core::env::Info)> {
+            self.0.reset(seed)
+        }
+        fn step(&mut self, action: &[f32]) -> Result<origami_core::env::Step> {
+            self.0.step(action)
+        }
+    }
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("r");
+    let cfg = SacConfig {
+        her_future_goals: 4,
+        ..short_config(500)
+    };
+    let make = |_seed: u64| point_mass(50).map(NoRelabel);
+    let e = run(make, &cfg, &dir, &RunOptions::default()).unwrap_err();
+    assert!(
+        matches!(e, OrigamiError::InvalidInput(_))
+            && e.to_string().contains("her_future_goals = 0"),
+        "{e}"
+    );
+    assert!(!dir.exists(), "the refused run made its folder");
+    // The same run without hindsight goals trains there.
+    let cfg = SacConfig {
+        her_future_goals: 0,
+        ..cfg
+    };
+    run(make, &cfg, &dir, &RunOptions::default()).unwrap();
+    assert!(dir.join("checkpoint").is_dir());
 }

@@ -42,7 +42,7 @@ fn main() {
     // As typed: `--knife c`, not the task's name `knife-c`.
     let flag = |t: Task| format!("--knife {}", t.name().trim_start_matches("knife-"));
     let knives = [Task::KnifeA, Task::KnifeB, Task::KnifeC];
-    let result = cli.train.check_out().and_then(|()| {
+    let result = (|| {
         let task = cli.train.task("knife_sac", &knives, given, flag)?;
         let obs = cli.train.obs_mode()?;
         let mut expert = ScriptedDemonstrator::new(cli.train.demo_policy()?);
@@ -53,6 +53,6 @@ fn main() {
             |opts| make_env_with(task, obs.name(), opts),
             Some(&mut expert),
         )
-    });
+    })();
     std::process::exit(exit_code(&result));
 }

@@ -20,7 +20,7 @@ struct Cli {
 fn main() {
     experiments::process_setup();
     let cli = Cli::parse();
-    let result = cli.train.check_out().and_then(|()| {
+    let result = (|| {
         // A knife's run given to --resume is refused here, not after it has loaded.
         let task = cli
             .train
@@ -34,6 +34,6 @@ fn main() {
             |opts| make_env_with(task, obs.name(), opts),
             Some(&mut expert),
         )
-    });
+    })();
     std::process::exit(exit_code(&result));
 }

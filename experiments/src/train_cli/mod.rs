@@ -698,15 +698,6 @@ pub fn train_main<E: Env, F: Fn(EnvOptions) -> Result<E>>(
         origami_core::fsutil::check_output_dir(&dir)?;
     }
     let env = args.env_options()?;
-    if cfg.her_future_goals > 0 && make_env(env)?.goal_relabel().is_none() {
-        // The run itself would refuse too, but only after writing its config into the run
-        // directory, and without saying which setting to change.
-        return Err(OrigamiError::invalid(format!(
-            "--obs {} cannot learn from hindsight goals (her_future_goals = {}, from the defaults or --config): its observation does not carry the goal as a displacement to relabel; give a --config FILE.toml with `her_future_goals = 0`",
-            obs.name(),
-            cfg.her_future_goals
-        )));
-    }
     if env.shaping.weight > 0.0 && cfg.her_future_goals > 0 {
         // The potential is the tool's distance to the contact point of the episode's own goal;
         // a hindsight copy keeps those shaping terms under a goal it does not see, so they are
