@@ -5,6 +5,7 @@
 //! Fig. 3.
 
 use origami_core::error::{OrigamiError, Result};
+use origami_core::metrics::mean_sd;
 use plotters::prelude::*;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -202,17 +203,11 @@ pub fn load_curves(run_dirs: &[PathBuf]) -> Result<Vec<Curve>> {
         .collect()
 }
 
-/// Mean and sample standard deviation (divided by n - 1) of `values`, the spread the README's
-/// tables give over seeds; the deviation is 0 for a single value, which has no spread to
-/// estimate (the curve is drawn without a band).
+/// Mean and sample standard deviation over seeds ([`mean_sd`]); a single seed has no spread
+/// to estimate and is drawn without a band (deviation 0).
 pub fn mean_sample_sd(values: &[f64]) -> (f64, f64) {
-    let n = values.len();
-    let mean = values.iter().sum::<f64>() / n as f64;
-    if n < 2 {
-        return (mean, 0.0);
-    }
-    let ss: f64 = values.iter().map(|x| (x - mean).powi(2)).sum();
-    (mean, (ss / (n - 1) as f64).sqrt())
+    let (mean, sd) = mean_sd(values);
+    (mean, sd.unwrap_or(0.0))
 }
 
 fn plot_err(e: impl std::fmt::Display) -> OrigamiError {

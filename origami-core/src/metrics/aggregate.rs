@@ -170,7 +170,10 @@ const ROWS: &[Row] = &[
     ),
 ];
 
-fn stat(values: &[f64]) -> (f64, Option<f64>) {
+/// Mean and sample standard deviation (divided by n - 1) of `values`: the spread over seeds
+/// that the tables give. The deviation is `None` below two values (nothing to estimate it
+/// from); the mean of no values is NaN.
+pub fn mean_sd(values: &[f64]) -> (f64, Option<f64>) {
     let n = values.len() as f64;
     let mean = values.iter().sum::<f64>() / n;
     let sd = (values.len() > 1)
@@ -193,7 +196,7 @@ pub fn aggregate(scores: &[Scores]) -> Aggregate {
             if values.is_empty() {
                 return None;
             }
-            let (mean, sd) = stat(&values);
+            let (mean, sd) = mean_sd(&values);
             Some(MetricStat {
                 metric: r.metric.into(),
                 unit: r.unit.into(),

@@ -17,7 +17,7 @@ mod score;
 #[cfg(test)]
 mod tests;
 
-pub use aggregate::{Aggregate, MetricStat, aggregate};
+pub use aggregate::{Aggregate, MetricStat, aggregate, mean_sd};
 pub use ari::adjusted_rand_index;
 pub use matching::match_links;
 pub use q::{BiasBin, DispBin, QScores, Unit};
