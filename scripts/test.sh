@@ -7,11 +7,19 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 VENV=${ORIGAMI_VENV:-.venv}
-PY_PACKAGES=(numpy==2.2.6 scipy==1.15.3 scikit-learn==1.6.1 tensorboard==2.21.0 feetech-servo-sdk==1.0.0 pyserial==3.5)
-if [ ! -x "$VENV/bin/python" ] || ! "$VENV/bin/python" -c 'import numpy, scipy, sklearn, tensorboard, scservo_sdk, serial' 2>/dev/null; then
-  echo "== setting up the Python venv $VENV (${PY_PACKAGES[*]})"
-  python3 -m venv "$VENV"
-  "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check "${PY_PACKAGES[@]}"
+PY_PACKAGES=(numpy scipy scikit-learn tensorboard feetech-servo-sdk pyserial)
+CONSTRAINTS=scripts/python-constraints.txt
+# The venv is reused as it is only when set up from these packages and constraints (a stamp
+# inside it); otherwise pip brings it to them (an ORIGAMI_VENV of one's own keeps its other
+# packages).
+STAMP="$(cat "$CONSTRAINTS"; echo "${PY_PACKAGES[*]}"; python3 --version 2>&1)"
+STAMP_FILE="$VENV/.origami-test-stamp"
+if [ ! -x "$VENV/bin/python" ] || [ "$(cat "$STAMP_FILE" 2>/dev/null)" != "$STAMP" ] \
+  || ! "$VENV/bin/python" -c 'import numpy, scipy, sklearn, tensorboard, scservo_sdk, serial' 2>/dev/null; then
+  echo "== setting up the Python venv $VENV (${PY_PACKAGES[*]}, constrained by $CONSTRAINTS)"
+  [ -x "$VENV/bin/python" ] || python3 -m venv "$VENV"
+  "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -c "$CONSTRAINTS" "${PY_PACKAGES[@]}"
+  printf '%s' "$STAMP" > "$STAMP_FILE"
 fi
 export ORIGAMI_PYTHON="$(cd "$VENV" && pwd)/bin/python"
 export ORIGAMI_REQUIRE_PYTHON=1
