@@ -221,7 +221,11 @@ impl SceneRenderer {
                 ghosts: &self.ghosts[i],
             })
             .collect();
-        self.renderer.render_batch(&specs)
+        let frames = self.renderer.render_batch(&specs)?;
+        // The views' shapes are alive until this returns: only meshes of shapes dropped
+        // since (earlier episodes' objects) can go.
+        self.drawer.release_unused(&mut self.renderer)?;
+        Ok(frames)
     }
 
     /// Fills the instances and ghosts of frame `i` from a view.

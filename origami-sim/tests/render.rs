@@ -864,3 +864,117 @@ fn rgbd_pngs_read_back_as_written() {
     assert_eq!(DepthImage::read(&depth).unwrap().data, f.depth_mm);
     assert!(f.depth_mm.iter().any(|&d| d > 0) && f.depth_mm.contains(&0));
 }
+
+/// A removed mesh frees its slot for the next one; its old id is refused from then on (not
+/// taken for the new mesh there), and the renderer's own primitives cannot be removed.
+#[test]
+fn removed_meshes_free_their_slot_and_their_ids_are_refused() {
+    let (w, h) = (32, 24);
+    let Some(mut r) = renderer(RenderConfig::new(w, h)) else {
+        return;
+    };
+    let cam = camera(w, h, Vec3::new(0.0, -0.2, 0.1), Vec3::ZERO);
+    let built_in = r.num_meshes();
+    let cube = MeshData::cuboid([0.03, 0.03, 0.03]).unwrap();
+    let inst_of = |id| Instance {
+        mesh: id,
+        world_from_mesh: Pose::IDENTITY,
+        scale: [1.0; 3],
+        colour: [0.8, 0.4, 0.2],
+    };
+    let a = r.add_mesh(&cube).unwrap();
+    let drawn = r.render(&frame(cam, &[inst_of(a)])).unwrap();
+    assert!(drawn.depth_m.iter().filter(|z| **z > 0.0).count() > 20);
+    r.remove_mesh(a).unwrap();
+    assert_eq!(r.num_meshes(), built_in);
+    for e in [
+        r.render(&frame(cam, &[inst_of(a)])).unwrap_err(),
+        r.remove_mesh(a).unwrap_err(),
+    ] {
+        assert!(
+            matches!(e, OrigamiError::InvalidInput(_)) && e.to_string().contains("unknown mesh"),
+            "{e}"
+        );
+    }
+    // The next mesh takes the slot under another id; the old id stays refused.
+    let b = r.add_mesh(&cube).unwrap();
+    assert_ne!(a, b);
+    assert_eq!(r.num_meshes(), built_in + 1);
+    assert!(r.render(&frame(cam, &[inst_of(a)])).is_err());
+    assert!(r.render(&frame(cam, &[inst_of(b)])).unwrap() == drawn);
+    // Primitives (the unit cube the analytic shapes draw through, a cylinder) stay.
+    for p in [
+        r.cuboid(Pose::IDENTITY, [0.01; 3], [1.0; 3]).mesh,
+        r.cylinder(Pose::IDENTITY, 0.01, 0.02, [1.0; 3]).mesh,
+    ] {
+        let e = r.remove_mesh(p).unwrap_err();
+        assert!(e.to_string().contains("primitives"), "{e}");
+    }
+    let ball = [r.ball(Pose::IDENTITY, 0.03, [0.2, 0.9, 0.2])];
+    assert!(r.render(&frame(cam, &ball)).unwrap().depth_at(16, 12) > 0.0);
+}
+
+/// A new object every episode (a convex hull of other points each time): the drawer frees
+/// the meshes of dropped shapes, so the device holds a bounded number of meshes, while a
+/// shape that stays (the table) keeps its one mesh and draws the same throughout.
+#[test]
+fn a_stream_of_new_shapes_keeps_a_bounded_number_of_meshes_on_the_device() {
+    let (w, h) = (40, 30);
+    let Some(mut r) = renderer(RenderConfig::new(w, h)) else {
+        return;
+    };
+    let cam = camera(w, h, Vec3::new(0.0, -0.2, 0.12), Vec3::ZERO);
+    let (tv, tt) = rapier3d::parry::shape::Cuboid::new(Vec3::new(0.08, 0.08, 0.005)).to_trimesh();
+    // Its clones share its shape, which stays alive as long as `table` does.
+    let table = ColliderBuilder::trimesh(tv, tt)
+        .unwrap()
+        .position(Pose::from_translation(Vec3::new(0.0, 0.0, -0.03)))
+        .build();
+    let mut drawer = ColliderDrawer::new();
+    let built_in = r.num_meshes();
+    let draw = |r: &mut Renderer, drawer: &mut ColliderDrawer, set: &ColliderSet| {
+        let mut inst = Vec::new();
+        drawer
+            .instances(r, set, |_, _| Some([0.7, 0.5, 0.3]), &mut inst)
+            .unwrap();
+        r.render(&frame(cam, &inst)).unwrap().depth_m
+    };
+    let mut alone = ColliderSet::new();
+    alone.insert(table.clone());
+    let table_depth = draw(&mut r, &mut drawer, &alone);
+    let centre = (15 * w + 20) as usize;
+    assert!(table_depth[centre] > 0.0);
+    let mut most = 0;
+    for episode in 0..120 {
+        let s = 0.02 + 0.0001 * episode as f32;
+        let hull = [
+            [s, 0.0, 0.0],
+            [-0.02, 0.025, 0.0],
+            [-0.02, -0.025, 0.01],
+            [0.0, 0.0, 0.04],
+            [0.0, 0.0, -0.01],
+        ]
+        .map(Vec3::from);
+        let mut set = ColliderSet::new();
+        set.insert(table.clone());
+        set.insert(ColliderBuilder::convex_hull(&hull).unwrap().build());
+        let d = draw(&mut r, &mut drawer, &set);
+        assert!(
+            d[centre] > 0.0 && d[centre] < table_depth[centre] - 0.01,
+            "episode {episode}: the hull is not drawn"
+        );
+        drop(set);
+        drawer.release_unused(&mut r).unwrap();
+        most = most.max(r.num_meshes() - built_in);
+        assert!(
+            draw(&mut r, &mut drawer, &alone) == table_depth,
+            "episode {episode}: the table draws otherwise"
+        );
+    }
+    // 121 distinct meshes were made; at most 2 x 1 + 16 stay between releases (the table's
+    // and the hulls' since the last release).
+    assert!(most <= 18, "{most} meshes on the device");
+    drop((alone, table));
+    drawer.release_all_unused(&mut r).unwrap();
+    assert_eq!((drawer.num_cached_meshes(), r.num_meshes()), (0, built_in));
+}

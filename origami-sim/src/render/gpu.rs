@@ -168,6 +168,13 @@ struct GpuMesh {
     shape: [f32; 4],
 }
 
+/// A place for one mesh. A freed place is reused under the next generation, so that the id
+/// of a removed mesh is refused instead of naming the next mesh put there.
+struct Slot {
+    generation: u32,
+    mesh: Option<GpuMesh>,
+}
+
 /// A run of instances of one mesh in one frame.
 #[derive(Clone, Copy)]
 struct Draw {
@@ -207,7 +214,9 @@ pub(crate) struct Gpu {
     uniform_stride: u64,
     bind_group: wgpu::BindGroup,
     instances: wgpu::Buffer,
-    meshes: Vec<GpuMesh>,
+    meshes: Vec<Slot>,
+    /// Slots of removed meshes, reused first.
+    free_slots: Vec<u32>,
     targets: Option<Targets>,
     errors: Arc<Mutex<Vec<String>>>,
     // Scratch reused across batches.
@@ -245,6 +254,11 @@ impl Drop for Unmap<'_> {
         self.buffer.unmap();
         drop(scope.pop());
     }
+}
+
+/// The error of an instance whose mesh is not on the device (never added, or removed).
+pub(crate) fn unknown_mesh(id: MeshId) -> OrigamiError {
+    OrigamiError::invalid(format!("unknown mesh {id:?} (never added, or removed)"))
 }
 
 fn device_error(what: &str, e: impl std::fmt::Display) -> OrigamiError {
@@ -366,6 +380,7 @@ impl Gpu {
             bind_group,
             instances,
             meshes: Vec::new(),
+            free_slots: Vec::new(),
             targets: None,
             errors,
             uniform_bytes: Vec::new(),
@@ -380,7 +395,65 @@ impl Gpu {
     }
 
     pub(crate) fn num_meshes(&self) -> usize {
-        self.meshes.len()
+        self.meshes.len() - self.free_slots.len()
+    }
+
+    /// Whether `id` names a mesh on the device (not one never added or removed).
+    pub(crate) fn has_mesh(&self, id: MeshId) -> bool {
+        self.mesh(id).is_some()
+    }
+
+    /// The mesh of `id`, None when it was never added or has been removed.
+    fn mesh(&self, id: MeshId) -> Option<&GpuMesh> {
+        self.meshes
+            .get(id.slot as usize)
+            .filter(|s| s.generation == id.generation)
+            .and_then(|s| s.mesh.as_ref())
+    }
+
+    /// The slot the next mesh goes into.
+    fn next_slot(&self) -> Result<u32> {
+        match self.free_slots.last() {
+            Some(&slot) => Ok(slot),
+            None => u32::try_from(self.meshes.len())
+                .map_err(|_| OrigamiError::invalid("too many meshes")),
+        }
+    }
+
+    /// Puts `mesh` into [`Self::next_slot`].
+    fn insert(&mut self, mesh: GpuMesh) -> MeshId {
+        match self.free_slots.pop() {
+            Some(slot) => {
+                let s = &mut self.meshes[slot as usize];
+                s.generation = s.generation.wrapping_add(1);
+                s.mesh = Some(mesh);
+                MeshId {
+                    slot,
+                    generation: s.generation,
+                }
+            }
+            None => {
+                self.meshes.push(Slot {
+                    generation: 0,
+                    mesh: Some(mesh),
+                });
+                MeshId {
+                    slot: (self.meshes.len() - 1) as u32,
+                    generation: 0,
+                }
+            }
+        }
+    }
+
+    /// Frees a mesh's device buffers (wgpu keeps them until no submitted batch uses them).
+    /// The caller keeps meshes whose buffers others draw (the analytic shapes' unit cube).
+    pub(crate) fn remove_mesh(&mut self, id: MeshId) -> Result<()> {
+        if self.mesh(id).is_none() {
+            return Err(unknown_mesh(id));
+        }
+        self.meshes[id.slot as usize].mesh = None;
+        self.free_slots.push(id.slot);
+        Ok(())
     }
 
     /// Runs `make` (resource creation) inside error scopes and fails with the first error it
@@ -417,8 +490,7 @@ impl Gpu {
 
     pub(crate) fn add_mesh(&mut self, mesh: &MeshData) -> Result<MeshId> {
         mesh.validate()?;
-        let id = u32::try_from(self.meshes.len())
-            .map_err(|_| OrigamiError::invalid("too many meshes"))?;
+        let slot = self.next_slot()?;
         let vertices: Vec<Vertex> = mesh
             .positions
             .iter()
@@ -450,7 +522,7 @@ impl Gpu {
                 .write_buffer(&ib, 0, bytemuck::cast_slice(&mesh.indices));
             (vb, ib)
         })?;
-        self.meshes.push(GpuMesh {
+        Ok(self.insert(GpuMesh {
             vertices: vb,
             indices: ib,
             num_indices: mesh.indices.len() as u32,
@@ -459,28 +531,27 @@ impl Gpu {
             } else {
                 Class::Solid
             },
-            geometry: id,
+            geometry: slot,
             shape: [0.0; 4],
-        });
-        Ok(MeshId(id))
+        }))
     }
 
     /// An analytic shape drawn through the bounding box `unit_cube` (a mesh of the cube
     /// [-1, 1]^3).
     pub(crate) fn add_shape(&mut self, unit_cube: MeshId, shape: Analytic) -> Result<MeshId> {
-        let id = u32::try_from(self.meshes.len())
-            .map_err(|_| OrigamiError::invalid("too many meshes"))?;
-        let cube = &self.meshes[unit_cube.0 as usize];
+        self.next_slot()?;
+        let cube = self
+            .mesh(unit_cube)
+            .ok_or_else(|| OrigamiError::invalid(format!("unknown unit cube {unit_cube:?}")))?;
         let m = GpuMesh {
             vertices: cube.vertices.clone(),
             indices: cube.indices.clone(),
             num_indices: cube.num_indices,
             class: Class::Analytic,
-            geometry: unit_cube.0,
+            geometry: unit_cube.slot,
             shape: shape.shape(),
         };
-        self.meshes.push(m);
-        Ok(MeshId(id))
+        Ok(self.insert(m))
     }
 
     /// Makes the targets hold `frames` frames. On failure no targets are kept (the old ones
@@ -570,7 +641,7 @@ impl Gpu {
     }
 
     /// Fills the uniform bytes, the instance data and the draw list of a chunk.
-    fn prepare(&mut self, cfg: &RenderConfig, specs: &[FrameSpec<'_>]) {
+    fn prepare(&mut self, cfg: &RenderConfig, specs: &[FrameSpec<'_>]) -> Result<()> {
         self.uniform_bytes.clear();
         self.uniform_bytes
             .resize(self.uniform_stride as usize * specs.len(), 0);
@@ -598,14 +669,19 @@ impl Gpu {
                 // Sorted by pipeline and drawn buffers (then input order) so that each mesh,
                 // and all analytic shapes together, are one instanced draw.
                 self.order.clear();
-                self.order.extend(list.iter().enumerate().map(|(i, inst)| {
-                    let m = &self.meshes[inst.mesh.0 as usize];
-                    (m.class, m.geometry, i as u32)
-                }));
+                for (i, inst) in list.iter().enumerate() {
+                    let m = self
+                        .mesh(inst.mesh)
+                        .ok_or_else(|| unknown_mesh(inst.mesh))?;
+                    self.order.push((m.class, m.geometry, i as u32));
+                }
                 self.order.sort_unstable();
                 for &(class, geometry, i) in &self.order {
                     let inst = &list[i as usize];
-                    let shape = self.meshes[inst.mesh.0 as usize].shape;
+                    let shape = self
+                        .mesh(inst.mesh)
+                        .ok_or_else(|| unknown_mesh(inst.mesh))?
+                        .shape;
                     let s = Vec3::from(inst.scale);
                     let m =
                         (camera_from_world * inst.world_from_mesh).to_mat4() * Mat4::from_scale(s);
@@ -640,6 +716,7 @@ impl Gpu {
             self.frame_draws
                 .push((start, ghost_start, self.draws.len()));
         }
+        Ok(())
     }
 
     pub(crate) fn render_chunk(
@@ -650,7 +727,7 @@ impl Gpu {
     ) -> Result<()> {
         let n = specs.len() as u32;
         self.ensure_targets(cfg, n)?;
-        self.prepare(cfg, specs);
+        self.prepare(cfg, specs)?;
         self.queue
             .write_buffer(&self.uniforms, 0, &self.uniform_bytes);
         let inst_bytes: &[u8] = bytemuck::cast_slice(&self.instance_data);
@@ -732,7 +809,9 @@ impl Gpu {
             );
             let mut current: Option<(Class, bool)> = None;
             for (di, d) in self.draws[start..end].iter().enumerate() {
-                let mesh = &self.meshes[d.geometry as usize];
+                let Some(mesh) = self.meshes[d.geometry as usize].mesh.as_ref() else {
+                    return Err(device_error("rendering", "a drawn mesh was removed"));
+                };
                 let ghost = start + di >= ghost_start;
                 let key = (d.class, ghost);
                 if current != Some(key) {

@@ -172,7 +172,12 @@ impl RenderConfig {
 
 /// Handle of a mesh uploaded to the renderer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub struct MeshId(pub(crate) u32);
+pub struct MeshId {
+    /// Where the mesh lies on the device.
+    pub(crate) slot: u32,
+    /// Which of the meshes put into that slot (slots of removed meshes are reused).
+    pub(crate) generation: u32,
+}
 
 /// One drawn object: a mesh, its world pose, a per-axis scale applied in the mesh frame
 /// before the pose, and a linear RGB colour in 0..=1.
@@ -331,7 +336,7 @@ impl Renderer {
     }
 
     /// Number of meshes on the device, the built-in primitives and analytic shapes included;
-    /// each stays there until the renderer is dropped.
+    /// each stays there until removed or the renderer is dropped.
     pub fn num_meshes(&self) -> usize {
         self.gpu.num_meshes()
     }
@@ -339,6 +344,25 @@ impl Renderer {
     /// Uploads a mesh once; instances refer to it by the returned id.
     pub fn add_mesh(&mut self, mesh: &MeshData) -> Result<MeshId> {
         self.gpu.add_mesh(mesh)
+    }
+
+    /// Frees a mesh added by [`Self::add_mesh`] (its device memory goes once no batch in
+    /// flight draws it); instances naming its id are refused from then on, even after the
+    /// slot holds another mesh. The renderer's own primitives cannot be removed.
+    pub fn remove_mesh(&mut self, id: MeshId) -> Result<()> {
+        if self.is_primitive(id) {
+            return Err(OrigamiError::invalid(format!(
+                "remove_mesh: {id:?} is one of the renderer's own primitives"
+            )));
+        }
+        self.gpu.remove_mesh(id)
+    }
+
+    fn is_primitive(&self, id: MeshId) -> bool {
+        let u = &self.unit;
+        [u.cuboid, u.sphere, u.cylinder].contains(&id)
+            || u.cones.contains(&id)
+            || self.capsules.values().any(|&c| c == id)
     }
 
     /// A box of the given half-extents (metres) at a pose.
@@ -480,10 +504,10 @@ impl Renderer {
         check_pose("camera pose", &s.camera.world_from_camera)?;
         for (kind, list) in [("instance", s.instances), ("ghost", s.ghosts)] {
             for (i, inst) in list.iter().enumerate() {
-                if inst.mesh.0 as usize >= self.gpu.num_meshes() {
+                if !self.gpu.has_mesh(inst.mesh) {
                     return Err(OrigamiError::invalid(format!(
-                        "{kind} {i}: unknown mesh {:?}",
-                        inst.mesh
+                        "{kind} {i}: {}",
+                        gpu::unknown_mesh(inst.mesh)
                     )));
                 }
                 check_pose(&format!("{kind} {i} pose"), &inst.world_from_mesh)?;

@@ -37,7 +37,8 @@ impl MeshKey {
 /// new shapes of the same geometry; a cache keyed by shape would upload each of them again
 /// and never free any. Shapes already seen are also remembered by allocation, through weak
 /// references (not keeping dropped shapes alive), so a shape drawn every frame skips
-/// rebuilding its mesh.
+/// rebuilding its mesh. Meshes whose shapes were all dropped leave the device at
+/// [`Self::release_unused`] (origami-sim's `SceneRenderer` calls it after each batch).
 #[derive(Default)]
 pub struct ColliderDrawer {
     /// Uploaded meshes by content.
@@ -48,6 +49,8 @@ pub struct ColliderDrawer {
     by_shape: HashMap<usize, (Weak<dyn Shape>, MeshId)>,
     /// Size of `by_shape` that triggers the next pruning.
     prune_at: usize,
+    /// Number of meshes uploaded above which [`Self::release_unused`] looks for meshes to free.
+    release_at: usize,
 }
 
 impl ColliderDrawer {
@@ -56,10 +59,43 @@ impl ColliderDrawer {
         Self::default()
     }
 
-    /// Number of distinct meshes this drawer uploaded (each stays on the device until the
-    /// renderer is dropped).
+    /// Number of distinct meshes this drawer has on the device.
     pub fn num_cached_meshes(&self) -> usize {
         self.by_content.len()
+    }
+
+    /// Removes from the device the meshes that no live shape has (their shapes were all
+    /// dropped, e.g. the objects of earlier episodes), once the drawer holds more than twice
+    /// the meshes it kept at the last release (plus 16): amortised, so that a stream of new
+    /// shapes keeps the device's meshes within about twice those in use, and geometry that
+    /// comes back every episode is not uploaded again each time. Call it between frames,
+    /// when no instances made earlier are still to be drawn: those of dropped shapes would
+    /// name removed meshes. Returns how many meshes were removed.
+    pub fn release_unused(&mut self, renderer: &mut Renderer) -> Result<usize> {
+        if self.by_content.len() <= self.release_at {
+            return Ok(0);
+        }
+        self.release_all_unused(renderer)
+    }
+
+    /// [`Self::release_unused`] now, whatever the number of meshes.
+    pub fn release_all_unused(&mut self, renderer: &mut Renderer) -> Result<usize> {
+        self.by_shape.retain(|_, (seen, _)| seen.strong_count() > 0);
+        self.prune_at = 2 * self.by_shape.len() + 64;
+        let live: std::collections::HashSet<MeshId> =
+            self.by_shape.values().map(|(_, id)| *id).collect();
+        let unused: Vec<MeshId> = self
+            .by_content
+            .values()
+            .filter(|id| !live.contains(id))
+            .copied()
+            .collect();
+        self.by_content.retain(|_, id| live.contains(id));
+        for &id in &unused {
+            renderer.remove_mesh(id)?;
+        }
+        self.release_at = 2 * self.by_content.len() + 16;
+        Ok(unused.len())
     }
 
     /// Number of shapes remembered by allocation (live ones and not yet pruned dropped ones).
