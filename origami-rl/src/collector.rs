@@ -354,7 +354,7 @@ impl<E: Env> Collector<E> {
         }
         let goal = self.envs[0].goal_relabel().ok_or_else(|| {
             OrigamiError::invalid(format!(
-                "hindsight relabelling (her_future_goals = {k}) needs an environment that can relabel its goals; this one cannot (its observation does not carry the goal as a displacement): set `her_future_goals = 0` in the run's config"
+                "hindsight relabelling (her_future_goals = {k}) needs an environment that can relabel its goals; this one cannot (its observation does not carry the goal as a displacement): give the run a config with `her_future_goals = 0` (on the command line, --config FILE.toml)"
             ))
         })?;
         self.hindsight = Some(Hindsight { k, goal });

@@ -170,6 +170,9 @@ pub fn run_with_envs<E: Env>(
         settle_config(cfg, run_dir, true)?
     } else {
         cfg.validate()?;
+        // Also checked under the lock below; here so that a folder already used is refused
+        // before the environments are built.
+        refuse_used_folder(run_dir)?;
         (cfg.clone(), true)
     };
     needs_demonstrator(&cfg)?;
@@ -624,18 +627,25 @@ fn settle_config(cfg: &SacConfig, run_dir: &Path, resume: bool) -> Result<(SacCo
         return Ok((saved, changed));
     }
     // The caller made the folder, to lock it before this looks inside.
-    let used = std::fs::read_dir(run_dir)
-        .map_err(|e| OrigamiError::io(run_dir, e))?
-        .next()
-        .is_some();
+    refuse_used_folder(run_dir)?;
+    // config.toml is written with the logs.
+    Ok((cfg.clone(), true))
+}
+
+/// Refuses a new run's folder that holds anything (a folder not made yet is fine).
+fn refuse_used_folder(run_dir: &Path) -> Result<()> {
+    let used = match std::fs::read_dir(run_dir) {
+        Ok(mut entries) => entries.next().is_some(),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => false,
+        Err(e) => return Err(OrigamiError::io(run_dir, e)),
+    };
     if used {
         return Err(OrigamiError::invalid(format!(
             "{} is not empty: choose a new run directory, or resume this one",
             run_dir.display()
         )));
     }
-    // config.toml is written with the logs.
-    Ok((cfg.clone(), true))
+    Ok(())
 }
 
 /// The caller's extra keys a checkpoint cannot be resumed without: what its networks and

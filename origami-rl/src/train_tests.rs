@@ -995,6 +995,9 @@ fn a_new_run_refused_before_training_leaves_its_folder_free() {
         &RunOptions::default(),
     )
     .unwrap();
+    // A used folder is refused before the environments are built.
+    let e = run(broken, &cfg, &dir, &RunOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("is not empty"), "{e}");
 }
 
 #[test]
