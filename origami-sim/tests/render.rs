@@ -937,11 +937,12 @@ fn a_stream_of_new_shapes_keeps_a_bounded_number_of_meshes_on_the_device() {
         drawer
             .instances(r, set, |_, _| Some([0.7, 0.5, 0.3]), &mut inst)
             .unwrap();
-        r.render(&frame(cam, &inst)).unwrap().depth_m
+        let meshes: Vec<_> = inst.iter().map(|i| i.mesh).collect();
+        (r.render(&frame(cam, &inst)).unwrap().depth_m, meshes)
     };
     let mut alone = ColliderSet::new();
     alone.insert(table.clone());
-    let table_depth = draw(&mut r, &mut drawer, &alone);
+    let (table_depth, table_mesh) = draw(&mut r, &mut drawer, &alone);
     let centre = (15 * w + 20) as usize;
     assert!(table_depth[centre] > 0.0);
     let mut most = 0;
@@ -958,7 +959,7 @@ fn a_stream_of_new_shapes_keeps_a_bounded_number_of_meshes_on_the_device() {
         let mut set = ColliderSet::new();
         set.insert(table.clone());
         set.insert(ColliderBuilder::convex_hull(&hull).unwrap().build());
-        let d = draw(&mut r, &mut drawer, &set);
+        let (d, _) = draw(&mut r, &mut drawer, &set);
         assert!(
             d[centre] > 0.0 && d[centre] < table_depth[centre] - 0.01,
             "episode {episode}: the hull is not drawn"
@@ -966,8 +967,9 @@ fn a_stream_of_new_shapes_keeps_a_bounded_number_of_meshes_on_the_device() {
         drop(set);
         drawer.release_unused(&mut r).unwrap();
         most = most.max(r.num_meshes() - built_in);
+        // The table keeps its one mesh (never freed and uploaded again) and draws the same.
         assert!(
-            draw(&mut r, &mut drawer, &alone) == table_depth,
+            draw(&mut r, &mut drawer, &alone) == (table_depth.clone(), table_mesh.clone()),
             "episode {episode}: the table draws otherwise"
         );
     }

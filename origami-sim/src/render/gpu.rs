@@ -1084,6 +1084,31 @@ mod tests {
         }
     }
 
+    #[test]
+    fn a_removed_meshs_slot_is_reused_under_a_new_generation() {
+        let cfg = RenderConfig::new(16, 16);
+        let Some(mut g) = gpu(&cfg) else {
+            return;
+        };
+        let cube = MeshData::cuboid([1.0; 3]).unwrap();
+        let a = g.add_mesh(&cube).unwrap();
+        let n = g.num_meshes();
+        g.remove_mesh(a).unwrap();
+        assert!(!g.has_mesh(a) && g.num_meshes() == n - 1);
+        assert!(g.remove_mesh(a).is_err());
+        let b = g.add_mesh(&cube).unwrap();
+        assert_eq!((b.slot, b.generation), (a.slot, a.generation + 1));
+        assert!(g.has_mesh(b) && !g.has_mesh(a));
+        // An analytic shape takes the next free slot too.
+        g.remove_mesh(b).unwrap();
+        let s = g.add_shape(b, Analytic::Sphere);
+        assert!(s.is_err(), "a shape through a removed cube");
+        let c = g.add_mesh(&cube).unwrap();
+        let s = g.add_shape(c, Analytic::Sphere).unwrap();
+        assert_eq!(c.slot, a.slot);
+        assert_eq!(s.slot as usize, g.meshes.len() - 1);
+    }
+
     /// `n` cubes in a row in front of a camera at the origin looking along +z.
     fn scene(g: &mut Gpu, cfg: &RenderConfig, n: usize) -> (Camera, Vec<Instance>) {
         let cube = g.add_mesh(&MeshData::cuboid([1.0; 3]).unwrap()).unwrap();

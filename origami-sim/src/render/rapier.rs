@@ -91,11 +91,19 @@ impl ColliderDrawer {
             .copied()
             .collect();
         self.by_content.retain(|_, id| live.contains(id));
-        for &id in &unused {
-            renderer.remove_mesh(id)?;
-        }
         self.release_at = 2 * self.by_content.len() + 16;
-        Ok(unused.len())
+        // Every unused mesh is tried (none is left on the device untracked); the first
+        // failure (a mesh removed behind the drawer's back) is reported.
+        let mut first_error = None;
+        for &id in &unused {
+            if let Err(e) = renderer.remove_mesh(id) {
+                first_error.get_or_insert(e);
+            }
+        }
+        match first_error {
+            Some(e) => Err(e),
+            None => Ok(unused.len()),
+        }
     }
 
     /// Number of shapes remembered by allocation (live ones and not yet pruned dropped ones).
