@@ -12,7 +12,7 @@ CONSTRAINTS=scripts/python-constraints.txt
 # The venv is reused as it is only when set up from these packages and constraints (a stamp
 # inside it); otherwise pip brings it to them (an ORIGAMI_VENV of one's own keeps its other
 # packages).
-STAMP="$(cat "$CONSTRAINTS"; echo "${PY_PACKAGES[*]}"; python3 --version 2>&1)"
+STAMP="$(cat "$CONSTRAINTS"; echo "${PY_PACKAGES[*]}")"
 STAMP_FILE="$VENV/.origami-test-stamp"
 if [ ! -x "$VENV/bin/python" ] || [ "$(cat "$STAMP_FILE" 2>/dev/null)" != "$STAMP" ] \
   || ! "$VENV/bin/python" -c 'import numpy, scipy, sklearn, tensorboard, scservo_sdk, serial' 2>/dev/null; then
