@@ -545,3 +545,122 @@ fn demo_and_discover_refuse_a_bad_output_path_or_thread_count_before_any_work() 
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// `score` of the files the pipeline writes (generate, discover, estimate) gives what `demo`
+/// scores for that seed in memory, field for field; files that do not belong together, and
+/// an output path that cannot be written, are bad input with nothing written.
+#[test]
+fn score_of_the_pipelines_files_equals_demos_score_of_that_seed() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let s = |p: &str| d.join(p).to_str().unwrap().to_owned();
+    let ok = |out: Output| {
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        out
+    };
+    ok(origami(&[
+        "generate",
+        "--kind",
+        "knife",
+        "--seed",
+        "1",
+        "--n",
+        "128",
+        "--out",
+        &s("g"),
+    ]));
+    ok(origami(&[
+        "discover",
+        &s("g/demo.npz"),
+        "--out",
+        &s("m.json"),
+        "--seed",
+        "1",
+    ]));
+    ok(origami(&[
+        "estimate",
+        &s("m.json"),
+        &s("g/test.npz"),
+        "--out",
+        &s("q.json"),
+    ]));
+    let out = ok(origami(&[
+        "score",
+        &s("m.json"),
+        &s("q.json"),
+        "--truth",
+        &s("g/truth.json"),
+        "--seed",
+        "1",
+        "--json",
+        &s("s.json"),
+    ]));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("Segmentation ARI") && text.contains("links right: 1/1"),
+        "{text}"
+    );
+    ok(origami(&[
+        "demo",
+        "--kind",
+        "knife",
+        "--seeds",
+        "2",
+        "--n",
+        "128",
+        "--json",
+        &s("d.json"),
+    ]));
+    assert_eq!(
+        json(&d.join("s.json")),
+        json(&d.join("d.json"))[0]["scores"][1]
+    );
+
+    // Estimates of another model (a joint's type changed), a truth of another test set, an
+    // output folder that does not exist.
+    let mut q = json(&d.join("q.json"));
+    let t = q["joints"][0]["type"].as_str().unwrap().to_owned();
+    q["joints"][0]["type"] = if t == "revolute" {
+        "prismatic"
+    } else {
+        "revolute"
+    }
+    .into();
+    std::fs::write(d.join("q_other.json"), q.to_string()).unwrap();
+    ok(origami(&[
+        "generate",
+        "--kind",
+        "knife",
+        "--seed",
+        "1",
+        "--n",
+        "128",
+        "--m",
+        "20",
+        "--out",
+        &s("g20"),
+    ]));
+    for (q, truth, json_out, names) in [
+        ("q_other.json", "g/truth.json", "s2.json", "q_other.json"),
+        ("q.json", "g20/truth.json", "s2.json", "M = 20"),
+        ("q.json", "g/truth.json", "no/s2.json", "no"),
+    ] {
+        let out = origami(&[
+            "score",
+            &s("m.json"),
+            &s(q),
+            "--truth",
+            &s(truth),
+            "--json",
+            &s(json_out),
+        ]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{q} {truth}: {err}");
+        assert!(err.contains(names) && err.lines().count() == 1, "{err}");
+        assert!(!d.join("s2.json").exists());
+    }
+}

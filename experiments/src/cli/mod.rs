@@ -1,4 +1,5 @@
-//! The `origami` command line: discover, estimate, lift, generate, demo (FORMATS.md §6).
+//! The `origami` command line: discover, estimate, lift, generate, demo (FORMATS.md §6), and
+//! score (a model and its estimates against a generated ground truth).
 //!
 //! Exit status: 0 done; 2 bad input (one line on stderr naming the file, key and problem);
 //! 1 any other failure. Outputs are written to a temporary file and renamed, so a failed run
@@ -135,6 +136,24 @@ pub enum Command {
     },
     /// Generate, discover and score: the paper's Table I over seeds, per kind.
     Demo(demo::DemoArgs),
+    /// Score a discovered model and its estimates of the test frames against the ground
+    /// truth of `generate` or `record_demo`: the metrics of `demo`, for one run.
+    Score {
+        /// The model (origami-model/1), discovered from the truth's demo.npz.
+        model: PathBuf,
+        /// Its estimates of the test frames (origami-q/1, `estimate MODEL test.npz`).
+        q: PathBuf,
+        /// The ground truth (truth.json).
+        #[arg(long)]
+        truth: PathBuf,
+        /// Seed of the random (start, goal) test pairs of the displacement errors (`demo`
+        /// scores seed S with S).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Also write the scores as JSON (origami-core's `Scores`).
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
 }
 
 /// The most worker threads `--threads` takes: each is an OS thread with its own stack, and
@@ -303,6 +322,37 @@ fn run(cli: Cli) -> Result<(), OrigamiError> {
             write_generated(&out, &g.demo, &g.test, &g.truth, &g.intrinsics)
         }
         Command::Demo(args) => demo::run(&args),
+        Command::Score {
+            model,
+            q,
+            truth,
+            seed,
+            json,
+        } => {
+            if let Some(path) = &json {
+                origami_core::fsutil::check_output_file(path)?;
+            }
+            let m = KinematicModel::load(&model)?;
+            let est = QEstimates::load(&q)?;
+            let t = origami_core::Truth::load(&truth)?;
+            let scores = score_files(&m, &est, &t, seed, (&model, &q, &truth))?;
+            println!(
+                "== {}: {} -> {} links, {} joints, {} test frames",
+                t.kind,
+                model.display(),
+                m.num_links(),
+                m.joints.len(),
+                est.q.len()
+            );
+            print!(
+                "{}",
+                origami_core::metrics::aggregate(std::slice::from_ref(&scores)).table()
+            );
+            if let Some(path) = json {
+                origami_core::fsutil::write_json_atomic(&path, &scores)?;
+            }
+            Ok(())
+        }
     }
 }
 
@@ -323,6 +373,80 @@ fn figure_intrinsics(demo: &Path, given: Option<&Path>) -> Result<Intrinsics, Or
 }
 
 /// Puts the input file's name in front of an in-memory validation error.
+/// Scores `model` and its estimates `est` against `truth`; `files` (model, q, truth) name the
+/// file at fault when they do not belong together.
+fn score_files(
+    model: &KinematicModel,
+    est: &QEstimates,
+    truth: &origami_core::Truth,
+    seed: u64,
+    files: (&Path, &Path, &Path),
+) -> Result<origami_core::metrics::Scores, OrigamiError> {
+    let (model_path, q_path, truth_path) = files;
+    let mine: Vec<_> = model
+        .joints
+        .iter()
+        .map(|j| (j.parent, j.child, j.joint_type))
+        .collect();
+    let theirs: Vec<_> = est
+        .joints
+        .iter()
+        .map(|j| (j.parent, j.child, j.joint_type))
+        .collect();
+    if mine != theirs {
+        return Err(OrigamiError::bad_file(
+            q_path,
+            Some("joints"),
+            format!(
+                "are not the joints of {} (estimates of another model?)",
+                model_path.display()
+            ),
+        ));
+    }
+    if est.q.len() != truth.m {
+        return Err(OrigamiError::bad_file(
+            q_path,
+            Some("q"),
+            format!(
+                "has {} frames, the test set of {} has M = {}",
+                est.q.len(),
+                truth_path.display(),
+                truth.m
+            ),
+        ));
+    }
+    if model.num_keypoints != truth.n {
+        return Err(OrigamiError::bad_file(
+            model_path,
+            Some("num_keypoints"),
+            format!(
+                "is {}, the truth {} has N = {}",
+                model.num_keypoints,
+                truth_path.display(),
+                truth.n
+            ),
+        ));
+    }
+    // Values the estimator could not give are not scored (validity false); NaN keeps them
+    // out of anything that would read them anyway.
+    let q: Vec<Vec<f64>> = est
+        .q
+        .iter()
+        .map(|row| row.iter().map(|v| v.unwrap_or(f64::NAN)).collect())
+        .collect();
+    origami_core::metrics::score(
+        model,
+        truth,
+        &q,
+        &est.valid_joints,
+        &origami_core::metrics::ScoreConfig {
+            seed,
+            ..origami_core::metrics::ScoreConfig::default()
+        },
+    )
+    .map_err(|e| name_file(e, truth_path))
+}
+
 fn name_file(e: OrigamiError, path: &Path) -> OrigamiError {
     match e {
         OrigamiError::InvalidInput(msg) => OrigamiError::bad_file(path, None, msg),
