@@ -562,17 +562,13 @@ fn score_of_the_pipelines_files_equals_demos_score_of_that_seed() {
         );
         out
     };
-    ok(origami(&[
-        "generate",
-        "--kind",
-        "knife",
-        "--seed",
-        "1",
-        "--n",
-        "128",
-        "--out",
-        &s("g"),
-    ]));
+    // Seed 1 of knife at 128 keypoints, as `demo --kind knife --n 128` makes it, with `extra`.
+    let generate = |out: &str, extra: &[&str]| {
+        let base = ["generate", "--kind", "knife", "--seed", "1", "--n", "128"];
+        let out = s(out);
+        ok(origami(&[&base[..], extra, &["--out", &out]].concat()))
+    };
+    generate("g", &[]);
     ok(origami(&[
         "discover",
         &s("g/demo.npz"),
@@ -631,19 +627,7 @@ fn score_of_the_pipelines_files_equals_demos_score_of_that_seed() {
     }
     .into();
     std::fs::write(d.join("q_other.json"), q.to_string()).unwrap();
-    ok(origami(&[
-        "generate",
-        "--kind",
-        "knife",
-        "--seed",
-        "1",
-        "--n",
-        "128",
-        "--m",
-        "20",
-        "--out",
-        &s("g20"),
-    ]));
+    generate("g20", &["--m", "20"]);
     for (q, truth, json_out, names) in [
         ("q_other.json", "g/truth.json", "s2.json", "q_other.json"),
         ("q.json", "g20/truth.json", "s2.json", "M = 20"),
