@@ -360,6 +360,7 @@ fn the_simulated_object_responds_to_the_arm_the_loop_drives() {
         &cfg,
         &cal,
         safety_config(&iface, &args),
+        true,
     )
     .unwrap();
     assert_eq!(out.steps, 150);
@@ -747,6 +748,8 @@ fn the_arm_path_runs_over_a_pty_with_keypoints_from_a_socket_and_stdin() {
             &port,
             "--goal",
             goal.to_str().unwrap(),
+            // The emulated servos start unconfigured.
+            "--configure",
             "--keypoints-socket",
         ])
         .arg(&sock)
@@ -855,6 +858,54 @@ fn the_arm_path_runs_over_a_pty_with_keypoints_from_a_socket_and_stdin() {
         5
     );
 
+    // That run found the arm configured and holding (torque on), and wrote no setting. A
+    // calibration file of another arm is refused, naming the register, and the arm keeps
+    // holding: nothing turned its torque off.
+    let mut other: Value = serde_json::from_str(&std::fs::read_to_string(&s.cal).unwrap()).unwrap();
+    let first = other.as_object().unwrap().keys().next().unwrap().clone();
+    let off = other[&first]["homing_offset"].as_i64().unwrap();
+    other[&first]["homing_offset"] = (off + if off > 0 { -5 } else { 5 }).into();
+    let other_cal = s.path("other_arm.json");
+    std::fs::write(&other_cal, other.to_string()).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_deploy"))
+        .args([
+            "--port",
+            &port,
+            "--goal",
+            goal.to_str().unwrap(),
+            "--steps",
+            "5",
+        ])
+        .arg("--calibration")
+        .arg(&other_cal)
+        .arg("--model")
+        .arg(&s.model)
+        .arg("--policy")
+        .arg(&s.policy)
+        .arg("--hand-eye")
+        .arg(&hand_eye_file)
+        .arg("--log")
+        .arg(s.path("other.jsonl"))
+        .stdin(std::process::Stdio::null())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("Homing_Offset") && stderr(&out).contains("--configure"),
+        "{}",
+        stderr(&out)
+    );
+    let b = lock(&shared);
+    for j in JOINTS.iter() {
+        assert_eq!(
+            b.servo(j.motor_id).unwrap().get(&reg::TORQUE_ENABLE),
+            1,
+            "{}: torque turned off by a refused deploy",
+            j.name
+        );
+    }
+    drop(b);
+
     // A port with no arm behind it: exit 1 (not bad input), one line, naming the port.
     let out = s.deploy_real(&[
         "--port",
@@ -917,6 +968,7 @@ fn run_in_process<F: KeypointFeed>(
         cfg,
         &ArmCalibration::nominal(),
         safety_config(&iface, &args),
+        true,
     );
     drop(log);
     let b = origami_hw::emulator::lock(&world_bus);

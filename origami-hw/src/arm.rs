@@ -98,6 +98,24 @@ fn field(block: &[u8], r: &Register) -> Result<i32> {
     r.decode(&block[a..a + usize::from(r.size)])
 }
 
+/// What [`So101Arm::check_configuration`] found: the first difference of each kind, in words.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ConfigCheck {
+    /// A calibration register that differs from the calibration file.
+    pub calibration: Option<String>,
+    /// Another setting [`So101Arm::configure`] writes that differs.
+    pub settings: Option<String>,
+    /// Whether any motor has its torque on (configuring turns it off: a raised arm falls).
+    pub torque_on: bool,
+}
+
+impl ConfigCheck {
+    /// Whether the servos are configured as `configure` would leave them.
+    pub fn matches(&self) -> bool {
+        self.calibration.is_none() && self.settings.is_none()
+    }
+}
+
 /// The arm: a bus and the calibration that maps its counts to radians.
 pub struct So101Arm<T: Transport> {
     bus: Bus<T>,
@@ -130,6 +148,74 @@ impl<T: Transport> So101Arm<T> {
     /// The counts <-> radians mapping in use.
     pub fn mapping(&self) -> &RawMapping {
         &self.mapping
+    }
+
+    /// Reads back everything [`Self::configure`] writes and says where the servos differ
+    /// from it: the calibration registers (Homing_Offset, Min/Max_Position_Limit: another
+    /// arm's file, or this arm recalibrated since) apart from the other settings. Writes
+    /// nothing.
+    pub fn check_configuration(&mut self) -> Result<ConfigCheck> {
+        let ids = motor_ids();
+        let cal = self.calibration.motors;
+        let mut check = ConfigCheck {
+            torque_on: self.torque()?.iter().any(|&on| on),
+            ..ConfigCheck::default()
+        };
+        let calibration: [(&reg::Register, [i32; NUM_JOINTS]); 3] = [
+            (&reg::HOMING_OFFSET, cal.map(|m| m.homing_offset)),
+            (
+                &reg::MIN_POSITION_LIMIT,
+                cal.map(|m| i32::from(m.range_min)),
+            ),
+            (
+                &reg::MAX_POSITION_LIMIT,
+                cal.map(|m| i32::from(m.range_max)),
+            ),
+        ];
+        for (r, want) in calibration {
+            let got = self.bus.sync_read_register(r, &ids)?;
+            if let Some(k) = (0..NUM_JOINTS).find(|&k| got[k] != want[k]) {
+                check.calibration.get_or_insert(format!(
+                    "{}: {} reads {}, the calibration has {}",
+                    JOINTS[k].name, r.name, got[k], want[k]
+                ));
+            }
+        }
+        let settings: [(&reg::Register, i32); 7] = [
+            (&reg::RETURN_DELAY_TIME, 0),
+            (&reg::OPERATING_MODE, 0),
+            (&reg::P_COEFFICIENT, 16),
+            (&reg::I_COEFFICIENT, 0),
+            (&reg::D_COEFFICIENT, 32),
+            (&reg::MAXIMUM_ACCELERATION, 254),
+            (&reg::ACCELERATION, 254),
+        ];
+        for (r, want) in settings {
+            let got = self.bus.sync_read_register(r, &ids)?;
+            if let Some(k) = (0..NUM_JOINTS).find(|&k| got[k] != want) {
+                check.settings.get_or_insert(format!(
+                    "{}: {} reads {}, deploy runs with {want}",
+                    JOINTS[k].name, r.name, got[k]
+                ));
+            }
+        }
+        let gripper = origami_core::arm::GRIPPER;
+        let cap = i32::from(MAX_TORQUE_LIMIT_PERMILLE[gripper]);
+        for (r, want) in [
+            (&reg::MAX_TORQUE_LIMIT, cap),
+            (&reg::TORQUE_LIMIT, cap),
+            (&reg::PROTECTION_CURRENT, 250),
+            (&reg::OVERLOAD_TORQUE, 25),
+        ] {
+            let got = self.bus.read_register(ids[gripper], r)?;
+            if got != want {
+                check.settings.get_or_insert(format!(
+                    "{}: {} reads {got}, deploy runs with {want}",
+                    JOINTS[gripper].name, r.name
+                ));
+            }
+        }
+        Ok(check)
     }
 
     /// Writes LeRobot's settings: the calibration (homing offsets, position limits) into EEPROM

@@ -138,6 +138,12 @@ pub struct Args {
     /// Close the loop in simulation: emulated servos, simulated arm, object, camera, tracker.
     #[arg(long)]
     pub dry_run: bool,
+    /// Write the calibration file and LeRobot's settings into the servos where they differ
+    /// (the torque goes off first: support the arm). Without it deploy writes no setting to
+    /// an arm whose calibration registers differ from the file (another arm's file?) or whose
+    /// torque is on; it refuses, naming the difference.
+    #[arg(long)]
+    pub configure: bool,
     /// Step log, JSON lines (default `deploy-<unix seconds>.jsonl`).
     #[arg(long)]
     pub log: Option<PathBuf>,
@@ -576,6 +582,8 @@ pub fn main_with(args: &Args) -> Result<(), DeployError> {
                 &cfg,
                 &inputs.calibration,
                 safety,
+                // The dry run's emulated servos start unconfigured.
+                true,
             );
             log.write(&w.report())?;
             r
@@ -617,6 +625,7 @@ pub fn main_with(args: &Args) -> Result<(), DeployError> {
                         &cfg,
                         &inputs.calibration,
                         safety,
+                        args.configure,
                     )
                 }
                 Err(e) => Err(e.into()),
@@ -629,11 +638,38 @@ pub fn main_with(args: &Args) -> Result<(), DeployError> {
     result.map(|_| ())
 }
 
+/// Leaves an arm configured as [`So101Arm::configure`] would, writing only where needed: a
+/// configured arm is left as it is (its torque too: a raised arm holding its pose is not
+/// dropped); a calibration that differs from the servos', or settings to write while the
+/// torque is on, are refused unless `force` (`--configure`).
+pub fn configure_arm<T: Transport>(arm: &mut So101Arm<T>, force: bool) -> Result<(), DeployError> {
+    let check = arm.check_configuration()?;
+    if check.matches() {
+        return Ok(());
+    }
+    if !force {
+        if let Some(d) = &check.calibration {
+            return Err(DeployError::bad(format!(
+                "the arm is not calibrated as the calibration file says ({d}): another arm's file, or this arm recalibrated since? Run calibrate on this arm, or pass --configure to write the file into it (the torque goes off first: support the arm)"
+            )));
+        }
+        if check.torque_on {
+            return Err(DeployError::bad(format!(
+                "the arm's settings differ from deploy's ({}) and its torque is on: writing them turns the torque off, and a raised arm falls; support the arm and pass --configure",
+                check.settings.as_deref().unwrap_or_default()
+            )));
+        }
+    }
+    arm.configure()?;
+    Ok(())
+}
+
 fn log_error(log: &mut log::StepLog, e: &DeployError) -> Result<(), DeployError> {
     log.write(&json!({"event": "error", "error": e.msg, "bad_input": e.bad_input}))
 }
 
-/// Connects, configures, starts the safety layer and runs the loop on one transport.
+/// Connects, configures (see [`configure_arm`]), starts the safety layer and runs the loop on
+/// one transport.
 #[allow(clippy::too_many_arguments)]
 pub fn run_on<T: Transport, F: KeypointFeed + ?Sized>(
     transport: T,
@@ -645,10 +681,11 @@ pub fn run_on<T: Transport, F: KeypointFeed + ?Sized>(
     cfg: &LoopConfig,
     calibration: &ArmCalibration,
     safety: SafetyConfig,
+    configure: bool,
 ) -> Result<control::Outcome, DeployError> {
     let bus = Bus::new(transport, BusConfig::default());
     let mut arm = So101Arm::connect(bus, *calibration)?;
-    arm.configure()?;
+    configure_arm(&mut arm, configure)?;
     let mut safe = SafeArm::start(arm, safety, safety_clock)?;
     let out = run_loop(&mut safe, feed, ctl, log, cfg, clock)?;
     eprintln!(
