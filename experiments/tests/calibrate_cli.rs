@@ -172,6 +172,40 @@ fn ctrl_c_at_the_mid_range_prompt_ends_calibrate_and_missing_motors_exit_1() {
     drop(b);
     drop(server);
 
+    // An output that cannot be written is bad input before anything reaches the arm: its
+    // torque (on here) stays on and its offsets as they were.
+    let bus: SharedBus = Arc::new(Mutex::new(VirtualBus::new(&ids).unwrap()));
+    {
+        let mut b = lock(&bus);
+        for &id in &ids {
+            b.servo_mut(id)
+                .unwrap()
+                .set(&origami_hw::protocol::registers::TORQUE_ENABLE, 1);
+        }
+    }
+    let server = PtyServer::start(bus.clone(), None).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_calibrate"))
+        .args(["--port", server.path().to_str().unwrap(), "--out"])
+        .arg(dir.path().join("no-such-folder").join("cal.json"))
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("no-such-folder") && err.lines().count() == 1,
+        "{err}"
+    );
+    let b = lock(&bus);
+    assert!(ids.iter().all(|&id| {
+        b.servo(id)
+            .unwrap()
+            .get(&origami_hw::protocol::registers::TORQUE_ENABLE)
+            == 1
+    }));
+    drop(b);
+    drop(server);
+
     // A motor missing: hardware, not bad input: exit 1, one line naming it, no file.
     let bus: SharedBus = Arc::new(Mutex::new(VirtualBus::new(&ids[..5]).unwrap()));
     let server = PtyServer::start(bus, None).unwrap();

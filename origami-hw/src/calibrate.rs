@@ -19,6 +19,11 @@ pub const MIN_SWEEP_COUNTS: i32 = 64;
 
 /// Whoever moves the limp arm: a person at a terminal, or a test script on the emulator.
 pub trait Operator {
+    /// Told once the six motors answered, just before their torque goes off (a raised arm
+    /// falls where nothing holds it).
+    fn torque_goes_off(&mut self) -> Result<()> {
+        Ok(())
+    }
     /// Asks for the arm to be put in the middle of every joint's range; returns when it is.
     fn place_mid_range(&mut self) -> Result<()>;
     /// Called between position reads while the joints are swept, with the raw positions and
@@ -60,6 +65,7 @@ pub fn calibrate<T: Transport>(
     check_motors(bus)?;
     let ids = motor_ids();
     let all = |v: i32| ids.map(|id| (id, v));
+    operator.torque_goes_off()?;
     bus.sync_write_register(&reg::TORQUE_ENABLE, &all(0))?;
     bus.sync_write_register(&reg::LOCK, &all(0))?;
     bus.sync_write_register(&reg::OPERATING_MODE, &all(0))?;

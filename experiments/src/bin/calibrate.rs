@@ -61,6 +61,11 @@ impl Terminal {
 }
 
 impl Operator for Terminal {
+    fn torque_goes_off(&mut self) -> origami_hw::Result<()> {
+        eprintln!("The arm's torque goes off now: hold it up if it is raised.");
+        Ok(())
+    }
+
     fn place_mid_range(&mut self) -> origami_hw::Result<()> {
         eprintln!("Move the arm to the middle of every joint's range, then press Enter.");
         // The signal handler only raises a flag, so a blocking wait would never see Ctrl-C:
@@ -115,6 +120,9 @@ fn main() {
 
 fn run(args: &Args) -> origami_hw::Result<()> {
     origami_hw::signal::install().map_err(|e| HwError::os("install signal handlers", e))?;
+    // Before anything reaches the arm: the procedure resets its offsets and limits, and a
+    // file that cannot be written at the end would leave it reset with nothing saved.
+    origami_core::fsutil::check_output_file(&args.out)?;
     let port = SerialTransport::open(&args.port, args.baud)?;
     let mut bus = Bus::new(port, BusConfig::default());
     let mut op = Interruptible {
@@ -146,6 +154,12 @@ impl Interruptible {
 }
 
 impl Operator for Interruptible {
+    fn torque_goes_off(&mut self) -> origami_hw::Result<()> {
+        // Ctrl-C before this point leaves the arm as it was: nothing has been written.
+        self.check()?;
+        self.inner.torque_goes_off()
+    }
+
     fn place_mid_range(&mut self) -> origami_hw::Result<()> {
         self.check()?;
         self.inner.place_mid_range()?;
