@@ -417,13 +417,13 @@ fn a_silent_servo_stops_the_arm_and_keeps_the_log() {
     assert!((9..=10).contains(&steps), "{steps} steps logged");
     let stop = lines.iter().find(|l| l["event"] == "stop").unwrap();
     assert_eq!(stop["error"], true);
-    assert_eq!(stop["safe_state"], "torque_off");
+    // Held by default (no brakes: torque off would drop the arm): torque stays on all six.
+    assert_eq!(stop["safe_state"], "hold");
     let end = lines.iter().find(|l| l["event"] == "dry_run_end").unwrap();
-    // Torque went off on every servo (the silent one hears the broadcast too).
-    assert_eq!(end["torque_enable"], Value::from(vec![false; 6]));
+    assert_eq!(end["torque_enable"], Value::from(vec![true; 6]));
 
-    // --on-fault hold keeps torque on at the present position instead.
-    let (out, lines) = s.injected(&goal, "40", "hot:2@5", &["--on-fault", "hold"]);
+    // --on-fault torque-off asks for the limp arm instead: the broadcast reaches all six.
+    let (out, lines) = s.injected(&goal, "40", "hot:2@5", &["--on-fault", "torque-off"]);
     assert_eq!(out.status.code(), Some(1));
     assert!(
         stderr(&out).contains("shoulder_lift at 80 C"),
@@ -432,8 +432,10 @@ fn a_silent_servo_stops_the_arm_and_keeps_the_log() {
     );
     assert_eq!(
         lines.iter().find(|l| l["event"] == "stop").unwrap()["safe_state"],
-        "hold"
+        "torque_off"
     );
+    let end = lines.iter().find(|l| l["event"] == "dry_run_end").unwrap();
+    assert_eq!(end["torque_enable"], Value::from(vec![false; 6]));
 
     // The port vanishing mid-run: exit 1, the log says the safe stop could not be made.
     let (out, lines) = s.injected(&goal, "40", "vanish@7", &[]);

@@ -58,7 +58,10 @@ pub struct SafetyConfig {
     pub watchdog_s: f64,
     /// What Ctrl-C does.
     pub on_interrupt: StopAction,
-    /// What a fault (overheat, voltage, servo fault bits, bus failure) does.
+    /// What a fault (overheat, voltage, servo fault bits, bus failure) does. Hold by default:
+    /// the SO-101 has no brakes, so torque off drops the arm, and a servo that stops
+    /// answering keeps holding its last goal; each servo's own overload protection still
+    /// cuts its torque on overheat or over-current.
     pub on_fault: StopAction,
 }
 
@@ -77,7 +80,7 @@ impl Default for SafetyConfig {
             max_voltage_v: 13.5,
             watchdog_s: 0.5,
             on_interrupt: StopAction::Hold,
-            on_fault: StopAction::TorqueOff,
+            on_fault: StopAction::Hold,
         }
     }
 }
@@ -187,7 +190,9 @@ pub struct SafeArm<T: Transport> {
 impl<T: Transport> SafeArm<T> {
     /// Starts: writes the torque limit (each motor's capped at its own Max_Torque_Limit), takes
     /// the present position as the first goal, and switches torque on (holding where the arm
-    /// is).
+    /// is). A joint outside its calibrated range by more than `max_step_rad` is refused before
+    /// the torque goes on (the first goal, clamped into the range, would be a jump at the
+    /// servo's full speed); one within that of its range starts from the nearer end.
     pub fn start(
         mut arm: So101Arm<T>,
         config: SafetyConfig,
@@ -195,10 +200,25 @@ impl<T: Transport> SafeArm<T> {
     ) -> Result<Self> {
         config.validate()?;
         let limits_rad = arm.mapping().joints.map(|j| j.range_rad());
+        let mut q = arm.positions_rad()?;
+        for k in 0..NUM_JOINTS {
+            let (lo, hi) = limits_rad[k];
+            let out_by = (lo - q[k]).max(q[k] - hi);
+            if out_by > config.max_step_rad {
+                return Err(HwError::SafetyStop(format!(
+                    "{} is at {:.3} rad, {out_by:.3} rad outside its calibrated range {lo:.3}..{hi:.3}: move it into its range (or calibrate again) before starting",
+                    JOINTS[k].name, q[k]
+                )));
+            }
+            q[k] = q[k].clamp(lo, hi);
+        }
         arm.set_torque_limit(config.torque_limit_permille)?;
-        let q = arm.positions_rad()?;
         arm.write_goals_rad(&q)?;
         arm.set_torque(true)?;
+        // Again once the torque is on: a servo may take its present position as its goal
+        // when the torque goes on (the emulator does), which for a joint just past its
+        // range is outside it.
+        arm.write_goals_rad(&q)?;
         let now = clock.now_s();
         Ok(Self {
             arm,
@@ -415,10 +435,18 @@ impl<T: Transport> SafeArm<T> {
         self.state = SafetyState::Stopped(why.to_owned());
         match action {
             StopAction::TorqueOff => self.arm.set_torque(false),
-            StopAction::Hold => {
-                let t = self.arm.telemetry()?;
-                self.hold_present(&t)
-            }
+            StopAction::Hold => match self.arm.telemetry() {
+                Ok(t) => self.hold_present(&t),
+                // The bus answers no reads (a servo silent): every servo keeps the last goal,
+                // sent again (a SYNC_WRITE needs no reply), with its torque on.
+                Err(read) => {
+                    let last = self.last_goal_rad;
+                    self.arm
+                        .write_goals_rad(&last)
+                        .map_err(|e| HwError::SafetyStop(format!("{read}; {e}")))?;
+                    Ok(())
+                }
+            },
         }
     }
 }

@@ -188,9 +188,10 @@ fn watchdog_holds_the_present_position_until_the_next_command() {
 }
 
 #[test]
-fn overheat_stops_with_torque_off() {
+fn overheat_stops_with_torque_off_when_so_configured() {
     let (bus, _c, mut safe) = setup(SafetyConfig {
         max_temperature_c: 55.0,
+        on_fault: StopAction::TorqueOff,
         ..wide()
     });
     lock(&bus).servo_mut(3).unwrap().set_temperature_c(58.0);
@@ -263,12 +264,40 @@ fn port_vanishing_mid_run_is_a_clear_error() {
 
 #[test]
 fn silent_servo_mid_run_stops_the_arm_naming_it() {
+    // By default the arm holds: no telemetry can be read, so the last goal goes out again
+    // and every servo keeps its torque on.
     let (bus, _c, mut safe) = setup(wide());
+    let mut q = safe.last_goal_rad();
+    q[1] += 0.3;
+    safe.command(&q).unwrap();
+    let held = goals(&bus);
     lock(&bus).faults.silent.insert(4);
     let e = safe.tick().unwrap_err();
     assert!(e.to_string().contains("servo 4 does not answer"), "{e}");
-    // The broadcast torque-off still reached every servo.
-    assert_eq!(lock(&bus).servo(1).unwrap().get(&reg::TORQUE_ENABLE), 0);
+    assert!(matches!(safe.state(), SafetyState::Stopped(_)));
+    let b = lock(&bus);
+    assert!(
+        motor_ids()
+            .iter()
+            .all(|&id| b.servo(id).unwrap().get(&reg::TORQUE_ENABLE) == 1)
+    );
+    drop(b);
+    assert_eq!(goals(&bus), held);
+
+    // Torque off when asked for: the broadcast still reaches every servo.
+    let (bus, _c, mut safe) = setup(SafetyConfig {
+        on_fault: StopAction::TorqueOff,
+        ..wide()
+    });
+    lock(&bus).faults.silent.insert(4);
+    let e = safe.tick().unwrap_err();
+    assert!(e.to_string().contains("servo 4 does not answer"), "{e}");
+    let b = lock(&bus);
+    assert!(
+        motor_ids()
+            .iter()
+            .all(|&id| b.servo(id).unwrap().get(&reg::TORQUE_ENABLE) == 0)
+    );
 }
 
 #[test]
@@ -332,4 +361,52 @@ fn start_keeps_the_gripper_under_its_max_torque_limit() {
     assert_eq!(g.get(&reg::TORQUE_ENABLE), 1);
     assert_eq!(g.get(&reg::PRESENT_POSITION), start);
     assert!(g.get(&reg::GOAL_POSITION) > start + 150);
+}
+
+#[test]
+fn a_joint_far_outside_its_range_is_refused_before_the_torque_goes_on() {
+    let bus: SharedBus = Arc::new(Mutex::new(VirtualBus::new(&motor_ids()).unwrap()));
+    let cal = ArmCalibration::nominal();
+    // elbow_flex (id 3) 0.3 rad past its upper end; the others mid-range.
+    let over = f64::from(cal.motors[2].range_max)
+        + 0.3 / (std::f64::consts::TAU / f64::from(origami_core::arm::COUNTS_PER_REV));
+    lock(&bus).servo_mut(3).unwrap().place_encoder(over);
+    let connect = |bus: &SharedBus| {
+        So101Arm::connect(
+            Bus::new(MemoryTransport::new(bus.clone()), BusConfig::default()),
+            cal,
+        )
+        .unwrap()
+    };
+    let e = SafeArm::start(
+        connect(&bus),
+        SafetyConfig::default(),
+        Box::new(HandClock::default()),
+    )
+    .err()
+    .unwrap();
+    assert!(
+        e.to_string().contains("elbow_flex")
+            && e.to_string().contains("outside its calibrated range"),
+        "{e}"
+    );
+    let b = lock(&bus);
+    assert!(
+        motor_ids()
+            .iter()
+            .all(|&id| b.servo(id).unwrap().get(&reg::TORQUE_ENABLE) == 0)
+    );
+    drop(b);
+    // Within one step of its range: it starts from the range's end.
+    let near = f64::from(cal.motors[2].range_max)
+        + 0.05 / (std::f64::consts::TAU / f64::from(origami_core::arm::COUNTS_PER_REV));
+    lock(&bus).servo_mut(3).unwrap().place_encoder(near);
+    let safe = SafeArm::start(
+        connect(&bus),
+        SafetyConfig::default(),
+        Box::new(HandClock::default()),
+    )
+    .unwrap();
+    assert_eq!(safe.last_goal_rad()[2], safe.limits_rad()[2].1);
+    assert_eq!(goals(&bus)[2], i32::from(cal.motors[2].range_max));
 }

@@ -345,7 +345,7 @@ impl Default for LoopConfig {
             max_skipped_frames: 10,
             on_end: StopAction::Hold,
             on_loop_error: StopAction::Hold,
-            on_fault: StopAction::TorqueOff,
+            on_fault: StopAction::Hold,
             on_interrupt: StopAction::Hold,
             home_speed_rad_s: 0.4,
             home_tolerance_rad: 0.03,

@@ -157,8 +157,9 @@ pub struct Args {
     #[arg(long, default_value_t = DEFAULT_BAUD)]
     pub baud: u32,
     /// Safe state after a servo or bus fault (fault bits, overheat, voltage, a servo or the
-    /// port lost).
-    #[arg(long, value_enum, default_value_t = StopArg::TorqueOff)]
+    /// port lost). Hold by default: torque-off drops the arm (no brakes); a silent servo keeps
+    /// its last goal, and each servo's overload protection cuts its own torque.
+    #[arg(long, value_enum, default_value_t = StopArg::Hold)]
     pub on_fault: StopArg,
     /// Safe state after an error of the loop with the servos well (a bad or stale keypoint
     /// stream, the policy, the IK, home not reached, a joint far from its goal). The SO-101 has
