@@ -1271,3 +1271,20 @@ fn assert_stopped(lines: &[Value], safe_state: &str, torque_on: bool) {
         "{end}"
     );
 }
+
+/// The safety layer's step bound is a joint speed: 0.15 rad a step at 20 Hz (3 rad/s), a tenth
+/// of that at 200 Hz, and no larger step at a slower rate.
+#[test]
+fn the_step_bound_follows_the_control_rate() {
+    let iface = task_interface(Task::Ruler);
+    let mut args = dry_run_args();
+    for (rate_hz, step_rad) in [(20.0, 0.15), (200.0, 0.015), (5.0, 0.15)] {
+        args.rate_hz = rate_hz;
+        let s = safety_config(&iface, &args);
+        assert!(
+            (s.max_step_rad - step_rad).abs() < 1e-12,
+            "{rate_hz} Hz: {}",
+            s.max_step_rad
+        );
+    }
+}

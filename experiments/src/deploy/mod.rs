@@ -266,7 +266,11 @@ pub fn task_interface(task: Task) -> TaskInterface {
 /// 2 mm under the lowest tool height it was trained with), LeRobot-like defaults otherwise.
 pub fn safety_config(task: &TaskInterface, args: &Args) -> SafetyConfig {
     let w = task.tool.workspace_m;
+    let step = SafetyConfig::default().max_step_rad;
     SafetyConfig {
+        // A bound on joint speed, not only on each command: the default step at 20 Hz
+        // (3 rad/s), smaller at higher rates, never larger at lower ones.
+        max_step_rad: step.min(MAX_JOINT_SPEED_RAD_S / args.rate_hz),
         workspace: WorkspaceBox {
             min_m: [
                 w[0][0] - 0.02,
@@ -280,6 +284,10 @@ pub fn safety_config(task: &TaskInterface, args: &Args) -> SafetyConfig {
         ..SafetyConfig::default()
     }
 }
+
+/// Fastest a goal moves a joint on the arm, rad/s: the safety layer's default step (0.15 rad)
+/// per period at the default 20 Hz.
+pub const MAX_JOINT_SPEED_RAD_S: f64 = 3.0;
 
 /// Everything read and checked before the arm is touched.
 struct Inputs {
