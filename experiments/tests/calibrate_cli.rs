@@ -39,13 +39,22 @@ fn wait_for(rx: &mpsc::Receiver<String>, needle: &str) {
     }
 }
 
-/// A virtual bus of motors `ids` served on a pty, and `calibrate` started on it writing `out`,
-/// its stdin (the operator's Enter) and stderr piped.
+/// A virtual bus of motors `ids` served on a pty, their torque on (an arm holding, as one
+/// would be), and `calibrate` started on it writing `out`, its stdin (the operator's Enter)
+/// and stderr piped.
 fn start_calibrate(
     ids: &[u8],
     out: &std::path::Path,
 ) -> (SharedBus, PtyServer, std::process::Child) {
     let bus: SharedBus = Arc::new(Mutex::new(VirtualBus::new(ids).unwrap()));
+    {
+        let mut b = lock(&bus);
+        for &id in ids {
+            b.servo_mut(id)
+                .unwrap()
+                .set(&origami_hw::protocol::registers::TORQUE_ENABLE, 1);
+        }
+    }
     let server = PtyServer::start(bus.clone(), None).unwrap();
     let child = Command::new(env!("CARGO_BIN_EXE_calibrate"))
         .args(["--port", server.path().to_str().unwrap(), "--out"])

@@ -234,7 +234,15 @@ fn missing_motor_and_unswept_joint_are_named() {
 
 #[test]
 fn impossible_calibration_is_refused_before_anything_is_written() {
-    let (_server, bus) = serve(&[1, 2, 3, 4, 5, 6]);
+    let (server, bus) = serve(&[1, 2, 3, 4, 5, 6]);
+    // The control table up to the telemetry (EEPROM settings, torque, goals), before.
+    let table = |server: &PtyServer| -> Vec<Vec<u8>> {
+        let b = lock(server.bus());
+        (1..=6)
+            .map(|id| b.servo(id).unwrap().registers()[..56].to_vec())
+            .collect()
+    };
+    let before = table(&server);
     let mut cal = ArmCalibration::nominal();
     cal.motors[2].range_max = cal.motors[2].range_min;
     let e = So101Arm::connect(bus, cal).err().unwrap();
@@ -242,6 +250,7 @@ fn impossible_calibration_is_refused_before_anything_is_written() {
         e.is_bad_input() && e.to_string().contains("empty range"),
         "{e}"
     );
+    assert!(table(&server) == before, "a register changed");
 }
 
 #[test]
