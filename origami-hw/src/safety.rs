@@ -214,6 +214,12 @@ impl<T: Transport> SafeArm<T> {
         }
         arm.set_torque_limit(config.torque_limit_permille)?;
         arm.write_goals_rad(&q)?;
+        // Ctrl-C during the start-up (connect, configure) must not end in a torque switched on.
+        if crate::signal::stop_requested() {
+            return Err(HwError::SafetyStop(
+                "interrupted (SIGINT/SIGTERM) before the torque went on".into(),
+            ));
+        }
         arm.set_torque(true)?;
         // Again once the torque is on: a servo may take its present position as its goal
         // when the torque goes on (the emulator does), which for a joint just past its

@@ -66,4 +66,26 @@ fn interrupt_holds_or_switches_torque_off_as_configured() {
         ids.iter()
             .all(|&id| lock(&bus).servo(id).unwrap().get(&reg::TORQUE_ENABLE) == 0)
     );
+
+    // Ctrl-C during the start-up: the torque never goes on.
+    let bus: SharedBus = Arc::new(Mutex::new(VirtualBus::new(&ids).unwrap()));
+    let arm = So101Arm::connect(
+        Bus::new(MemoryTransport::new(bus.clone()), BusConfig::default()),
+        ArmCalibration::nominal(),
+    )
+    .unwrap();
+    origami_hw::signal::request_stop();
+    let e = SafeArm::start(
+        arm,
+        SafetyConfig::default(),
+        Box::new(MonotonicClock::default()),
+    )
+    .err()
+    .unwrap();
+    origami_hw::signal::clear_stop();
+    assert!(e.to_string().contains("before the torque went on"), "{e}");
+    assert!(
+        ids.iter()
+            .all(|&id| lock(&bus).servo(id).unwrap().get(&reg::TORQUE_ENABLE) == 0)
+    );
 }
