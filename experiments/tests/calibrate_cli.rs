@@ -93,6 +93,16 @@ fn calibrate_runs_lerobots_procedure_with_an_operator_at_the_keyboard() {
     let (bus, server, mut child) = start_calibrate(&ids, &out);
     let (rx, reader) = read_stderr(&mut child);
     let mut stdin = child.stdin.take().unwrap();
+    // The arm holds itself: the operator takes hold of it before its torque goes off.
+    wait_for(&rx, "hold the arm");
+    assert!(ids.iter().all(|&id| {
+        lock(&bus)
+            .servo(id)
+            .unwrap()
+            .get(&origami_hw::protocol::registers::TORQUE_ENABLE)
+            == 1
+    }));
+    writeln!(stdin).unwrap();
     wait_for(&rx, "middle of every joint");
     place(&bus, |_| 0.0);
     writeln!(stdin).unwrap();
@@ -145,9 +155,11 @@ fn ctrl_c_at_the_mid_range_prompt_ends_calibrate_and_missing_motors_exit_1() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("cal.json");
     let (bus, server, mut child) = start_calibrate(&ids, &out);
-    // stdin stays open: the operator is there but never presses Enter.
-    let _stdin = child.stdin.take().unwrap();
+    // The operator holds the arm (Enter), then never presses Enter again.
+    let mut stdin = child.stdin.take().unwrap();
     let (rx, reader) = read_stderr(&mut child);
+    wait_for(&rx, "hold the arm");
+    writeln!(stdin).unwrap();
     wait_for(&rx, "middle of every joint");
     let pid = libc::pid_t::try_from(child.id()).unwrap();
     // SAFETY: kill(2) on the child this test started, which has not been waited for yet.
@@ -182,7 +194,7 @@ fn ctrl_c_at_the_mid_range_prompt_ends_calibrate_and_missing_motors_exit_1() {
     drop(server);
 
     // An output that cannot be written is bad input before anything reaches the arm: its
-    // torque (on here) stays on and its offsets as they were.
+    // torque (on here) stays on.
     let bus: SharedBus = Arc::new(Mutex::new(VirtualBus::new(&ids).unwrap()));
     {
         let mut b = lock(&bus);

@@ -908,6 +908,76 @@ fn the_arm_path_runs_over_a_pty_with_keypoints_from_a_socket_and_stdin() {
     }
     drop(b);
 
+    // A setting of this arm changed while it holds (torque on): refused without --configure,
+    // which would have to switch the torque off, and the arm keeps holding.
+    lock(&shared)
+        .servo_mut(2)
+        .unwrap()
+        .set(&reg::P_COEFFICIENT, 32);
+    let real = |log: &str| {
+        Command::new(env!("CARGO_BIN_EXE_deploy"))
+            .args([
+                "--port",
+                &port,
+                "--goal",
+                goal.to_str().unwrap(),
+                "--steps",
+                "3",
+            ])
+            .arg("--calibration")
+            .arg(&s.cal)
+            .arg("--model")
+            .arg(&s.model)
+            .arg("--policy")
+            .arg(&s.policy)
+            .arg("--hand-eye")
+            .arg(&hand_eye_file)
+            .arg("--log")
+            .arg(s.path(log))
+            .stdin(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let out = real("p_changed.jsonl").wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("P_Coefficient") && stderr(&out).contains("torque is on"),
+        "{}",
+        stderr(&out)
+    );
+    let b = lock(&shared);
+    assert!(
+        JOINTS
+            .iter()
+            .all(|j| b.servo(j.motor_id).unwrap().get(&reg::TORQUE_ENABLE) == 1)
+    );
+    drop(b);
+
+    // After a power cycle (torque off, RAM settings back to the factory's, EEPROM kept) the
+    // changed setting is written without --configure, and the run goes on.
+    {
+        let mut b = lock(&shared);
+        for j in JOINTS.iter() {
+            b.servo_mut(j.motor_id).unwrap().power_cycle();
+        }
+    }
+    let mut child = real("power_cycled.jsonl");
+    let mut stdin = child.stdin.take().unwrap();
+    for l in &more {
+        if writeln!(stdin, "{l}").is_err() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(30));
+    }
+    drop(stdin);
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let b = lock(&shared);
+    assert_eq!(b.servo(2).unwrap().get(&reg::P_COEFFICIENT), 16);
+    assert_eq!(b.servo(2).unwrap().get(&reg::ACCELERATION), 254);
+    drop(b);
+
     // A port with no arm behind it: exit 1 (not bad input), one line, naming the port.
     let out = s.deploy_real(&[
         "--port",

@@ -150,10 +150,12 @@ impl<T: Transport> So101Arm<T> {
         &self.mapping
     }
 
-    /// Reads back everything [`Self::configure`] writes and says where the servos differ
+    /// Reads back what [`Self::configure`] writes to EEPROM and says where the servos differ
     /// from it: the calibration registers (Homing_Offset, Min/Max_Position_Limit: another
-    /// arm's file, or this arm recalibrated since) apart from the other settings. Writes
-    /// nothing.
+    /// arm's file, or this arm recalibrated since) apart from the other settings. The RAM
+    /// registers it writes (accelerations, the gripper's Torque_Limit), which reset at every
+    /// power-on, are not compared: [`Self::write_ram_settings`] writes them with the torque
+    /// on. Writes nothing.
     pub fn check_configuration(&mut self) -> Result<ConfigCheck> {
         let ids = motor_ids();
         let cal = self.calibration.motors;
@@ -181,14 +183,12 @@ impl<T: Transport> So101Arm<T> {
                 ));
             }
         }
-        let settings: [(&reg::Register, i32); 7] = [
+        let settings: [(&reg::Register, i32); 5] = [
             (&reg::RETURN_DELAY_TIME, 0),
             (&reg::OPERATING_MODE, 0),
             (&reg::P_COEFFICIENT, 16),
             (&reg::I_COEFFICIENT, 0),
             (&reg::D_COEFFICIENT, 32),
-            (&reg::MAXIMUM_ACCELERATION, 254),
-            (&reg::ACCELERATION, 254),
         ];
         for (r, want) in settings {
             let got = self.bus.sync_read_register(r, &ids)?;
@@ -203,7 +203,6 @@ impl<T: Transport> So101Arm<T> {
         let cap = i32::from(MAX_TORQUE_LIMIT_PERMILLE[gripper]);
         for (r, want) in [
             (&reg::MAX_TORQUE_LIMIT, cap),
-            (&reg::TORQUE_LIMIT, cap),
             (&reg::PROTECTION_CURRENT, 250),
             (&reg::OVERLOAD_TORQUE, 25),
         ] {
@@ -275,6 +274,21 @@ impl<T: Transport> So101Arm<T> {
             }
         }
         Ok(())
+    }
+
+    /// Writes the RAM settings of [`Self::configure`] (full acceleration, the gripper's
+    /// Torque_Limit at its cap), which need neither the torque off nor the Lock cleared.
+    pub fn write_ram_settings(&mut self) -> Result<()> {
+        let ids = motor_ids();
+        let all = |v: i32| ids.map(|id| (id, v));
+        self.bus
+            .sync_write_register(&reg::MAXIMUM_ACCELERATION, &all(254))?;
+        self.bus
+            .sync_write_register(&reg::ACCELERATION, &all(254))?;
+        let gripper = origami_core::arm::GRIPPER;
+        let cap = i32::from(MAX_TORQUE_LIMIT_PERMILLE[gripper]);
+        self.bus
+            .write_register(ids[gripper], &reg::TORQUE_LIMIT, cap)
     }
 
     /// Torque on or off on all six motors at once.

@@ -19,9 +19,11 @@ pub const MIN_SWEEP_COUNTS: i32 = 64;
 
 /// Whoever moves the limp arm: a person at a terminal, or a test script on the emulator.
 pub trait Operator {
-    /// Told once the six motors answered, just before their torque goes off (a raised arm
-    /// falls where nothing holds it).
-    fn torque_goes_off(&mut self) -> Result<()> {
+    /// Told once the six motors answered, just before their torque goes off, and whether
+    /// any is on now (a raised arm holding itself falls where nothing holds it); returns when
+    /// the procedure may go on.
+    fn torque_goes_off(&mut self, torque_on: bool) -> Result<()> {
+        let _ = torque_on;
         Ok(())
     }
     /// Asks for the arm to be put in the middle of every joint's range; returns when it is.
@@ -55,8 +57,8 @@ impl Default for CalibrateConfig {
 
 const WRIST_ROLL: usize = 4;
 
-/// Runs the procedure; on any failure the torque is left off (the arm limp, as during the
-/// procedure) and the error names the joint.
+/// Runs the procedure; on any failure once the torque went off it is left off (the arm limp,
+/// as during the procedure), and the error names the joint.
 pub fn calibrate<T: Transport>(
     bus: &mut Bus<T>,
     operator: &mut dyn Operator,
@@ -65,7 +67,8 @@ pub fn calibrate<T: Transport>(
     check_motors(bus)?;
     let ids = motor_ids();
     let all = |v: i32| ids.map(|id| (id, v));
-    operator.torque_goes_off()?;
+    let torque = bus.sync_read_register(&reg::TORQUE_ENABLE, &ids)?;
+    operator.torque_goes_off(torque.iter().any(|&t| t != 0))?;
     bus.sync_write_register(&reg::TORQUE_ENABLE, &all(0))?;
     bus.sync_write_register(&reg::LOCK, &all(0))?;
     bus.sync_write_register(&reg::OPERATING_MODE, &all(0))?;

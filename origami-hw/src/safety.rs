@@ -56,6 +56,9 @@ pub struct SafetyConfig {
     pub max_voltage_v: f64,
     /// Hold position after this long without a command, seconds.
     pub watchdog_s: f64,
+    /// Farthest a joint may be outside its calibrated range at the start, radians (it starts
+    /// from the range's end, a move of up to this).
+    pub start_tolerance_rad: f64,
     /// What Ctrl-C does.
     pub on_interrupt: StopAction,
     /// What a fault (overheat, voltage, servo fault bits, bus failure) does. Hold by default:
@@ -79,6 +82,7 @@ impl Default for SafetyConfig {
             min_voltage_v: 6.0,
             max_voltage_v: 13.5,
             watchdog_s: 0.5,
+            start_tolerance_rad: 0.15,
             on_interrupt: StopAction::Hold,
             on_fault: StopAction::Hold,
         }
@@ -95,6 +99,8 @@ impl SafetyConfig {
             && self.max_temperature_c.is_finite()
             && self.min_voltage_v < self.max_voltage_v
             && self.watchdog_s > 0.0
+            && self.start_tolerance_rad >= 0.0
+            && self.start_tolerance_rad.is_finite()
             && (0..3).all(|i| {
                 w.min_m[i] < w.max_m[i] && w.min_m[i].is_finite() && w.max_m[i].is_finite()
             });
@@ -190,7 +196,7 @@ pub struct SafeArm<T: Transport> {
 impl<T: Transport> SafeArm<T> {
     /// Starts: writes the torque limit (each motor's capped at its own Max_Torque_Limit), takes
     /// the present position as the first goal, and switches torque on (holding where the arm
-    /// is). A joint outside its calibrated range by more than `max_step_rad` is refused before
+    /// is). A joint outside its calibrated range by more than `start_tolerance_rad` is refused before
     /// the torque goes on (the first goal, clamped into the range, would be a jump at the
     /// servo's full speed); one within that of its range starts from the nearer end.
     pub fn start(
@@ -204,7 +210,7 @@ impl<T: Transport> SafeArm<T> {
         for k in 0..NUM_JOINTS {
             let (lo, hi) = limits_rad[k];
             let out_by = (lo - q[k]).max(q[k] - hi);
-            if out_by > config.max_step_rad {
+            if out_by > config.start_tolerance_rad {
                 return Err(HwError::SafetyStop(format!(
                     "{} is at {:.3} rad, {out_by:.3} rad outside its calibrated range {lo:.3}..{hi:.3}: move it into its range (or calibrate again) before starting",
                     JOINTS[k].name, q[k]
@@ -217,7 +223,8 @@ impl<T: Transport> SafeArm<T> {
         // Ctrl-C during the start-up (connect, configure) must not end in a torque switched on.
         if crate::signal::stop_requested() {
             return Err(HwError::SafetyStop(
-                "interrupted (SIGINT/SIGTERM) before the torque went on".into(),
+                "interrupted (SIGINT/SIGTERM) during the start-up: the torque was not switched on"
+                    .into(),
             ));
         }
         arm.set_torque(true)?;

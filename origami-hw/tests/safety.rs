@@ -271,9 +271,15 @@ fn silent_servo_mid_run_stops_the_arm_naming_it() {
     q[1] += 0.3;
     safe.command(&q).unwrap();
     let held = goals(&bus);
+    // A goal changed behind the layer's back: the hold sends the last goal again.
+    lock(&bus)
+        .servo_mut(2)
+        .unwrap()
+        .set(&reg::GOAL_POSITION, held[1] + 300);
     lock(&bus).faults.silent.insert(4);
     let e = safe.tick().unwrap_err();
     assert!(e.to_string().contains("servo 4 does not answer"), "{e}");
+    assert!(!e.to_string().contains("safe stop failed"), "{e}");
     assert!(matches!(safe.state(), SafetyState::Stopped(_)));
     let b = lock(&bus);
     assert!(

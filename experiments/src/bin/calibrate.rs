@@ -49,6 +49,23 @@ impl Terminal {
         }
     }
 
+    /// Waits for Enter; `closed` is the error when stdin ends first.
+    fn wait_enter(&self, closed: &str) -> origami_hw::Result<()> {
+        // The signal handler only raises a flag, so a blocking wait would never see Ctrl-C:
+        // wait in short slices and look at the flag between them.
+        loop {
+            match self.lines.recv_timeout(Duration::from_millis(50)) {
+                Ok(()) => return Ok(()),
+                Err(mpsc::RecvTimeoutError::Timeout) => {
+                    if origami_hw::signal::stop_requested() {
+                        return Err(interrupted());
+                    }
+                }
+                Err(mpsc::RecvTimeoutError::Disconnected) => return Err(HwError::invalid(closed)),
+            }
+        }
+    }
+
     fn enter_pressed(&self) -> Result<bool, HwError> {
         match self.lines.try_recv() {
             Ok(()) => Ok(true),
@@ -61,30 +78,20 @@ impl Terminal {
 }
 
 impl Operator for Terminal {
-    fn torque_goes_off(&mut self) -> origami_hw::Result<()> {
-        eprintln!("The arm's torque goes off now: hold it up if it is raised.");
-        Ok(())
+    fn torque_goes_off(&mut self, torque_on: bool) -> origami_hw::Result<()> {
+        if torque_on {
+            eprintln!(
+                "The arm holds itself with its torque on, which goes off next: hold the arm, then press Enter."
+            );
+            self.wait_enter("standard input closed before the arm was held")
+        } else {
+            Ok(())
+        }
     }
 
     fn place_mid_range(&mut self) -> origami_hw::Result<()> {
         eprintln!("Move the arm to the middle of every joint's range, then press Enter.");
-        // The signal handler only raises a flag, so a blocking wait would never see Ctrl-C:
-        // wait in short slices and look at the flag between them.
-        loop {
-            match self.lines.recv_timeout(Duration::from_millis(50)) {
-                Ok(()) => return Ok(()),
-                Err(mpsc::RecvTimeoutError::Timeout) => {
-                    if origami_hw::signal::stop_requested() {
-                        return Err(interrupted());
-                    }
-                }
-                Err(mpsc::RecvTimeoutError::Disconnected) => {
-                    return Err(HwError::invalid(
-                        "standard input closed before the arm was placed",
-                    ));
-                }
-            }
-        }
+        self.wait_enter("standard input closed before the arm was placed")
     }
 
     fn sweep_step(
@@ -123,6 +130,7 @@ fn run(args: &Args) -> origami_hw::Result<()> {
     // Before anything reaches the arm: the procedure resets its offsets and limits, and a
     // file that cannot be written at the end would leave it reset with nothing saved.
     origami_core::fsutil::check_output_file(&args.out)?;
+    probe_writable(&args.out)?;
     let port = SerialTransport::open(&args.port, args.baud)?;
     let mut bus = Bus::new(port, BusConfig::default());
     let mut op = Interruptible {
@@ -131,6 +139,26 @@ fn run(args: &Args) -> origami_hw::Result<()> {
     let cal = calibrate(&mut bus, &mut op, &CalibrateConfig::default())?;
     cal.write(&args.out)?;
     eprintln!("calibrate: wrote {}", args.out.display());
+    Ok(())
+}
+
+/// Creates and removes a scratch file beside `out`: a folder that is read-only (permissions,
+/// a read-only file system) is refused here, not after the arm has been reset.
+fn probe_writable(out: &std::path::Path) -> origami_hw::Result<()> {
+    let dir = match out.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let probe = dir.join(format!(".calibrate-probe-{}", std::process::id()));
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&probe)
+        .map_err(|e| HwError::BadFile {
+            path: out.to_path_buf(),
+            msg: format!("cannot be written ({e}); nothing was sent to the arm"),
+        })?;
+    let _ = std::fs::remove_file(&probe);
     Ok(())
 }
 
@@ -154,10 +182,11 @@ impl Interruptible {
 }
 
 impl Operator for Interruptible {
-    fn torque_goes_off(&mut self) -> origami_hw::Result<()> {
-        // Ctrl-C before this point leaves the arm as it was: nothing has been written.
+    fn torque_goes_off(&mut self, torque_on: bool) -> origami_hw::Result<()> {
+        // Ctrl-C before the torque goes off leaves the arm as it was: nothing has been written.
         self.check()?;
-        self.inner.torque_goes_off()
+        self.inner.torque_goes_off(torque_on)?;
+        self.check()
     }
 
     fn place_mid_range(&mut self) -> origami_hw::Result<()> {

@@ -654,6 +654,7 @@ pub fn main_with(args: &Args) -> Result<(), DeployError> {
 pub fn configure_arm<T: Transport>(arm: &mut So101Arm<T>, force: bool) -> Result<(), DeployError> {
     let check = arm.check_configuration()?;
     if check.matches() {
+        arm.write_ram_settings()?;
         return Ok(());
     }
     if !force {
@@ -669,9 +670,33 @@ pub fn configure_arm<T: Transport>(arm: &mut So101Arm<T>, force: bool) -> Result
             )));
         }
     }
+    if check.torque_on {
+        // Asked for with --configure; stdin may be the keypoint stream, so no prompt: time to
+        // take hold of the arm, and Ctrl-C to call it off.
+        eprintln!(
+            "deploy: --configure: the torque goes off in {CONFIGURE_WARNING_S} s to write the settings; support the arm (Ctrl-C stops)"
+        );
+        let until = std::time::Instant::now() + std::time::Duration::from_secs(CONFIGURE_WARNING_S);
+        while std::time::Instant::now() < until {
+            if origami_hw::signal::stop_requested() {
+                return Err(DeployError::from(HwError::SafetyStop(
+                    "interrupted (SIGINT/SIGTERM) before configuring: nothing written".into(),
+                )));
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+    }
+    if origami_hw::signal::stop_requested() {
+        return Err(DeployError::from(HwError::SafetyStop(
+            "interrupted (SIGINT/SIGTERM) before configuring: nothing written".into(),
+        )));
+    }
     arm.configure()?;
     Ok(())
 }
+
+/// Seconds between `--configure`'s warning and the torque going off on a holding arm.
+pub const CONFIGURE_WARNING_S: u64 = 3;
 
 fn log_error(log: &mut log::StepLog, e: &DeployError) -> Result<(), DeployError> {
     log.write(&json!({"event": "error", "error": e.msg, "bad_input": e.bad_input}))
