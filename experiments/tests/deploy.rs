@@ -811,31 +811,36 @@ fn the_arm_path_runs_over_a_pty_with_keypoints_from_a_socket_and_stdin() {
     }
     drop(b);
 
+    // deploy on the pty with `cal`, `steps` policy steps, logging to `log`; stdin and stderr
+    // piped.
+    let real = |cal: &Path, steps: &str, log: &Path| {
+        Command::new(env!("CARGO_BIN_EXE_deploy"))
+            .args([
+                "--port",
+                &port,
+                "--goal",
+                goal.to_str().unwrap(),
+                "--steps",
+                steps,
+            ])
+            .arg("--calibration")
+            .arg(cal)
+            .arg("--model")
+            .arg(&s.model)
+            .arg("--policy")
+            .arg(&s.policy)
+            .arg("--hand-eye")
+            .arg(&hand_eye_file)
+            .arg("--log")
+            .arg(log)
+            .stdin(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
     // stdin: the same frames piped in.
     let log = s.path("stdin.jsonl");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_deploy"))
-        .args([
-            "--port",
-            &port,
-            "--goal",
-            goal.to_str().unwrap(),
-            "--steps",
-            "5",
-        ])
-        .arg("--calibration")
-        .arg(&s.cal)
-        .arg("--model")
-        .arg(&s.model)
-        .arg("--policy")
-        .arg(&s.policy)
-        .arg("--hand-eye")
-        .arg(&hand_eye_file)
-        .arg("--log")
-        .arg(&log)
-        .stdin(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = real(&s.cal, "5", &log);
     let mut stdin = child.stdin.take().unwrap();
     // The arm first goes back home from where the last run left it (one frame per step), then
     // takes 5 policy steps; the pipe breaks when it exits. The tracker's clock runs on (a t
@@ -869,27 +874,8 @@ fn the_arm_path_runs_over_a_pty_with_keypoints_from_a_socket_and_stdin() {
     other[&first]["homing_offset"] = (off + if off > 0 { -5 } else { 5 }).into();
     let other_cal = s.path("other_arm.json");
     std::fs::write(&other_cal, other.to_string()).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_deploy"))
-        .args([
-            "--port",
-            &port,
-            "--goal",
-            goal.to_str().unwrap(),
-            "--steps",
-            "5",
-        ])
-        .arg("--calibration")
-        .arg(&other_cal)
-        .arg("--model")
-        .arg(&s.model)
-        .arg("--policy")
-        .arg(&s.policy)
-        .arg("--hand-eye")
-        .arg(&hand_eye_file)
-        .arg("--log")
-        .arg(s.path("other.jsonl"))
-        .stdin(std::process::Stdio::null())
-        .output()
+    let out = real(&other_cal, "5", &s.path("other.jsonl"))
+        .wait_with_output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(
@@ -914,32 +900,9 @@ fn the_arm_path_runs_over_a_pty_with_keypoints_from_a_socket_and_stdin() {
         .servo_mut(2)
         .unwrap()
         .set(&reg::P_COEFFICIENT, 32);
-    let real = |log: &str| {
-        Command::new(env!("CARGO_BIN_EXE_deploy"))
-            .args([
-                "--port",
-                &port,
-                "--goal",
-                goal.to_str().unwrap(),
-                "--steps",
-                "3",
-            ])
-            .arg("--calibration")
-            .arg(&s.cal)
-            .arg("--model")
-            .arg(&s.model)
-            .arg("--policy")
-            .arg(&s.policy)
-            .arg("--hand-eye")
-            .arg(&hand_eye_file)
-            .arg("--log")
-            .arg(s.path(log))
-            .stdin(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::piped())
-            .spawn()
-            .unwrap()
-    };
-    let out = real("p_changed.jsonl").wait_with_output().unwrap();
+    let out = real(&s.cal, "3", &s.path("p_changed.jsonl"))
+        .wait_with_output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(
         stderr(&out).contains("P_Coefficient") && stderr(&out).contains("torque is on"),
@@ -962,7 +925,7 @@ fn the_arm_path_runs_over_a_pty_with_keypoints_from_a_socket_and_stdin() {
             b.servo_mut(j.motor_id).unwrap().power_cycle();
         }
     }
-    let mut child = real("power_cycled.jsonl");
+    let mut child = real(&s.cal, "3", &s.path("power_cycled.jsonl"));
     let mut stdin = child.stdin.take().unwrap();
     for l in &more {
         if writeln!(stdin, "{l}").is_err() {
