@@ -874,25 +874,19 @@ fn the_arm_path_runs_over_a_pty_with_keypoints_from_a_socket_and_stdin() {
     other[&first]["homing_offset"] = (off + if off > 0 { -5 } else { 5 }).into();
     let other_cal = s.path("other_arm.json");
     std::fs::write(&other_cal, other.to_string()).unwrap();
-    let out = real(&other_cal, "5", &s.path("other.jsonl"))
-        .wait_with_output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
-    assert!(
-        stderr(&out).contains("Homing_Offset") && stderr(&out).contains("--configure"),
-        "{}",
-        stderr(&out)
-    );
-    let b = lock(&shared);
-    for j in JOINTS.iter() {
-        assert_eq!(
-            b.servo(j.motor_id).unwrap().get(&reg::TORQUE_ENABLE),
-            1,
-            "{}: torque turned off by a refused deploy",
-            j.name
-        );
-    }
-    drop(b);
+    // A deploy refused with exit 2 and a message naming `needles`, the arm left holding.
+    let refused = |cal: &Path, log: &str, needles: &[&str]| {
+        let out = real(cal, "3", &s.path(log)).wait_with_output().unwrap();
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(needles.iter().all(|n| err.contains(n)), "{err}");
+        let b = lock(&shared);
+        for j in JOINTS.iter() {
+            let on = b.servo(j.motor_id).unwrap().get(&reg::TORQUE_ENABLE);
+            assert_eq!(on, 1, "{}: torque turned off by a refused deploy", j.name);
+        }
+    };
+    refused(&other_cal, "other.jsonl", &["Homing_Offset", "--configure"]);
 
     // A setting of this arm changed while it holds (torque on): refused without --configure,
     // which would have to switch the torque off, and the arm keeps holding.
@@ -900,22 +894,11 @@ fn the_arm_path_runs_over_a_pty_with_keypoints_from_a_socket_and_stdin() {
         .servo_mut(2)
         .unwrap()
         .set(&reg::P_COEFFICIENT, 32);
-    let out = real(&s.cal, "3", &s.path("p_changed.jsonl"))
-        .wait_with_output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
-    assert!(
-        stderr(&out).contains("P_Coefficient") && stderr(&out).contains("torque is on"),
-        "{}",
-        stderr(&out)
+    refused(
+        &s.cal,
+        "p_changed.jsonl",
+        &["P_Coefficient", "torque is on"],
     );
-    let b = lock(&shared);
-    assert!(
-        JOINTS
-            .iter()
-            .all(|j| b.servo(j.motor_id).unwrap().get(&reg::TORQUE_ENABLE) == 1)
-    );
-    drop(b);
 
     // After a power cycle (torque off, RAM settings back to the factory's, EEPROM kept) the
     // changed setting is written without --configure, and the run goes on.
