@@ -682,6 +682,20 @@ fn the_deploy_observation_is_the_simulators() {
 
 /// The real arm's path: the serial port (the emulator on a pty), the keypoint stream from a
 /// Unix socket and from stdin, wall-clock pacing; the stream's end ends the run (exit 0).
+/// Writes `lines` to `child`'s stdin, one every 30 ms, until it stops reading; its output.
+fn feed_and_wait(mut child: std::process::Child, lines: &[String]) -> Output {
+    use std::io::Write;
+    let mut stdin = child.stdin.take().unwrap();
+    for l in lines {
+        if writeln!(stdin, "{l}").is_err() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(30));
+    }
+    drop(stdin);
+    child.wait_with_output().unwrap()
+}
+
 #[test]
 fn the_arm_path_runs_over_a_pty_with_keypoints_from_a_socket_and_stdin() {
     use origami_hw::emulator::{PtyServer, VirtualBus, lock};
@@ -840,22 +854,14 @@ fn the_arm_path_runs_over_a_pty_with_keypoints_from_a_socket_and_stdin() {
     };
     // stdin: the same frames piped in.
     let log = s.path("stdin.jsonl");
-    let mut child = real(&s.cal, "5", &log);
-    let mut stdin = child.stdin.take().unwrap();
+    let child = real(&s.cal, "5", &log);
     // The arm first goes back home from where the last run left it (one frame per step), then
     // takes 5 policy steps; the pipe breaks when it exits. The tracker's clock runs on (a t
     // that goes back is a stale frame).
     let more: Vec<String> = (0..400)
         .map(|k| format_frame(0.05 * f64::from(k), gp, gv))
         .collect();
-    for l in &more {
-        if writeln!(stdin, "{l}").is_err() {
-            break;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(30));
-    }
-    drop(stdin);
-    let out = child.wait_with_output().unwrap();
+    let out = feed_and_wait(child, &more);
     assert!(out.status.success(), "{}", stderr(&out));
     assert_eq!(
         read_log(&log)
@@ -908,16 +914,8 @@ fn the_arm_path_runs_over_a_pty_with_keypoints_from_a_socket_and_stdin() {
             b.servo_mut(j.motor_id).unwrap().power_cycle();
         }
     }
-    let mut child = real(&s.cal, "3", &s.path("power_cycled.jsonl"));
-    let mut stdin = child.stdin.take().unwrap();
-    for l in &more {
-        if writeln!(stdin, "{l}").is_err() {
-            break;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(30));
-    }
-    drop(stdin);
-    let out = child.wait_with_output().unwrap();
+    let child = real(&s.cal, "3", &s.path("power_cycled.jsonl"));
+    let out = feed_and_wait(child, &more);
     assert!(out.status.success(), "{}", stderr(&out));
     let b = lock(&shared);
     assert_eq!(b.servo(2).unwrap().get(&reg::P_COEFFICIENT), 16);
