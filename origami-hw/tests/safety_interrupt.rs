@@ -83,7 +83,10 @@ fn interrupt_holds_or_switches_torque_off_as_configured() {
     .err()
     .unwrap();
     origami_hw::signal::clear_stop();
-    assert!(e.to_string().contains("the torque was not switched on"), "{e}");
+    assert!(
+        e.to_string().contains("the torque was not switched on"),
+        "{e}"
+    );
     assert!(
         ids.iter()
             .all(|&id| lock(&bus).servo(id).unwrap().get(&reg::TORQUE_ENABLE) == 0)
