@@ -14,6 +14,15 @@ fn origami(args: &[&str]) -> Output {
         .expect("run origami")
 }
 
+/// Fails the test with the command's stderr unless it exited 0.
+fn assert_ok(out: &Output) {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
@@ -32,11 +41,7 @@ fn generate(dir: &Path, kind: &str) {
         "--out",
         dir.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
 }
 
 #[test]
@@ -62,11 +67,7 @@ fn generate_discover_estimate_round_trip() {
         "--threads",
         "1",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
     let m = json(&model);
     assert_eq!(m["format"], "origami-model/1");
     assert_eq!(m["links"].as_array().unwrap().len(), 3, "{m}");
@@ -95,11 +96,7 @@ fn generate_discover_estimate_round_trip() {
         "--out",
         q.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
     let q = json(&q);
     assert_eq!(q["format"], "origami-q/1");
     let rows = q["q"].as_array().unwrap();
@@ -278,11 +275,7 @@ fn demo_prints_table_one_and_writes_json() {
         "--json",
         js.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("Segmentation ARI"), "{text}");
     assert!(text.contains("topology right: 2/2"), "{text}");
@@ -297,11 +290,7 @@ fn demo_fault_sweep_prints_one_scored_line_per_rate() {
         "demo", "--kind", "knife", "--seeds", "1", "--n", "96", "--fault", "swap", "--rates",
         "0,0.1",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
     let text = String::from_utf8_lossy(&out.stdout);
     // rate | ARI | links right | topology right | axis dir rev | disp RMSE rev | pri (mm) | failed
     let rows: Vec<Vec<&str>> = text
@@ -329,11 +318,7 @@ fn perf_json_has_the_core_keys() {
         .args(["--json", "--quick"])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     for key in ["discovery_ms", "discovery_ms_all"] {
         assert!(v[key]["256"].as_f64().unwrap() > 0.0, "{key}");
@@ -440,11 +425,7 @@ fn discover_writes_the_figures_and_a_bad_intrinsics_file_writes_nothing() {
         "--figures",
         figs.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
     // 128 keypoints at 4 px a cell: the matrix is 512 px; the figures decode as RGB PNGs.
     for name in ["mad.png", "affinity.png", "keypoints.png"] {
         let img = origami_core::image::RgbImage::read_png(&figs.join(name)).unwrap();
@@ -539,11 +520,7 @@ fn demo_and_discover_refuse_a_bad_output_path_or_thread_count_before_any_work() 
         "--threads",
         "1024",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
 }
 
 /// `score` of the files the pipeline writes (generate, discover, estimate) gives what `demo`
@@ -555,11 +532,7 @@ fn score_of_the_pipelines_files_equals_demos_score_of_that_seed() {
     let d = dir.path();
     let s = |p: &str| d.join(p).to_str().unwrap().to_owned();
     let ok = |out: Output| {
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert_ok(&out);
         out
     };
     // Seed 1 of knife at 128 keypoints, as `demo --kind knife --n 128` makes it, with `extra`.
