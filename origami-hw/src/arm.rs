@@ -98,6 +98,29 @@ fn field(block: &[u8], r: &Register) -> Result<i32> {
     r.decode(&block[a..a + usize::from(r.size)])
 }
 
+/// LeRobot's EEPROM settings of every motor: return delay 0, position mode, P/I/D 16/0/32.
+const MOTOR_SETTINGS: [(&Register, i32); 5] = [
+    (&reg::RETURN_DELAY_TIME, 0),
+    (&reg::OPERATING_MODE, 0),
+    (&reg::P_COEFFICIENT, 16),
+    (&reg::I_COEFFICIENT, 0),
+    (&reg::D_COEFFICIENT, 32),
+];
+
+/// LeRobot's EEPROM settings of the gripper alone: its torque cap, current and overload limits.
+const GRIPPER_SETTINGS: [(&Register, i32); 3] = [
+    (
+        &reg::MAX_TORQUE_LIMIT,
+        MAX_TORQUE_LIMIT_PERMILLE[origami_core::arm::GRIPPER] as i32,
+    ),
+    (&reg::PROTECTION_CURRENT, 250),
+    (&reg::OVERLOAD_TORQUE, 25),
+];
+
+/// LeRobot's RAM settings of every motor (full acceleration), reset at every power-on.
+const RAM_SETTINGS: [(&Register, i32); 2] =
+    [(&reg::MAXIMUM_ACCELERATION, 254), (&reg::ACCELERATION, 254)];
+
 /// What [`So101Arm::check_configuration`] found: the first difference of each kind, in words.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct ConfigCheck {
@@ -158,23 +181,11 @@ impl<T: Transport> So101Arm<T> {
     /// on. Writes nothing.
     pub fn check_configuration(&mut self) -> Result<ConfigCheck> {
         let ids = motor_ids();
-        let cal = self.calibration.motors;
         let mut check = ConfigCheck {
             torque_on: self.torque()?.iter().any(|&on| on),
             ..ConfigCheck::default()
         };
-        let calibration: [(&reg::Register, [i32; NUM_JOINTS]); 3] = [
-            (&reg::HOMING_OFFSET, cal.map(|m| m.homing_offset)),
-            (
-                &reg::MIN_POSITION_LIMIT,
-                cal.map(|m| i32::from(m.range_min)),
-            ),
-            (
-                &reg::MAX_POSITION_LIMIT,
-                cal.map(|m| i32::from(m.range_max)),
-            ),
-        ];
-        for (r, want) in calibration {
+        for (r, want) in self.calibration_registers() {
             let got = self.bus.sync_read_register(r, &ids)?;
             if let Some(k) = (0..NUM_JOINTS).find(|&k| got[k] != want[k]) {
                 check.calibration.get_or_insert(format!(
@@ -183,14 +194,7 @@ impl<T: Transport> So101Arm<T> {
                 ));
             }
         }
-        let settings: [(&reg::Register, i32); 5] = [
-            (&reg::RETURN_DELAY_TIME, 0),
-            (&reg::OPERATING_MODE, 0),
-            (&reg::P_COEFFICIENT, 16),
-            (&reg::I_COEFFICIENT, 0),
-            (&reg::D_COEFFICIENT, 32),
-        ];
-        for (r, want) in settings {
+        for (r, want) in MOTOR_SETTINGS {
             let got = self.bus.sync_read_register(r, &ids)?;
             if let Some(k) = (0..NUM_JOINTS).find(|&k| got[k] != want) {
                 check.settings.get_or_insert(format!(
@@ -200,12 +204,7 @@ impl<T: Transport> So101Arm<T> {
             }
         }
         let gripper = origami_core::arm::GRIPPER;
-        let cap = i32::from(MAX_TORQUE_LIMIT_PERMILLE[gripper]);
-        for (r, want) in [
-            (&reg::MAX_TORQUE_LIMIT, cap),
-            (&reg::PROTECTION_CURRENT, 250),
-            (&reg::OVERLOAD_TORQUE, 25),
-        ] {
+        for (r, want) in GRIPPER_SETTINGS {
             let got = self.bus.read_register(ids[gripper], r)?;
             if got != want {
                 check.settings.get_or_insert(format!(
@@ -215,6 +214,23 @@ impl<T: Transport> So101Arm<T> {
             }
         }
         Ok(check)
+    }
+
+    /// The calibration's registers and their values per motor: Homing_Offset and
+    /// Min/Max_Position_Limit.
+    fn calibration_registers(&self) -> [(&'static Register, [i32; NUM_JOINTS]); 3] {
+        let cal = self.calibration.motors;
+        [
+            (&reg::HOMING_OFFSET, cal.map(|m| m.homing_offset)),
+            (
+                &reg::MIN_POSITION_LIMIT,
+                cal.map(|m| i32::from(m.range_min)),
+            ),
+            (
+                &reg::MAX_POSITION_LIMIT,
+                cal.map(|m| i32::from(m.range_max)),
+            ),
+        ]
     }
 
     /// Writes LeRobot's settings: the calibration (homing offsets, position limits) into EEPROM
@@ -227,42 +243,20 @@ impl<T: Transport> So101Arm<T> {
         let ids = motor_ids();
         let all = |v: i32| ids.map(|id| (id, v));
         self.bus.sync_write_register(&reg::LOCK, &all(0))?;
-        self.bus
-            .sync_write_register(&reg::RETURN_DELAY_TIME, &all(0))?;
-        self.bus
-            .sync_write_register(&reg::OPERATING_MODE, &all(0))?;
-        self.bus
-            .sync_write_register(&reg::P_COEFFICIENT, &all(16))?;
-        self.bus.sync_write_register(&reg::I_COEFFICIENT, &all(0))?;
-        self.bus
-            .sync_write_register(&reg::D_COEFFICIENT, &all(32))?;
-        self.bus
-            .sync_write_register(&reg::MAXIMUM_ACCELERATION, &all(254))?;
-        self.bus
-            .sync_write_register(&reg::ACCELERATION, &all(254))?;
-        let cal = self.calibration.motors;
-        let each =
-            |f: &dyn Fn(usize) -> i32| (0..NUM_JOINTS).map(|k| (ids[k], f(k))).collect::<Vec<_>>();
-        self.bus
-            .sync_write_register(&reg::HOMING_OFFSET, &each(&|k| cal[k].homing_offset))?;
-        self.bus.sync_write_register(
-            &reg::MIN_POSITION_LIMIT,
-            &each(&|k| i32::from(cal[k].range_min)),
-        )?;
-        self.bus.sync_write_register(
-            &reg::MAX_POSITION_LIMIT,
-            &each(&|k| i32::from(cal[k].range_max)),
-        )?;
-        let gripper = origami_core::arm::GRIPPER;
-        let g = ids[gripper];
-        let cap = i32::from(MAX_TORQUE_LIMIT_PERMILLE[gripper]);
-        self.bus.write_register(g, &reg::MAX_TORQUE_LIMIT, cap)?;
-        // The servo loads Max_Torque_Limit into Torque_Limit only at power-on: without this
-        // the cap would wait for the next power cycle.
-        self.bus.write_register(g, &reg::TORQUE_LIMIT, cap)?;
-        self.bus.write_register(g, &reg::PROTECTION_CURRENT, 250)?;
-        self.bus.write_register(g, &reg::OVERLOAD_TORQUE, 25)?;
+        for (r, v) in MOTOR_SETTINGS {
+            self.bus.sync_write_register(r, &all(v))?;
+        }
+        for (r, want) in self.calibration_registers() {
+            let blocks: Vec<(u8, i32)> = (0..NUM_JOINTS).map(|k| (ids[k], want[k])).collect();
+            self.bus.sync_write_register(r, &blocks)?;
+        }
+        let g = ids[origami_core::arm::GRIPPER];
+        for (r, v) in GRIPPER_SETTINGS {
+            self.bus.write_register(g, r, v)?;
+        }
+        self.write_ram_settings()?;
         self.bus.sync_write_register(&reg::LOCK, &all(1))?;
+        let cal = self.calibration.motors;
         // SYNC_WRITE has no reply: read one register back so a dead bus shows here.
         let back = self.bus.sync_read_register(&reg::HOMING_OFFSET, &ids)?;
         for k in 0..NUM_JOINTS {
@@ -280,11 +274,11 @@ impl<T: Transport> So101Arm<T> {
     /// Torque_Limit at its cap), which need neither the torque off nor the Lock cleared.
     pub fn write_ram_settings(&mut self) -> Result<()> {
         let ids = motor_ids();
-        let all = |v: i32| ids.map(|id| (id, v));
-        self.bus
-            .sync_write_register(&reg::MAXIMUM_ACCELERATION, &all(254))?;
-        self.bus
-            .sync_write_register(&reg::ACCELERATION, &all(254))?;
+        for (r, v) in RAM_SETTINGS {
+            self.bus.sync_write_register(r, &ids.map(|id| (id, v)))?;
+        }
+        // The servo loads Max_Torque_Limit into Torque_Limit only at power-on: without this
+        // the cap would wait for the next power cycle.
         let gripper = origami_core::arm::GRIPPER;
         let cap = i32::from(MAX_TORQUE_LIMIT_PERMILLE[gripper]);
         self.bus

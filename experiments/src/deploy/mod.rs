@@ -670,26 +670,29 @@ pub fn configure_arm<T: Transport>(arm: &mut So101Arm<T>, force: bool) -> Result
             )));
         }
     }
+    // Asked for with --configure on a holding arm: stdin may be the keypoint stream, so no
+    // prompt, but time to take hold of the arm, and Ctrl-C to call it off.
+    let wait = std::time::Duration::from_secs(if check.torque_on {
+        CONFIGURE_WARNING_S
+    } else {
+        0
+    });
     if check.torque_on {
-        // Asked for with --configure; stdin may be the keypoint stream, so no prompt: time to
-        // take hold of the arm, and Ctrl-C to call it off.
         eprintln!(
             "deploy: --configure: the torque goes off in {CONFIGURE_WARNING_S} s to write the settings; support the arm (Ctrl-C stops)"
         );
-        let until = std::time::Instant::now() + std::time::Duration::from_secs(CONFIGURE_WARNING_S);
-        while std::time::Instant::now() < until {
-            if origami_hw::signal::stop_requested() {
-                return Err(DeployError::from(HwError::SafetyStop(
-                    "interrupted (SIGINT/SIGTERM) before configuring: nothing written".into(),
-                )));
-            }
-            std::thread::sleep(std::time::Duration::from_millis(20));
-        }
     }
-    if origami_hw::signal::stop_requested() {
-        return Err(DeployError::from(HwError::SafetyStop(
-            "interrupted (SIGINT/SIGTERM) before configuring: nothing written".into(),
-        )));
+    let until = std::time::Instant::now() + wait;
+    loop {
+        if origami_hw::signal::stop_requested() {
+            return Err(DeployError::from(HwError::SafetyStop(
+                "interrupted (SIGINT/SIGTERM) before configuring: nothing written".into(),
+            )));
+        }
+        if std::time::Instant::now() >= until {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
     }
     arm.configure()?;
     Ok(())
