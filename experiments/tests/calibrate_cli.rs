@@ -45,14 +45,15 @@ fn wait_for(rx: &mpsc::Receiver<String>, needle: &str) {
 fn start_calibrate(
     ids: &[u8],
     out: &std::path::Path,
+    prepare: impl Fn(&mut origami_hw::emulator::Servo),
 ) -> (SharedBus, PtyServer, std::process::Child) {
     let bus: SharedBus = Arc::new(Mutex::new(VirtualBus::new(ids).unwrap()));
     {
         let mut b = lock(&bus);
         for &id in ids {
-            b.servo_mut(id)
-                .unwrap()
-                .set(&origami_hw::protocol::registers::TORQUE_ENABLE, 1);
+            let s = b.servo_mut(id).unwrap();
+            s.set(&origami_hw::protocol::registers::TORQUE_ENABLE, 1);
+            prepare(s);
         }
     }
     let server = PtyServer::start(bus.clone(), None).unwrap();
@@ -90,7 +91,7 @@ fn calibrate_runs_lerobots_procedure_with_an_operator_at_the_keyboard() {
     let ids: Vec<u8> = JOINTS.iter().map(|j| j.motor_id).collect();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("cal.json");
-    let (bus, server, mut child) = start_calibrate(&ids, &out);
+    let (bus, server, mut child) = start_calibrate(&ids, &out, |_| {});
     let (rx, reader) = read_stderr(&mut child);
     let mut stdin = child.stdin.take().unwrap();
     // The arm holds itself: the operator takes hold of it before its torque goes off.
@@ -154,7 +155,27 @@ fn ctrl_c_at_the_mid_range_prompt_ends_calibrate_and_missing_motors_exit_1() {
     let ids: Vec<u8> = JOINTS.iter().map(|j| j.motor_id).collect();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("cal.json");
-    let (bus, server, mut child) = start_calibrate(&ids, &out);
+    // An arm calibrated before (offsets, limits, Lock 1), whose calibration an aborted run
+    // must not cost it.
+    use origami_hw::protocol::registers as reg;
+    let calibrated = |s: &mut origami_hw::emulator::Servo| {
+        let id = i32::from(s.id());
+        s.set(&reg::HOMING_OFFSET, -300 + 100 * id);
+        s.set(&reg::MIN_POSITION_LIMIT, 700 + id);
+        s.set(&reg::MAX_POSITION_LIMIT, 3300 - id);
+        s.set(&reg::LOCK, 1);
+    };
+    let (bus, server, mut child) = start_calibrate(&ids, &out, calibrated);
+    let eeprom_and_lock = |bus: &SharedBus| -> Vec<(Vec<u8>, i32)> {
+        let b = lock(bus);
+        ids.iter()
+            .map(|&id| {
+                let s = b.servo(id).unwrap();
+                (s.registers()[..40].to_vec(), s.get(&reg::LOCK))
+            })
+            .collect()
+    };
+    let before = eeprom_and_lock(&bus);
     // The operator holds the arm (Enter), then never presses Enter again.
     let mut stdin = child.stdin.take().unwrap();
     let (rx, reader) = read_stderr(&mut child);
@@ -180,8 +201,15 @@ fn ctrl_c_at_the_mid_range_prompt_ends_calibrate_and_missing_motors_exit_1() {
     let log = reader.join().unwrap();
     let status = status.unwrap_or_else(|| panic!("Ctrl-C did not end calibrate: {log}"));
     assert_eq!(status.code(), Some(1), "{log}");
-    assert!(log.contains("interrupted; no calibration written"), "{log}");
+    assert!(
+        log.contains("interrupted; no calibration written") && log.contains("were written back"),
+        "{log}"
+    );
     assert!(!out.exists());
+    assert!(
+        eeprom_and_lock(&bus) == before,
+        "the old calibration was lost"
+    );
     // The arm was left limp.
     let b = lock(&bus);
     assert!(ids.iter().all(|&id| {

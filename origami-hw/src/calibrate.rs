@@ -7,7 +7,7 @@
 use crate::arm::{check_motors, motor_ids};
 use crate::bus::Bus;
 use crate::error::{HwError, Result};
-use crate::protocol::registers as reg;
+use crate::protocol::registers::{self as reg, Register};
 use crate::transport::Transport;
 use origami_core::arm::{ArmCalibration, JOINTS, MotorCalibration, NUM_JOINTS};
 use std::time::Duration;
@@ -57,8 +57,21 @@ impl Default for CalibrateConfig {
 
 const WRIST_ROLL: usize = 4;
 
-/// Runs the procedure; on any failure once the torque went off it is left off (the arm limp,
-/// as during the procedure), and the error names the joint.
+/// The registers the procedure overwrites, in the order [`put_back`] restores them (Lock last,
+/// since Lock 1 would make the servo ignore the EEPROM writes before it).
+const CHANGED_REGISTERS: [&Register; 5] = [
+    &reg::OPERATING_MODE,
+    &reg::HOMING_OFFSET,
+    &reg::MIN_POSITION_LIMIT,
+    &reg::MAX_POSITION_LIMIT,
+    &reg::LOCK,
+];
+
+/// Runs the procedure. On a failure once the torque went off (Ctrl-C, an unswept joint, a bus
+/// fault) the operating modes, homing offsets, position limits and Lock the arm had before
+/// are written back and read back, so that an aborted calibration does not cost the arm the
+/// one it had (LeRobot's leaves the offsets and limits reset); the torque is left off (the
+/// arm limp, as during the procedure), and the error says whether the put-back worked.
 pub fn calibrate<T: Transport>(
     bus: &mut Bus<T>,
     operator: &mut dyn Operator,
@@ -66,9 +79,49 @@ pub fn calibrate<T: Transport>(
 ) -> Result<ArmCalibration> {
     check_motors(bus)?;
     let ids = motor_ids();
-    let all = |v: i32| ids.map(|id| (id, v));
     let torque = bus.sync_read_register(&reg::TORQUE_ENABLE, &ids)?;
+    let saved: Vec<Vec<i32>> = CHANGED_REGISTERS
+        .iter()
+        .map(|r| bus.sync_read_register(r, &ids))
+        .collect::<Result<_>>()?;
     operator.torque_goes_off(torque.iter().any(|&t| t != 0))?;
+    reset_and_measure(bus, operator, cfg).map_err(|cause| {
+        let restored = put_back(bus, &saved).map_err(|e| e.to_string());
+        HwError::Aborted {
+            cause: Box::new(cause),
+            restored,
+        }
+    })
+}
+
+/// Writes the `saved` values of [`CHANGED_REGISTERS`] back and reads them back.
+fn put_back<T: Transport>(bus: &mut Bus<T>, saved: &[Vec<i32>]) -> Result<()> {
+    let ids = motor_ids();
+    bus.sync_write_register(&reg::LOCK, &ids.map(|id| (id, 0)))?;
+    for (r, values) in CHANGED_REGISTERS.iter().zip(saved) {
+        let blocks: Vec<(u8, i32)> = ids.iter().copied().zip(values.iter().copied()).collect();
+        bus.sync_write_register(r, &blocks)?;
+    }
+    for (r, values) in CHANGED_REGISTERS.iter().zip(saved) {
+        let back = bus.sync_read_register(r, &ids)?;
+        if let Some(k) = (0..NUM_JOINTS).find(|&k| back[k] != values[k]) {
+            return Err(HwError::hardware(format!(
+                "{}: {} reads {} after writing back {}",
+                JOINTS[k].name, r.name, back[k], values[k]
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// The procedure from the torque going off to the limits read back.
+fn reset_and_measure<T: Transport>(
+    bus: &mut Bus<T>,
+    operator: &mut dyn Operator,
+    cfg: &CalibrateConfig,
+) -> Result<ArmCalibration> {
+    let ids = motor_ids();
+    let all = |v: i32| ids.map(|id| (id, v));
     bus.sync_write_register(&reg::TORQUE_ENABLE, &all(0))?;
     bus.sync_write_register(&reg::LOCK, &all(0))?;
     bus.sync_write_register(&reg::OPERATING_MODE, &all(0))?;

@@ -109,6 +109,15 @@ pub enum HwError {
         /// What is wrong.
         msg: String,
     },
+    /// A procedure that failed part-way (`cause`) after changing the servos' settings, and
+    /// whether writing back the ones it had changed worked.
+    #[error("{cause}; {}", restored_words(.restored))]
+    Aborted {
+        /// What ended the procedure.
+        cause: Box<HwError>,
+        /// Ok when the settings from before were written and read back; else why not.
+        restored: std::result::Result<(), String>,
+    },
     /// An error of origami-core (calibration files, kinematics).
     #[error(transparent)]
     Core(#[from] origami_core::OrigamiError),
@@ -123,12 +132,25 @@ pub enum HwError {
     },
 }
 
+fn restored_words(restored: &std::result::Result<(), String>) -> String {
+    match restored {
+        Ok(()) => {
+            "the offsets, limits and modes the arm had before were written back (torque left off)"
+                .to_owned()
+        }
+        Err(e) => format!(
+            "writing back the offsets and limits the arm had before failed too ({e}): it is uncalibrated, calibrate it again before use"
+        ),
+    }
+}
+
 impl HwError {
     /// True when the error is the user's input (exit status 2 of the command lines).
     pub fn is_bad_input(&self) -> bool {
         match self {
             Self::InvalidInput(_) | Self::BadFile { .. } => true,
             Self::Core(e) => e.is_bad_input(),
+            Self::Aborted { cause, .. } => cause.is_bad_input(),
             _ => false,
         }
     }
@@ -142,6 +164,14 @@ impl HwError {
                 | Self::Truncated { .. }
                 | Self::BadReply { .. }
         )
+    }
+
+    /// The error that ended a procedure: the cause of [`HwError::Aborted`], else itself.
+    pub fn root(&self) -> &HwError {
+        match self {
+            Self::Aborted { cause, .. } => cause.root(),
+            e => e,
+        }
     }
 
     /// Shorthand for [`HwError::InvalidInput`].

@@ -215,12 +215,36 @@ fn missing_motor_and_unswept_joint_are_named() {
     assert!(e.to_string().contains("gripper (id 6)"), "{e}");
     assert!(!e.is_bad_input(), "{e:?}");
 
+    // A calibrated arm (offsets, limits, Lock 1) calibrated again, the sweep ended with
+    // nothing swept: the error names the joint, and the arm keeps the calibration it had.
     let (server, mut bus) = serve(&[1, 2, 3, 4, 5, 6]);
+    let mut op = Script {
+        bus: server.bus().clone(),
+        step: 0,
+    };
+    calibrate(&mut bus, &mut op, &quick()).unwrap();
+    let eeprom_and_lock = |server: &PtyServer| -> Vec<(Vec<u8>, i32)> {
+        let b = lock(server.bus());
+        (1..=6)
+            .map(|id| {
+                let s = b.servo(id).unwrap();
+                (s.registers()[..40].to_vec(), s.get(&reg::LOCK))
+            })
+            .collect()
+    };
+    let before = eeprom_and_lock(&server);
+    assert!(before.iter().all(|(_, l)| *l == 1));
     let e = calibrate(&mut bus, &mut Still { sweep_done: true }, &quick()).unwrap_err();
     assert!(
-        matches!(e, HwError::InvalidInput(_))
-            && e.to_string().contains("shoulder_pan was not swept"),
+        matches!(e.root(), HwError::InvalidInput(_))
+            && e.is_bad_input()
+            && e.to_string().contains("shoulder_pan was not swept")
+            && e.to_string().contains("were written back"),
         "{e}"
+    );
+    assert!(
+        eeprom_and_lock(&server) == before,
+        "the old calibration was lost"
     );
     // The arm was left limp.
     assert!(motor_ids().iter().all(|id| {
@@ -277,11 +301,46 @@ fn hardware_that_misbehaves_is_a_hardware_error_not_bad_input() {
     };
     let e = calibrate(&mut bus, &mut Still { sweep_done: false }, &cfg).unwrap_err();
     assert!(
-        matches!(e, HwError::Hardware(_))
+        matches!(e.root(), HwError::Hardware(_))
             && !e.is_bad_input()
             && e.to_string()
                 .contains("the sweep did not end after 5 reads"),
         "{e:?}"
+    );
+}
+
+#[test]
+fn a_bus_lost_during_calibration_is_reported_with_the_arm_left_uncalibrated() {
+    let (server, mut bus) = serve(&[1, 2, 3, 4, 5, 6]);
+    // The elbow stops answering while the arm is placed: the procedure fails, and so does
+    // writing the old settings back (they cannot be read back); the error says both.
+    struct Unplugs(SharedBus);
+    impl Operator for Unplugs {
+        fn place_mid_range(&mut self) -> origami_hw::Result<()> {
+            lock(&self.0).faults.silent.insert(3);
+            Ok(())
+        }
+        fn sweep_step(
+            &mut self,
+            _: &[i32; NUM_JOINTS],
+            _: &[(i32, i32); NUM_JOINTS],
+        ) -> origami_hw::Result<bool> {
+            Ok(true)
+        }
+    }
+    let mut op = Unplugs(server.bus().clone());
+    let cfg = CalibrateConfig {
+        poll: Duration::from_millis(1),
+        max_reads: 5,
+    };
+    let e = calibrate(&mut bus, &mut op, &cfg).unwrap_err();
+    let msg = e.to_string();
+    assert!(
+        matches!(e.root(), HwError::Timeout { id: 3, .. })
+            && !e.is_bad_input()
+            && msg.contains("failed too")
+            && msg.contains("calibrate it again"),
+        "{msg}"
     );
 }
 

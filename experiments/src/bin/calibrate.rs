@@ -167,7 +167,7 @@ fn interrupted() -> HwError {
     HwError::SafetyStop("interrupted; no calibration written".into())
 }
 
-/// Ends the procedure (arm left limp, nothing written) on Ctrl-C.
+/// Ends the procedure on Ctrl-C (arm left limp with its earlier settings written back, no file).
 struct Interruptible {
     inner: Terminal,
 }
