@@ -1,7 +1,8 @@
 //! The safety layer between a controller and the arm. Every goal passes, in order: joint limits
 //! from the calibration, a bound on each step's change, and an end-effector workspace box (FK
 //! of origami-core's SO-101 model); a goal outside any of them is clamped, never written, and
-//! the clamp is reported. The Torque_Limit register is written on start. Each [`SafeArm::tick`]
+//! the clamp is reported. The box also keeps the upper arm, forearm and wrist above a floor
+//! (the table), which the tool point alone does not. The Torque_Limit register is written on start. Each [`SafeArm::tick`]
 //! watches temperature, voltage and the servos' fault bits, and runs a watchdog: no command for
 //! `watchdog_s` holds the present position. Ctrl-C (SIGINT/SIGTERM) or a fault brings the arm
 //! to its safe state: hold position or torque off, as configured. Dropping a running
@@ -34,9 +35,20 @@ pub struct WorkspaceBox {
 impl WorkspaceBox {
     /// True when `p` lies inside (boundary included).
     pub fn contains(&self, p: &[f64; 3]) -> bool {
-        (0..3).all(|i| p[i] >= self.min_m[i] && p[i] <= self.max_m[i])
+        self.outside_by_m(p) == 0.0
+    }
+
+    /// How far `p` lies outside, metres (the largest excess along any axis; 0 inside).
+    pub fn outside_by_m(&self, p: &[f64; 3]) -> f64 {
+        (0..3)
+            .map(|i| (self.min_m[i] - p[i]).max(p[i] - self.max_m[i]))
+            .fold(0.0, f64::max)
     }
 }
+
+/// The links the floor check keeps up: upper arm, forearm and wrist (indices into
+/// [`origami_core::arm::LINKS`]). The gripper and its jaw reach the table on purpose.
+pub const FLOOR_LINKS: [usize; 3] = [2, 3, 4];
 
 /// Settings of the safety layer.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -45,6 +57,9 @@ pub struct SafetyConfig {
     pub max_step_rad: f64,
     /// Where the tool point may go.
     pub workspace: WorkspaceBox,
+    /// Lowest height, metres in the base frame (0: the table the base stands on), that the
+    /// collision envelopes of [`FLOOR_LINKS`] may reach.
+    pub body_floor_m: f64,
     /// Torque_Limit written to every servo, 0.1 % of the maximum torque; a motor with a lower
     /// cap (the gripper's Max_Torque_Limit 500) gets its cap instead.
     pub torque_limit_permille: u16,
@@ -77,6 +92,7 @@ impl Default for SafetyConfig {
                 min_m: [-0.10, -0.40, 0.01],
                 max_m: [0.45, 0.40, 0.45],
             },
+            body_floor_m: 0.0,
             torque_limit_permille: 800,
             max_temperature_c: 60.0,
             min_voltage_v: 6.0,
@@ -101,6 +117,7 @@ impl SafetyConfig {
             && self.watchdog_s > 0.0
             && self.start_tolerance_rad >= 0.0
             && self.start_tolerance_rad.is_finite()
+            && self.body_floor_m.is_finite()
             && (0..3).all(|i| {
                 w.min_m[i] < w.max_m[i] && w.min_m[i].is_finite() && w.max_m[i].is_finite()
             });
@@ -123,12 +140,15 @@ pub enum ClampKind {
     StepBound,
     /// The tool point would leave the workspace box.
     Workspace,
+    /// The upper arm, forearm or wrist would go below `body_floor_m`.
+    BodyFloor,
 }
 
 /// One clamp of one command.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Clamp {
-    /// Joint index (for [`ClampKind::Workspace`]: the whole arm, index 0).
+    /// Joint index (for [`ClampKind::Workspace`] and [`ClampKind::BodyFloor`]: one clamp
+    /// per joint the move along the line changed).
     pub joint: usize,
     /// Which check.
     pub kind: ClampKind,
@@ -265,9 +285,17 @@ impl<T: Transport> SafeArm<T> {
         self.limits_rad
     }
 
-    fn tool_m(&self, q: &[f64; NUM_JOINTS]) -> Result<[f64; 3]> {
-        let p = self.model.tool_pose(q)?.translation.vector;
-        Ok([p.x, p.y, p.z])
+    /// How far the tool point is outside the box and how far the lowest point of the
+    /// [`FLOOR_LINKS`]' envelopes is under the floor at `q`, metres (0 where within).
+    fn excess_m(&self, q: &[f64; NUM_JOINTS]) -> Result<(f64, f64)> {
+        let frames = self.model.forward(q)?;
+        let p = frames.tool.translation.vector;
+        let tool = self.config.workspace.outside_by_m(&[p.x, p.y, p.z]);
+        let lowest = FLOOR_LINKS
+            .iter()
+            .map(|&i| lowest_point_z_m(&frames.links[i], &self.model.links()[i].shape))
+            .fold(f64::INFINITY, f64::min);
+        Ok((tool, (self.config.body_floor_m - lowest).max(0.0)))
     }
 
     /// The goal that would be written for `q_rad`, with its clamps (nothing is sent).
@@ -312,31 +340,36 @@ impl<T: Transport> SafeArm<T> {
                 q[k] = stepped;
             }
         }
-        let ws = &self.config.workspace;
-        if !ws.contains(&self.tool_m(&q)?) {
-            // Go as far as the box allows along the straight joint-space line from the last
-            // goal; if that goal is itself outside (the arm started there), stay.
-            let from = self.last_goal_rad;
+        // A goal may not take the arm further out of the box or under the floor than the
+        // last goal was: inside, that is nowhere out; an arm that started outside (raised
+        // above the box, resting low) may move back in but not further out.
+        let from = self.last_goal_rad;
+        let allowed_from = self.excess_m(&from)?;
+        let allowed = |e: (f64, f64)| e.0 <= allowed_from.0 && e.1 <= allowed_from.1;
+        let asked = self.excess_m(&q)?;
+        if !allowed(asked) {
+            // Go as far as allowed along the straight joint-space line from the last goal.
             let lerp = |t: f64| std::array::from_fn(|k| from[k] + t * (q[k] - from[k]));
-            let mut best = 0.0;
-            if ws.contains(&self.tool_m(&from)?) {
-                let (mut lo, mut hi) = (0.0, 1.0);
-                for _ in 0..30 {
-                    let mid = 0.5 * (lo + hi);
-                    if ws.contains(&self.tool_m(&lerp(mid))?) {
-                        lo = mid;
-                    } else {
-                        hi = mid;
-                    }
+            let (mut lo, mut hi) = (0.0, 1.0);
+            for _ in 0..30 {
+                let mid = 0.5 * (lo + hi);
+                if allowed(self.excess_m(&lerp(mid))?) {
+                    lo = mid;
+                } else {
+                    hi = mid;
                 }
-                best = lo;
             }
-            let moved: [f64; NUM_JOINTS] = lerp(best);
+            let kind = if asked.0 > allowed_from.0 {
+                ClampKind::Workspace
+            } else {
+                ClampKind::BodyFloor
+            };
+            let moved: [f64; NUM_JOINTS] = lerp(lo);
             for k in 0..NUM_JOINTS {
                 if moved[k] != q[k] {
                     clamps.push(Clamp {
                         joint: k,
-                        kind: ClampKind::Workspace,
+                        kind,
                         requested_rad: q[k],
                         written_rad: moved[k],
                     });
@@ -468,6 +501,32 @@ impl<T: Transport> Drop for SafeArm<T> {
     fn drop(&mut self) {
         if !matches!(self.state, SafetyState::Stopped(_)) {
             let _ = self.stop(self.config.on_interrupt, "safety layer dropped");
+        }
+    }
+}
+
+/// Lowest z of a collision envelope posed at `link`, metres.
+fn lowest_point_z_m(
+    link: &nalgebra::Isometry3<f64>,
+    shape: &origami_core::arm::CollisionShape,
+) -> f64 {
+    use nalgebra::Point3;
+    use origami_core::arm::CollisionShape;
+    match *shape {
+        CollisionShape::Capsule { a_m, b_m, radius_m } => {
+            let a = link * Point3::from(a_m);
+            let b = link * Point3::from(b_m);
+            a.z.min(b.z) - radius_m
+        }
+        CollisionShape::Cuboid {
+            center_m,
+            half_extents_m: h,
+        } => {
+            let c = link * Point3::from(center_m);
+            // The box's lowest corner: each half extent along its axis, projected on z.
+            let r = link.rotation.to_rotation_matrix();
+            let m = r.matrix();
+            c.z - (0..3).map(|i| (m[(2, i)] * h[i]).abs()).sum::<f64>()
         }
     }
 }

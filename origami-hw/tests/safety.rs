@@ -72,6 +72,7 @@ fn goal_outside_the_joint_limits_is_clamped_and_reported_never_written() {
     };
     let (bus, _c, mut safe) = setup(SafetyConfig {
         workspace: everywhere,
+        body_floor_m: -9.0,
         ..wide()
     });
     let (lo, hi) = safe.limits_rad()[1];
@@ -146,6 +147,80 @@ fn tool_point_stays_in_the_workspace_box() {
     let mut q2 = safe.last_goal_rad();
     q2[0] += 0.1;
     assert!(safe.command(&q2).unwrap().clamps.is_empty());
+}
+
+#[test]
+fn an_arm_started_outside_the_box_may_move_back_in_but_not_further_out() {
+    // At q = 0 the tool is at z = 0.2265 m: 2.65 cm above a ceiling at 0.20 m.
+    let ws = WorkspaceBox {
+        min_m: [-0.5, -0.5, 0.0],
+        max_m: [0.5, 0.5, 0.20],
+    };
+    let (_bus, _c, mut safe) = setup(SafetyConfig {
+        workspace: ws,
+        ..wide()
+    });
+    let arm = So101::new();
+    let start = safe.last_goal_rad();
+    assert!(arm.tool_pose(&start).unwrap().translation.z > 0.22);
+    // Elbow up: the tool would rise further out; the goal stays where it was.
+    let mut up = start;
+    up[2] -= 0.5;
+    let r = safe.command(&up).unwrap();
+    assert!(r.clamps.iter().any(|c| c.kind == ClampKind::Workspace));
+    assert_eq!(r.written_rad, start);
+    // Elbow down, back into the box (z = 0.086 m at 0.5 rad): passes untouched.
+    let mut down = start;
+    down[2] += 0.5;
+    let r = safe.command(&down).unwrap();
+    assert!(r.clamps.is_empty(), "{:?}", r.clamps);
+    assert!(arm.tool_pose(&r.written_rad).unwrap().translation.z < 0.1);
+    // Inside now, the ceiling holds again: up again stops at 0.20 m.
+    let r = safe.command(&up).unwrap();
+    let z = arm.tool_pose(&r.written_rad).unwrap().translation.z;
+    assert!(z <= 0.20 && z > 0.199, "{z}");
+}
+
+#[test]
+fn the_forearm_and_wrist_stay_above_the_table() {
+    // A box that lets the tool go anywhere, the floor at the table (z = 0 of the base).
+    let everywhere = WorkspaceBox {
+        min_m: [-9.0; 3],
+        max_m: [9.0; 3],
+    };
+    let (_bus, _c, mut safe) = setup(SafetyConfig {
+        workspace: everywhere,
+        body_floor_m: 0.0,
+        ..wide()
+    });
+    let arm = So101::new();
+    // The capsules of the upper arm, forearm and wrist run between the joint origins of
+    // shoulder_lift .. wrist_roll (radii 20, 18 and 18 mm): their lowest point.
+    let lowest = |q: &[f64; NUM_JOINTS]| {
+        let f = arm.forward(q).unwrap();
+        let z = |j: usize| f.joint_position_m(j).z;
+        (z(1) - 0.02)
+            .min(z(2) - 0.02)
+            .min(z(3) - 0.018)
+            .min(z(4) - 0.018)
+    };
+    // Shoulder leaning far forward, elbow straight: the wrist goes 4 cm into the table.
+    let mut q = safe.last_goal_rad();
+    q[1] = 1.5;
+    assert!(lowest(&q) < -0.05);
+    let r = safe.command(&q).unwrap();
+    assert!(
+        r.clamps
+            .iter()
+            .any(|c| c.kind == ClampKind::BodyFloor && c.joint == 1),
+        "{:?}",
+        r.clamps
+    );
+    let low = lowest(&r.written_rad);
+    assert!((-1e-6..0.001).contains(&low), "{low}");
+    assert!(r.written_rad[1] > 0.5 && r.written_rad[1] < 1.5);
+    // The tool box alone (the old check) would have let it through.
+    assert!(everywhere.contains(&arm.tool_pose(&q).unwrap().translation.vector.into()));
 }
 
 #[test]

@@ -381,6 +381,7 @@ fn clamp_name(k: ClampKind) -> &'static str {
         ClampKind::JointLimit => "joint_limit",
         ClampKind::StepBound => "step_bound",
         ClampKind::Workspace => "workspace",
+        ClampKind::BodyFloor => "body_floor",
     }
 }
 

@@ -571,6 +571,7 @@ pub fn main_with(args: &Args) -> Result<(), DeployError> {
         "max_step_rad": safety.max_step_rad,
         "workspace_min_m": safety.workspace.min_m,
         "workspace_max_m": safety.workspace.max_m,
+        "body_floor_m": safety.body_floor_m,
         "on_fault": format!("{:?}", args.on_fault),
         "on_loop_error": format!("{:?}", args.on_loop_error),
         "on_interrupt": format!("{:?}", args.on_interrupt),
