@@ -139,7 +139,7 @@ fn restored_words(restored: &std::result::Result<(), String>) -> String {
                 .to_owned()
         }
         Err(e) => format!(
-            "writing back the offsets and limits the arm had before failed too ({e}): it is uncalibrated, calibrate it again before use"
+            "writing back the offsets and limits the arm had before failed too ({e}): the arm may be left uncalibrated; calibrate it again before use"
         ),
     }
 }

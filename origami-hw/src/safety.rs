@@ -35,14 +35,20 @@ pub struct WorkspaceBox {
 impl WorkspaceBox {
     /// True when `p` lies inside (boundary included).
     pub fn contains(&self, p: &[f64; 3]) -> bool {
-        self.outside_by_m(p) == 0.0
+        self.outside_by_m(p).iter().all(|&e| e == 0.0)
     }
 
-    /// How far `p` lies outside, metres (the largest excess along any axis; 0 inside).
-    pub fn outside_by_m(&self, p: &[f64; 3]) -> f64 {
-        (0..3)
-            .map(|i| (self.min_m[i] - p[i]).max(p[i] - self.max_m[i]))
-            .fold(0.0, f64::max)
+    /// How far `p` lies beyond each face, metres: below min x, y, z, then above max x, y, z
+    /// (0 for a face it is within).
+    pub fn outside_by_m(&self, p: &[f64; 3]) -> [f64; 6] {
+        std::array::from_fn(|f| {
+            let i = f % 3;
+            if f < 3 {
+                (self.min_m[i] - p[i]).max(0.0)
+            } else {
+                (p[i] - self.max_m[i]).max(0.0)
+            }
+        })
     }
 }
 
@@ -285,9 +291,10 @@ impl<T: Transport> SafeArm<T> {
         self.limits_rad
     }
 
-    /// How far the tool point is outside the box and how far the lowest point of the
-    /// [`FLOOR_LINKS`]' envelopes is under the floor at `q`, metres (0 where within).
-    fn excess_m(&self, q: &[f64; NUM_JOINTS]) -> Result<(f64, f64)> {
+    /// How far the tool point is beyond each face of the box (six values, as
+    /// [`WorkspaceBox::outside_by_m`]) and how far the lowest point of the [`FLOOR_LINKS`]'
+    /// envelopes is under the floor (the seventh) at `q`, metres (0 where within).
+    fn excess_m(&self, q: &[f64; NUM_JOINTS]) -> Result<[f64; 7]> {
         let frames = self.model.forward(q)?;
         let p = frames.tool.translation.vector;
         let tool = self.config.workspace.outside_by_m(&[p.x, p.y, p.z]);
@@ -295,7 +302,8 @@ impl<T: Transport> SafeArm<T> {
             .iter()
             .map(|&i| lowest_point_z_m(&frames.links[i], &self.model.links()[i].shape))
             .fold(f64::INFINITY, f64::min);
-        Ok((tool, (self.config.body_floor_m - lowest).max(0.0)))
+        let floor = (self.config.body_floor_m - lowest).max(0.0);
+        Ok(std::array::from_fn(|i| if i < 6 { tool[i] } else { floor }))
     }
 
     /// The goal that would be written for `q_rad`, with its clamps (nothing is sent).
@@ -340,39 +348,44 @@ impl<T: Transport> SafeArm<T> {
                 q[k] = stepped;
             }
         }
-        // A goal may not take the arm further out of the box or under the floor than the
-        // last goal was: inside, that is nowhere out; an arm that started outside (raised
-        // above the box, resting low) may move back in but not further out.
+        // A goal may not take the tool further beyond any face of the box, nor the body
+        // further under the floor, than the last goal was: inside, that is nowhere out; an
+        // arm that started outside (raised above the box) may move back in, never out
+        // through another face or deeper through its own.
         let from = self.last_goal_rad;
         let allowed_from = self.excess_m(&from)?;
-        let allowed = |e: (f64, f64)| e.0 <= allowed_from.0 && e.1 <= allowed_from.1;
-        let asked = self.excess_m(&q)?;
-        if !allowed(asked) {
+        let allowed = |e: &[f64; 7]| (0..7).all(|i| e[i] <= allowed_from[i]);
+        if !allowed(&self.excess_m(&q)?) {
             // Go as far as allowed along the straight joint-space line from the last goal.
             let lerp = |t: f64| std::array::from_fn(|k| from[k] + t * (q[k] - from[k]));
             let (mut lo, mut hi) = (0.0, 1.0);
             for _ in 0..30 {
                 let mid = 0.5 * (lo + hi);
-                if allowed(self.excess_m(&lerp(mid))?) {
+                if allowed(&self.excess_m(&lerp(mid))?) {
                     lo = mid;
                 } else {
                     hi = mid;
                 }
             }
-            let kind = if asked.0 > allowed_from.0 {
-                ClampKind::Workspace
-            } else {
-                ClampKind::BodyFloor
-            };
+            // The limits that stopped the move: those exceeded just past where it stops.
+            let past = self.excess_m(&lerp(hi))?;
+            let box_hit = (0..6).any(|i| past[i] > allowed_from[i]);
+            let floor_hit = past[6] > allowed_from[6];
+            let kinds = [
+                (box_hit, ClampKind::Workspace),
+                (floor_hit, ClampKind::BodyFloor),
+            ];
             let moved: [f64; NUM_JOINTS] = lerp(lo);
-            for k in 0..NUM_JOINTS {
-                if moved[k] != q[k] {
-                    clamps.push(Clamp {
-                        joint: k,
-                        kind,
-                        requested_rad: q[k],
-                        written_rad: moved[k],
-                    });
+            for (_, kind) in kinds.iter().filter(|(hit, _)| *hit) {
+                for k in 0..NUM_JOINTS {
+                    if moved[k] != q[k] {
+                        clamps.push(Clamp {
+                            joint: k,
+                            kind: *kind,
+                            requested_rad: q[k],
+                            written_rad: moved[k],
+                        });
+                    }
                 }
             }
             q = moved;

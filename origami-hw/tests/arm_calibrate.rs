@@ -312,6 +312,23 @@ fn hardware_that_misbehaves_is_a_hardware_error_not_bad_input() {
 #[test]
 fn a_bus_lost_during_calibration_is_reported_with_the_arm_left_uncalibrated() {
     let (server, mut bus) = serve(&[1, 2, 3, 4, 5, 6]);
+    // A calibrated arm (values unlike the reset ones the procedure writes first).
+    {
+        let mut b = lock(server.bus());
+        for id in 1..=6u8 {
+            let s = b.servo_mut(id).unwrap();
+            s.set(&reg::HOMING_OFFSET, 50 * i32::from(id) - 200);
+            s.set(&reg::MIN_POSITION_LIMIT, 600 + i32::from(id));
+            s.set(&reg::MAX_POSITION_LIMIT, 3400 - i32::from(id));
+            s.set(&reg::LOCK, 1);
+        }
+    }
+    let before: Vec<Vec<u8>> = {
+        let b = lock(server.bus());
+        (1..=6)
+            .map(|id| b.servo(id).unwrap().registers()[..56].to_vec())
+            .collect()
+    };
     // The elbow stops answering while the arm is placed: the procedure fails, and so does
     // writing the old settings back (they cannot be read back); the error says both.
     struct Unplugs(SharedBus);
@@ -342,6 +359,15 @@ fn a_bus_lost_during_calibration_is_reported_with_the_arm_left_uncalibrated() {
             && msg.contains("calibrate it again"),
         "{msg}"
     );
+    // The five servos that still answer got their settings back (EEPROM and Lock; the
+    // torque, at 40, went off).
+    let b = lock(server.bus());
+    for id in [1u8, 2, 4, 5, 6] {
+        let r = b.servo(id).unwrap().registers();
+        let k = usize::from(id - 1);
+        assert!(r[..40] == before[k][..40], "motor {id}");
+        assert_eq!(r[55], before[k][55], "motor {id}: Lock");
+    }
 }
 
 /// An operator who never moves the arm; `sweep_done` is what it answers when asked whether

@@ -179,20 +179,31 @@ fn an_arm_started_outside_the_box_may_move_back_in_but_not_further_out() {
     let r = safe.command(&up).unwrap();
     let z = arm.tool_pose(&r.written_rad).unwrap().translation.z;
     assert!(z <= 0.20 && z > 0.199, "{z}");
+
+    // Out through another face: from 2.65 cm over the ceiling, a goal 2 cm under the floor
+    // (less far out, but past a face the arm was within) stops at the floor.
+    let (_bus, _c, mut safe) = setup(SafetyConfig {
+        workspace: ws,
+        ..wide()
+    });
+    let mut through_floor = start;
+    through_floor[2] = 1.0;
+    let z_asked = arm.tool_pose(&through_floor).unwrap().translation.z;
+    assert!((-0.03..-0.01).contains(&z_asked), "{z_asked}");
+    let r = safe.command(&through_floor).unwrap();
+    assert!(r.clamps.iter().any(|c| c.kind == ClampKind::Workspace));
+    let z = arm.tool_pose(&r.written_rad).unwrap().translation.z;
+    assert!((0.0..0.001).contains(&z), "{z}");
 }
 
 #[test]
 fn the_forearm_and_wrist_stay_above_the_table() {
-    // A box that lets the tool go anywhere, the floor at the table (z = 0 of the base).
-    let everywhere = WorkspaceBox {
-        min_m: [-9.0; 3],
-        max_m: [9.0; 3],
-    };
-    let (_bus, _c, mut safe) = setup(SafetyConfig {
-        workspace: everywhere,
+    // The default box (the tool 1 cm over the table at least), the floor at the table.
+    let cfg = SafetyConfig {
         body_floor_m: 0.0,
         ..wide()
-    });
+    };
+    let (_bus, _c, mut safe) = setup(cfg);
     let arm = So101::new();
     // The capsules of the upper arm, forearm and wrist run between the joint origins of
     // shoulder_lift .. wrist_roll (radii 20, 18 and 18 mm): their lowest point.
@@ -204,10 +215,13 @@ fn the_forearm_and_wrist_stay_above_the_table() {
             .min(z(3) - 0.018)
             .min(z(4) - 0.018)
     };
-    // Shoulder leaning far forward, elbow straight: the wrist goes 4 cm into the table.
+    // Shoulder leaning far forward, elbow and wrist bent up: the tool is 5.5 cm over the
+    // table, inside the box, while the forearm's end goes 3 cm into the table.
     let mut q = safe.last_goal_rad();
-    q[1] = 1.5;
-    assert!(lowest(&q) < -0.05);
+    (q[1], q[2], q[3]) = (1.5, -0.5, -1.5);
+    assert!(lowest(&q) < -0.03);
+    let tool = arm.tool_pose(&q).unwrap().translation.vector;
+    assert!(cfg.workspace.contains(&tool.into()), "{tool:?}");
     let r = safe.command(&q).unwrap();
     assert!(
         r.clamps
@@ -219,8 +233,6 @@ fn the_forearm_and_wrist_stay_above_the_table() {
     let low = lowest(&r.written_rad);
     assert!((-1e-6..0.001).contains(&low), "{low}");
     assert!(r.written_rad[1] > 0.5 && r.written_rad[1] < 1.5);
-    // The tool box alone (the old check) would have let it through.
-    assert!(everywhere.contains(&arm.tool_pose(&q).unwrap().translation.vector.into()));
 }
 
 #[test]
