@@ -2,9 +2,9 @@
 
 use crate::collector::splitmix64;
 use crate::sac::Sac;
-use origami_core::env::Env;
 #[cfg(doc)]
 use origami_core::env::Info;
+use origami_core::env::{Env, OFF_TABLE};
 use origami_core::error::{OrigamiError, Result};
 use serde::{Deserialize, Serialize};
 
@@ -19,6 +19,12 @@ pub struct EpisodeResult {
     pub success: bool,
     /// Steps taken.
     pub steps: usize,
+    /// The episode ended in a physics blow-up (its return stops short there).
+    #[serde(default)]
+    pub blow_up: bool,
+    /// The episode was truncated as an object link left the table (`off_table` extra).
+    #[serde(default)]
+    pub off_table: bool,
 }
 
 /// The result of [`evaluate`]; serialises as the `evaluate --json` output.
@@ -35,6 +41,12 @@ pub struct EvalResult {
     pub return_std: f64,
     /// Seed the episodes' seeds derive from.
     pub seed: u64,
+    /// Episodes that ended in a physics blow-up.
+    #[serde(default)]
+    pub blow_ups: usize,
+    /// Episodes truncated with an object link off the table.
+    #[serde(default)]
+    pub off_table: usize,
 }
 
 /// The reset seed of evaluation episode `k` under `seed`: the same episodes for every policy
@@ -75,6 +87,8 @@ pub fn evaluate<E: Env>(
             episode_return: 0.0,
             success: info.success,
             steps: 0,
+            blow_up: false,
+            off_table: false,
         };
         loop {
             let action = sac.act(&obs.flatten()?, 1, None)?;
@@ -83,6 +97,8 @@ pub fn evaluate<E: Env>(
             r.success |= s.info.success;
             r.steps += 1;
             if s.done() {
+                r.blow_up = s.info.blow_up;
+                r.off_table = s.info.extra(OFF_TABLE).is_some_and(|v| v > 0.0);
                 break;
             }
             if r.steps >= max_steps {
@@ -100,6 +116,8 @@ pub fn evaluate<E: Env>(
         success_rate: out.iter().filter(|e| e.success).count() as f64 / n,
         return_mean: mean,
         return_std: std,
+        blow_ups: out.iter().filter(|e| e.blow_up).count(),
+        off_table: out.iter().filter(|e| e.off_table).count(),
         episodes: out,
         seed,
     })

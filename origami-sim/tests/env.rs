@@ -1024,3 +1024,40 @@ fn a_hindsight_goal_that_keeps_the_root_is_the_later_configuration_at_the_roots_
     }
     assert!(worst_m < 1e-3, "{worst_m} m from forward kinematics");
 }
+
+#[test]
+fn an_object_pushed_off_the_table_truncates_with_its_true_observation_and_reward() {
+    // The table moved away from under the object: it falls at once.
+    let mut cfg = EnvConfig::new(Task::KnifeA);
+    cfg.scene.table.top_center_m = [-1.0, 0.0, 0.0];
+    cfg.scene.table.half_size_m = [0.2, 0.2];
+    let mut e = SimEnv::new(cfg, ObsMode::Gt).unwrap();
+    let (first, _) = e.reset(Some(3)).unwrap();
+    let mut prev = vector(&first);
+    // Physics runs once the tool comes near the object (a far arm leaves it still): the
+    // scripted policy brings it there.
+    let mut policy = ScriptedPolicy::new();
+    let mut steps = 0;
+    let last = loop {
+        let a = policy.act(&e);
+        let s = e.step(&a).unwrap();
+        steps += 1;
+        if s.done() {
+            break s;
+        }
+        prev = vector(&s.obs);
+        assert!(steps < 100, "the object never left the table");
+    };
+    assert!(last.truncated && !last.terminated && steps < 100, "{steps}");
+    assert!(!last.info.blow_up, "a fall is not a broken state");
+    assert_eq!(last.info.extra("off_table"), Some(1.0));
+    // The true state: the observation moved on, and the reward is the task's own there,
+    // the negative distances of the links from their targets (no 0 for a free exit).
+    let obs = vector(&last.obs);
+    assert!(obs.iter().all(|v| v.is_finite()) && obs != prev);
+    let truth = score(e.scene().unwrap(), e.episode().unwrap());
+    assert_eq!(last.reward, truth.reward);
+    assert!(last.reward < -0.1, "{}", last.reward);
+    // The episode is over: stepping on is refused.
+    assert!(e.step(&[0.0; 3]).is_err());
+}

@@ -215,6 +215,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
     let mut episodes = Vec::with_capacity(args.episodes);
     let mut returns = Vec::with_capacity(args.episodes);
     let (mut total_steps, mut successes, mut blow_ups) = (0usize, 0usize, 0usize);
+    let mut off_tables = 0usize;
     let mut heading_successes = 0usize;
     let mut standstills = 0usize;
     let mut tool_window = std::collections::VecDeque::with_capacity(STILL_WINDOW);
@@ -265,6 +266,11 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
         let heading_rad = last.info.extra("root_angle_error_rad").unwrap_or(f64::NAN);
         heading_successes += usize::from(last.info.success && heading_rad <= HEADING_TOL_RAD);
         blow_ups += usize::from(last.info.blow_up);
+        let off_table = last
+            .info
+            .extra(origami_core::env::OFF_TABLE)
+            .is_some_and(|v| v > 0.0);
+        off_tables += usize::from(off_table);
         let still_m = xy_range_m(&tool_window);
         standstills += usize::from(!last.info.success && !last.info.blow_up && still_m < STILL_M);
         returns.push(ret);
@@ -273,6 +279,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
             "success": last.info.success,
             "steps": steps,
             "blow_up": last.info.blow_up,
+            "off_table": off_table,
             "max_link_error_m": last.info.extra("max_link_error_m"),
             "root_position_error_m": last.info.extra("root_position_error_m"),
             "root_angle_error_rad": heading_rad,
@@ -301,6 +308,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
         "return_mean": return_mean,
         "return_std": return_std,
         "blow_ups": blow_ups,
+        "off_table": off_tables,
         "standstill_failures": standstills,
         "steps_per_s": total_steps as f64 / secs,
         "max_episode_steps": env.config().max_episode_steps,

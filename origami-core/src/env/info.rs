@@ -33,6 +33,10 @@ pub const TASK_REWARD: &str = "task_reward";
 /// in, so that the copy's shaping is the one its own episode would have had.
 pub const SHAPING_NEXT: &str = "shaping_next";
 
+/// The extra (1) of a step that truncated its episode as an object link left the table: a
+/// real state, unlike a blow-up, with its true observation and reward.
+pub const OFF_TABLE: &str = "off_table";
+
 impl Info {
     /// The task's own reward of a step whose reward was `reward`: the [`TASK_REWARD`] extra
     /// when the environment set one, else `reward` itself.

@@ -29,7 +29,7 @@ mod tests;
 
 pub use api::{Env, EnvRng, EpisodeGuard, Step, env_rng};
 pub use goal::{GoalRelabel, GoalState, relabel_observation};
-pub use info::{Info, SHAPING_NEXT, TASK_REWARD};
+pub use info::{Info, OFF_TABLE, SHAPING_NEXT, TASK_REWARD};
 pub use observation::{FrameStacker, ImageObs, Observation};
 pub use space::{BoxSpace, DictSpace, ImageSpace, Space};
 pub use time_limit::TimeLimit;

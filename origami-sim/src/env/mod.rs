@@ -23,7 +23,7 @@ pub use vector::ParVecEnv;
 use crate::config::SceneConfig;
 use crate::objects::Task;
 use crate::randomise::randomise;
-use crate::scene::Scene;
+use crate::scene::{BlowUp, Scene};
 use nalgebra::{Point3, Vector3};
 use origami_core::arm::{IkConfig, IkSolver, NUM_JOINTS, So101};
 use origami_core::env::{
@@ -499,7 +499,11 @@ impl Env for SimEnv {
         let episode = self.episode.as_ref().expect("checked above");
         let scene = self.scene.as_ref().expect("checked above");
         let truncated_by_time = self.steps >= self.cfg.max_episode_steps;
-        let step = if let Some(b) = blow_up {
+        // A link pushed off the table is a real state, not a broken one: the episode is
+        // truncated there with its true observation and reward (a termination would make
+        // pushing the object off pay, against the knives' negative rewards).
+        let off_table = matches!(blow_up, Some(BlowUp::OffTable(_)));
+        let step = if let Some(b) = blow_up.filter(|_| !off_table) {
             // The state is not to be trusted: the last good observation, no reward, truncated.
             let mut info = Info {
                 blow_up: true,
@@ -534,13 +538,16 @@ impl Env for SimEnv {
             {
                 info.set_extra(origami_core::env::TASK_REWARD, score.reward);
             }
+            if off_table {
+                info.set_extra(origami_core::env::OFF_TABLE, 1.0);
+            }
             let obs = self.observe()?;
             self.last_obs.clone_from(&obs);
             Step {
                 obs: Observation::Vector(obs),
                 reward,
                 terminated,
-                truncated: truncated_by_time,
+                truncated: truncated_by_time || off_table,
                 info,
             }
         };
