@@ -621,3 +621,35 @@ fn score_of_the_pipelines_files_equals_demos_score_of_that_seed() {
         assert!(!d.join("s2.json").exists());
     }
 }
+
+#[test]
+fn a_bad_command_line_is_one_line_exit_2_and_help_is_exit_0() {
+    for (args, names) in [
+        (vec!["discover"], vec!["--out", "<DEMO>"]),
+        (
+            vec!["discover", "d.npz", "--out", "m.json", "--bogus"],
+            vec!["--bogus"],
+        ),
+        (
+            vec!["generate", "--kind", "ruler", "--seed", "x"],
+            vec!["--seed", "x"],
+        ),
+        (vec!["frob"], vec!["frob"]),
+    ] {
+        let out = origami(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
+        assert!(
+            err.starts_with("origami: ") && err.contains("--help"),
+            "{err}"
+        );
+        for n in names {
+            assert!(err.contains(n), "{args:?}: {err}");
+        }
+        assert!(out.stdout.is_empty());
+    }
+    let out = origami(&["discover", "--help"]);
+    assert_eq!(out.status.code(), Some(0));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("Usage"));
+}

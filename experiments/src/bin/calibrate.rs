@@ -115,7 +115,7 @@ impl Operator for Terminal {
 
 fn main() {
     experiments::process_setup();
-    let args = Args::parse();
+    let args = experiments::parse_args::<Args>("calibrate");
     std::process::exit(match run(&args) {
         Ok(()) => 0,
         Err(e) => {

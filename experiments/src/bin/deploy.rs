@@ -5,11 +5,10 @@
 //! run of the same loop in simulation. Exit status: 0 done, 2 bad input, 1 other failure (one
 //! line on stderr); the arm is left in its safe state and the log keeps every step.
 
-use clap::Parser;
 use experiments::deploy::{Args, main_with};
 
 fn main() {
-    let args = Args::parse();
+    let args = experiments::parse_args::<Args>("deploy");
     if let Err(e) = main_with(&args) {
         eprintln!("error: {e}");
         std::process::exit(e.exit_code());

@@ -17,7 +17,7 @@ struct Cli {
 
 fn main() {
     experiments::process_setup();
-    let cli = Cli::parse();
+    let cli = experiments::parse_args::<Cli>("evaluate");
     let result = evaluate_main(&cli.eval, |extra| {
         let field = |k: &str| {
             extra.get(k).and_then(|v| v.as_str()).ok_or_else(|| {

@@ -33,7 +33,7 @@ struct Cli {
 
 fn main() {
     experiments::process_setup();
-    let cli = Cli::parse();
+    let cli = experiments::parse_args::<Cli>("knife_sac");
     let given = cli.knife.map(|k| match k {
         Knife::A => Task::KnifeA,
         Knife::B => Task::KnifeB,

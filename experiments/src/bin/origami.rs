@@ -1,9 +1,7 @@
 //! `origami`: discover, estimate, lift, generate and demo (FORMATS.md §6).
 
-use clap::Parser;
-
 fn main() {
     experiments::process_setup();
-    let cli = experiments::cli::Cli::parse();
+    let cli = experiments::parse_args::<experiments::cli::Cli>("origami");
     std::process::exit(experiments::cli::main_with(cli));
 }

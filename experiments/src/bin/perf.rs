@@ -18,7 +18,7 @@ struct Args {
 
 fn main() {
     experiments::process_setup();
-    let args = Args::parse();
+    let args = experiments::parse_args::<Args>("perf");
     let report = run_all(&PerfOptions { quick: args.quick });
     if args.json {
         println!("{}", report.json());

@@ -28,7 +28,7 @@ struct Args {
 
 fn main() {
     experiments::process_setup();
-    let args = Args::parse();
+    let args = experiments::parse_args::<Args>("plot_curves");
     let result = plot::load_curves(&args.runs)
         .and_then(|c| plot::plot(&c, &args.out, (args.width, args.height)));
     std::process::exit(exit_code(&result));

@@ -76,13 +76,7 @@ fn run(args: &Args) -> Result<(), OrigamiError> {
 
 fn main() -> ExitCode {
     experiments::process_setup();
-    let args = match Args::try_parse() {
-        Ok(a) => a,
-        Err(e) => {
-            let _ = e.print();
-            return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
-        }
-    };
+    let args: Args = experiments::parse_args("record_demo");
     match run(&args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -171,7 +171,7 @@ fn run(args: &Args) -> Result<serde_json::Value> {
 
 fn main() -> ExitCode {
     experiments::process_setup();
-    let args = Args::parse();
+    let args = experiments::parse_args::<Args>("render_episode");
     let result = run(&args);
     if let Ok(r) = &result {
         println!(

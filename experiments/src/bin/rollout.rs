@@ -321,7 +321,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
 
 fn main() -> ExitCode {
     experiments::process_setup();
-    let args = Args::parse();
+    let args = experiments::parse_args::<Args>("rollout");
     match run(&args) {
         Ok(report) => {
             if args.json {

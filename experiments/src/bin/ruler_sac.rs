@@ -19,7 +19,7 @@ struct Cli {
 
 fn main() {
     experiments::process_setup();
-    let cli = Cli::parse();
+    let cli = experiments::parse_args::<Cli>("ruler_sac");
     let result = (|| {
         // A knife's run given to --resume is refused here, not after it has loaded.
         let task = cli

@@ -25,7 +25,7 @@ struct Args {
 
 fn main() {
     experiments::process_setup();
-    let args = Args::parse();
+    let args = experiments::parse_args::<Args>("virtual_bus");
     std::process::exit(match run(&args) {
         Ok(()) => 0,
         Err(e) => {
