@@ -214,8 +214,26 @@ fn under_excited_joints_are_flagged() {
 }
 
 #[test]
-fn no_motion_is_one_link_without_joints() {
-    let m = discover(&hinge(0.0, false), &DiscoveryConfig::default())
+fn no_motion_is_refused_and_a_rigid_motion_is_one_link_without_joints() {
+    // Nothing moves at all: nothing to discover, a bad demonstration.
+    let err = discover(&hinge(0.0, false), &DiscoveryConfig::default()).unwrap_err();
+    assert!(
+        err.is_bad_input() && err.to_string().contains("no motion"),
+        "{err}"
+    );
+    // The whole object carried along 5 cm as one piece: one link, and a warning.
+    let still = hinge(0.0, false);
+    let (nt, n) = (still.num_frames(), still.num_points());
+    let pts: Vec<[f64; 3]> = (0..nt)
+        .flat_map(|t| {
+            still
+                .frame_points(t)
+                .iter()
+                .map(move |p| [p[0] + 0.05 * t as f64 / nt as f64, p[1], p[2]])
+        })
+        .collect();
+    let carried = Tracks::new(nt, n, pts, still.visible().to_vec()).unwrap();
+    let m = discover(&carried, &DiscoveryConfig::default())
         .unwrap()
         .model;
     assert_eq!(m.num_links(), 1);
@@ -256,6 +274,14 @@ fn bad_input_gets_typed_errors() {
             .unwrap_err()
             .to_string()
             .contains("6")
+    );
+    // More keypoints than the pairwise matrices can hold: refused before any is allocated.
+    let n = origami_core::estimator::MAX_KEYPOINTS + 1;
+    let many = Tracks::new(10, n, vec![[0.0, 0.0, 1.0]; 10 * n], vec![true; 10 * n]).unwrap();
+    let err = discover(&many, &DiscoveryConfig::default()).unwrap_err();
+    assert!(
+        err.is_bad_input() && err.to_string().contains("at most 8192"),
+        "{err}"
     );
     let none = Tracks::new(20, 10, vec![[f64::NAN; 3]; 200], vec![false; 200]).unwrap();
     assert!(

@@ -91,6 +91,10 @@ fn wrong_frame_sizes_are_errors() {
         est.estimate(&pts, &vec![true; pts.len()], &mut q1, &mut v)
             .is_err()
     );
+    // No frame at all: an error, not an empty answer.
+    let empty = origami_core::Tracks::new(0, pts.len(), vec![], vec![]).unwrap();
+    let e = est.estimate_tracks(&empty).unwrap_err();
+    assert!(e.is_bad_input() && e.to_string().contains("T = 0"), "{e}");
 }
 
 #[test]

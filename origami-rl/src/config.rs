@@ -5,6 +5,10 @@ use origami_core::error::{OrigamiError, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+/// Most environments one run steps in lockstep (each is a physics world; beyond this a typo,
+/// not a plan, and memory runs out first).
+pub const MAX_NUM_ENVS: usize = 1024;
+
 /// All settings of a SAC training run. Defaults (see the crate README for sources): the
 /// paper's network (3 x 256), CleanRL's `sac_continuous_action.py` learning rates and
 /// `learning_starts`, SB3's clamped log-std and every-update actor step, and an
@@ -235,8 +239,8 @@ impl SacConfig {
     pub fn validate(&self) -> Result<()> {
         let bad = |key: &str, why: &str| Err(OrigamiError::invalid(format!("config {key}: {why}")));
         let finite_pos = |v: f64| v.is_finite() && v > 0.0;
-        if self.num_envs == 0 {
-            return bad("num_envs", "must be at least 1");
+        if self.num_envs == 0 || self.num_envs > MAX_NUM_ENVS {
+            return bad("num_envs", &format!("must be between 1 and {MAX_NUM_ENVS}"));
         }
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             return bad("hidden", "needs at least one layer, none of width 0");
@@ -351,8 +355,15 @@ impl SacConfig {
         }
         // Checked here, before training: an evaluation of 0 episodes fails, and the final
         // one runs before the final checkpoint is written.
-        if self.final_eval_episodes == 0 {
-            return bad("final_eval_episodes", "must be at least 1");
+        let max_eval = crate::evaluate::MAX_EVAL_EPISODES;
+        if self.final_eval_episodes == 0 || self.final_eval_episodes > max_eval {
+            return bad(
+                "final_eval_episodes",
+                &format!("must be between 1 and {max_eval}"),
+            );
+        }
+        if self.eval_episodes > max_eval {
+            return bad("eval_episodes", &format!("must be at most {max_eval}"));
         }
         if self.eval_interval > 0 && self.eval_episodes == 0 {
             return bad(
@@ -422,6 +433,42 @@ mod tests {
         assert!(e.contains("n_step") && e.contains("dagger"), "{e}");
         with(|c| c.n_step = 3).unwrap();
         with(|c| c.dagger_steps = 100).unwrap_or_else(|e| panic!("dagger alone: {e}"));
+    }
+
+    #[test]
+    fn counts_beyond_any_use_are_refused_before_anything_is_allocated() {
+        for (c, key) in [
+            (
+                SacConfig {
+                    num_envs: MAX_NUM_ENVS + 1,
+                    ..SacConfig::default()
+                },
+                "num_envs",
+            ),
+            (
+                SacConfig {
+                    final_eval_episodes: usize::MAX,
+                    ..SacConfig::default()
+                },
+                "final_eval_episodes",
+            ),
+            (
+                SacConfig {
+                    eval_episodes: usize::MAX,
+                    ..SacConfig::default()
+                },
+                "eval_episodes",
+            ),
+        ] {
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains(key), "{e}");
+        }
+        SacConfig {
+            num_envs: MAX_NUM_ENVS,
+            ..SacConfig::default()
+        }
+        .validate()
+        .unwrap();
     }
 
     #[test]

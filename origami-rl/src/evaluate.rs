@@ -49,6 +49,10 @@ pub struct EvalResult {
     pub off_table: usize,
 }
 
+/// Most episodes one evaluation runs (its results are kept per episode; a count beyond any
+/// use would only exhaust memory).
+pub const MAX_EVAL_EPISODES: usize = 1_000_000;
+
 /// The reset seed of evaluation episode `k` under `seed`: the same episodes for every policy
 /// evaluated with the same seed.
 pub fn eval_episode_seed(seed: u64, k: usize) -> u64 {
@@ -66,6 +70,11 @@ pub fn evaluate<E: Env>(
 ) -> Result<EvalResult> {
     if episodes == 0 {
         return Err(OrigamiError::invalid("evaluation of 0 episodes"));
+    }
+    if episodes > MAX_EVAL_EPISODES {
+        return Err(OrigamiError::invalid(format!(
+            "evaluation of {episodes} episodes: at most {MAX_EVAL_EPISODES}"
+        )));
     }
     let dim = env
         .observation_space()
@@ -181,5 +190,30 @@ mod tests {
         assert_eq!(a, b);
         // Without the extra the bonus would count: +1 for every step taken.
         assert!(a.episodes.iter().all(|e| e.steps > 0));
+        assert_eq!((a.blow_ups, a.off_table), (0, 0));
+
+        // An environment whose every first step pushes the object off: each episode is one
+        // step, counted as off the table, not as a blow-up.
+        fn falls_off(s: &mut Step) {
+            s.info.set_extra(OFF_TABLE, 1.0);
+            s.truncated = true;
+        }
+        let c = evaluate(
+            &sac,
+            &mut MapStep(point_mass(30).unwrap(), falls_off),
+            4,
+            9,
+            100,
+        )
+        .unwrap();
+        assert!(
+            c.episodes
+                .iter()
+                .all(|e| e.steps == 1 && e.off_table && !e.blow_up)
+        );
+        assert_eq!((c.blow_ups, c.off_table), (0, 4));
+        // A count beyond any use is refused before anything is allocated.
+        let e = evaluate(&sac, &mut plain, usize::MAX, 9, 100).unwrap_err();
+        assert!(e.to_string().contains("at most"), "{e}");
     }
 }

@@ -171,8 +171,12 @@ fn trace_row(
 
 fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
     let task = Task::parse(&args.task)?;
-    if args.episodes == 0 {
-        return Err(OrigamiError::invalid("--episodes must be at least 1"));
+    let max = origami_rl::evaluate::MAX_EVAL_EPISODES;
+    if args.episodes == 0 || args.episodes > max {
+        return Err(OrigamiError::invalid(format!(
+            "--episodes {}: must be between 1 and {max}",
+            args.episodes
+        )));
     }
     // The trace is written after every episode has run: a path it cannot take fails first.
     if let Some(path) = &args.trace {

@@ -254,10 +254,45 @@ fn check_input(tracks: &Tracks) -> Result<()> {
             "the demonstration has {n} keypoints; at least 6 are needed"
         )));
     }
+    if n > MAX_KEYPOINTS {
+        return Err(OrigamiError::invalid(format!(
+            "the demonstration has {n} keypoints; at most {MAX_KEYPOINTS} (the pairwise matrices grow as N squared, {} MB each at the limit): keep a subset of the tracks",
+            MAX_KEYPOINTS * MAX_KEYPOINTS * 4 / 1_000_000
+        )));
+    }
     if !tracks.visible().iter().any(|&v| v) {
         return Err(OrigamiError::invalid("no keypoint is visible in any frame"));
     }
     Ok(())
+}
+
+/// Most keypoints one discovery takes (its N x N matrices must fit in memory).
+pub const MAX_KEYPOINTS: usize = 8192;
+
+/// A demonstration in which no keypoint moves further than this, metres, shows nothing to
+/// discover (a tracker's noise alone moves points by more).
+const MIN_MOTION_M: f64 = 1e-4;
+
+/// The largest distance any keypoint lies from where it was first seen, metres.
+fn largest_displacement_m(tracks: &Tracks) -> f64 {
+    let mut first: Vec<Option<[f64; 3]>> = vec![None; tracks.num_points()];
+    let mut largest = 0.0f64;
+    for t in 0..tracks.num_frames() {
+        let (pts, vis) = (tracks.frame_points(t), tracks.frame_visible(t));
+        for i in 0..pts.len() {
+            if !vis[i] {
+                continue;
+            }
+            match first[i] {
+                None => first[i] = Some(pts[i]),
+                Some(f) => {
+                    let d2: f64 = (0..3).map(|k| (pts[i][k] - f[k]).powi(2)).sum();
+                    largest = largest.max(d2.sqrt());
+                }
+            }
+        }
+    }
+    largest
 }
 
 /// Discovers links, joints and the kinematic tree from one demonstration.
@@ -296,6 +331,13 @@ fn run(tracks: &Tracks, cfg: &DiscoveryConfig, threads: usize) -> Result<Discove
     if mad.valid_pairs() == 0 {
         return Err(OrigamiError::invalid(format!(
             "no pair of keypoints is visible together in at least {min_co} of the {nt} frames"
+        )));
+    }
+    let moved_m = largest_displacement_m(tracks);
+    if moved_m < MIN_MOTION_M {
+        return Err(OrigamiError::invalid(format!(
+            "no motion: no keypoint moves more than {:.3} mm from where it is first seen, in {nt} frames; record a demonstration that moves every joint",
+            moved_m * 1e3
         )));
     }
     let floor = noise_floor(&mad, cfg.noise_floor_rank) as f64;

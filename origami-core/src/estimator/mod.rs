@@ -15,7 +15,9 @@ pub mod smooth;
 pub mod spectral;
 pub mod topology;
 
-pub use discover::{DISCOVERY_REVISION, Discovery, DiscoveryConfig, StageTimings, discover};
+pub use discover::{
+    DISCOVERY_REVISION, Discovery, DiscoveryConfig, MAX_KEYPOINTS, StageTimings, discover,
+};
 pub use fit_joint::{FitConfig, JointFit, Rules};
 pub use online::{OnlineEstimator, OnlineMethod};
 pub use smooth::SmoothConfig;
