@@ -608,6 +608,9 @@ pub struct PixelEnv {
     view: SceneRenderer,
     frame_space: ImageSpace,
     space: Space,
+    /// Whether an episode's frames are complete: false before the first reset and after a
+    /// reset or step that failed part-way (the inner episode may run on without its frames).
+    running: bool,
 }
 
 impl std::fmt::Debug for PixelEnv {
@@ -628,6 +631,7 @@ impl PixelEnv {
             view: SceneRenderer::new(pixels.size)?,
             frame_space,
             space,
+            running: false,
         })
     }
 
@@ -674,22 +678,35 @@ impl Env for PixelEnv {
     }
 
     fn reset(&mut self, seed: Option<u64>) -> Result<(Observation, Info)> {
+        self.running = false;
         let (proprio, info) = self.copy.inner.reset(seed)?;
         let goal_scene = self.copy.goal_scene()?;
         let goal = self.view.render(&goal_scene, None, None)?;
         let current = self.view.render(self.copy.scene()?, None, None)?;
         let obs = self.copy.finish_reset(&goal, &current, proprio)?;
+        self.running = true;
         Ok((obs, info))
     }
 
     fn step(&mut self, action: &[f32]) -> Result<Step> {
+        if !self.running {
+            return Err(OrigamiError::Env(
+                "step before reset, or after a reset or step that failed: reset first".into(),
+            ));
+        }
+        // A refused action is the inner env's to judge (nothing moved); a failure after the
+        // physics stepped leaves a gap in the frame stack, and the episode cannot go on.
         let step = self.copy.inner.step(action)?;
-        let current = if step.info.blow_up {
-            None
-        } else {
-            Some(self.view.render(self.copy.scene()?, None, None)?)
-        };
-        self.copy.finish_step(step, current.as_ref())
+        let result = (|| {
+            let current = if step.info.blow_up {
+                None
+            } else {
+                Some(self.view.render(self.copy.scene()?, None, None)?)
+            };
+            self.copy.finish_step(step, current.as_ref())
+        })();
+        self.running = result.is_ok();
+        result
     }
 }
 

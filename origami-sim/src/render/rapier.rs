@@ -84,12 +84,16 @@ impl ColliderDrawer {
         self.prune_at = 2 * self.by_shape.len() + 64;
         let live: std::collections::HashSet<MeshId> =
             self.by_shape.values().map(|(_, id)| *id).collect();
-        let unused: Vec<MeshId> = self
+        let mut unused: Vec<MeshId> = self
             .by_content
             .values()
             .filter(|id| !live.contains(id))
             .copied()
             .collect();
+        // In slot order, not the hash map's (seeded per process): the order slots are freed
+        // in decides which later meshes reuse them, hence the draw order, which settles ties
+        // at equal depth; the same run must give the same pixels in every process.
+        unused.sort_unstable();
         self.by_content.retain(|_, id| live.contains(id));
         self.release_at = 2 * self.by_content.len() + 16;
         // Every unused mesh is tried (none is left on the device untracked); the first
