@@ -511,6 +511,10 @@ fn bad_frames_are_skipped_or_stop_the_run_and_bad_input_exits_2() {
         ),
         (vec!["--goal-q".into(), "0.1".into()], "--goal-q"),
         (
+            vec!["--goal-q".into(), "1e300,0".into()],
+            "joint 0's goal 1e300 lies far outside",
+        ),
+        (
             vec!["--goal".into(), blind.display().to_string()],
             "blind.npz: key \"points\": joint(s) [0, 1] of the model cannot be estimated from the goal view (0 of",
         ),

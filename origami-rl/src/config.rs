@@ -5,6 +5,23 @@ use origami_core::error::{OrigamiError, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+/// A TOML error as one line: where in `text` (line and column; nothing for an empty `text`,
+/// e.g. an error converting a parsed table) and what (the parser's own message spans several
+/// lines, with a picture of the spot).
+pub fn toml_error_line(text: &str, e: &toml::de::Error) -> String {
+    let what = e.message().split_whitespace().collect::<Vec<_>>().join(" ");
+    let Some(before) = e
+        .span()
+        .filter(|_| !text.is_empty())
+        .and_then(|s| text.get(..s.start))
+    else {
+        return what;
+    };
+    let line = before.matches('\n').count() + 1;
+    let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+    format!("line {line}, column {column}: {what}")
+}
+
 /// Most environments one run steps in lockstep (each is a physics world; beyond this a typo,
 /// not a plan, and memory runs out first).
 pub const MAX_NUM_ENVS: usize = 1024;
@@ -198,8 +215,13 @@ impl SacConfig {
     pub fn from_toml_file(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| OrigamiError::bad_file(path, None, format!("cannot read: {e}")))?;
-        let cfg: Self = toml::from_str(&text)
-            .map_err(|e| OrigamiError::bad_file(path, None, format!("invalid config: {e}")))?;
+        let cfg: Self = toml::from_str(&text).map_err(|e| {
+            OrigamiError::bad_file(
+                path,
+                None,
+                format!("invalid config: {}", toml_error_line(&text, &e)),
+            )
+        })?;
         cfg.validate()
             .map_err(|e| OrigamiError::bad_file(path, None, e.to_string()))?;
         Ok(cfg)
@@ -433,6 +455,19 @@ mod tests {
         assert!(e.contains("n_step") && e.contains("dagger"), "{e}");
         with(|c| c.n_step = 3).unwrap();
         with(|c| c.dagger_steps = 100).unwrap_or_else(|e| panic!("dagger alone: {e}"));
+    }
+
+    #[test]
+    fn a_bad_config_file_is_one_line_naming_the_spot() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("c.toml");
+        std::fs::write(&file, "q_lr = 0.0005\nseed = = 4\n").unwrap();
+        let e = SacConfig::from_toml_file(&file).unwrap_err().to_string();
+        assert!(e.contains("c.toml") && e.contains("line 2, column"), "{e}");
+        assert_eq!(e.lines().count(), 1, "{e}");
+        std::fs::write(&file, "q_lr = \"fast\"\n").unwrap();
+        let e = SacConfig::from_toml_file(&file).unwrap_err().to_string();
+        assert!(e.contains("line 1") && e.lines().count() == 1, "{e}");
     }
 
     #[test]

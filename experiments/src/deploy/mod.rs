@@ -413,13 +413,29 @@ fn read_inputs(args: &Args) -> Result<Inputs, DeployError> {
         }
         None => None,
     };
-    if let Some(q) = &args.goal_q
-        && q.len() != j
-    {
-        return Err(DeployError::bad(format!(
-            "--goal-q has {} values, the model has {j} joints",
-            q.len()
-        )));
+    if let Some(q) = &args.goal_q {
+        if q.len() != j {
+            return Err(DeployError::bad(format!(
+                "--goal-q has {} values, the model has {j} joints",
+                q.len()
+            )));
+        }
+        // A goal far outside what the demonstration showed the joint doing is a typo (or
+        // degrees for radians), not a configuration the policy can reach.
+        for (k, (&v, joint)) in q.iter().zip(&model.model.joints).enumerate() {
+            let [lo, hi] = joint.q_range;
+            let slack = (hi - lo).max(0.0);
+            if !(v.is_finite() && v >= lo - slack && v <= hi + slack) {
+                let v = if v.abs() < 1e6 {
+                    v.to_string()
+                } else {
+                    format!("{v:e}")
+                };
+                return Err(DeployError::bad(format!(
+                    "--goal-q: joint {k}'s goal {v} lies far outside the range {lo:.4}..{hi:.4} the demonstration showed (at most one range's width beyond it)"
+                )));
+            }
+        }
     }
     let hand_eye = args.hand_eye.as_deref().map(HandEye::read).transpose()?;
     if (root_pose || object_pose) && hand_eye.is_none() && !args.dry_run {

@@ -213,11 +213,25 @@ impl TrainArgs {
                 let mut table: toml::Table = toml::from_str(&defaults.to_toml()?)
                     .map_err(|e| OrigamiError::Numerical(format!("defaults as TOML: {e}")))?;
                 let file: toml::Table = toml::from_str(&text).map_err(|e| {
-                    OrigamiError::bad_file(path, None, format!("invalid TOML: {e}"))
+                    OrigamiError::bad_file(
+                        path,
+                        None,
+                        format!(
+                            "invalid TOML: {}",
+                            origami_rl::config::toml_error_line(&text, &e)
+                        ),
+                    )
                 })?;
                 table.extend(file);
-                let cfg: SacConfig = table.try_into().map_err(|e| {
-                    OrigamiError::bad_file(path, None, format!("invalid config: {e}"))
+                let cfg: SacConfig = table.try_into().map_err(|e: toml::de::Error| {
+                    OrigamiError::bad_file(
+                        path,
+                        None,
+                        format!(
+                            "invalid config: {}",
+                            origami_rl::config::toml_error_line("", &e)
+                        ),
+                    )
                 })?;
                 cfg
             }
