@@ -62,9 +62,27 @@ fn read_eval(dir: &Path) -> Result<EvalRows> {
                 ));
             }
         };
-        let step = parse(0)? as u64;
-        if !is_final {
-            rows.insert(step, (parse(2)?, parse(3)?));
+        let at = format!("line {}", i + 1);
+        let step = f
+            .first()
+            .and_then(|s| s.trim().parse::<u64>().ok())
+            .ok_or_else(|| {
+                OrigamiError::bad_file(&path, Some(&at), "the step is not a whole number >= 0")
+            })?;
+        let success = parse(2)?;
+        if !(0.0..=1.0).contains(&success) {
+            return Err(OrigamiError::bad_file(
+                &path,
+                Some(&at),
+                format!("success_rate {success} is not in [0, 1]"),
+            ));
+        }
+        if !is_final && rows.insert(step, (success, parse(3)?)).is_some() {
+            return Err(OrigamiError::bad_file(
+                &path,
+                Some(&at),
+                format!("a second evaluation at step {step}"),
+            ));
         }
     }
     if rows.is_empty() {
@@ -77,14 +95,16 @@ fn read_eval(dir: &Path) -> Result<EvalRows> {
     Ok(rows)
 }
 
-/// The `extra` object of a run's `run.json`, if the file reads and has one; the label and
-/// the settings both come from it, so it is read once per run.
-fn run_extra(dir: &Path) -> Option<serde_json::Map<String, serde_json::Value>> {
-    origami_core::fsutil::read_json::<serde_json::Value>(&dir.join("run.json"))
-        .ok()?
-        .get("extra")?
-        .as_object()
-        .cloned()
+/// The `extra` object of a run's `run.json` (None without the file, or without the key);
+/// the label and the settings both come from it, so it is read once per run. A `run.json`
+/// that exists but does not read as JSON is an error, not a run without settings.
+fn run_extra(dir: &Path) -> Result<Option<serde_json::Map<String, serde_json::Value>>> {
+    let path = dir.join("run.json");
+    if !path.exists() {
+        return Ok(None);
+    }
+    let run = origami_core::fsutil::read_json::<serde_json::Value>(&path)?;
+    Ok(run.get("extra").and_then(|x| x.as_object()).cloned())
 }
 
 fn base_label(dir: &Path, extra: Option<&serde_json::Map<String, serde_json::Value>>) -> String {
@@ -135,8 +155,11 @@ fn settings(
 
 /// Each run's label: its task and observation, then the settings on which the runs differ
 /// (a setting a run lacks shows as `key=-`).
-fn labels(run_dirs: &[PathBuf]) -> Vec<String> {
-    let extras: Vec<_> = run_dirs.iter().map(|d| run_extra(d)).collect();
+fn labels(run_dirs: &[PathBuf]) -> Result<Vec<String>> {
+    let extras: Vec<_> = run_dirs
+        .iter()
+        .map(|d| run_extra(d))
+        .collect::<Result<_>>()?;
     let all: Vec<BTreeMap<String, String>> = run_dirs
         .iter()
         .zip(&extras)
@@ -147,7 +170,7 @@ fn labels(run_dirs: &[PathBuf]) -> Vec<String> {
         .into_iter()
         .filter(|k| all.iter().any(|s| s.get(*k) != all[0].get(*k)))
         .collect();
-    run_dirs
+    Ok(run_dirs
         .iter()
         .zip(all.iter().zip(&extras))
         .map(|(d, (s, e))| {
@@ -158,7 +181,7 @@ fn labels(run_dirs: &[PathBuf]) -> Vec<String> {
             }
             label
         })
-        .collect()
+        .collect())
 }
 
 /// Groups the runs by label (task, observation and the settings they differ on) and averages
@@ -170,7 +193,7 @@ pub fn load_curves(run_dirs: &[PathBuf]) -> Result<Vec<Curve>> {
         ));
     }
     let mut groups: BTreeMap<String, Vec<EvalRows>> = BTreeMap::new();
-    for (d, label) in run_dirs.iter().zip(labels(run_dirs)) {
+    for (d, label) in run_dirs.iter().zip(labels(run_dirs)?) {
         groups.entry(label).or_default().push(read_eval(d)?);
     }
     groups
@@ -408,6 +431,41 @@ mod tests {
         );
         // One seed has no spread to estimate.
         assert_eq!(mean_sample_sd(&[0.7]), (0.7, 0.0));
+    }
+
+    #[test]
+    fn unreadable_run_files_and_impossible_rows_are_named() {
+        let tmp = tempfile::tempdir().unwrap();
+        let bad_row = |name: &str, row: &str, want: &str| {
+            let dir = run(tmp.path(), name, "seed = 1\n", &[(100, 0.5, -2.0)]);
+            let mut csv = std::fs::read_to_string(dir.join("eval.csv")).unwrap();
+            csv.push_str(row);
+            std::fs::write(dir.join("eval.csv"), csv).unwrap();
+            let e = load_curves(&[dir]).unwrap_err();
+            assert!(
+                e.is_bad_input()
+                    && e.to_string().contains("line 3")
+                    && e.to_string().contains(want),
+                "{row}: {e}"
+            );
+        };
+        bad_row("rate", "200,20,7.5,-1.0,1.0,0\n", "not in [0, 1]");
+        bad_row("neg", "-200,20,0.5,-1.0,1.0,0\n", "whole number");
+        bad_row(
+            "twice",
+            "100,20,0.5,-1.0,1.0,0\n",
+            "second evaluation at step 100",
+        );
+        // A run.json that is there but cut short is an error; none at all labels by folder.
+        let cut = run(tmp.path(), "cut", "seed = 1\n", &[(100, 0.5, -2.0)]);
+        std::fs::write(cut.join("run.json"), "{").unwrap();
+        let e = load_curves(&[cut.clone()]).unwrap_err();
+        assert!(
+            e.is_bad_input() && e.to_string().contains("run.json"),
+            "{e}"
+        );
+        std::fs::remove_file(cut.join("run.json")).unwrap();
+        assert_eq!(load_curves(&[cut]).unwrap()[0].label, "cut");
     }
 
     #[test]
