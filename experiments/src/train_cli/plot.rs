@@ -459,7 +459,7 @@ mod tests {
         // A run.json that is there but cut short is an error; none at all labels by folder.
         let cut = run(tmp.path(), "cut", "seed = 1\n", &[(100, 0.5, -2.0)]);
         std::fs::write(cut.join("run.json"), "{").unwrap();
-        let e = load_curves(&[cut.clone()]).unwrap_err();
+        let e = load_curves(std::slice::from_ref(&cut)).unwrap_err();
         assert!(
             e.is_bad_input() && e.to_string().contains("run.json"),
             "{e}"
