@@ -67,21 +67,24 @@ pub fn read_tracks2d(path: &Path) -> Result<Tracks2d> {
 /// Writes 3D tracks as `numpy.savez` would: float64 `points` (NaN where invisible), bool
 /// `visible`, float64 `timestamps` when present. Atomic: the file is whole or untouched.
 pub fn write_tracks(path: &Path, tracks: &Tracks) -> Result<()> {
+    check_timestamps_len(tracks.timestamps.as_deref(), tracks.num_frames())?;
+    write_archive(path, |npz| tracks_members(npz, tracks))
+}
+
+/// The members of a 3D tracks archive ([`write_tracks`]).
+fn tracks_members<W: Write + Seek>(npz: &mut NpzWriter<W>, tracks: &Tracks) -> io::Result<()> {
     let (t, n) = (tracks.num_frames(), tracks.num_points());
-    check_timestamps_len(tracks.timestamps.as_deref(), t)?;
     let points = tracks
         .points()
         .iter()
         .zip(tracks.visible())
         .flat_map(|(p, &v)| if v { *p } else { [f64::NAN; 3] });
-    write_archive(path, |npz| {
-        write_array(npz, "points", &[t, n, 3], points)?;
-        write_array(npz, "visible", &[t, n], tracks.visible().iter().copied())?;
-        if let Some(ts) = &tracks.timestamps {
-            write_array(npz, "timestamps", &[t], ts.iter().copied())?;
-        }
-        Ok(())
-    })
+    write_array(npz, "points", &[t, n, 3], points)?;
+    write_array(npz, "visible", &[t, n], tracks.visible().iter().copied())?;
+    if let Some(ts) = &tracks.timestamps {
+        write_array(npz, "timestamps", &[t], ts.iter().copied())?;
+    }
+    Ok(())
 }
 
 /// Writes 2D pixel tracks (`tracks` float64 (T, N, 2) with NaN where invisible, bool `visible`,
@@ -118,12 +121,24 @@ fn write_archive(
     path: &Path,
     fill: impl FnOnce(&mut NpzWriter<BufWriter<&mut File>>) -> io::Result<()>,
 ) -> Result<()> {
-    fsutil::write_atomic_with(path, |f| {
-        let mut npz = NpzWriter::new(BufWriter::new(f));
-        fill(&mut npz)?;
-        // finish() writes the central directory; dropping would swallow its errors.
-        npz.zip_writer().finish()?.flush()
-    })
+    fsutil::write_atomic_with(path, |f| write_npz(BufWriter::new(f), fill)?.flush())
+}
+
+/// Writes an archive of the members `fill` adds into `sink` and returns the sink. On an error
+/// the zip writer is forgotten, not dropped: its `Drop` would try the central directory again
+/// on the failed sink and print `ZipWriter drop failed` on stderr, a second message beside the
+/// one error returned. What that leaks (the member list, the sink's buffer) is small.
+fn write_npz<W: Write + Seek>(
+    sink: W,
+    fill: impl FnOnce(&mut NpzWriter<W>) -> io::Result<()>,
+) -> io::Result<W> {
+    let mut npz = NpzWriter::new(sink);
+    // finish() writes the central directory; dropping would swallow its errors.
+    let result = fill(&mut npz).and_then(|()| Ok(npz.zip_writer().finish()?));
+    if result.is_err() {
+        std::mem::forget(npz);
+    }
+    result
 }
 
 fn write_array<T: npyz::AutoSerialize, W: Write + Seek>(
@@ -394,6 +409,74 @@ mod tests {
         let mut tr = Tracks::new(t, n, points, visible).unwrap();
         tr.timestamps = Some(vec![0.0, 1.0 / 30.0, 2.0 / 30.0]);
         tr
+    }
+
+    /// A sink that takes `budget` bytes and then fails like a full disk.
+    #[derive(Debug)]
+    struct FailAfter {
+        inner: io::Cursor<Vec<u8>>,
+        budget: usize,
+    }
+
+    impl Write for FailAfter {
+        fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+            if self.budget == 0 {
+                return Err(io::Error::other("disk full"));
+            }
+            let k = buf.len().min(self.budget);
+            self.budget -= k;
+            self.inner.write(&buf[..k])
+        }
+        fn flush(&mut self) -> io::Result<()> {
+            Ok(())
+        }
+    }
+
+    impl Seek for FailAfter {
+        fn seek(&mut self, pos: io::SeekFrom) -> io::Result<u64> {
+            self.inner.seek(pos)
+        }
+    }
+
+    /// The child half of the next test: writes archives into sinks that fail part-way.
+    #[test]
+    fn failing_sink_child() {
+        if std::env::var_os("ORIGAMI_NPZ_FAILING_SINK_CHILD").is_none() {
+            return;
+        }
+        let tr = sample();
+        let whole = write_npz(io::Cursor::new(Vec::new()), |npz| tracks_members(npz, &tr))
+            .unwrap()
+            .into_inner()
+            .len();
+        // In a member's header, its data, the central directory.
+        for budget in [10, whole / 2, whole - 20] {
+            let sink = FailAfter {
+                inner: io::Cursor::new(Vec::new()),
+                budget,
+            };
+            let e = write_npz(sink, |npz| tracks_members(npz, &tr)).unwrap_err();
+            assert!(e.to_string().contains("disk full"), "{budget}: {e}");
+        }
+    }
+
+    /// A write that fails part-way is the one error returned, with nothing more on stderr
+    /// (zip's writer printed "ZipWriter drop failed" when dropped after one). Run in a child
+    /// process, since that message bypasses the test harness's capture.
+    #[test]
+    fn a_failing_write_prints_nothing_on_stderr() {
+        let out = std::process::Command::new(std::env::current_exe().unwrap())
+            .args(["--exact", "npz::tests::failing_sink_child", "--nocapture"])
+            .env("ORIGAMI_NPZ_FAILING_SINK_CHILD", "1")
+            .output()
+            .unwrap();
+        let (stdout, stderr) = (
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr),
+        );
+        assert!(out.status.success(), "{stdout}{stderr}");
+        assert!(stdout.contains("1 passed"), "{stdout}");
+        assert!(!stderr.contains("ZipWriter"), "{stderr}");
     }
 
     #[test]
