@@ -10,7 +10,6 @@ use origami_core::image::RgbImage;
 use origami_core::{Intrinsics, JointType, KinematicModel, OrigamiError, Result};
 use plotters::prelude::*;
 use plotters::style::colors::colormaps::ViridisRGB;
-use std::path::{Path, PathBuf};
 use std::sync::Once;
 
 /// The font family every figure of the project draws its text in.
@@ -481,16 +480,19 @@ fn centroid(model: &KinematicModel, link: usize) -> Option<[f64; 3]> {
     Some([0, 1, 2].map(|c| pts.iter().map(|p| p[c]).sum::<f64>() / n))
 }
 
-/// Writes `mad.png`, `affinity.png` and `keypoints.png` for a discovery into `dir` (created
-/// if missing) and returns their paths.
-pub fn write_discovery_figures(dir: &Path, d: &Discovery, k: &Intrinsics) -> Result<Vec<PathBuf>> {
+/// The file names of [`discovery_figures`], in its order.
+pub const DISCOVERY_FIGURES: [&str; 3] = ["mad.png", "affinity.png", "keypoints.png"];
+
+/// Draws a discovery's figures, [`DISCOVERY_FIGURES`] (the distance MAD and affinity
+/// matrices sorted by link, the keypoints in the camera), as (file name, image); the caller
+/// writes them, so that they can go out together with the model.
+pub fn discovery_figures(d: &Discovery, k: &Intrinsics) -> Result<Vec<(&'static str, RgbImage)>> {
     let n = d.mad.len();
     if n == 0 {
         return Err(OrigamiError::invalid(
             "a discovery of no keypoints has no figures",
         ));
     }
-    std::fs::create_dir_all(dir).map_err(|e| OrigamiError::io(dir, e))?;
     let (order, boundaries) = link_order(&d.model.labels);
     // About 512 pixels for the matrix whatever the number of keypoints.
     let cell = (512 / n as u32).clamp(1, 16);
@@ -524,18 +526,10 @@ pub fn write_discovery_figures(dir: &Path, d: &Discovery, k: &Intrinsics) -> Res
         cell,
     )?;
     let (kp_img, _) = draw_keypoints(&d.model, k)?;
-    let paths = [
-        ("mad.png", mad_img),
-        ("affinity.png", aff_img),
-        ("keypoints.png", kp_img),
-    ]
-    .into_iter()
-    .map(|(name, img)| {
-        let p = dir.join(name);
-        img.write_png(&p).map(|()| p)
-    })
-    .collect::<Result<Vec<_>>>()?;
-    Ok(paths)
+    Ok(DISCOVERY_FIGURES
+        .into_iter()
+        .zip([mad_img, aff_img, kp_img])
+        .collect())
 }
 
 #[cfg(test)]

@@ -653,3 +653,132 @@ fn a_bad_command_line_is_one_line_exit_2_and_help_is_exit_0() {
     assert_eq!(out.status.code(), Some(0));
     assert!(String::from_utf8_lossy(&out.stdout).contains("Usage"));
 }
+
+/// The names in `dir`, sorted (hidden scratch files included).
+fn listing(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+/// The bytes of every file in `dir` (not its subfolders), by name.
+fn contents(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    listing(dir)
+        .into_iter()
+        .filter(|n| dir.join(n).is_file())
+        .map(|n| {
+            let bytes = std::fs::read(dir.join(&n)).unwrap();
+            (n, bytes)
+        })
+        .collect()
+}
+
+/// `discover --urdf --figures` writes its outputs all or nothing: a figure path taken by a
+/// folder is refused before anything is written (the model used to be replaced and two
+/// figures written first), and so is one file named for two outputs (the URDF used to
+/// overwrite the model it was exported from).
+#[test]
+fn discover_refuses_an_unwritable_output_with_the_old_model_and_figures_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    generate(d, "ruler");
+    let demo = d.join("demo.npz");
+    let model = d.join("model.json");
+    let figs = d.join("figs");
+    std::fs::create_dir(&figs).unwrap();
+    std::fs::write(&model, "old model").unwrap();
+    std::fs::write(figs.join("mad.png"), "old figure").unwrap();
+    std::fs::create_dir(figs.join("keypoints.png")).unwrap();
+    let (before, figs_before) = (contents(d), contents(&figs));
+    let out = origami(&[
+        "discover",
+        demo.to_str().unwrap(),
+        "--out",
+        model.to_str().unwrap(),
+        "--urdf",
+        d.join("ruler.urdf").to_str().unwrap(),
+        "--figures",
+        figs.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("keypoints.png") && err.lines().count() == 1,
+        "{err}"
+    );
+    assert_eq!(contents(d), before);
+    assert_eq!(contents(&figs), figs_before);
+    assert_eq!(listing(&figs), ["keypoints.png", "mad.png"]);
+
+    // The model and its URDF given one path: refused, the old model kept, nothing new.
+    let same = d.join(".").join("model.json");
+    let out = origami(&[
+        "discover",
+        demo.to_str().unwrap(),
+        "--out",
+        model.to_str().unwrap(),
+        "--urdf",
+        same.to_str().unwrap(),
+        "--figures",
+        d.join("figs2").to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("model.json") && err.lines().count() == 1,
+        "{err}"
+    );
+    assert_eq!(contents(d), before);
+    assert!(!d.join("figs2").exists(), "{:?}", listing(d));
+}
+
+/// `generate`'s four files go out together: a set that fails part-way (here one more file
+/// staged with them that cannot be written, as a full disk would) leaves the old files whole,
+/// never a new demo.npz beside an old truth.json; and a target taken by a folder is refused
+/// with nothing written.
+#[test]
+fn generated_files_are_written_all_or_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    generate(d, "ruler");
+    let before = contents(d);
+    let g = origami_core::synth::generate(&origami_core::synth::GenerateConfig::new(
+        origami_core::synth::MechanismKind::Knife,
+        9,
+    ))
+    .unwrap();
+    let mut outputs = origami_core::fsutil::OutputSet::new();
+    experiments::cli::stage_generated(&mut outputs, d, &g.demo, &g.test, &g.truth, &g.intrinsics)
+        .unwrap();
+    let e = outputs
+        .add_with(&d.join("extra.bin"), |_| {
+            Err(std::io::Error::other("No space left on device"))
+        })
+        .unwrap_err();
+    assert!(e.to_string().contains("extra.bin"), "{e}");
+    drop(outputs);
+    assert_eq!(contents(d), before, "the old files, and nothing else");
+
+    let fresh = d.join("fresh");
+    std::fs::create_dir(&fresh).unwrap();
+    std::fs::create_dir(fresh.join("truth.json")).unwrap();
+    let out = origami(&[
+        "generate",
+        "--kind",
+        "ruler",
+        "--n",
+        "64",
+        "--out",
+        fresh.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("truth.json") && err.lines().count() == 1,
+        "{err}"
+    );
+    assert_eq!(listing(&fresh), ["truth.json"]);
+}

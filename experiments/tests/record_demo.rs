@@ -257,3 +257,58 @@ fn a_shorter_raw_recording_over_a_longer_one_still_lifts() {
         origami_core::npz::read_tracks(&lift(env!("CARGO_BIN_EXE_origami"), &out)).unwrap();
     assert_eq!(lifted.num_frames(), 30);
 }
+
+/// The names in `dir`, sorted (hidden scratch files included).
+fn listing(dir: &std::path::Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+/// A recording that fails part-way through its files (here a depth frame's path taken by a
+/// folder, found once the recording is done) leaves the old recording whole: the same
+/// demo.npz, test.npz, truth.json, tracks2d.npz and depth frames, and no scratch files. It
+/// used to replace the first four and then fail in depth/.
+#[test]
+fn a_recording_that_fails_part_way_keeps_the_old_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("rec");
+    let o = out.to_str().unwrap();
+    let rec = env!("CARGO_BIN_EXE_record_demo");
+    let record = |seed: &str| {
+        run(
+            rec,
+            &[
+                "--task", "ruler", "--seed", seed, "--out", o, "--raw", "--t", "30", "--n", "128",
+                "--m", "3",
+            ],
+        )
+    };
+    let r = record("1");
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let depth = out.join("depth");
+    std::fs::remove_file(depth.join("000005.png")).unwrap();
+    std::fs::create_dir(depth.join("000005.png")).unwrap();
+    let snapshot = |d: &std::path::Path| -> Vec<(String, Option<Vec<u8>>)> {
+        listing(d)
+            .into_iter()
+            .map(|n| {
+                let bytes = std::fs::read(d.join(&n)).ok();
+                (n, bytes)
+            })
+            .collect()
+    };
+    let (top, frames) = (snapshot(&out), snapshot(&depth));
+    let r = record("2");
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("000005.png") && err.lines().count() == 1,
+        "{err}"
+    );
+    assert!(snapshot(&out) == top, "{:?}", listing(&out));
+    assert!(snapshot(&depth) == frames, "{:?}", listing(&depth));
+}

@@ -304,3 +304,89 @@ fn an_output_path_that_is_a_file_is_refused_before_the_episode_is_drawn() {
     );
     assert_eq!(std::fs::read_to_string(&file).unwrap(), "mine");
 }
+
+/// The names and contents (None for a folder) of everything in `dir`, scratch files included.
+fn snapshot(dir: &Path) -> Vec<(String, Option<Vec<u8>>)> {
+    let mut v: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| {
+            let name = e.unwrap().file_name().to_string_lossy().into_owned();
+            let bytes = std::fs::read(dir.join(&name)).ok();
+            (name, bytes)
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+/// The frames, goal view, GIF and summary go out together: a frame's path taken by a folder
+/// leaves the folder as it was, in a new folder (frame_0000 and frame_0001 used to be left)
+/// and over an earlier episode (whose frames, GIF and summary stay as they were); a fixed
+/// output taken by a folder is refused before the episode is drawn.
+#[test]
+fn an_episode_that_cannot_write_a_frame_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let episode = |out: &Path, seed: &str| {
+        render_episode(&[
+            "--task",
+            "ruler",
+            "--policy",
+            "random",
+            "--out",
+            out.to_str().unwrap(),
+            "--size",
+            "32",
+            "--max-steps",
+            "4",
+            "--seed",
+            seed,
+        ])
+    };
+    let fresh = dir.path().join("fresh");
+    std::fs::create_dir_all(fresh.join("frame_0002.png")).unwrap();
+    let r = episode(&fresh, "1");
+    if no_adapter(&r) {
+        return;
+    }
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(2), "{stderr}");
+    // The graphics stack may warn on its own (lavapipe without XDG_RUNTIME_DIR).
+    let ours = stderr.lines().filter(|l| !l.contains("XDG_RUNTIME_DIR"));
+    assert!(
+        stderr.contains("frame_0002.png") && ours.count() == 1,
+        "{stderr}"
+    );
+    assert_eq!(snapshot(&fresh), [("frame_0002.png".to_string(), None)]);
+
+    let old = dir.path().join("old");
+    let r = episode(&old, "1");
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    std::fs::remove_file(old.join("frame_0003.png")).unwrap();
+    std::fs::create_dir(old.join("frame_0003.png")).unwrap();
+    let before = snapshot(&old);
+    let r = episode(&old, "2");
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(2), "{stderr}");
+    assert!(snapshot(&old) == before, "{stderr}");
+
+    std::fs::create_dir(fresh.join("episode.gif")).unwrap();
+    let t0 = std::time::Instant::now();
+    let r = render_episode(&[
+        "--task",
+        "ruler",
+        "--policy",
+        "random",
+        "--out",
+        fresh.to_str().unwrap(),
+        "--size",
+        "32",
+    ]);
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("episode.gif"), "{stderr}");
+    assert!(
+        t0.elapsed().as_secs() < 30,
+        "refused only after drawing the episode"
+    );
+    assert_eq!(snapshot(&fresh).len(), 2);
+}

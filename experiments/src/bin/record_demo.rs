@@ -8,11 +8,13 @@
 //! Exit status: 0 done; 2 bad input; 1 any other failure (FORMATS.md §6).
 
 use clap::Parser;
-use experiments::cli::write_generated;
+use experiments::cli::{GENERATED_FILES, stage_generated};
 use origami_core::OrigamiError;
-use origami_sim::perception::{RecordConfig, record, write_raw};
+use origami_core::fsutil::{OutputSet, check_output_files_in};
+use origami_sim::perception::recorder::remove_numbered_from;
+use origami_sim::perception::{RawRecording, RecordConfig, record};
 use origami_sim::{SceneConfig, Task};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 /// Records a demonstration of a simulated task's object.
@@ -55,12 +57,33 @@ fn run(args: &Args) -> Result<(), OrigamiError> {
     if let Some(path) = &args.config {
         cfg.scene = SceneConfig::load(path)?;
     }
-    // The recording takes seconds: a folder that cannot be made fails before it.
-    origami_core::fsutil::check_output_dir(&args.out)?;
+    // The recording takes seconds: an output that cannot be written fails before it.
+    check_output_files_in(&args.out, GENERATED_FILES)?;
+    if args.raw {
+        check_output_files_in(&args.out, ["tracks2d.npz"])?;
+        // The depth frames themselves are checked as they are staged, before any is renamed.
+        origami_core::fsutil::check_output_dir(&args.out.join("depth"))?;
+    }
     let rec = record(&cfg)?;
-    write_generated(&args.out, &rec.demo, &rec.test, &rec.truth, &rec.intrinsics)?;
+    // All the files go out together: a failure part-way leaves the old recording whole, not
+    // a new demo.npz beside an old truth.json or old depth frames.
+    let mut outputs = OutputSet::new();
+    stage_generated(
+        &mut outputs,
+        &args.out,
+        &rec.demo,
+        &rec.test,
+        &rec.truth,
+        &rec.intrinsics,
+    )?;
     if let Some(raw) = &rec.raw {
-        write_raw(&args.out, raw)?;
+        stage_raw(&mut outputs, &args.out, raw)?;
+    }
+    outputs.commit()?;
+    if let Some(raw) = &rec.raw {
+        // `origami lift` reads every PNG of depth/: the frames of a longer recording there
+        // before would make it refuse the new 2D tracks for their frame count.
+        remove_numbered_from(&args.out.join("depth"), raw.depth.len(), depth_name)?;
     }
     let visible = rec.demo.visible().iter().filter(|v| **v).count();
     eprintln!(
@@ -71,6 +94,25 @@ fn run(args: &Args) -> Result<(), OrigamiError> {
         rec.test.num_frames(),
         args.out.display()
     );
+    Ok(())
+}
+
+/// The name of depth frame `t` in depth/ (lexical order = frame order).
+fn depth_name(t: usize) -> String {
+    format!("{t:06}.png")
+}
+
+/// Stages the raw part of a recording (as `origami_sim::perception::write_raw` writes it):
+/// `tracks2d.npz` and `depth/000000.png`, ... (16-bit millimetre PNGs).
+fn stage_raw(outputs: &mut OutputSet, dir: &Path, raw: &RawRecording) -> Result<(), OrigamiError> {
+    outputs.add_written(&dir.join("tracks2d.npz"), |p| {
+        origami_core::npz::write_tracks2d(p, &raw.tracks2d)
+    })?;
+    let depth_dir = dir.join("depth");
+    outputs.create_dir_all(&depth_dir)?;
+    for (t, img) in raw.depth.iter().enumerate() {
+        outputs.add_written(&depth_dir.join(depth_name(t)), |p| img.write(p))?;
+    }
     Ok(())
 }
 

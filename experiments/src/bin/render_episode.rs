@@ -11,6 +11,7 @@
 use clap::Parser;
 use experiments::train_cli::exit_code;
 use origami_core::env::Env;
+use origami_core::fsutil::OutputSet;
 use origami_core::image::RgbImage;
 use origami_core::{OrigamiError, Result};
 use origami_sim::env::home_q;
@@ -90,8 +91,9 @@ fn run(args: &Args) -> Result<serde_json::Value> {
             args.fps
         )));
     }
-    // Rendering takes seconds to minutes: an output folder that cannot be made fails first.
-    origami_core::fsutil::check_output_dir(&args.out)?;
+    // Rendering takes seconds to minutes: an output that cannot be written fails first (the
+    // frames, whose number is not known yet, as they are staged, before any is renamed).
+    origami_core::fsutil::check_output_files_in(&args.out, FIXED_FILES)?;
     let mut policy = policy(args, task)?;
     let saved = match &policy {
         Policy::Sac(p) => Some(p.as_ref()),
@@ -135,19 +137,6 @@ fn run(args: &Args) -> Result<serde_json::Value> {
         }
         obs = s.obs;
     }
-    std::fs::create_dir_all(&args.out).map_err(|e| OrigamiError::io(&args.out, e))?;
-    let frame_name = |i: usize| format!("frame_{i:04}.png");
-    // A longer episode drawn into this folder before would otherwise leave its last frames
-    // beside this one's, as if they followed it; only a folder this command wrote (its
-    // episode.json) is cleared, never numbered pictures of someone else's.
-    if args.out.join("episode.json").is_file() {
-        remove_numbered_from(&args.out, frames.len(), frame_name)?;
-    }
-    for (i, f) in frames.iter().enumerate() {
-        f.write_png(&args.out.join(frame_name(i)))?;
-    }
-    goal.write_png(&args.out.join("goal.png"))?;
-    write_gif(&args.out.join("episode.gif"), &frames, args.fps)?;
     let mut report = json!({
         "task": task.name(),
         "policy": args.policy,
@@ -165,8 +154,35 @@ fn run(args: &Args) -> Result<serde_json::Value> {
     }
     let text = serde_json::to_string_pretty(&report)
         .map_err(|e| OrigamiError::Numerical(format!("cannot write JSON: {e}")))?;
-    origami_core::fsutil::write_atomic(&args.out.join("episode.json"), text.as_bytes())?;
+    // The frames, the goal, the GIF and the summary go out together: a failure part-way
+    // leaves the folder as it was, not new frames beside an old GIF.
+    let mut outputs = OutputSet::new();
+    outputs.create_dir_all(&args.out)?;
+    for (i, f) in frames.iter().enumerate() {
+        outputs.add(&args.out.join(frame_name(i)), &f.encode_png()?)?;
+    }
+    let [goal_png, gif, summary] = FIXED_FILES.map(|name| args.out.join(name));
+    outputs.add(&goal_png, &goal.encode_png()?)?;
+    outputs.add_written(&gif, |p| write_gif(p, &frames, args.fps))?;
+    outputs.add(&summary, text.as_bytes())?;
+    // Only a folder this command wrote (its episode.json) is cleared, never numbered
+    // pictures of someone else's.
+    let ours = summary.is_file();
+    outputs.commit()?;
+    // A longer episode drawn into this folder before would otherwise leave its last frames
+    // beside this one's, as if they followed it.
+    if ours {
+        remove_numbered_from(&args.out, frames.len(), frame_name)?;
+    }
     Ok(report)
+}
+
+/// The outputs besides the frames: the goal view, the GIF and the summary.
+const FIXED_FILES: [&str; 3] = ["goal.png", "episode.gif", "episode.json"];
+
+/// The name of frame `i` (step 0 = after reset).
+fn frame_name(i: usize) -> String {
+    format!("frame_{i:04}.png")
 }
 
 fn main() -> ExitCode {

@@ -9,6 +9,7 @@ pub mod demo;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use origami_core::estimator::{DiscoveryConfig, OnlineEstimator, discover};
+use origami_core::fsutil::OutputSet;
 use origami_core::synth::{FaultConfig, GenerateConfig, MechanismKind, NoiseLevel, generate};
 use origami_core::{Intrinsics, KinematicModel, OrigamiError, QEstimates, npz, urdf};
 use std::path::{Path, PathBuf};
@@ -210,7 +211,10 @@ fn run(cli: Cli) -> Result<(), OrigamiError> {
                 origami_core::fsutil::check_output_file(u)?;
             }
             if let Some(dir) = &figures {
-                origami_core::fsutil::check_output_dir(dir)?;
+                origami_core::fsutil::check_output_files_in(
+                    dir,
+                    crate::figures::DISCOVERY_FIGURES,
+                )?;
             }
             // Read before the slow part, so a bad intrinsics file fails at once.
             let figure_k = match &figures {
@@ -228,19 +232,31 @@ fn run(cli: Cli) -> Result<(), OrigamiError> {
             for w in &d.model.warnings {
                 eprintln!("origami: warning: {w}");
             }
-            d.model.save(&out)?;
-            if let Some(u) = urdf_out {
+            // The model, its URDF and the figures go out together or not at all: a failure
+            // part-way must not leave a new model beside old figures, or replace the model
+            // and then refuse.
+            let mut outputs = OutputSet::new();
+            outputs.add_written(&out, |p| d.model.save(p))?;
+            if let Some(u) = &urdf_out {
                 let name = out
                     .file_stem()
                     .map(|s| s.to_string_lossy().into_owned())
                     .unwrap_or_else(|| "mechanism".into());
-                urdf::save_urdf(&u, &d.model, &name)?;
+                outputs.add(u, urdf::export_urdf(&d.model, &name)?.as_bytes())?;
             }
-            if let (Some(dir), Some(k)) = (figures, figure_k) {
-                let paths = crate::figures::write_discovery_figures(&dir, &d, &k)?;
-                for p in paths {
-                    eprintln!("origami: wrote {}", p.display());
+            let mut figure_paths = Vec::new();
+            if let (Some(dir), Some(k)) = (&figures, &figure_k) {
+                let images = crate::figures::discovery_figures(&d, k)?;
+                outputs.create_dir_all(dir)?;
+                for (name, img) in images {
+                    let p = dir.join(name);
+                    outputs.add(&p, &img.encode_png()?)?;
+                    figure_paths.push(p);
                 }
+            }
+            outputs.commit()?;
+            for p in figure_paths {
+                eprintln!("origami: wrote {}", p.display());
             }
             eprintln!(
                 "origami: {} links, {} joints ({}) in {:.0} ms -> {}",
@@ -454,7 +470,10 @@ fn name_file(e: OrigamiError, path: &Path) -> OrigamiError {
     }
 }
 
-/// Writes demo.npz, test.npz, truth.json and intrinsics.json into `dir`.
+/// The files [`write_generated`] writes, in its order.
+pub const GENERATED_FILES: [&str; 4] = ["demo.npz", "test.npz", "truth.json", "intrinsics.json"];
+
+/// Writes demo.npz, test.npz, truth.json and intrinsics.json into `dir`, all or nothing.
 pub fn write_generated(
     dir: &Path,
     demo: &origami_core::Tracks,
@@ -462,23 +481,27 @@ pub fn write_generated(
     truth: &origami_core::Truth,
     k: &Intrinsics,
 ) -> Result<(), OrigamiError> {
-    origami_core::fsutil::check_output_dir(dir)?;
-    std::fs::create_dir_all(dir).map_err(|e| OrigamiError::io(dir, e))?;
-    type Write<'a> = &'a dyn Fn(&Path) -> Result<(), OrigamiError>;
-    let files: [(&str, Write); 4] = [
-        ("demo.npz", &|p| npz::write_tracks(p, demo)),
-        ("test.npz", &|p| npz::write_tracks(p, test)),
-        ("truth.json", &|p| truth.save(p)),
-        ("intrinsics.json", &|p| {
-            origami_core::fsutil::write_json_atomic(p, k)
-        }),
-    ];
+    let mut outputs = OutputSet::new();
+    stage_generated(&mut outputs, dir, demo, test, truth, k)?;
+    outputs.commit().map(drop)
+}
+
+/// Stages [`write_generated`]'s files in `outputs` (creating `dir`), for a caller with more
+/// files that must go out with them.
+pub fn stage_generated(
+    outputs: &mut OutputSet,
+    dir: &Path,
+    demo: &origami_core::Tracks,
+    test: &origami_core::Tracks,
+    truth: &origami_core::Truth,
+    k: &Intrinsics,
+) -> Result<(), OrigamiError> {
     // Every target is checked before the first is written, so a refusal leaves nothing new.
-    for (name, _) in &files {
-        origami_core::fsutil::check_output_file(&dir.join(name))?;
-    }
-    for (name, write) in &files {
-        write(&dir.join(name))?;
-    }
-    Ok(())
+    origami_core::fsutil::check_output_files_in(dir, GENERATED_FILES)?;
+    outputs.create_dir_all(dir)?;
+    let [d, t, tr, ki] = GENERATED_FILES.map(|name| dir.join(name));
+    outputs.add_written(&d, |p| npz::write_tracks(p, demo))?;
+    outputs.add_written(&t, |p| npz::write_tracks(p, test))?;
+    outputs.add_written(&tr, |p| truth.save(p))?;
+    outputs.add_written(&ki, |p| origami_core::fsutil::write_json_atomic(p, k))
 }
