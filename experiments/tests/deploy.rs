@@ -503,6 +503,12 @@ fn bad_frames_are_skipped_or_stop_the_run_and_bad_input_exits_2() {
     origami_core::npz::write_tracks(&blind, &hidden).unwrap();
     let gt = setup("gt");
     let linked = setup_with(&["--obs", "origami", "--link-obs"]);
+    // The ruler's model relabelled as the knife's: a model of another task.
+    let mut other: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&s.model).unwrap()).unwrap();
+    other["task"] = "knife-a".into();
+    let other_model = s.path("knife-model.json");
+    std::fs::write(&other_model, other.to_string()).unwrap();
     let cases: Vec<(Vec<String>, &str)> = vec![
         (vec!["--goal".into(), npz.display().to_string()], "not.npz"),
         (
@@ -575,6 +581,15 @@ fn bad_frames_are_skipped_or_stop_the_run_and_bad_input_exits_2() {
                 npz.display().to_string(),
             ],
             "not.npz",
+        ),
+        (
+            vec![
+                "--goal".into(),
+                g.into(),
+                "--model".into(),
+                other_model.display().to_string(),
+            ],
+            "the model was recorded on knife-a, the policy trained on ruler",
         ),
     ];
     for (i, (args, needle)) in cases.iter().enumerate() {

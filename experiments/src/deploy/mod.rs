@@ -190,6 +190,8 @@ pub struct Args {
 struct LoadedModel {
     model: KinematicModel,
     keypoints: Option<Vec<Keypoint>>,
+    /// The task a perception model was recorded on (a plain model names none).
+    task: Option<String>,
 }
 
 fn load_model(path: &Path) -> Result<LoadedModel, DeployError> {
@@ -206,11 +208,13 @@ fn load_model(path: &Path) -> Result<LoadedModel, DeployError> {
         return Ok(LoadedModel {
             model: m.model,
             keypoints: Some(m.keypoints),
+            task: Some(m.task),
         });
     }
     Ok(LoadedModel {
         model: KinematicModel::load(path)?,
         keypoints: None,
+        task: None,
     })
 }
 
@@ -366,6 +370,13 @@ fn read_inputs(args: &Args) -> Result<Inputs, DeployError> {
             args.policy.display()
         ))
     })?;
+    if let Some(t) = model.task.as_deref().filter(|&t| t != task.name()) {
+        return Err(DeployError::bad(format!(
+            "{}: key \"task\": the model was recorded on {t}, the policy trained on {}",
+            args.model.display(),
+            task.name()
+        )));
+    }
     let j = model.model.joints.len();
     let base = origami_core::env::so101::ARM_OBS_LEN + j;
     // The optional parts have different widths (3, and 4 + j), so the width names them.
