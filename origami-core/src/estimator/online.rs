@@ -445,7 +445,9 @@ impl OnlineEstimator {
     /// q for every frame of `tracks`: (T x J values, T x J validity).
     pub fn estimate_tracks(&mut self, tracks: &Tracks) -> Result<QSeries> {
         if tracks.num_frames() == 0 {
-            return Err(OrigamiError::invalid("the frames to estimate hold no frame (T = 0)"));
+            return Err(OrigamiError::invalid(
+                "the frames to estimate hold no frame (T = 0)",
+            ));
         }
         let j = self.num_joints();
         let mut qs = Vec::with_capacity(tracks.num_frames());
