@@ -57,23 +57,42 @@ impl Intrinsics {
         // u32::MAX overflow every image buffer.
         let size = 1..=MAX_IMAGE_SIDE_PX;
         let focal = MIN_FOCAL_PX..=MAX_FOCAL_PX;
-        let ok = size.contains(&self.width)
-            && size.contains(&self.height)
-            && [self.fx, self.fy, self.cx, self.cy, self.depth_scale]
-                .iter()
-                .all(|v| v.is_finite())
-            && focal.contains(&self.fx)
-            && focal.contains(&self.fy)
-            && self.cx.abs() <= MAX_FOCAL_PX
-            && self.cy.abs() <= MAX_FOCAL_PX
-            && self.depth_scale > 0.0;
-        if ok {
-            Ok(())
-        } else {
+        let bad = |key: &str, v: String, want: String| {
             Err(OrigamiError::invalid(format!(
-                "intrinsics must have a size of 1 to {MAX_IMAGE_SIDE_PX} px, focal lengths of {MIN_FOCAL_PX} to {MAX_FOCAL_PX:e} px, |cx|, |cy| up to {MAX_FOCAL_PX:e} px and a positive depth_scale, all finite: {self:?}"
+                "intrinsics {key} = {v}: must be {want}"
             )))
+        };
+        for (key, v) in [("width", self.width), ("height", self.height)] {
+            if !size.contains(&v) {
+                return bad(key, v.to_string(), format!("1 to {MAX_IMAGE_SIDE_PX} px"));
+            }
         }
+        for (key, v) in [("fx", self.fx), ("fy", self.fy)] {
+            if !(v.is_finite() && focal.contains(&v)) {
+                return bad(
+                    key,
+                    v.to_string(),
+                    format!("a focal length of {MIN_FOCAL_PX} to {MAX_FOCAL_PX:e} px"),
+                );
+            }
+        }
+        for (key, v) in [("cx", self.cx), ("cy", self.cy)] {
+            if !(v.is_finite() && v.abs() <= MAX_FOCAL_PX) {
+                return bad(
+                    key,
+                    v.to_string(),
+                    format!("finite, at most {MAX_FOCAL_PX:e} px in size"),
+                );
+            }
+        }
+        if !(self.depth_scale.is_finite() && self.depth_scale > 0.0) {
+            return bad(
+                "depth_scale",
+                self.depth_scale.to_string(),
+                "finite and positive".into(),
+            );
+        }
+        Ok(())
     }
 
     /// Projects a camera-frame point (metres) to pixel coordinates (u, v); None behind the camera.
@@ -184,24 +203,31 @@ mod tests {
             ..d435
         };
         assert!(k.validate().is_ok() && d435.validate().is_ok() && uhd.validate().is_ok());
+        // Each refused by the key it gets wrong, and only that key.
         let bad = [
-            Intrinsics { width: 0, ..k },
-            Intrinsics {
-                width: u32::MAX,
-                ..k
-            },
-            Intrinsics { fx: 1e-308, ..k },
-            Intrinsics { fy: f64::NAN, ..k },
-            Intrinsics { cx: 1e300, ..k },
-            Intrinsics {
-                depth_scale: 0.0,
-                ..k
-            },
+            (Intrinsics { width: 0, ..k }, "width"),
+            (
+                Intrinsics {
+                    width: u32::MAX,
+                    ..k
+                },
+                "width",
+            ),
+            (Intrinsics { fx: 1e-308, ..k }, "fx"),
+            (Intrinsics { fy: f64::NAN, ..k }, "fy"),
+            (Intrinsics { cx: 1e300, ..k }, "cx"),
+            (
+                Intrinsics {
+                    depth_scale: 0.0,
+                    ..k
+                },
+                "depth_scale",
+            ),
         ];
-        for b in bad {
-            let e = b.validate().unwrap_err();
+        for (b, key) in bad {
+            let e = b.validate().unwrap_err().to_string();
             assert!(
-                e.is_bad_input() && e.to_string().contains("intrinsics"),
+                e.starts_with(&format!("invalid input: intrinsics {key} = ")),
                 "{e}"
             );
         }

@@ -30,19 +30,24 @@ pub struct FaultConfig {
 impl FaultConfig {
     /// Checks that the shares lie in [0, 1] and the speed is finite and not negative.
     pub fn validate(&self) -> Result<()> {
-        let share = |x: f64| (0.0..=1.0).contains(&x);
-        let ok = share(self.swap_fraction)
-            && share(self.drift_fraction)
-            && share(self.long_occlusion_fraction)
-            && self.drift_speed.is_finite()
-            && self.drift_speed >= 0.0;
-        if ok {
-            Ok(())
-        } else {
-            Err(OrigamiError::invalid(format!(
-                "fault shares must lie in [0, 1] and drift_speed be >= 0: {self:?}"
-            )))
+        for (key, v) in [
+            ("swap_fraction", self.swap_fraction),
+            ("drift_fraction", self.drift_fraction),
+            ("long_occlusion_fraction", self.long_occlusion_fraction),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(OrigamiError::invalid(format!(
+                    "fault {key} = {v}: a share must lie in [0, 1]"
+                )));
+            }
         }
+        if !(self.drift_speed.is_finite() && self.drift_speed >= 0.0) {
+            return Err(OrigamiError::invalid(format!(
+                "fault drift_speed = {}: must be finite and >= 0",
+                self.drift_speed
+            )));
+        }
+        Ok(())
     }
 }
 

@@ -74,16 +74,35 @@ impl NoiseConfig {
 
     /// Checks that the numbers are usable.
     pub fn validate(&self) -> Result<()> {
-        let ok = self.sigma_px.is_finite()
-            && self.sigma_px >= 0.0
-            && self.sigma_z.is_finite()
-            && self.sigma_z >= 0.0
-            && (0.0..1.0).contains(&self.dropout)
-            && self.mean_burst.is_finite()
-            && self.mean_burst >= 1.0;
-        if !ok {
+        let checks = [
+            (
+                "sigma_px",
+                self.sigma_px,
+                self.sigma_px >= 0.0,
+                "finite and >= 0",
+            ),
+            (
+                "sigma_z",
+                self.sigma_z,
+                self.sigma_z >= 0.0,
+                "finite and >= 0",
+            ),
+            (
+                "dropout",
+                self.dropout,
+                (0.0..1.0).contains(&self.dropout),
+                "in [0, 1)",
+            ),
+            (
+                "mean_burst",
+                self.mean_burst,
+                self.mean_burst >= 1.0,
+                "finite and >= 1",
+            ),
+        ];
+        if let Some((key, v, _, want)) = checks.iter().find(|c| !(c.1.is_finite() && c.2)) {
             return Err(OrigamiError::invalid(format!(
-                "noise needs sigma_px, sigma_z >= 0, dropout in [0, 1) and mean_burst >= 1: {self:?}"
+                "noise {key} = {v}: must be {want}"
             )));
         }
         if self.dropout_transitions().0 > 1.0 {
