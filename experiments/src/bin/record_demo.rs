@@ -11,10 +11,9 @@ use clap::Parser;
 use experiments::cli::{GENERATED_FILES, stage_generated};
 use origami_core::OrigamiError;
 use origami_core::fsutil::{OutputSet, check_output_files_in};
-use origami_sim::perception::recorder::remove_numbered_from;
-use origami_sim::perception::{RawRecording, RecordConfig, record};
+use origami_sim::perception::{RecordConfig, record, remove_stale_depth_frames, stage_raw};
 use origami_sim::{SceneConfig, Task};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// Records a demonstration of a simulated task's object.
@@ -81,9 +80,7 @@ fn run(args: &Args) -> Result<(), OrigamiError> {
     }
     outputs.commit()?;
     if let Some(raw) = &rec.raw {
-        // `origami lift` reads every PNG of depth/: the frames of a longer recording there
-        // before would make it refuse the new 2D tracks for their frame count.
-        remove_numbered_from(&args.out.join("depth"), raw.depth.len(), depth_name)?;
+        remove_stale_depth_frames(&args.out, raw.depth.len())?;
     }
     let visible = rec.demo.visible().iter().filter(|v| **v).count();
     eprintln!(
@@ -94,25 +91,6 @@ fn run(args: &Args) -> Result<(), OrigamiError> {
         rec.test.num_frames(),
         args.out.display()
     );
-    Ok(())
-}
-
-/// The name of depth frame `t` in depth/ (lexical order = frame order).
-fn depth_name(t: usize) -> String {
-    format!("{t:06}.png")
-}
-
-/// Stages the raw part of a recording (as `origami_sim::perception::write_raw` writes it):
-/// `tracks2d.npz` and `depth/000000.png`, ... (16-bit millimetre PNGs).
-fn stage_raw(outputs: &mut OutputSet, dir: &Path, raw: &RawRecording) -> Result<(), OrigamiError> {
-    outputs.add_written(&dir.join("tracks2d.npz"), |p| {
-        origami_core::npz::write_tracks2d(p, &raw.tracks2d)
-    })?;
-    let depth_dir = dir.join("depth");
-    outputs.create_dir_all(&depth_dir)?;
-    for (t, img) in raw.depth.iter().enumerate() {
-        outputs.add_written(&depth_dir.join(depth_name(t)), |p| img.write(p))?;
-    }
     Ok(())
 }
 

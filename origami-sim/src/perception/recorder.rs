@@ -24,7 +24,7 @@ use origami_core::depth::DepthImage;
 use origami_core::synth::{JointSpec as MotionJoint, LinkGeometry, Mechanism, motion};
 use origami_core::tracks2d::Tracks2d;
 use origami_core::truth::{Truth, TruthJoint, TruthLink};
-use origami_core::{Intrinsics, OrigamiError, Result, Tracks};
+use origami_core::{Intrinsics, OrigamiError, Result, Tracks, fsutil};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -428,20 +428,40 @@ fn build_truth(
     }
 }
 
-/// Writes the raw part of a recording into `dir`: `tracks2d.npz` (FORMATS.md §1 2D tracks)
-/// and `depth/000000.png`, ... (16-bit millimetre PNGs, lexical order = frame order).
-/// Frames of a longer recording left in `depth/` are removed first: `origami lift` reads every
-/// PNG of the folder, and would refuse the new tracks for their frame count.
-pub fn write_raw(dir: &Path, raw: &RawRecording) -> Result<()> {
+/// The name of depth frame `t` in `depth/` (lexical order = frame order).
+pub fn depth_frame_name(t: usize) -> String {
+    format!("{t:06}.png")
+}
+
+/// Stages the raw part of a recording into `outputs` for `dir`: `tracks2d.npz` (FORMATS.md
+/// §1 2D tracks) and `depth/000000.png`, ... (16-bit millimetre PNGs). After the set is
+/// committed, [`remove_stale_depth_frames`] removes the frames of a longer earlier recording.
+pub fn stage_raw(outputs: &mut fsutil::OutputSet, dir: &Path, raw: &RawRecording) -> Result<()> {
+    outputs.add_written(&dir.join("tracks2d.npz"), |p| {
+        origami_core::npz::write_tracks2d(p, &raw.tracks2d)
+    })?;
     let depth_dir = dir.join("depth");
-    std::fs::create_dir_all(&depth_dir).map_err(|e| OrigamiError::io(&depth_dir, e))?;
-    let name = |t: usize| format!("{t:06}.png");
-    remove_numbered_from(&depth_dir, raw.depth.len(), name)?;
-    origami_core::npz::write_tracks2d(&dir.join("tracks2d.npz"), &raw.tracks2d)?;
+    outputs.create_dir_all(&depth_dir)?;
     for (t, img) in raw.depth.iter().enumerate() {
-        img.write(&depth_dir.join(name(t)))?;
+        outputs.add_written(&depth_dir.join(depth_frame_name(t)), |p| img.write(p))?;
     }
     Ok(())
+}
+
+/// Removes the depth frames beyond the `frames` of a recording just written into `dir`:
+/// `origami lift` reads every PNG of `depth/`, and would refuse the new tracks for their
+/// frame count.
+pub fn remove_stale_depth_frames(dir: &Path, frames: usize) -> Result<()> {
+    remove_numbered_from(&dir.join("depth"), frames, depth_frame_name)
+}
+
+/// Writes the raw part of a recording into `dir`, all or nothing ([`stage_raw`]), then
+/// removes the frames of a longer earlier recording.
+pub fn write_raw(dir: &Path, raw: &RawRecording) -> Result<()> {
+    let mut outputs = fsutil::OutputSet::new();
+    stage_raw(&mut outputs, dir, raw)?;
+    outputs.commit()?;
+    remove_stale_depth_frames(dir, raw.depth.len())
 }
 
 /// Removes the numbered files `name(from)`, `name(from + 1)`, ... of `dir` up to the first
