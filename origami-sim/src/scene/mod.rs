@@ -548,8 +548,9 @@ impl Scene {
     /// One control step ([`CONTROL_DT_S`]) of physics: the arm moves from its q to `q_target`
     /// along the straight joint-space line, the kinematic links following it substep by
     /// substep; a quiet step (see [`PhysicsConfig::quiet_substeps`](crate::PhysicsConfig))
-    /// takes fewer substeps or none. Returns the first blow-up seen, if any (the state is
-    /// then not to be trusted).
+    /// takes fewer substeps or none. Returns the blow-up seen at its end, if any: the state is
+    /// then not to be trusted, but for [`BlowUp::OffTable`] alone, a real state (see
+    /// [`Scene::blow_up`]).
     pub fn step(&mut self, q_target: &[f64; NUM_JOINTS]) -> Result<Option<BlowUp>> {
         let end = self.arm_model.tool_pose(q_target)?;
         let q0 = self.arm_q;
@@ -644,12 +645,15 @@ impl Scene {
         Ok(None)
     }
 
-    /// Checks the object's state against the blow-up bounds of the config.
+    /// Checks the object's state against the blow-up bounds of the config. A link off the
+    /// table is reported only when nothing else is wrong: the environment treats it as a
+    /// real outcome, which a NaN or an explosion elsewhere in the object is not.
     pub fn blow_up(&self) -> Option<BlowUp> {
         let p = &self.cfg.physics;
         if !self.world.quarantine().bodies().is_empty() {
             return Some(BlowUp::NonFinite);
         }
+        let mut off_table = None;
         for h in &self.object_bodies {
             let b = &self.world.bodies[*h];
             let (pos, v, w) = (b.translation(), b.linvel(), b.angvel());
@@ -669,8 +673,8 @@ impl Scene {
                 return Some(BlowUp::Spin(spin));
             }
             let z = b.center_of_mass().z as f64;
-            if z < -0.02 {
-                return Some(BlowUp::OffTable(z));
+            if z < -0.02 && off_table.is_none() {
+                off_table = Some(BlowUp::OffTable(z));
             }
         }
         for c in &self.object_colliders {
@@ -683,6 +687,6 @@ impl Scene {
                 }
             }
         }
-        None
+        off_table
     }
 }
