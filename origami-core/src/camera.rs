@@ -81,7 +81,7 @@ impl Intrinsics {
                 return bad(
                     key,
                     v.to_string(),
-                    format!("finite, at most {MAX_FOCAL_PX:e} px in size"),
+                    format!("finite, |{key}| at most {MAX_FOCAL_PX:e} px"),
                 );
             }
         }

@@ -46,7 +46,7 @@ pub struct EvalResult {
     pub blow_ups: usize,
     /// Episodes truncated with an object link off the table.
     #[serde(default)]
-    pub off_table: usize,
+    pub off_tables: usize,
 }
 
 /// Most episodes one evaluation runs (its results are kept per episode; a count beyond any
@@ -126,7 +126,7 @@ pub fn evaluate<E: Env>(
         return_mean: mean,
         return_std: std,
         blow_ups: out.iter().filter(|e| e.blow_up).count(),
-        off_table: out.iter().filter(|e| e.off_table).count(),
+        off_tables: out.iter().filter(|e| e.off_table).count(),
         episodes: out,
         seed,
     })
@@ -190,7 +190,7 @@ mod tests {
         assert_eq!(a, b);
         // Without the extra the bonus would count: +1 for every step taken.
         assert!(a.episodes.iter().all(|e| e.steps > 0));
-        assert_eq!((a.blow_ups, a.off_table), (0, 0));
+        assert_eq!((a.blow_ups, a.off_tables), (0, 0));
 
         // An environment whose every first step pushes the object off: each episode is one
         // step, counted as off the table, not as a blow-up.
@@ -211,7 +211,7 @@ mod tests {
                 .iter()
                 .all(|e| e.steps == 1 && e.off_table && !e.blow_up)
         );
-        assert_eq!((c.blow_ups, c.off_table), (0, 4));
+        assert_eq!((c.blow_ups, c.off_tables), (0, 4));
         // A count beyond any use is refused before anything is allocated.
         let e = evaluate(&sac, &mut plain, usize::MAX, 9, 100).unwrap_err();
         assert!(e.to_string().contains("at most"), "{e}");

@@ -11,6 +11,7 @@ use clap::Parser;
 use experiments::cli::{GENERATED_FILES, stage_generated};
 use origami_core::OrigamiError;
 use origami_core::fsutil::{OutputSet, check_output_files_in};
+use origami_sim::perception::recorder::depth_frame_name;
 use origami_sim::perception::{RecordConfig, record, remove_stale_depth_frames, stage_raw};
 use origami_sim::{SceneConfig, Task};
 use std::path::PathBuf;
@@ -60,8 +61,10 @@ fn run(args: &Args) -> Result<(), OrigamiError> {
     check_output_files_in(&args.out, GENERATED_FILES)?;
     if args.raw {
         check_output_files_in(&args.out, ["tracks2d.npz"])?;
-        // The depth frames themselves are checked as they are staged, before any is renamed.
-        origami_core::fsutil::check_output_dir(&args.out.join("depth"))?;
+        check_output_files_in(
+            &args.out.join("depth"),
+            (0..cfg.num_frames).map(depth_frame_name),
+        )?;
     }
     let rec = record(&cfg)?;
     // All the files go out together: a failure part-way leaves the old recording whole, not

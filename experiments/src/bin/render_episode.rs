@@ -119,6 +119,7 @@ fn run(args: &Args) -> Result<serde_json::Value> {
     let mut frames = vec![rgb(&view.render(scene, None, Some(&goal_poses))?)?];
     let limit = args.max_steps.unwrap_or(usize::MAX);
     let (mut ret, mut steps, mut success, mut blow_up) = (0.0, 0usize, false, false);
+    let mut off_table = false;
     while steps < limit {
         let action: Vec<f32> = match &mut policy {
             Policy::Random(rng) => (0..3).map(|_| rng.random_range(-1.0f32..=1.0)).collect(),
@@ -130,6 +131,10 @@ fn run(args: &Args) -> Result<serde_json::Value> {
         steps += 1;
         success = s.info.success;
         blow_up = s.info.blow_up;
+        off_table = s
+            .info
+            .extra(origami_core::env::OFF_TABLE)
+            .is_some_and(|v| v > 0.0);
         let scene = env.scene().expect("stepping keeps the scene");
         frames.push(rgb(&view.render(scene, None, Some(&goal_poses))?)?);
         if s.done() {
@@ -147,6 +152,7 @@ fn run(args: &Args) -> Result<serde_json::Value> {
         "return": ret,
         "success": success,
         "blow_up": blow_up,
+        "off_table": off_table,
         "adapter": view.renderer().adapter().name,
     });
     if let Some(m) = report.as_object_mut() {

@@ -312,7 +312,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
         "return_mean": return_mean,
         "return_std": return_std,
         "blow_ups": blow_ups,
-        "off_table": off_tables,
+        "off_tables": off_tables,
         "standstill_failures": standstills,
         "steps_per_s": total_steps as f64 / secs,
         "max_episode_steps": env.config().max_episode_steps,

@@ -435,7 +435,9 @@ fn read_inputs(args: &Args) -> Result<Inputs, DeployError> {
         // degrees for radians), not a configuration the policy can reach.
         for (k, (&v, joint)) in q.iter().zip(&model.model.joints).enumerate() {
             let [lo, hi] = joint.q_range;
-            let slack = (hi - lo).max(0.0);
+            // A floor on the slack: a joint barely moved in the demonstration still takes a
+            // goal near its range.
+            let slack = (hi - lo).max(0.1);
             if !(v.is_finite() && v >= lo - slack && v <= hi + slack) {
                 let v = if v.abs() < 1e6 {
                     v.to_string()
@@ -443,7 +445,7 @@ fn read_inputs(args: &Args) -> Result<Inputs, DeployError> {
                     format!("{v:e}")
                 };
                 return Err(DeployError::bad(format!(
-                    "--goal-q: joint {k}'s goal {v} lies far outside the range {lo:.4}..{hi:.4} the demonstration showed (at most one range's width beyond it)"
+                    "--goal-q: joint {k}'s goal {v} lies far outside the range {lo:.4}..{hi:.4} the demonstration showed (at most its width, or 0.1, beyond it)"
                 )));
             }
         }

@@ -16,7 +16,7 @@ pub use camera::{CameraHit, SimCamera};
 pub use observe::{CameraObs, CameraSource, PerceptionModel, cache_dir, make_env, model_for};
 pub use recorder::{
     PARKED_ARM_Q, RawRecording, RecordConfig, Recording, goal_view, record,
-    remove_stale_depth_frames, stage_raw, write_raw,
+    remove_stale_depth_frames, stage_raw,
 };
 pub use tracker::{
     Keypoint, SampleConfig, TrackRecorder, Tracker, TrackerConfig, sample_keypoints,

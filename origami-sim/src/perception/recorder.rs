@@ -455,15 +455,6 @@ pub fn remove_stale_depth_frames(dir: &Path, frames: usize) -> Result<()> {
     remove_numbered_from(&dir.join("depth"), frames, depth_frame_name)
 }
 
-/// Writes the raw part of a recording into `dir`, all or nothing ([`stage_raw`]), then
-/// removes the frames of a longer earlier recording.
-pub fn write_raw(dir: &Path, raw: &RawRecording) -> Result<()> {
-    let mut outputs = fsutil::OutputSet::new();
-    stage_raw(&mut outputs, dir, raw)?;
-    outputs.commit()?;
-    remove_stale_depth_frames(dir, raw.depth.len())
-}
-
 /// Removes the numbered files `name(from)`, `name(from + 1)`, ... of `dir` up to the first
 /// that does not exist: what an earlier, longer run of a writer of `name(0)`, `name(1)`, ...
 /// left beyond the `from` files a new one writes. Only those exact names are touched, never
