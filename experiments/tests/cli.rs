@@ -782,3 +782,57 @@ fn generated_files_are_written_all_or_nothing() {
     );
     assert_eq!(listing(&fresh), ["truth.json"]);
 }
+
+#[test]
+fn one_file_for_two_outputs_and_an_empty_frames_file_are_refused_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    generate(d, "ruler");
+    let demo = d.join("demo.npz");
+    let figs = d.join("figs");
+    std::fs::create_dir(&figs).unwrap();
+    // The model named as one of the figures: refused before discovery, nothing written.
+    let clash = figs.join("mad.png");
+    let out = origami(&[
+        "discover",
+        demo.to_str().unwrap(),
+        "--out",
+        clash.to_str().unwrap(),
+        "--figures",
+        figs.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("mad.png") && err.contains("two outputs") && err.lines().count() == 1,
+        "{err}"
+    );
+    assert_eq!(std::fs::read_dir(&figs).unwrap().count(), 0);
+    // A frames file of no frame: an error naming it, no q file.
+    let model = d.join("model.json");
+    assert_ok(&origami(&[
+        "discover",
+        demo.to_str().unwrap(),
+        "--out",
+        model.to_str().unwrap(),
+    ]));
+    let n = origami_core::npz::read_tracks(&demo).unwrap().num_points();
+    let empty = d.join("empty.npz");
+    origami_core::npz::write_tracks(
+        &empty,
+        &origami_core::Tracks::new(0, n, vec![], vec![]).unwrap(),
+    )
+    .unwrap();
+    let q = d.join("q.json");
+    let out = origami(&[
+        "estimate",
+        model.to_str().unwrap(),
+        empty.to_str().unwrap(),
+        "--out",
+        q.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("empty.npz") && err.contains("T = 0"), "{err}");
+    assert!(!q.exists());
+}

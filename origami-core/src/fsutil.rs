@@ -266,6 +266,20 @@ impl Drop for OutputSet {
     }
 }
 
+/// Refuses, before any work, one file named for two outputs of a command (as
+/// [`OutputSet`] would once it stages the second).
+pub fn check_distinct_outputs(paths: &[&Path]) -> Result<()> {
+    let keys: Vec<PathBuf> = paths.iter().map(|p| dest_key(p)).collect();
+    match (1..keys.len()).find(|&j| keys[..j].contains(&keys[j])) {
+        Some(j) => Err(OrigamiError::bad_file(
+            paths[j],
+            None,
+            "cannot write: named for two outputs of one command",
+        )),
+        None => Ok(()),
+    }
+}
+
 /// `path` with its folder resolved, so that `a.json` and `./a.json` are one destination.
 fn dest_key(path: &Path) -> PathBuf {
     let dir = parent_dir(path);

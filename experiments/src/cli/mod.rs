@@ -216,6 +216,18 @@ fn run(cli: Cli) -> Result<(), OrigamiError> {
                     crate::figures::DISCOVERY_FIGURES,
                 )?;
             }
+            let figure_files: Vec<PathBuf> = figures
+                .iter()
+                .flat_map(|dir| {
+                    crate::figures::DISCOVERY_FIGURES
+                        .iter()
+                        .map(|n| dir.join(n))
+                })
+                .collect();
+            let mut all: Vec<&Path> = vec![&out];
+            all.extend(urdf_out.as_deref());
+            all.extend(figure_files.iter().map(PathBuf::as_path));
+            origami_core::fsutil::check_distinct_outputs(&all)?;
             // Read before the slow part, so a bad intrinsics file fails at once.
             let figure_k = match &figures {
                 Some(_) => Some(figure_intrinsics(&demo, intrinsics.as_deref())?),
@@ -292,7 +304,9 @@ fn run(cli: Cli) -> Result<(), OrigamiError> {
             for w in est.warnings() {
                 eprintln!("origami: warning: {}: {w}", model.display());
             }
-            let (q, valid) = est.estimate_tracks(&tracks)?;
+            let (q, valid) = est
+                .estimate_tracks(&tracks)
+                .map_err(|e| name_file(e, &frames))?;
             QEstimates::new(&m, &q, &valid).save(&out)
         }
         Command::Lift {
