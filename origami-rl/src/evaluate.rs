@@ -2,9 +2,9 @@
 
 use crate::collector::splitmix64;
 use crate::sac::Sac;
+use origami_core::env::Env;
 #[cfg(doc)]
 use origami_core::env::Info;
-use origami_core::env::{Env, OFF_TABLE};
 use origami_core::error::{OrigamiError, Result};
 use serde::{Deserialize, Serialize};
 
@@ -107,7 +107,7 @@ pub fn evaluate<E: Env>(
             r.steps += 1;
             if s.done() {
                 r.blow_up = s.info.blow_up;
-                r.off_table = s.info.extra(OFF_TABLE).is_some_and(|v| v > 0.0);
+                r.off_table = s.info.off_table();
                 break;
             }
             if r.steps >= max_steps {
@@ -147,7 +147,7 @@ mod tests {
     use crate::SacConfig;
     use crate::point_mass::MapStep;
     use crate::point_mass::point_mass;
-    use origami_core::env::{Step, TASK_REWARD};
+    use origami_core::env::{OFF_TABLE, Step, TASK_REWARD};
     use rand::SeedableRng;
 
     /// The point mass with a training-only bonus of 1 per step on top of its reward, which

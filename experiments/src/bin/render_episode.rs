@@ -131,10 +131,7 @@ fn run(args: &Args) -> Result<serde_json::Value> {
         steps += 1;
         success = s.info.success;
         blow_up = s.info.blow_up;
-        off_table = s
-            .info
-            .extra(origami_core::env::OFF_TABLE)
-            .is_some_and(|v| v > 0.0);
+        off_table = s.info.off_table();
         let scene = env.scene().expect("stepping keeps the scene");
         frames.push(rgb(&view.render(scene, None, Some(&goal_poses))?)?);
         if s.done() {

@@ -270,10 +270,7 @@ fn run(args: &Args) -> Result<serde_json::Value, OrigamiError> {
         let heading_rad = last.info.extra("root_angle_error_rad").unwrap_or(f64::NAN);
         heading_successes += usize::from(last.info.success && heading_rad <= HEADING_TOL_RAD);
         blow_ups += usize::from(last.info.blow_up);
-        let off_table = last
-            .info
-            .extra(origami_core::env::OFF_TABLE)
-            .is_some_and(|v| v > 0.0);
+        let off_table = last.info.off_table();
         off_tables += usize::from(off_table);
         let still_m = xy_range_m(&tool_window);
         standstills += usize::from(!last.info.success && !last.info.blow_up && still_m < STILL_M);

@@ -59,6 +59,12 @@ impl Info {
     pub fn extra(&self, name: &str) -> Option<f64> {
         self.extras.get(name).copied()
     }
+
+    /// Whether this step truncated its episode with an object link off the table
+    /// ([`OFF_TABLE`]).
+    pub fn off_table(&self) -> bool {
+        self.extra(OFF_TABLE).is_some_and(|v| v > 0.0)
+    }
 }
 
 #[cfg(test)]
